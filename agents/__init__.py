@@ -1,0 +1,1 @@
+"""camnet agents: the controllers and estimators of the papers, and the agent process."""

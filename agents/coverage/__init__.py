@@ -1,0 +1,1 @@
+"""Coverage control of Schwager et al. (circular field of view)."""

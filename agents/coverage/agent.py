@@ -1,0 +1,120 @@
+"""The coverage robot: mesh node + Algorithm 1 controller, with no I/O.
+
+`tick(t)` is called on every world-clock tick with everything that arrived
+since the last one already handed in; it returns what to publish. The agent
+knows only its own pose measurements and what its mesh table holds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from agents.coverage.circular import CircularCamera, control_step, coverage_gradient
+from camnet.config import Config
+from mesh.node import MeshNode
+from world_sim.environment import Environment, SampledQ, sample_grid
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class TickOutput:
+    air: bytes | None = None
+    waypoint_m: FloatArray | None = None
+    telemetry: dict[str, object] | None = None
+    heard: list[str] = field(default_factory=list)
+
+
+@dataclass
+class CoverageAgent:
+    robot_id: str
+    cfg: Config
+    env: Environment
+    node: MeshNode
+    grid: SampledQ
+    cam: CircularCamera
+    next_control_s: float = 0.0
+    grad_norm: float = 0.0
+    n_used: int = 0
+    last_report_frame: int = -1
+
+    @classmethod
+    def create(cls, robot_id: str, cfg: Config, env: Environment) -> CoverageAgent:
+        m = cfg.mesh
+        node = MeshNode.create(
+            robot_id,
+            cfg.roster,
+            selection=m.selection,
+            slot_len=m.slot_len,
+            frame_s=m.frame_s,
+            staleness_s=m.staleness_s,
+            link=m.link.params(),
+            seed=cfg.run.seed,
+        )
+        return cls(
+            robot_id=robot_id,
+            cfg=cfg,
+            env=env,
+            node=node,
+            grid=sample_grid(env, cfg.controller.grid_m),
+            cam=cfg.camera.optics(),
+        )
+
+    def on_pose(self, t_s: float, pose_m: FloatArray) -> None:
+        if np.all(np.isfinite(pose_m)):
+            self.node.table.set_own(t_s, np.asarray(pose_m, float)[:3])
+
+    def on_air(self, t_s: float, data: bytes) -> None:
+        self.node.receive(t_s, data)
+
+    def control(self, t_s: float) -> FloatArray | None:
+        """Algorithm 1 at the controller rate, from the own pose and the mesh table."""
+        own = self.node.own_state()
+        if own is None:
+            return None
+        neighbours = self.node.table.neighbours(t_s)
+        others = np.array([e.state[:3] for e in neighbours.values()]).reshape(-1, 3)
+        c = self.cfg.controller
+        grad = coverage_gradient(
+            own, others, env=self.env, grid=self.grid, cam=self.cam, arc_spacing_m=c.arc_spacing_m
+        )
+        self.grad_norm = float(np.linalg.norm(grad.dH_dp))
+        self.n_used = len(others)
+        return control_step(
+            own, grad.dH_dp, gain=c.gain, max_step_m=c.max_step_m, z_limits_m=(c.z_min_m, c.z_max_m)
+        )
+
+    def tick(self, t_s: float) -> TickOutput:
+        self.node.deliver_due(t_s)
+        air = self.node.maybe_transmit(t_s)
+        waypoint = None
+        if t_s + 1e-9 >= self.next_control_s and self.node.own_state() is not None:
+            waypoint = self.control(t_s)
+            period = 1.0 / self.cfg.controller.rate_hz
+            self.next_control_s = (math.floor(t_s / period + 1e-9) + 1) * period
+        telemetry = None
+        heard: list[str] = []
+        if air is not None:  # report once per TDMA frame, in the own slot
+            telemetry, heard = self.report(t_s)
+        return TickOutput(air=air, waypoint_m=waypoint, telemetry=telemetry, heard=heard)
+
+    def report(self, t_s: float) -> tuple[dict[str, object], list[str]]:
+        s = self.node.stats
+        values: dict[str, object] = {
+            "grad_norm": self.grad_norm,
+            "neighbours": float(len(self.node.table.neighbours(t_s))),
+            "frames_sent": float(s.frames_sent),
+            "frames_heard": float(s.frames_heard),
+            "missed_slots": float(s.missed_slots),
+            "link_drops": float(sum(s.link_drops.values())),
+            "wire_drops": float(s.wire_drops.total),
+            "age": {rid: float(a) for rid, a in self.node.table.ages(t_s).items()},
+            "selected": {rid: float(n) for rid, n in s.selected.items()},
+        }
+        heard = sorted(self.node.heard_since_report)
+        self.node.heard_since_report.clear()
+        return values, heard

@@ -1,0 +1,151 @@
+"""Coverage with downward-facing cameras and a circular field of view.
+
+Schwager et al., "Eyes in the sky": area per pixel (3), the multi-camera cost
+H of (5)-(6), the gradient of Theorem 1, (8)-(9), and the discretized control
+law of Algorithm 1. Everything here is a pure function of numpy arrays.
+
+A camera state is p = (c_x, c_y, z) [m; world frame, z up from the ground plane
+that holds Q]. The paper's symbols are used as-is: a (pixel area over squared
+focal length), b (focal length) [m], theta (half angle of view) [rad], w
+(prior area per pixel) [m^2], h (area per pixel at a point) [m^2], H (6).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from world_sim.environment import Environment, SampledQ
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class CircularCamera:
+    """Optics of (2)-(3) plus the prior w of (5)."""
+
+    a: float
+    b_m: float
+    half_angle_rad: float
+    w_m2: float
+
+    @property
+    def tan_theta(self) -> float:
+        return math.tan(self.half_angle_rad)
+
+
+def area_per_pixel(z_m: FloatArray | float, cam: CircularCamera) -> FloatArray:
+    """f = a (b - z)^2 inside the field of view, (3)."""
+    return cam.a * (cam.b_m - np.asarray(z_m, float)) ** 2
+
+
+def _inverse_f(q: FloatArray, states: FloatArray, cam: CircularCamera) -> FloatArray:
+    """(m, n) matrix of 1/f(p_j, q): 0 where q is outside B_j (f infinite), (2)-(3)."""
+    if len(states) == 0:
+        return np.zeros((len(q), 0))
+    d = np.linalg.norm(q[:, None, :] - states[None, :, :2], axis=2)
+    inside = d <= states[None, :, 2] * cam.tan_theta
+    return np.where(inside, 1.0 / area_per_pixel(states[:, 2], cam)[None, :], 0.0)
+
+
+def area_per_pixel_h(q: FloatArray, states: FloatArray, cam: CircularCamera) -> FloatArray:
+    """h_{N_q}(p_1..p_n, q) of (5) at points q (m, 2) for camera states (n, 3)."""
+    return 1.0 / (_inverse_f(q, states, cam).sum(axis=1) + 1.0 / cam.w_m2)
+
+
+def coverage_cost(states: FloatArray, grid: SampledQ, cam: CircularCamera) -> float:
+    """H of (6) by midpoint quadrature over the sampled Q."""
+    states = np.asarray(states, float).reshape(-1, 3)
+    h = area_per_pixel_h(grid.points, states, cam)
+    return float(np.sum(h * grid.phi) * grid.cell_area_m2)
+
+
+@dataclass(frozen=True)
+class Gradient:
+    """dH/dp_i = (dH/dc_x, dH/dc_y, dH/dz) and how many sample points it used."""
+
+    dH_dp: FloatArray
+    n_interior: int
+    n_boundary: int
+
+
+def boundary_samples(
+    c: FloatArray, radius_m: float, env: Environment, spacing_m: float
+) -> tuple[FloatArray, FloatArray, float]:
+    """Points of Q ∩ ∂B_i (Algorithm 1): arc points, their phi, arc length per point."""
+    n = max(16, math.ceil(2.0 * math.pi * radius_m / spacing_m))
+    ang = (np.arange(n) + 0.5) * (2.0 * math.pi / n)
+    pts = c[None, :] + radius_m * np.column_stack([np.cos(ang), np.sin(ang)])
+    phi = env.phi_at(pts)
+    keep = phi > 0.0
+    return pts[keep], phi[keep], 2.0 * math.pi * radius_m / n
+
+
+def coverage_gradient(
+    own: FloatArray,
+    others: FloatArray,
+    *,
+    env: Environment,
+    grid: SampledQ,
+    cam: CircularCamera,
+    arc_spacing_m: float,
+) -> Gradient:
+    """Theorem 1, (8)-(9), discretized as in Algorithm 1.
+
+    `own` is p_i (3,), `others` the states (n-1, 3) robot i knows of. The
+    boundary difference h_N - h_{N\\i} is evaluated with i included explicitly
+    (a point placed on ∂B_i tests inside B_i only half the time in floating
+    point).
+    """
+    own = np.asarray(own, float)
+    others = np.asarray(others, float).reshape(-1, 3)
+    c, z = own[:2], own[2]
+    radius = z * cam.tan_theta
+    f_i = float(area_per_pixel(z, cam))
+
+    # Boundary integrals of (8) and the first term of (9).
+    qb, phib, ds = boundary_samples(c, radius, env, arc_spacing_m)
+    h_wo = 1.0 / (_inverse_f(qb, others, cam).sum(axis=1) + 1.0 / cam.w_m2)
+    h_with = 1.0 / (1.0 / h_wo + 1.0 / f_i)
+    weight = (h_with - h_wo) * phib * ds
+    if len(qb):
+        radial = (qb - c) / np.linalg.norm(qb - c, axis=1, keepdims=True)
+        dH_dc = weight @ radial
+    else:
+        dH_dc = np.zeros(2)
+    dH_dz = weight.sum() * cam.tan_theta
+
+    # Interior integral of (9) over Q ∩ B_i.
+    inside = np.sum((grid.points - c) ** 2, axis=1) <= radius**2
+    qi, phii = grid.points[inside], grid.phi[inside]
+    h_n = 1.0 / (_inverse_f(qi, others, cam).sum(axis=1) + 1.0 / f_i + 1.0 / cam.w_m2)
+    dH_dz -= np.sum(2.0 * h_n**2 / (cam.a * (cam.b_m - z) ** 3) * phii) * grid.cell_area_m2
+
+    return Gradient(
+        dH_dp=np.array([dH_dc[0], dH_dc[1], dH_dz]),
+        n_interior=int(inside.sum()),
+        n_boundary=len(qb),
+    )
+
+
+def control_step(
+    own: FloatArray,
+    grad: FloatArray,
+    *,
+    gain: float,
+    max_step_m: float,
+    z_limits_m: tuple[float, float],
+) -> FloatArray:
+    """Next waypoint of Algorithm 1: p_i - k dH/dp_i, the step clipped to
+    `max_step_m` (the travel the vehicle can make before the next waypoint) and
+    z kept inside the flyable band."""
+    step = -gain * np.asarray(grad, float)
+    norm = float(np.linalg.norm(step))
+    if norm > max_step_m:
+        step *= max_step_m / norm
+    wp = np.asarray(own, float) + step
+    wp[2] = min(max(wp[2], z_limits_m[0]), z_limits_m[1])
+    return wp

@@ -1,0 +1,113 @@
+"""The agent process: one robot's controller and mesh node, over Zenoh.
+
+A thin shell around `CoverageAgent`: Zenoh callbacks only enqueue; this loop
+hands pose measurements and air frames to the agent and calls `tick` on every
+world-clock tick, publishing what it returns. It ends when the world clock
+stops, when the robot is removed from the world, or on SIGINT/SIGTERM.
+"""
+
+from __future__ import annotations
+
+import argparse
+import queue
+import threading
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+from agents.coverage.agent import CoverageAgent
+from camnet.config import Config, load_config
+from camnet.proc import log, stop_event, subscribe_into
+from camnet.zenoh_conf import Keys, session_config
+from mesh import wire
+from world_sim.world import environment_from_config
+
+
+def run(cfg: Config, session: zenoh.Session, robot_id: str, run_id: str, stop: threading.Event) -> int:
+    if robot_id not in cfg.roster:
+        raise ValueError(f"robot {robot_id!r} is not in the config's roster {cfg.roster}")
+    keys = Keys(run_id)
+    name = f"agent {robot_id}"
+    agent = CoverageAgent.create(robot_id, cfg, environment_from_config(cfg))
+    drops = agent.node.stats.wire_drops
+    inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
+    air_pub = session.declare_publisher(keys.air(robot_id), congestion_control=zenoh.CongestionControl.DROP)
+    cmd_pub = session.declare_publisher(keys.cmd(robot_id))
+    tel_pub = session.declare_publisher(keys.telemetry(robot_id))
+    event_pub = session.declare_publisher(keys.event)
+    subs = [
+        subscribe_into(session, keys.clock, inbox, "clock"),
+        subscribe_into(session, keys.sense(robot_id), inbox, "sense"),
+        subscribe_into(session, keys.air_all, inbox, "air"),
+        subscribe_into(session, keys.ctl, inbox, "ctl"),
+    ]
+    token = session.liveliness().declare_token(keys.alive("agent", robot_id))
+    log(name, f"up, slot {agent.node.slot} of {len(cfg.roster)}")
+
+    now_s = 0.0
+    reason = "stopped"
+    while not stop.is_set():
+        try:
+            tag, key, data = inbox.get(timeout=0.2)
+        except queue.Empty:
+            continue
+        if tag == "air":
+            if not key.endswith("/" + robot_id):
+                agent.on_air(now_s, data)
+            continue
+        msg = wire.decode(data, drops, expect=tag)
+        if msg is None:
+            continue
+        if tag == "sense":
+            agent.on_pose(msg.t_s, np.asarray(msg.body["pose"]))
+        elif tag == "ctl":
+            b = msg.body
+            if b["action"] == "remove" and b["robot"] == robot_id:
+                reason = "removed from the world"
+                break
+            agent.node.apply_ctl(b["action"], b["robot"], b["args"])
+        elif tag == "clock":
+            if not msg.body["running"]:
+                reason = "world clock stopped"
+                break
+            now_s = msg.t_s
+            if inbox.qsize() > 0 and _newer_clock_queued(inbox):
+                continue  # behind: skip to the newest tick rather than replay old ones
+            out = agent.tick(now_s)
+            if out.air is not None:
+                air_pub.put(out.air)
+            if out.waypoint_m is not None:
+                cmd_pub.put(wire.encode("cmd", robot_id, now_s, waypoint=[float(v) for v in out.waypoint_m]))
+            if out.telemetry is not None:
+                tel_pub.put(wire.encode("telemetry", robot_id, now_s, values=out.telemetry, heard=out.heard))
+    s = agent.node.stats
+    log(name, f"exiting ({reason}): sent {s.frames_sent} frames, heard {s.frames_heard}, "
+              f"missed {s.missed_slots} slots, dropped {dict(s.link_drops)} by link, {dict(drops.by_reason)} bad")
+    event_pub.put(wire.encode("event", robot_id, now_s, action="exit", robot=robot_id, detail=reason))
+    for sub in subs:
+        sub.undeclare()
+    token.undeclare()
+    return 0
+
+
+def _newer_clock_queued(inbox: queue.Queue[tuple[str, str, bytes]]) -> bool:
+    with inbox.mutex:
+        return any(item[0] == "clock" for item in inbox.queue)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m agents.process")
+    p.add_argument("--config", type=Path, required=True)
+    p.add_argument("--run-id", required=True)
+    p.add_argument("--endpoint", required=True)
+    p.add_argument("--robot", required=True)
+    a = p.parse_args(argv)
+    cfg = load_config(a.config)
+    stop = stop_event()
+    with zenoh.open(session_config(mode="client", endpoint=a.endpoint, lease_ms=cfg.zenoh.lease_ms)) as session:
+        return run(cfg, session, a.robot, a.run_id, stop)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,3 @@
+"""camnet command line: launcher, sim runner, monitor, failure injection, config schema."""
+
+__version__ = "0.1.0"

@@ -1,0 +1,90 @@
+"""The `camnet` command."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from camnet.config import ConfigError, load_config
+
+
+def _overrides(pairs: list[str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, raw = pair.partition("=")
+        if not sep:
+            raise ConfigError(f"--set {pair!r}: expected KEY=VALUE, e.g. run.seed=3")
+        try:
+            out[key] = tomllib.loads(f"v = {raw}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key] = raw  # a bare word: take it as a string
+    return out
+
+
+def _load(a: argparse.Namespace):  # type: ignore[no-untyped-def]
+    overrides = _overrides(a.set)
+    if getattr(a, "duration", None) is not None:
+        overrides["run.duration_s"] = a.duration
+    return load_config(a.config, overrides)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="camnet", description="Distributed multi-agent runtime for camera networks.")
+    sub = p.add_subparsers(dest="cmd", required=True)
+
+    def with_config(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument("config", type=Path, help="scenario file, e.g. configs/indoor_coverage.toml")
+        sp.add_argument("--duration", type=float, help="world seconds to run (overrides run.duration_s)")
+        sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a config key, e.g. --set run.time_scale=4 (repeatable)")
+        sp.add_argument("--runs-dir", type=Path, default=Path("runs"))
+
+    up = sub.add_parser("up", help="run a scenario distributed: one process per robot over Zenoh")
+    with_config(up)
+    up.add_argument("--viewer", action="store_true", help="spawn the native Rerun viewer")
+    up.add_argument("--web", action="store_true", help="serve the Rerun web viewer on 127.0.0.1")
+    up.add_argument("--web-port", type=int, default=9090)
+
+    sim = sub.add_parser("sim", help="run a scenario in one process in virtual time")
+    with_config(sim)
+
+    inj = sub.add_parser("inject", help="inject a failure into a running `camnet up`")
+    inj.add_argument("run_id")
+    inj.add_argument("action", choices=["kill", "freeze", "remove", "cut", "restore", "partition", "heal"])
+    inj.add_argument("robot", nargs="?", default="", help="robot id (cut/restore: the first end)")
+    inj.add_argument("args", nargs="*", help="cut/restore: the other robot; partition: groups like r1,r2 r3")
+    inj.add_argument("--runs-dir", type=Path, default=Path("runs"))
+
+    rt = sub.add_parser("router", help="run a standalone camnet Zenoh router (multi-host runs)")
+    rt.add_argument("--endpoint", default="tcp/127.0.0.1:7447")
+
+    a = p.parse_args(argv)
+    try:
+        if a.cmd == "up":
+            from camnet.launcher import up as run_up
+
+            return run_up(_load(a), runs_root=a.runs_dir, viewer=a.viewer, web_port=a.web_port if a.web else None)
+        if a.cmd == "sim":
+            from camnet.simrun import run_sim
+
+            run_sim(_load(a), runs_root=a.runs_dir)
+            return 0
+        if a.cmd == "inject":
+            from camnet.inject import inject
+
+            if a.action == "partition" and a.robot:
+                a.args = [a.robot, *a.args]
+                a.robot = ""
+            print(inject(a.run_id, a.action, a.robot, a.args, runs_root=a.runs_dir))
+            return 0
+        if a.cmd == "router":
+            from camnet.router import run as run_router
+
+            return run_router(a.endpoint, 1000)
+    except (ConfigError, FileNotFoundError, ValueError) as err:
+        print(f"camnet: {err}", file=sys.stderr)
+        return 2
+    return 2

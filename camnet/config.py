@@ -1,0 +1,210 @@
+"""The scenario config: one frozen, typed object loaded from a TOML file.
+
+pydantic does the validation: an unknown or misspelled key, a wrong type or an
+out-of-range value is an error that names the key and the file.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from agents.coverage.circular import CircularCamera
+from mesh.links import LinkParams
+
+
+class ConfigError(ValueError):
+    """A config file that cannot be used; the message names file and key."""
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class RunCfg(_Strict):
+    name: str = "run"
+    seed: int = 0
+    duration_s: float = Field(60.0, gt=0)
+    time_scale: float = Field(1.0, gt=0, description="world seconds per wall second in `camnet up`")
+
+
+class PolygonCfg(_Strict):
+    vertices: list[tuple[float, float]] = Field(min_length=3)
+    holes: list[list[tuple[float, float]]] = []
+    phi: float = Field(1.0, gt=0)
+
+
+class EnvironmentCfg(_Strict):
+    polygons: list[PolygonCfg] = Field(min_length=1)
+
+
+class WorldCfg(_Strict):
+    dt_s: float = Field(0.05, gt=0, le=1.0)
+    pose_rate_hz: float = Field(4.0, gt=0)
+    pose_noise_m: float = Field(0.0, ge=0)
+    metrics_rate_hz: float = Field(2.0, gt=0)
+    metrics_grid_m: float = Field(0.02, gt=0, description="quadrature spacing for the reported H")
+    environment: EnvironmentCfg
+
+
+class CameraCfg(_Strict):
+    """Circular FoV camera of (2)-(3) and the prior w of (5)."""
+
+    model: Literal["circular"] = "circular"
+    a: float = Field(gt=0)
+    b_m: float = Field(gt=0)
+    half_angle_deg: float = Field(gt=0, lt=90)
+    w_m2: float = Field(gt=0)
+
+    def optics(self) -> CircularCamera:
+        return CircularCamera(
+            a=self.a, b_m=self.b_m, half_angle_rad=math.radians(self.half_angle_deg), w_m2=self.w_m2
+        )
+
+
+class ControllerCfg(_Strict):
+    kind: Literal["coverage_circular"] = "coverage_circular"
+    rate_hz: float = Field(1.0, gt=0)
+    gain: float = Field(gt=0, description="k of (10)")
+    grid_m: float = Field(0.05, gt=0, description="Algorithm 1 interior grid spacing")
+    arc_spacing_m: float = Field(0.02, gt=0, description="Algorithm 1 boundary point spacing")
+    max_step_m: float = Field(0.5, gt=0)
+    z_min_m: float = Field(0.3, gt=0)
+    z_max_m: float = Field(3.0, gt=0)
+
+
+class VehicleCfg(_Strict):
+    kind: Literal["integrator"] = "integrator"
+    max_speed_mps: float = Field(0.5, gt=0)
+
+
+class LinkCfg(_Strict):
+    model: Literal["perfect", "bernoulli", "range", "gilbert_elliott"] = "perfect"
+    loss: float = Field(0.0, ge=0, le=1)
+    range_m: float = Field(math.inf, gt=0)
+    ge_p_good_bad: float = Field(0.05, ge=0, le=1)
+    ge_p_bad_good: float = Field(0.3, ge=0, le=1)
+    ge_loss_good: float = Field(0.0, ge=0, le=1)
+    ge_loss_bad: float = Field(0.8, ge=0, le=1)
+    latency_s: float = Field(0.0, ge=0)
+    jitter_s: float = Field(0.0, ge=0)
+
+    def params(self) -> LinkParams:
+        return LinkParams(**self.model_dump())
+
+
+class MeshCfg(_Strict):
+    selection: Literal["deterministic", "probabilistic", "flooding"] = "deterministic"
+    slot_len: int = Field(3, ge=1, description="gamma: state estimates per slot")
+    frame_s: float = Field(0.25, gt=0, description="TDMA frame length [s; world clock]")
+    staleness_s: float = Field(2.0, gt=0)
+    link: LinkCfg = LinkCfg()
+
+
+class RobotCfg(_Strict):
+    id: str = Field(pattern=r"^[A-Za-z0-9_-]{1,32}$")
+    start: tuple[float, float, float]
+
+
+class EventCfg(_Strict):
+    t_s: float = Field(ge=0)
+    action: Literal["remove", "kill", "freeze", "cut", "restore", "partition", "heal"]
+    robot: str = ""
+    args: list[str] = []
+
+
+class ZenohCfg(_Strict):
+    router_endpoint: str = Field("", description="tcp/127.0.0.1:PORT; empty picks a free port")
+    lease_ms: int = Field(1000, ge=100)
+
+
+class Config(_Strict):
+    run: RunCfg = RunCfg()
+    world: WorldCfg
+    camera: CameraCfg
+    controller: ControllerCfg
+    vehicle: VehicleCfg = VehicleCfg()
+    mesh: MeshCfg = MeshCfg()
+    zenoh: ZenohCfg = ZenohCfg()
+    robots: list[RobotCfg] = Field(min_length=1)
+    events: list[EventCfg] = []
+
+    @model_validator(mode="after")
+    def _check(self) -> Config:
+        ids = [r.id for r in self.robots]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"robot ids must be unique: {ids}")
+        for ev in self.events:
+            if ev.action in ("remove", "kill", "freeze", "cut", "restore") and ev.robot not in ids:
+                raise ValueError(f"event at t_s={ev.t_s} names unknown robot {ev.robot!r}")
+        if self.mesh.frame_s / len(self.robots) < self.world.dt_s:
+            raise ValueError(
+                "mesh.frame_s / number of robots (the TDMA slot) must be >= world.dt_s, "
+                "the clock tick slots are keyed to"
+            )
+        if self.controller.z_min_m <= self.camera.b_m:
+            raise ValueError("controller.z_min_m must exceed camera.b_m (f of (3) needs z > b)")
+        return self
+
+    @property
+    def roster(self) -> list[str]:
+        return [r.id for r in self.robots]
+
+
+def _format(err: ValidationError, source: str) -> str:
+    lines = [f"{source}: invalid config"]
+    for e in err.errors():
+        key = ".".join(str(p) for p in e["loc"]) or "(top level)"
+        msg = "unknown key" if e["type"] == "extra_forbidden" else e["msg"]
+        lines.append(f"  {key}: {msg}")
+    return "\n".join(lines)
+
+
+def set_key(data: dict[str, Any], dotted: str, value: Any) -> None:
+    """Apply an override like 'run.duration_s' = 30 to raw config data."""
+    node = data
+    *parents, leaf = dotted.split(".")
+    for p in parents:
+        node = node.setdefault(p, {})
+        if not isinstance(node, dict):
+            raise ConfigError(f"override {dotted!r}: {p!r} is not a table")
+    node[leaf] = value
+
+
+def parse_config(data: dict[str, Any], source: str = "<config>") -> Config:
+    try:
+        return Config.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(_format(err, source)) from None
+
+
+def load_config(path: str | Path, overrides: dict[str, Any] | None = None) -> Config:
+    """Read a TOML scenario, apply dotted-key overrides, validate."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such config file") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{path}: not valid TOML: {err}") from None
+    for key, value in (overrides or {}).items():
+        set_key(data, key, value)
+    return parse_config(data, str(path))
+
+
+def config_to_data(cfg: Config) -> dict[str, Any]:
+    """Plain data for writing the resolved config (inf written as a string)."""
+    def clean(x: Any) -> Any:
+        if isinstance(x, float) and math.isinf(x):
+            return "inf"
+        if isinstance(x, dict):
+            return {k: clean(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [clean(v) for v in x]
+        return x
+
+    return clean(cfg.model_dump(mode="python"))  # type: ignore[no-any-return]

@@ -1,0 +1,34 @@
+"""`camnet inject RUN_ID ACTION ROBOT [ARGS]`: a failure into a running run.
+
+Publishes a ctl message on the run's router: the world acts on `remove`, the
+launcher on `kill` and `freeze`, every agent's link emulator on `cut A B`,
+`restore A B`, `partition a,b c,d` and `heal`.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import zenoh
+
+from camnet.runfolder import find_run_dir
+from camnet.zenoh_conf import Keys, session_config
+from mesh import wire
+
+ACTIONS = ("kill", "freeze", "remove", "cut", "restore", "partition", "heal")
+
+
+def inject(run_id: str, action: str, robot: str, args: list[str], *, runs_root: Path = Path("runs")) -> str:
+    if action not in ACTIONS:
+        raise ValueError(f"unknown action {action!r}; one of {', '.join(ACTIONS)}")
+    run_dir = find_run_dir(run_id, runs_root)
+    info = json.loads((run_dir / "run.json").read_text())
+    if info.get("mode") != "up":
+        raise ValueError(f"run {run_id} was a `camnet sim` run; inject works on a running `camnet up`")
+    keys = Keys(run_id)
+    with zenoh.open(session_config(mode="client", endpoint=info["endpoint"])) as s:
+        s.put(keys.ctl, wire.encode("ctl", "inject", 0.0, action=action, robot=robot, args=args))
+        time.sleep(0.2)  # let the put leave before the session closes
+    return f"sent {action} {robot} {' '.join(args)}".strip() + f" to run {run_id}"

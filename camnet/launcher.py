@@ -1,0 +1,251 @@
+"""`camnet up`: start a run's processes, supervise them, stop them all.
+
+Order: the Zenoh router, then the monitor, one agent per robot and the world
+(each a fresh `python -m` subprocess with its own Zenoh session). The launcher
+opens its own session only after the initial processes are started. It
+executes kill/freeze requests (from [[events]] or `camnet inject`), reports a
+process that dies unexpectedly with its exit code and last log lines, and on
+the end of the world clock, Ctrl-C or SIGTERM stops every process within 5 s.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import zenoh
+
+from camnet.config import Config
+from camnet.proc import stop_event, subscribe_into
+from camnet.runfolder import create_run_dir, format_summary, new_run_id, stage_summary
+from camnet.zenoh_conf import Keys, endpoint_host_port, free_loopback_endpoint, session_config
+from mesh import wire
+
+STOP_GRACE_S = 2.0
+
+
+def say(text: str) -> None:
+    print(f"camnet: {text}", flush=True)
+
+
+@dataclass
+class Child:
+    name: str
+    role: str
+    proc: subprocess.Popen[bytes]
+    log_path: Path
+    frozen: bool = False
+    expected_exit: bool = False
+    reported: bool = False
+
+    def tail(self, n: int = 8) -> str:
+        try:
+            lines = self.log_path.read_text(errors="replace").splitlines()[-n:]
+        except OSError:
+            return "(no log)"
+        return "\n".join("    " + line for line in lines)
+
+
+@dataclass
+class Launcher:
+    cfg: Config
+    run_id: str
+    run_dir: Path
+    endpoint: str
+    viewer: bool = False
+    web_port: int | None = None
+    children: dict[str, Child] = field(default_factory=dict)
+
+    def spawn(self, name: str, role: str, module: str, *args: str) -> Child:
+        log_path = self.run_dir / "logs" / f"{name.replace(' ', '_')}.log"
+        fh = log_path.open("wb")
+        cmd = [sys.executable, "-m", module, "--run-id", self.run_id, "--endpoint", self.endpoint, *args]
+        proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        fh.close()
+        child = Child(name, role, proc, log_path)
+        self.children[name] = child
+        return child
+
+    def start(self) -> None:
+        cfgp = str(self.run_dir / "config.toml")
+        self.spawn("router", "router", "camnet.router", "--lease-ms", str(self.cfg.zenoh.lease_ms))
+        wait_for_port(self.endpoint, timeout_s=10.0, proc=self.children["router"].proc)
+        mon_args = ["--config", cfgp, "--run-dir", str(self.run_dir)]
+        if self.viewer:
+            mon_args.append("--viewer")
+        if self.web_port is not None:
+            mon_args += ["--web-port", str(self.web_port)]
+        self.spawn("monitor", "monitor", "camnet.monitor", *mon_args)
+        for rid in self.cfg.roster:
+            self.spawn(f"agent-{rid}", "agent", "agents.process", "--config", cfgp, "--robot", rid)
+        self.spawn("world", "world", "world_sim.process", "--config", cfgp)
+        info = {
+            "run_id": self.run_id,
+            "mode": "up",
+            "endpoint": self.endpoint,
+            "launcher_pid": os.getpid(),
+            "pids": {n: c.proc.pid for n, c in self.children.items()},
+        }
+        (self.run_dir / "run.json").write_text(json.dumps(info, indent=2) + "\n")
+
+    def signal_robot(self, robot: str, action: str) -> str:
+        child = self.children.get(f"agent-{robot}")
+        if child is None or child.proc.poll() is not None:
+            return f"no running process for robot {robot!r}"
+        if action == "kill":
+            child.expected_exit = True
+            child.proc.send_signal(signal.SIGKILL)
+            return f"killed pid {child.proc.pid}"
+        child.frozen = True
+        child.proc.send_signal(signal.SIGSTOP)
+        return f"froze pid {child.proc.pid} (SIGSTOP)"
+
+    def check_children(self, publish_event) -> list[Child]:  # type: ignore[no-untyped-def]
+        """Report children that exited; return those whose exit ends the run."""
+        fatal = []
+        for child in self.children.values():
+            rc = child.proc.poll()
+            if rc is None or child.reported:
+                continue
+            child.reported = True
+            if child.expected_exit or (rc == 0 and child.role == "agent"):
+                continue
+            say(f"{child.name} (pid {child.proc.pid}) exited with code {rc}; last log lines:\n{child.tail()}")
+            publish_event("crashed", child.name, f"exit code {rc}")
+            if child.role in ("router", "world", "monitor"):
+                fatal.append(child)
+        return fatal
+
+    def stop_all(self) -> None:
+        """SIGTERM in dependency order, SIGKILL what outlives the grace period."""
+        for child in self.children.values():
+            if child.frozen and child.proc.poll() is None:
+                child.proc.send_signal(signal.SIGCONT)
+        for group in (("world", "agent"), ("monitor",), ("router",)):
+            members = [c for c in self.children.values() if c.role in group and c.proc.poll() is None]
+            for c in members:
+                c.expected_exit = True
+                c.proc.send_signal(signal.SIGTERM)
+            deadline = time.monotonic() + STOP_GRACE_S
+            for c in members:
+                try:
+                    c.proc.wait(timeout=max(0.05, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    say(f"{c.name} did not stop within {STOP_GRACE_S:.0f} s: killing it")
+                    c.proc.kill()
+                    c.proc.wait()
+
+
+def wait_for_port(endpoint: str, *, timeout_s: float, proc: subprocess.Popen[bytes]) -> None:
+    host, port = endpoint_host_port(endpoint)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise RuntimeError(f"the Zenoh router exited with code {proc.returncode} before listening")
+        try:
+            with socket.create_connection((host, port), timeout=0.2):
+                return
+        except OSError:
+            time.sleep(0.05)
+    raise RuntimeError(f"the Zenoh router did not listen on {endpoint} within {timeout_s:.0f} s")
+
+
+def up(cfg: Config, *, runs_root: Path = Path("runs"), viewer: bool = False, web_port: int | None = None) -> int:
+    """Run the scenario distributed, in real time scaled by run.time_scale."""
+    stop = stop_event()
+    run_id = new_run_id(cfg.run.name)
+    run_dir = create_run_dir(cfg, run_id, runs_root)
+    endpoint = cfg.zenoh.router_endpoint or free_loopback_endpoint()
+    launcher = Launcher(cfg, run_id, run_dir, endpoint, viewer=viewer, web_port=web_port)
+    wall_s = cfg.run.duration_s / cfg.run.time_scale
+    say(f"run {run_id}: {len(cfg.roster)} robots, {cfg.run.duration_s:.0f} s of world time "
+        f"(about {wall_s:.0f} s wall), router {endpoint}")
+    rc = 0
+    try:
+        launcher.start()
+        say("processes: " + ", ".join(f"{n}={c.proc.pid}" for n, c in launcher.children.items()))
+        rc = supervise(launcher, stop)
+    except RuntimeError as err:
+        say(f"error: {err}")
+        rc = 1
+    finally:
+        launcher.stop_all()
+    summary = stage_summary(run_dir)
+    print(format_summary(summary))
+    rrd = run_dir / "recording.rrd"
+    print(f"recording: {rrd}")
+    print(f"  open it with:  .venv/bin/rerun {rrd}    (or: camnet view needs a display; rerun --web-viewer {rrd})")
+    print(f"  run folder:    {run_dir}/ (config.toml, events.jsonl, metrics.csv, summary.json, logs/)")
+    return rc
+
+
+def supervise(launcher: Launcher, stop) -> int:  # type: ignore[no-untyped-def]
+    cfg = launcher.cfg
+    keys = Keys(launcher.run_id)
+    inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
+    drops = wire.DropCounter()
+    now_s = 0.0
+    with zenoh.open(session_config(mode="client", endpoint=launcher.endpoint, lease_ms=cfg.zenoh.lease_ms)) as s:
+        event_pub = s.declare_publisher(keys.event)
+
+        def publish_event(action: str, robot: str = "", detail: str = "") -> None:
+            event_pub.put(wire.encode("event", "launcher", now_s, action=action, robot=robot, detail=detail))
+
+        subs = [
+            subscribe_into(s, keys.ctl, inbox, "ctl"),
+            subscribe_into(s, keys.event, inbox, "event"),
+            subscribe_into(s, keys.world, inbox, "world"),
+        ]
+        last_progress = time.monotonic()
+        rc = 0
+        try:
+            while not stop.is_set():
+                fatal = launcher.check_children(publish_event)
+                if fatal:
+                    say(f"stopping the run: {', '.join(c.name for c in fatal)} is gone")
+                    rc = 1
+                    break
+                try:
+                    tag, _, data = inbox.get(timeout=0.1)
+                except queue.Empty:
+                    continue
+                msg = wire.decode(data, drops, expect=tag)
+                if msg is None:
+                    continue
+                if tag == "world":
+                    now_s = msg.t_s
+                    if time.monotonic() - last_progress > 10.0:
+                        last_progress = time.monotonic()
+                        H, n = msg.body["metrics"].get("H"), msg.body["metrics"].get("n_robots")
+                        say(f"t = {now_s:6.1f} / {cfg.run.duration_s:.0f} s   robots {n:.0f}   H = {H:.4e}")
+                elif tag == "ctl" and msg.body["action"] in ("kill", "freeze"):
+                    what = launcher.signal_robot(msg.body["robot"], msg.body["action"])
+                    say(f"{msg.body['action']} {msg.body['robot']}: {what}")
+                    publish_event(msg.body["action"], msg.body["robot"], what)
+                elif tag == "event" and msg.src == "world":
+                    if msg.body["action"] == "left":
+                        say(f"t = {msg.t_s:6.1f} s   {msg.body['robot']} left the world ({msg.body['detail']})")
+                    elif msg.body["action"] == "end":
+                        say(f"world clock ended: {msg.body['detail']}")
+                        break
+            if stop.is_set():
+                say("interrupted: stopping every process")
+            # give agents a moment to see the clock stop and exit on their own
+            deadline = time.monotonic() + 1.0
+            while time.monotonic() < deadline and any(
+                c.proc.poll() is None for c in launcher.children.values() if c.role == "agent" and not c.frozen
+            ):
+                time.sleep(0.05)
+            launcher.check_children(publish_event)
+        finally:
+            for sub in subs:
+                sub.undeclare()
+    return rc

@@ -1,0 +1,112 @@
+"""The monitor process: everything on the run's keys -> Rerun and the run folder.
+
+Always saves runs/<run_id>/recording.rrd; `viewer` also spawns the native
+viewer, `web` serves the web viewer on 127.0.0.1. Process joins and leaves
+(liveliness) become events.
+"""
+
+from __future__ import annotations
+
+import argparse
+import queue
+import threading
+from pathlib import Path
+
+import rerun as rr
+import zenoh
+
+from camnet.config import Config, load_config
+from camnet.proc import log, stop_event, subscribe_into, watch_liveliness
+from camnet.recorder import Recorder
+from camnet.zenoh_conf import Keys, session_config
+from mesh import wire
+from world_sim.world import environment_from_config
+
+NAME = "monitor"
+
+
+def open_recording(run_id: str, run_dir: Path, *, viewer: bool, web_port: int | None) -> rr.RecordingStream:
+    rec = rr.RecordingStream("camnet", recording_id=run_id)
+    sinks: list[rr.sinks.LogSinkLike] = [rr.FileSink(str(run_dir / "recording.rrd"))]
+    if web_port is not None:
+        sinks.append(rr.GrpcServerSink(grpc_port=web_port + 1))
+    rec.set_sinks(*sinks)
+    if web_port is not None:
+        url = f"rerun+http://127.0.0.1:{web_port + 1}/proxy"
+        rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=url)
+        log(NAME, f"web viewer: http://127.0.0.1:{web_port}/?url={url}")
+    if viewer:
+        rec.spawn(connect=False)  # a viewer of its own; the file sink keeps the record
+        rec.set_sinks(*sinks, rr.GrpcSink())
+    return rec
+
+
+def run(
+    cfg: Config,
+    session: zenoh.Session,
+    run_id: str,
+    run_dir: Path,
+    stop: threading.Event,
+    *,
+    viewer: bool = False,
+    web_port: int | None = None,
+) -> int:
+    keys = Keys(run_id)
+    rec = open_recording(run_id, run_dir, viewer=viewer, web_port=web_port)
+    recorder = Recorder(cfg, environment_from_config(cfg), run_dir, rec)
+    drops = wire.DropCounter()
+    inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
+    subs = [
+        subscribe_into(session, keys.world, inbox, "world"),
+        subscribe_into(session, keys.telemetry_all, inbox, "telemetry"),
+        subscribe_into(session, keys.event, inbox, "event"),
+        subscribe_into(session, keys.ctl, inbox, "ctl"),
+        watch_liveliness(session, keys.alive_all, inbox),
+    ]
+    token = session.liveliness().declare_token(keys.alive("monitor"))
+    log(NAME, f"recording to {run_dir / 'recording.rrd'}")
+    now_s = 0.0
+    try:
+        while not stop.is_set():
+            try:
+                tag, key, data = inbox.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            if tag == "alive":
+                who = "/".join(key.split("/")[3:])
+                recorder.event(now_s, NAME, "joined" if data == b"+" else "gone", who)
+                continue
+            msg = wire.decode(data, drops, expect=tag)
+            if msg is not None and tag == "ctl":  # a request, stamped when the monitor saw it
+                b = msg.body
+                recorder.event(now_s, msg.src, b["action"], b["robot"], " ".join(b["args"]))
+            elif msg is not None:
+                now_s = max(now_s, msg.t_s)
+                recorder.on_message(msg)
+    finally:
+        for sub in subs:
+            sub.undeclare()
+        token.undeclare()
+        recorder.close()
+        rec.flush()
+        log(NAME, f"closed recording ({drops.total} bad messages dropped)")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m camnet.monitor")
+    p.add_argument("--config", type=Path, required=True)
+    p.add_argument("--run-id", required=True)
+    p.add_argument("--run-dir", type=Path, required=True)
+    p.add_argument("--endpoint", required=True)
+    p.add_argument("--viewer", action="store_true")
+    p.add_argument("--web-port", type=int, default=None)
+    a = p.parse_args(argv)
+    cfg = load_config(a.config)
+    stop = stop_event()
+    with zenoh.open(session_config(mode="client", endpoint=a.endpoint, lease_ms=cfg.zenoh.lease_ms)) as session:
+        return run(cfg, session, a.run_id, a.run_dir, stop, viewer=a.viewer, web_port=a.web_port)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

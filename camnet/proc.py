@@ -1,0 +1,75 @@
+"""What every camnet process shell shares: stop on SIGINT/SIGTERM, die with
+the launcher, log lines with a name, drain a Zenoh FIFO without blocking."""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from typing import Any
+
+PR_SET_PDEATHSIG = 1
+
+
+def stop_event() -> threading.Event:
+    """An event set by SIGINT or SIGTERM, or when the parent process dies."""
+    stop = threading.Event()
+
+    def handler(signum: int, frame: Any) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+    parent = os.getppid()
+    try:  # Linux: have the kernel send SIGTERM if the launcher dies
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (OSError, AttributeError):
+        pass
+
+    def watch_parent() -> None:
+        while not stop.is_set():
+            if os.getppid() != parent:
+                stop.set()
+            time.sleep(0.5)
+
+    threading.Thread(target=watch_parent, daemon=True).start()
+    return stop
+
+
+def log(name: str, text: str) -> None:
+    print(f"{time.strftime('%H:%M:%S')} [{name}] {text}", file=sys.stderr, flush=True)
+
+
+def drain(sub: Any, limit: int = 10_000) -> Iterator[Any]:
+    """Every sample queued on a Zenoh subscriber's FIFO, without blocking."""
+    for _ in range(limit):
+        sample = sub.try_recv()
+        if sample is None:
+            return
+        yield sample
+
+
+def subscribe_into(session: Any, key: str, inbox: Any, tag: str) -> Any:
+    """Subscribe `key`; each sample's (tag, key, payload bytes) goes to `inbox`
+    (a queue.Queue). The callback only enqueues: the process's own loop does
+    the work, never a Zenoh thread."""
+
+    def on_sample(sample: Any) -> None:
+        inbox.put((tag, str(sample.key_expr), sample.payload.to_bytes()))
+
+    return session.declare_subscriber(key, on_sample)
+
+
+def watch_liveliness(session: Any, key: str, inbox: Any) -> Any:
+    """Liveliness tokens under `key`: ('alive', key, b'+') on join, b'-' on leave."""
+    import zenoh
+
+    def on_sample(sample: Any) -> None:
+        joined = sample.kind == zenoh.SampleKind.PUT
+        inbox.put(("alive", str(sample.key_expr), b"+" if joined else b"-"))
+
+    return session.liveliness().declare_subscriber(key, on_sample, history=True)

@@ -1,0 +1,127 @@
+"""`camnet sim`: the same agents, mesh and world stepped in one process in
+virtual time. Deterministic for a seed; writes the same run folder as
+`camnet up` (a Rerun recording, events.jsonl, metrics.csv, summary.json).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rerun as rr
+
+from agents.coverage.agent import CoverageAgent
+from camnet.config import Config, EventCfg
+from camnet.recorder import Recorder
+from camnet.runfolder import create_run_dir, format_summary, new_run_id, stage_summary
+from mesh import wire
+from world_sim.world import World
+
+
+@dataclass
+class SimRun:
+    cfg: Config
+    recorder: Recorder
+    world: World = field(init=False)
+    agents: dict[str, CoverageAgent] = field(init=False)
+    frozen: set[str] = field(default_factory=set)
+    pending_leave: list[tuple[float, str, str]] = field(default_factory=list)
+    drops: wire.DropCounter = field(default_factory=wire.DropCounter)
+
+    def __post_init__(self) -> None:
+        self.world = World(self.cfg, np.random.default_rng([self.cfg.run.seed, 0]))
+        self.agents = {r: CoverageAgent.create(r, self.cfg, self.world.env) for r in self.cfg.roster}
+
+    def _record(self, data: bytes) -> None:
+        msg = wire.decode(data, self.drops)
+        if msg is not None:
+            self.recorder.on_message(msg)
+
+    def _event(self, source: str, action: str, robot: str = "", detail: str = "") -> None:
+        self._record(wire.encode("event", source, self.world.t_s, action=action, robot=robot, detail=detail))
+
+    def _leave(self, robot: str, why: str) -> None:
+        if self.world.remove(robot):
+            self._event("world", "left", robot, why)
+
+    def apply(self, ev: EventCfg) -> None:
+        t = self.world.t_s
+        self._event("scenario", ev.action, ev.robot, " ".join(ev.args))
+        if ev.action == "remove":
+            self.agents.pop(ev.robot, None)
+            self._leave(ev.robot, "removed")
+        elif ev.action in ("kill", "freeze"):
+            # The process stops; the world notices when its liveliness lease runs out.
+            self.agents.pop(ev.robot, None)
+            self.pending_leave.append((t + self.cfg.zenoh.lease_ms / 1000.0, ev.robot, f"lost ({ev.action})"))
+        else:
+            for agent in self.agents.values():
+                agent.node.apply_ctl(ev.action, ev.robot, ev.args)
+
+    def step(self) -> None:
+        """One world tick: truth, sensing, every agent's tick, the air, metrics."""
+        w = self.world
+        t = w.t_s
+        for due, robot, why in [p for p in self.pending_leave if p[0] <= t]:
+            self.pending_leave.remove((due, robot, why))
+            self._leave(robot, why)
+        if w.pose_due():
+            for rid in w.present:
+                if rid in self.agents:
+                    self.agents[rid].on_pose(t, w.sense_pose(rid))
+        sent: list[tuple[str, bytes]] = []
+        for rid, agent in self.agents.items():
+            out = agent.tick(t)
+            if out.air is not None:
+                sent.append((rid, out.air))
+            if out.waypoint_m is not None:
+                w.set_waypoint(rid, out.waypoint_m)
+            if out.telemetry is not None:
+                self._record(wire.encode("telemetry", rid, t, values=out.telemetry, heard=out.heard))
+        for src, data in sent:
+            for rid, agent in self.agents.items():
+                if rid != src:
+                    agent.on_air(t, data)
+        if w.metrics_due():
+            robots = {rid: [float(v) for v in p] for rid, p in w.truth().items()}
+            metrics = {"H": w.coverage_H(), "n_robots": float(len(robots))}
+            self._record(wire.encode("world", "world", t, robots=robots, metrics=metrics))
+        w.step()
+
+
+def run_sim(cfg: Config, *, runs_root: Path = Path("runs"), quiet: bool = False) -> dict[str, Any]:
+    """Run the scenario to cfg.run.duration_s in virtual time; return the summary."""
+    run_id = new_run_id(cfg.run.name)
+    run_dir = create_run_dir(cfg, run_id, runs_root)
+    (run_dir / "run.json").write_text(f'{{"run_id": "{run_id}", "mode": "sim"}}\n')
+    rec = rr.RecordingStream("camnet", recording_id=run_id)
+    rec.save(str(run_dir / "recording.rrd"))
+    recorder = Recorder(cfg, World(cfg, np.random.default_rng(0)).env, run_dir, rec)
+    sim = SimRun(cfg, recorder)
+    events = sorted(cfg.events, key=lambda e: e.t_s)
+    n_steps = int(round(cfg.run.duration_s / cfg.world.dt_s))
+    wall0 = last_print = time.monotonic()
+    try:
+        sim._event("sim", "start", "", f"seed {cfg.run.seed}, {len(cfg.roster)} robots")
+        for _ in range(n_steps + 1):
+            while events and events[0].t_s <= sim.world.t_s + 1e-9:
+                sim.apply(events.pop(0))
+            sim.step()
+            if not quiet and time.monotonic() - last_print > 5.0:
+                last_print = time.monotonic()
+                print(f"  sim t = {sim.world.t_s:6.1f} / {cfg.run.duration_s:.0f} s", file=sys.stderr)
+        sim._event("sim", "end", "", f"{time.monotonic() - wall0:.1f} s wall")
+    finally:
+        recorder.close()
+        rec.flush()
+        rec.disconnect()
+    summary = stage_summary(run_dir)
+    summary["run_dir"] = str(run_dir)
+    if not quiet:
+        print(format_summary(summary))
+        print(f"recording: {run_dir / 'recording.rrd'}")
+    return summary

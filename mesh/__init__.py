@@ -1,0 +1,1 @@
+"""camnet mesh: TDMA state propagation, state table, link emulator, wire format."""

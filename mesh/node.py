@@ -1,0 +1,163 @@
+"""A robot's mesh node: state table, selection policy, TDMA slot, and the link
+emulator applied on receive. No sockets and no clock of its own: the shell
+hands it bytes and world time, it hands back bytes to send. The same node runs
+in `camnet up` (bytes over Zenoh) and `camnet sim` (bytes passed in process).
+"""
+
+from __future__ import annotations
+
+import heapq
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from mesh import wire
+from mesh.links import LinkEmulator, LinkParams
+from mesh.selection import Selector, importance, make_selector
+from mesh.table import StateTable
+from mesh.tdma import TdmaSchedule
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass
+class MeshStats:
+    frames_sent: int = 0
+    frames_heard: int = 0
+    entries_accepted: int = 0
+    missed_slots: int = 0
+    link_drops: Counter[str] = field(default_factory=Counter)
+    selected: Counter[str] = field(default_factory=Counter)
+    wire_drops: wire.DropCounter = field(default_factory=wire.DropCounter)
+
+
+@dataclass
+class MeshNode:
+    own_id: str
+    roster: list[str]
+    schedule: TdmaSchedule
+    slot_len: int
+    table: StateTable
+    selector: Selector
+    links: LinkEmulator
+    stats: MeshStats = field(default_factory=MeshStats)
+    last_frame_sent: int = -1
+    heard_since_report: set[str] = field(default_factory=set)
+    _queue: list[tuple[float, int, str, list[tuple[str, float, list[float]]]]] = field(
+        default_factory=list
+    )
+    _seq: int = 0
+
+    @classmethod
+    def create(
+        cls,
+        own_id: str,
+        roster: list[str],
+        *,
+        selection: str,
+        slot_len: int,
+        frame_s: float,
+        staleness_s: float,
+        link: LinkParams,
+        seed: int,
+    ) -> MeshNode:
+        own = roster.index(own_id)
+        rng = np.random.default_rng([seed, 1, own])
+        return cls(
+            own_id=own_id,
+            roster=list(roster),
+            schedule=TdmaSchedule(frame_s=frame_s, n_slots=len(roster)),
+            slot_len=slot_len,
+            table=StateTable(own_id, staleness_s),
+            selector=make_selector(selection, n=len(roster), own=own, slot_len=slot_len, rng=rng),
+            links=LinkEmulator(link, seed),
+        )
+
+    @property
+    def slot(self) -> int:
+        return self.roster.index(self.own_id)
+
+    def own_state(self) -> FloatArray | None:
+        e = self.table.entries.get(self.own_id)
+        return None if e is None else e.state
+
+    # --- receive ---------------------------------------------------------
+
+    def receive(self, now_s: float, data: bytes) -> None:
+        """A frame arrived from the air: validate, then let the link emulator
+        decide whether (and when) this robot hears it."""
+        msg = wire.decode(data, self.stats.wire_drops, expect="air")
+        if msg is None or msg.src == self.own_id or msg.src not in self.roster:
+            if msg is not None and msg.src not in self.roster:
+                self.stats.wire_drops.count("unknown_sender")
+            return
+        entries = msg.body["entries"]
+        me = self.own_state()
+        first = entries[0] if entries else None
+        if me is not None and first is not None and first[0] == msg.src:
+            distance = float(np.linalg.norm(np.asarray(first[2][:3]) - me[:3]))
+        else:
+            distance = 0.0
+        verdict = self.links.decide(msg.src, self.own_id, msg.body["frame"], distance)
+        if not verdict.delivered:
+            self.stats.link_drops[verdict.reason] += 1
+            return
+        self._seq += 1
+        heapq.heappush(self._queue, (msg.t_s + verdict.latency_s, self._seq, msg.src, entries))
+
+    def deliver_due(self, now_s: float) -> None:
+        """Frames whose emulated latency has passed reach the table."""
+        while self._queue and self._queue[0][0] <= now_s:
+            _, _, src, entries = heapq.heappop(self._queue)
+            self.stats.frames_heard += 1
+            self.heard_since_report.add(src)
+            for rid, stamp, state in entries:
+                if rid in self.roster and self.table.offer(rid, stamp, np.asarray(state)):
+                    self.stats.entries_accepted += 1
+
+    # --- transmit --------------------------------------------------------
+
+    def maybe_transmit(self, now_s: float) -> bytes | None:
+        """In this robot's slot, the frame it broadcasts (once per TDMA frame).
+        A slot that passed unseen (the process fell behind) is counted missed:
+        transmitting late would collide with the next slot's owner."""
+        me = self.own_state()
+        if me is None:
+            return None
+        frame = self.schedule.due_frame(now_s, self.slot)
+        if frame <= self.last_frame_sent or frame < 0:
+            return None
+        slot_end = self.schedule.slot_start_s(frame, self.slot) + self.schedule.slot_s
+        self.stats.missed_slots += max(0, frame - self.last_frame_sent - 1) if self.last_frame_sent >= 0 else 0
+        self.last_frame_sent = frame
+        if now_s >= slot_end:
+            self.stats.missed_slots += 1
+            return None
+        fresh = self.table.fresh(now_s)
+        available = np.array([rid in fresh for rid in self.roster])
+        est = np.array([fresh[rid].state[:3] if rid in fresh else me[:3] for rid in self.roster])
+        chosen = self.selector.select(importance(me[:3], est), available)
+        entries = []
+        for k in chosen:
+            rid = self.roster[int(k)]
+            e = fresh[rid]
+            entries.append([rid, e.stamp_s, [float(v) for v in e.state]])
+            self.stats.selected[rid] += 1
+        self.stats.frames_sent += 1
+        return wire.encode("air", self.own_id, now_s, frame=frame, entries=entries)
+
+    # --- run-time link control --------------------------------------------
+
+    def apply_ctl(self, action: str, robot: str, args: list[str]) -> bool:
+        """cut/restore A B, partition 'a,b' 'c,d', heal. Returns True if handled."""
+        if action in ("cut", "restore") and len(args) >= 1:
+            self.links.set_link(robot, args[0], up=(action == "restore"))
+        elif action == "partition":
+            self.links.set_partition([g.split(",") for g in args])
+        elif action == "heal":
+            self.links.heal()
+        else:
+            return False
+        return True

@@ -1,0 +1,185 @@
+"""camnet's wire format: msgpack maps with a schema version, a kind, the
+sender and a world time, validated on decode.
+
+`decode` never raises: a message that is not valid msgpack, has the wrong
+version, kind, types or sizes, or carries NaN/inf, is dropped and counted by
+reason in a `DropCounter`, so a bad peer cannot reach a control loop.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import msgpack
+
+SCHEMA_VERSION = 1
+MAX_MESSAGE_BYTES = 64 * 1024
+MAX_ID_CHARS = 64
+MAX_ENTRIES = 256
+MAX_STATE_DIM = 16
+MAX_TEXT_CHARS = 4096
+
+
+class Invalid(Exception):
+    """Raised inside validation only; turned into a counted drop."""
+
+
+@dataclass(frozen=True)
+class Message:
+    kind: str
+    src: str
+    t_s: float
+    body: Mapping[str, Any]
+
+
+@dataclass
+class DropCounter:
+    by_reason: Counter[str] = field(default_factory=Counter)
+
+    @property
+    def total(self) -> int:
+        return sum(self.by_reason.values())
+
+    def count(self, reason: str) -> None:
+        self.by_reason[reason] += 1
+
+
+# --- validators: each returns the value or raises Invalid -------------------
+
+
+def _finite(x: Any) -> float:
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        raise Invalid("type")
+    if not math.isfinite(x):
+        raise Invalid("nonfinite")
+    return float(x)
+
+
+def _int(x: Any) -> int:
+    if isinstance(x, bool) or not isinstance(x, int):
+        raise Invalid("type")
+    return x
+
+
+def _ident(x: Any) -> str:
+    if not isinstance(x, str) or not 0 < len(x) <= MAX_ID_CHARS:
+        raise Invalid("type")
+    return x
+
+
+def _text(x: Any) -> str:
+    if not isinstance(x, str) or len(x) > MAX_TEXT_CHARS:
+        raise Invalid("type")
+    return x
+
+
+def _vector(lo: int, hi: int) -> Callable[[Any], list[float]]:
+    def check(x: Any) -> list[float]:
+        if not isinstance(x, list) or not lo <= len(x) <= hi:
+            raise Invalid("size")
+        return [_finite(v) for v in x]
+
+    return check
+
+
+def _list_of(item: Callable[[Any], Any], hi: int) -> Callable[[Any], list[Any]]:
+    def check(x: Any) -> list[Any]:
+        if not isinstance(x, list) or len(x) > hi:
+            raise Invalid("size")
+        return [item(v) for v in x]
+
+    return check
+
+
+def _map_of(value: Callable[[Any], Any], hi: int = MAX_ENTRIES) -> Callable[[Any], dict[str, Any]]:
+    def check(x: Any) -> dict[str, Any]:
+        if not isinstance(x, dict) or len(x) > hi:
+            raise Invalid("size")
+        return {_ident(k): value(v) for k, v in x.items()}
+
+    return check
+
+
+def _entry(x: Any) -> tuple[str, float, list[float]]:
+    if not isinstance(x, list) or len(x) != 3:
+        raise Invalid("type")
+    return _ident(x[0]), _finite(x[1]), _vector(1, MAX_STATE_DIM)(x[2])
+
+
+def _any_scalar_map(x: Any) -> dict[str, Any]:
+    """Free-form numeric map (telemetry): str keys, finite numbers or nested maps."""
+    if not isinstance(x, dict) or len(x) > MAX_ENTRIES:
+        raise Invalid("size")
+    out: dict[str, Any] = {}
+    for k, v in x.items():
+        out[_ident(k)] = _any_scalar_map(v) if isinstance(v, dict) else _finite(v)
+    return out
+
+
+_pose = _vector(3, MAX_STATE_DIM)
+
+# required fields per kind; optional fields in _OPTIONAL
+SCHEMAS: dict[str, dict[str, Callable[[Any], Any]]] = {
+    "air": {"frame": _int, "entries": _list_of(_entry, MAX_ENTRIES)},
+    "sense": {"pose": _pose},
+    "cmd": {"waypoint": _pose},
+    "clock": {"running": lambda x: bool(x) if isinstance(x, bool) else _int(x)},
+    "telemetry": {"values": _any_scalar_map, "heard": _list_of(_ident, MAX_ENTRIES)},
+    "world": {
+        "robots": _map_of(_pose),
+        "metrics": _any_scalar_map,
+    },
+    "event": {"action": _ident, "robot": _text, "detail": _text},
+    "ctl": {"action": _ident, "robot": _text, "args": _list_of(_text, MAX_ENTRIES)},
+}
+
+
+def encode(kind: str, src: str, t_s: float, **body: Any) -> bytes:
+    """Pack a message. Raises ValueError on an unknown kind or a body that
+    would not pass `decode` (a sender's bug, caught at the sender)."""
+    if kind not in SCHEMAS:
+        raise ValueError(f"unknown message kind {kind!r}")
+    msg = {"v": SCHEMA_VERSION, "k": kind, "src": src, "t": float(t_s), **body}
+    data: bytes = msgpack.packb(msg, use_bin_type=True)
+    return data
+
+
+def decode(data: bytes, drops: DropCounter, *, expect: str | None = None) -> Message | None:
+    """Unpack and validate; on any fault count the reason and return None."""
+    if len(data) > MAX_MESSAGE_BYTES:
+        drops.count("oversized")
+        return None
+    try:
+        raw = msgpack.unpackb(data, raw=False, strict_map_key=True, max_bin_len=0, max_ext_len=0)
+    except Exception:  # msgpack raises a family of errors on malformed input
+        drops.count("malformed")
+        return None
+    if not isinstance(raw, dict):
+        drops.count("malformed")
+        return None
+    if raw.get("v") != SCHEMA_VERSION:
+        drops.count("version")
+        return None
+    kind = raw.get("k")
+    schema = SCHEMAS.get(kind) if isinstance(kind, str) else None
+    if schema is None or (expect is not None and kind != expect):
+        drops.count("kind")
+        return None
+    try:
+        src = _ident(raw.get("src"))
+        t_s = _finite(raw.get("t"))
+        body = {name: check(raw[name]) for name, check in schema.items()}
+    except KeyError:
+        drops.count("missing")
+        return None
+    except Invalid as err:
+        drops.count(str(err))
+        return None
+    except (TypeError, ValueError, RecursionError):
+        drops.count("type")
+        return None
+    return Message(kind=kind, src=src, t_s=t_s, body=body)

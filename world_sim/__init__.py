@@ -1,0 +1,1 @@
+"""camnet world model: kinematics, environment, sensors, and the world-sim process."""

@@ -1,0 +1,155 @@
+"""The world-sim process: owns truth and the clock of a `camnet up` run.
+
+Publishes the world clock every tick, own-pose measurements to each robot,
+and truth plus H for the monitor; takes waypoints from the agents; executes
+the config's [[events]] on its clock; sees agents join and leave through
+their liveliness tokens (a robot whose process is gone leaves the world).
+"""
+
+from __future__ import annotations
+
+import argparse
+import queue
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+from camnet.config import Config, EventCfg, load_config
+from camnet.proc import log, stop_event, subscribe_into, watch_liveliness
+from camnet.zenoh_conf import Keys, session_config
+from mesh import wire
+from world_sim.world import World
+
+NAME = "world"
+
+
+def run(
+    cfg: Config, session: zenoh.Session, run_id: str, stop: threading.Event, *, start_timeout_s: float = 30.0
+) -> int:
+    keys = Keys(run_id)
+    inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
+    world = World(cfg, np.random.default_rng([cfg.run.seed, 0]))
+    drops = wire.DropCounter()
+    pub = {name: session.declare_publisher(k) for name, k in
+           [("clock", keys.clock), ("world", keys.world), ("event", keys.event), ("ctl", keys.ctl)]}
+    sense = {rid: session.declare_publisher(keys.sense(rid)) for rid in cfg.roster}
+    token = session.liveliness().declare_token(keys.alive("world"))
+    subs = [
+        subscribe_into(session, keys.cmd_all, inbox, "cmd"),
+        subscribe_into(session, keys.ctl, inbox, "ctl"),
+        watch_liveliness(session, keys.alive_all, inbox),
+    ]
+
+    def event(action: str, robot: str = "", detail: str = "") -> None:
+        pub["event"].put(wire.encode("event", NAME, world.t_s, action=action, robot=robot, detail=detail))
+
+    def leave(robot: str, why: str) -> None:
+        if world.remove(robot):
+            event("left", robot, why)
+            log(NAME, f"t={world.t_s:.2f}s {robot} left the world ({why})")
+
+    alive_agents: set[str] = set()
+    monitor_up = False
+
+    def handle(tag: str, key: str, data: bytes) -> None:
+        nonlocal monitor_up
+        if tag == "alive":
+            parts = key.split("/")
+            role, name = parts[3], (parts[4] if len(parts) > 4 else "")
+            if role == "agent":
+                if data == b"+":
+                    alive_agents.add(name)
+                else:
+                    alive_agents.discard(name)
+                    leave(name, "lost")
+            elif role == "monitor":
+                monitor_up = data == b"+"
+            return
+        msg = wire.decode(data, drops, expect=tag)
+        if msg is None:
+            return
+        if tag == "cmd" and msg.src in world.bodies:
+            world.set_waypoint(msg.src, np.asarray(msg.body["waypoint"]))
+        elif tag == "ctl" and msg.body["action"] == "remove":
+            leave(msg.body["robot"], "removed")
+
+    def drain() -> None:
+        while True:
+            try:
+                handle(*inbox.get_nowait())
+            except queue.Empty:
+                return
+
+    # Wait for the team, so the clock starts with everyone listening.
+    deadline = time.monotonic() + start_timeout_s
+    while not stop.is_set() and time.monotonic() < deadline:
+        drain()
+        if alive_agents >= set(cfg.roster) and monitor_up:
+            break
+        time.sleep(0.02)
+    missing = set(cfg.roster) - alive_agents
+    if missing:
+        log(NAME, f"starting without {sorted(missing)} (not alive after {start_timeout_s:.0f} s)")
+    event("start", "", f"seed {cfg.run.seed}, {len(cfg.roster)} robots, time x{cfg.run.time_scale}")
+    log(NAME, f"clock started: {cfg.run.duration_s:.0f} s of world time at x{cfg.run.time_scale}")
+
+    pending = sorted(cfg.events, key=lambda e: e.t_s)
+    n_steps = int(round(cfg.run.duration_s / cfg.world.dt_s))
+    wall0 = time.monotonic()
+    overruns = 0
+    for _ in range(n_steps + 1):
+        if stop.is_set():
+            break
+        lag = wall0 + world.t_s / cfg.run.time_scale - time.monotonic()
+        if lag > 0:
+            stop.wait(lag)
+        elif lag < -cfg.world.dt_s:
+            overruns += 1
+        drain()
+        while pending and pending[0].t_s <= world.t_s + 1e-9:
+            execute(pending.pop(0), world, pub["ctl"], event, leave)
+        t = world.t_s
+        if world.pose_due():
+            for rid in world.present:
+                sense[rid].put(wire.encode("sense", NAME, t, pose=[float(v) for v in world.sense_pose(rid)]))
+        pub["clock"].put(wire.encode("clock", NAME, t, running=True))
+        if world.metrics_due():
+            robots = {rid: [float(v) for v in p] for rid, p in world.truth().items()}
+            metrics = {"H": world.coverage_H(), "n_robots": float(len(robots)), "overruns": float(overruns)}
+            pub["world"].put(wire.encode("world", NAME, t, robots=robots, metrics=metrics))
+        world.step()
+    pub["clock"].put(wire.encode("clock", NAME, world.t_s, running=False))
+    event("end", "", f"{time.monotonic() - wall0:.1f} s wall, {overruns} overruns, {drops.total} bad messages")
+    log(NAME, f"clock stopped at t={world.t_s:.2f}s ({overruns} ticks late, {dict(drops.by_reason)} dropped)")
+    time.sleep(0.2)  # let the last messages leave before the session closes
+    for s in subs:
+        s.undeclare()
+    token.undeclare()
+    return 0
+
+
+def execute(ev: EventCfg, world: World, ctl: zenoh.Publisher, event, leave) -> None:  # type: ignore[no-untyped-def]
+    """A scripted event at its time: the world acts on removals itself; the
+    launcher acts on kill/freeze, the agents on link changes (via ctl)."""
+    ctl.put(wire.encode("ctl", "scenario", world.t_s, action=ev.action, robot=ev.robot, args=ev.args))
+    if ev.action == "remove":
+        leave(ev.robot, "removed")
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m world_sim.process")
+    p.add_argument("--config", type=Path, required=True)
+    p.add_argument("--run-id", required=True)
+    p.add_argument("--endpoint", required=True)
+    a = p.parse_args(argv)
+    cfg = load_config(a.config)
+    stop = stop_event()
+    with zenoh.open(session_config(mode="client", endpoint=a.endpoint, lease_ms=cfg.zenoh.lease_ms)) as session:
+        return run(cfg, session, a.run_id, stop)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,102 @@
+"""The world model: truth of every robot, the clock, own-pose sensing and the
+coverage metric. Pure and seeded; the world-sim process and `camnet sim` both
+step this same object.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from agents.coverage.circular import coverage_cost
+from camnet.config import Config
+from world_sim.environment import Environment, SampledQ, sample_grid
+from world_sim.kinematics import integrator_step
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def environment_from_config(cfg: Config) -> Environment:
+    polys = cfg.world.environment.polygons
+    return Environment(
+        polygons=tuple(np.asarray(p.vertices, float) for p in polys),
+        phi=tuple(p.phi for p in polys),
+        holes=tuple(tuple(np.asarray(h, float) for h in p.holes) for p in polys),
+    )
+
+
+@dataclass
+class Body:
+    pos_m: FloatArray
+    waypoint_m: FloatArray
+
+
+@dataclass
+class World:
+    cfg: Config
+    rng: np.random.Generator
+    env: Environment = field(init=False)
+    metrics_grid: SampledQ = field(init=False)
+    bodies: dict[str, Body] = field(init=False)
+    t_s: float = 0.0
+    step_index: int = 0
+
+    def __post_init__(self) -> None:
+        self.env = environment_from_config(self.cfg)
+        self.metrics_grid = sample_grid(self.env, self.cfg.world.metrics_grid_m)
+        self.bodies = {
+            r.id: Body(np.array(r.start, float), np.array(r.start, float)) for r in self.cfg.robots
+        }
+
+    @property
+    def present(self) -> list[str]:
+        return list(self.bodies)
+
+    def set_waypoint(self, robot: str, waypoint_m: FloatArray) -> bool:
+        body = self.bodies.get(robot)
+        if body is None or not np.all(np.isfinite(waypoint_m)):
+            return False
+        body.waypoint_m = np.asarray(waypoint_m, float)[:3].copy()
+        return True
+
+    def remove(self, robot: str) -> bool:
+        return self.bodies.pop(robot, None) is not None
+
+    def step(self) -> None:
+        """Advance truth by one world tick dt_s."""
+        dt = self.cfg.world.dt_s
+        for body in self.bodies.values():
+            body.pos_m = integrator_step(
+                body.pos_m, body.waypoint_m, max_speed_mps=self.cfg.vehicle.max_speed_mps, dt_s=dt
+            )
+        self.step_index += 1
+        self.t_s = self.step_index * dt
+
+    def _crossed(self, rate_hz: float) -> bool:
+        """True on the tick where a rate_hz schedule (keyed to t = 0) fires."""
+        dt = self.cfg.world.dt_s
+        k_now = math.floor(self.t_s * rate_hz + 1e-9)
+        k_prev = math.floor((self.t_s - dt) * rate_hz + 1e-9)
+        return self.step_index == 0 or k_now > k_prev
+
+    def pose_due(self) -> bool:
+        return self._crossed(self.cfg.world.pose_rate_hz)
+
+    def metrics_due(self) -> bool:
+        return self._crossed(self.cfg.world.metrics_rate_hz)
+
+    def sense_pose(self, robot: str) -> FloatArray:
+        """Own-pose measurement: truth plus N(0, pose_noise^2) per axis [m]."""
+        noise = self.cfg.world.pose_noise_m
+        return self.bodies[robot].pos_m + noise * self.rng.standard_normal(3)
+
+    def truth(self) -> dict[str, FloatArray]:
+        return {rid: b.pos_m.copy() for rid, b in self.bodies.items()}
+
+    def coverage_H(self) -> float:
+        """H of (6) at the true states of the robots in the world."""
+        states = np.array([b.pos_m for b in self.bodies.values()]).reshape(-1, 3)
+        return coverage_cost(states, self.metrics_grid, self.cfg.camera.optics())
