@@ -110,13 +110,14 @@ def _entry(x: Any) -> tuple[str, float, list[float]]:
     return _ident(x[0]), _finite(x[1]), _vector(1, MAX_STATE_DIM)(x[2])
 
 
-def _any_scalar_map(x: Any) -> dict[str, Any]:
-    """Free-form numeric map (telemetry): str keys, finite numbers or nested maps."""
-    if not isinstance(x, dict) or len(x) > MAX_ENTRIES:
+def _any_scalar_map(x: Any, depth: int = 0) -> dict[str, Any]:
+    """Free-form numeric map (telemetry): str keys, finite numbers, or one
+    level of nested maps of numbers."""
+    if not isinstance(x, dict) or len(x) > MAX_ENTRIES or depth > 1:
         raise Invalid("size")
     out: dict[str, Any] = {}
     for k, v in x.items():
-        out[_ident(k)] = _any_scalar_map(v) if isinstance(v, dict) else _finite(v)
+        out[_ident(k)] = _any_scalar_map(v, depth + 1) if isinstance(v, dict) else _finite(v)
     return out
 
 

@@ -1,0 +1,140 @@
+"""Theorem 1, (8)-(9), against central finite differences of H, where H is an
+independent fine-grid quadrature of (6) (its own point-in-polygon test via
+matplotlib's Path, its own h), at random configurations including overlapping
+FoVs and FoVs crossing the boundary of a nonconvex Q."""
+
+import math
+
+import numpy as np
+import pytest
+from matplotlib.path import Path as MplPath
+
+from agents.coverage.circular import CircularCamera, control_step, coverage_gradient
+from world_sim.environment import Environment, sample_grid
+
+# An L-shaped (nonconvex) Q [m].
+L_SHAPE = np.array([[0, 0], [3, 0], [3, 1.2], [1.4, 1.2], [1.4, 2.4], [0, 2.4]], float)
+CAM = CircularCamera(a=1e-5, b_m=0.1, half_angle_rad=math.radians(35), w_m2=1e-5)
+FINE_M = 0.0025
+
+
+class ReferenceH:
+    """H of (6) by midpoint quadrature, written from the equations alone."""
+
+    def __init__(self, polygon: np.ndarray, spacing: float) -> None:
+        xs = np.arange(polygon[:, 0].min() + spacing / 2, polygon[:, 0].max(), spacing)
+        ys = np.arange(polygon[:, 1].min() + spacing / 2, polygon[:, 1].max(), spacing)
+        gx, gy = np.meshgrid(xs, ys)
+        pts = np.column_stack([gx.ravel(), gy.ravel()])
+        self.q = pts[MplPath(polygon).contains_points(pts)]
+        self.dA = spacing**2
+
+    def __call__(self, states: np.ndarray) -> float:
+        pixels_per_area = np.full(len(self.q), 1.0 / CAM.w_m2)  # the prior w, as a camera
+        for c_x, c_y, z in states:
+            in_B = np.hypot(self.q[:, 0] - c_x, self.q[:, 1] - c_y) <= z * math.tan(CAM.half_angle_rad)
+            pixels_per_area[in_B] += 1.0 / (CAM.a * (CAM.b_m - z) ** 2)
+        return float(np.sum(1.0 / pixels_per_area) * self.dA)  # phi = 1
+
+
+@pytest.fixture(scope="module")
+def setup():
+    env = Environment(polygons=(L_SHAPE,), phi=(1.0,))
+    return env, sample_grid(env, 0.005), ReferenceH(L_SHAPE, FINE_M)
+
+
+STEP_M = 0.02
+CLEARANCE_M = 4 * STEP_M
+
+
+def _segment_distance(p, a, b):
+    t = np.clip(np.dot(p - a, b - a) / np.dot(b - a, b - a), 0.0, 1.0)
+    return float(np.linalg.norm(p - (a + t * (b - a))))
+
+
+def well_posed(states):
+    """Keep every FoV circle clear of tangency with another circle, an edge or
+    a vertex of Q by more than the finite-difference stencil: at a tangency H
+    is C1 but its curvature is unbounded, and a central difference straddling
+    it measures the stencil, not the derivative."""
+    r = states[:, 2] * math.tan(CAM.half_angle_rad)
+    c = states[:, :2]
+    for i in range(len(states)):
+        for j in range(i + 1, len(states)):
+            d = np.linalg.norm(c[i] - c[j])
+            if min(abs(d - (r[i] + r[j])), abs(d - abs(r[i] - r[j]))) < CLEARANCE_M:
+                return False
+        for k in range(len(L_SHAPE)):
+            a, b = L_SHAPE[k], L_SHAPE[(k + 1) % len(L_SHAPE)]
+            if abs(np.linalg.norm(c[i] - a) - r[i]) < CLEARANCE_M:
+                return False
+            if abs(_segment_distance(c[i], a, b) - r[i]) < CLEARANCE_M:
+                return False
+    return True
+
+
+def overlapping(states):
+    r = states[:, 2] * math.tan(CAM.half_angle_rad)
+    d = np.linalg.norm(states[:, None, :2] - states[None, :, :2], axis=2)
+    return bool(np.any((d < r[:, None] + r[None, :]) & ~np.eye(len(states), dtype=bool)))
+
+
+def holds_reflex_corner(states):
+    r = states[:, 2] * math.tan(CAM.half_angle_rad)
+    return bool(np.any(np.linalg.norm(states[:, :2] - L_SHAPE[3], axis=1) < r))
+
+
+def configurations():
+    """Random, well-posed; every one has overlapping FoVs, and the first
+    holds the reflex corner of the L (so its FoV crosses ∂Q on two edges)."""
+    rng = np.random.default_rng(20140601)
+    found = []
+    while len(found) < 4:
+        n = rng.integers(2, 4)
+        c = rng.uniform([0.2, 0.2], [2.8, 2.2], size=(n, 2))
+        z = rng.uniform(0.5, 1.4, size=(n, 1))
+        states = np.hstack([c, z])
+        if well_posed(states) and overlapping(states) and (found or holds_reflex_corner(states)):
+            found.append(states)
+    return found
+
+
+@pytest.mark.parametrize("states", configurations(), ids=lambda s: f"n{len(s)}")
+def test_gradient_matches_finite_differences(setup, states):
+    env, grid, H = setup
+    assert well_posed(states)
+    step = STEP_M
+    for i in range(len(states)):
+        g = coverage_gradient(
+            states[i], np.delete(states, i, axis=0), env=env, grid=grid, cam=CAM, arc_spacing_m=0.002
+        ).dH_dp
+        fd = np.zeros(3)
+        for k in range(3):
+            plus, minus = states.copy(), states.copy()
+            plus[i, k] += step
+            minus[i, k] -= step
+            fd[k] = (H(plus) - H(minus)) / (2 * step)
+        scale = np.linalg.norm(fd)
+        assert scale > 0
+        np.testing.assert_allclose(g, fd, atol=0.03 * scale, err_msg=f"robot {i} of\n{states}")
+
+
+def test_gradient_step_lowers_cost(setup):
+    """(12): along -dH/dp_i the cost falls, checked with the reference H."""
+    env, grid, H = setup
+    states = np.array([[0.8, 0.5, 0.8], [1.3, 0.9, 1.1], [2.5, 0.6, 0.9]])
+    for i in range(3):
+        g = coverage_gradient(states[i], np.delete(states, i, 0), env=env, grid=grid, cam=CAM,
+                              arc_spacing_m=0.005).dH_dp
+        moved = states.copy()
+        moved[i] = control_step(states[i], g, gain=0.05 / np.linalg.norm(g), max_step_m=1.0,
+                                z_limits_m=(0.2, 5.0))
+        assert H(moved) < H(states)
+
+
+def test_robot_whose_fov_misses_Q_gets_zero_gradient(setup):
+    env, grid, _ = setup
+    g = coverage_gradient(np.array([2.6, 2.0, 0.4]), np.zeros((0, 3)), env=env, grid=grid, cam=CAM,
+                          arc_spacing_m=0.01)
+    assert g.n_interior == 0 and g.n_boundary == 0
+    np.testing.assert_array_equal(g.dH_dp, 0.0)

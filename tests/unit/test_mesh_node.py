@@ -1,0 +1,89 @@
+"""State table semantics and multi-hop propagation through MeshNodes."""
+
+import numpy as np
+
+from mesh import wire
+from mesh.links import LinkParams
+from mesh.node import MeshNode
+from mesh.table import StateTable
+
+
+def test_table_keeps_newest_entry_and_ages_out():
+    table = StateTable("a", staleness_s=2.0)
+    table.set_own(0.0, np.zeros(3))
+    assert table.offer("b", 1.0, np.ones(3))
+    assert not table.offer("b", 0.5, np.full(3, 9.0)), "an older estimate never replaces a newer one"
+    assert not table.offer("a", 5.0, np.full(3, 9.0)), "nobody else writes my own entry"
+    assert table.entries["b"].stamp_s == 1.0
+    assert "b" in table.neighbours(3.0)
+    assert "b" not in table.neighbours(3.01)
+    assert "a" in table.fresh(100.0)
+
+
+def make_nodes(roster, slot_len, link):
+    return {
+        rid: MeshNode.create(rid, roster, selection="deterministic", slot_len=slot_len, frame_s=0.3,
+                             staleness_s=5.0, link=link, seed=4)
+        for rid in roster
+    }
+
+
+def run_air(nodes, positions, t_end, dt=0.01):
+    t = 0.0
+    while t < t_end:
+        for rid, node in nodes.items():
+            node.table.set_own(t, positions[rid])
+        for rid, node in nodes.items():
+            node.deliver_due(t)
+            data = node.maybe_transmit(t)
+            if data is not None:
+                for other, onode in nodes.items():
+                    if other != rid:
+                        onode.receive(t, data)
+        t = round(t + dt, 6)
+
+
+def test_states_propagate_over_multiple_hops():
+    """A chain a - b - c - d with a 1.5 m radio range: a and d never hear
+    each other directly, yet each learns the other's state through the relays."""
+    roster = ["a", "b", "c", "d"]
+    pos = {rid: np.array([float(k), 0.0, 1.0]) for k, rid in enumerate(roster)}
+    nodes = make_nodes(roster, 2, LinkParams(model="range", loss=0.0, range_m=1.5))
+    run_air(nodes, pos, 6.0)
+    assert "d" in nodes["a"].table.neighbours(6.0) and "a" in nodes["d"].table.neighbours(6.0)
+    assert nodes["a"].stats.link_drops["range"] > 0
+    age = 6.0 - nodes["a"].table.entries["d"].stamp_s
+    assert 0 < age < 8 * 0.3  # three relays choosing 1 of 3 others per slot by importance
+
+
+def test_one_transmission_per_frame_own_state_first():
+    roster = ["a", "b", "c"]
+    nodes = make_nodes(roster, 2, LinkParams())
+    pos = {rid: np.array([k, 0, 1.0]) for k, rid in enumerate(roster)}
+    run_air(nodes, pos, 3.0)
+    for node in nodes.values():
+        assert node.stats.frames_sent == 10  # 3.0 s / 0.3 s frames
+        assert node.stats.missed_slots == 0
+    data = nodes["b"].maybe_transmit(3.0 + 1.5 * nodes["b"].schedule.slot_s)
+    msg = wire.decode(data, wire.DropCounter())
+    assert msg.body["entries"][0][0] == "b" and len(msg.body["entries"]) == 2
+
+
+def test_late_slot_is_missed_not_sent():
+    roster = ["a", "b"]
+    node = make_nodes(roster, 2, LinkParams())["b"]
+    node.table.set_own(0.0, np.zeros(3))
+    assert node.maybe_transmit(0.16) is not None  # b's slot is [0.15, 0.3)
+    assert node.maybe_transmit(0.65) is None  # frame 1's slot [0.45, 0.6) passed unseen
+    assert node.stats.missed_slots == 1
+    assert node.maybe_transmit(0.8) is not None  # frame 2's slot [0.75, 0.9)
+    assert node.stats.missed_slots == 1
+
+
+def test_bad_air_frames_counted_not_raised():
+    node = make_nodes(["a", "b"], 2, LinkParams())["a"]
+    node.table.set_own(0.0, np.zeros(3))
+    node.receive(0.0, b"\xc1garbage")
+    node.receive(0.0, wire.encode("air", "zz", 0.0, frame=0, entries=[["zz", 0.0, [0.0, 0.0, 0.0]]]))
+    assert node.stats.wire_drops.total == 2
+    assert node.table.neighbours(0.0) == {}

@@ -1,0 +1,61 @@
+"""`camnet sim`: the indoor scenario in virtual time, deterministic for a seed."""
+
+from pathlib import Path
+
+import pytest
+from helpers import SHORT_EVENTS, check_stages, check_tables_drop, recorded_entities
+
+from camnet.config import load_config
+from camnet.simrun import run_sim
+
+ENTITIES = {"/world/environment", "/world/robots/r1", "/world/robots/r1/fov", "/world/links/r1",
+            "/metrics/H", "/mesh/age/r1/r2", "/events"}
+
+
+def short_config(**extra):
+    return load_config("configs/indoor_coverage.toml",
+                       {"run.duration_s": 60.0, "events": SHORT_EVENTS, **extra})
+
+
+@pytest.fixture(scope="module")
+def sim_run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("runs")
+    summary = run_sim(short_config(), runs_root=root, quiet=True)
+    return Path(summary["run_dir"])
+
+
+def test_stages_lower_cost_and_removals_raise_it(sim_run):
+    check_stages(sim_run, 3)
+
+
+def test_tables_drop_removed_robots_within_staleness(sim_run):
+    cfg = short_config()
+    check_tables_drop(sim_run, cfg.mesh.staleness_s, cfg.mesh.frame_s)
+
+
+def test_recording_reads_back_with_rerun(sim_run):
+    assert ENTITIES <= recorded_entities(sim_run / "recording.rrd")
+
+
+def test_same_seed_same_run(tmp_path):
+    cfg = short_config(**{"run.duration_s": 15.0, "mesh.link.model": "gilbert_elliott"})
+    a = Path(run_sim(cfg, runs_root=tmp_path / "a", quiet=True)["run_dir"])
+    b = Path(run_sim(cfg, runs_root=tmp_path / "b", quiet=True)["run_dir"])
+    assert (a / "metrics.csv").read_text() == (b / "metrics.csv").read_text()
+    other = short_config(**{"run.duration_s": 15.0, "mesh.link.model": "gilbert_elliott", "run.seed": 2})
+    c = Path(run_sim(other, runs_root=tmp_path / "c", quiet=True)["run_dir"])
+    assert (a / "metrics.csv").read_text() != (c / "metrics.csv").read_text()
+
+
+def test_partition_isolates_groups(tmp_path):
+    """A partition at run time: robots on the other side age out of the table."""
+    events = [{"t_s": 5.0, "action": "partition", "args": ["r1", "r2,r3"]}]
+    cfg = short_config(**{"run.duration_s": 12.0, "events": events, "mesh.link.model": "perfect"})
+    run_dir = Path(run_sim(cfg, runs_root=tmp_path, quiet=True)["run_dir"])
+    from camnet.runfolder import read_metrics
+
+    rows = read_metrics(run_dir)
+    late = 5.0 + cfg.mesh.staleness_s + 2 * cfg.mesh.frame_s
+    assert any(src == "r1" and name == "age/r2" and t < 5.0 for t, src, name, _ in rows)
+    assert not any(src == "r1" and name.startswith("age/") and t > late for t, src, name, _ in rows)
+    assert any(src == "r2" and name == "age/r3" and t > late for t, src, name, _ in rows)
