@@ -1,0 +1,184 @@
+"""`camnet up` end to end: real processes on loopback, Zenoh scouting off.
+
+Every test runs the launcher in its own session and, whatever happens, kills
+anything whose command line names the run before it returns.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+from helpers import SHORT_EVENTS, check_stages, check_tables_drop, left_times, recorded_entities
+
+from camnet.config import load_config
+
+pytestmark = pytest.mark.integration
+CONFIG = "configs/indoor_coverage.toml"
+ENTITIES = {"/world/environment", "/world/robots/r1", "/world/robots/r1/fov", "/world/links/r1",
+            "/metrics/H", "/mesh/age/r1/r2", "/events"}
+
+
+class Run:
+    def __init__(self, runs_dir: Path, *args: str) -> None:
+        self.runs_dir = runs_dir
+        cmd = [sys.executable, "-m", "camnet", "up", CONFIG, "--runs-dir", str(runs_dir), *args]
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     start_new_session=True, text=True)
+        self.output = ""
+
+    @property
+    def run_dir(self) -> Path:
+        dirs = [p for p in self.runs_dir.iterdir() if (p / "run.json").exists()]
+        assert len(dirs) == 1, dirs
+        return dirs[0]
+
+    def info(self) -> dict:
+        return json.loads((self.run_dir / "run.json").read_text())
+
+    def wait_for(self, predicate, timeout_s: float, what: str) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            try:
+                if predicate():
+                    return
+            except (OSError, AssertionError, json.JSONDecodeError):
+                pass
+            if self.proc.poll() is not None:
+                break
+            time.sleep(0.1)
+        raise AssertionError(f"timed out waiting for {what}")
+
+    def started(self) -> bool:
+        events = (self.run_dir / "events.jsonl").read_text()
+        return '"action": "start"' in events
+
+    def finish(self, timeout_s: float) -> int:
+        try:
+            self.output, _ = self.proc.communicate(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self.kill_all()
+            self.output, _ = self.proc.communicate()
+            raise
+        return self.proc.returncode
+
+    def survivors(self) -> list[psutil.Process]:
+        out = []
+        for p in psutil.process_iter(["cmdline"]):
+            try:
+                cmd = " ".join(p.info["cmdline"] or [])
+                if str(self.runs_dir) in cmd or any(
+                    f"--run-id {run_id}" in cmd for run_id in [d.name for d in self.runs_dir.iterdir()]
+                ):
+                    if p.status() != psutil.STATUS_ZOMBIE:
+                        out.append(p)
+            except (psutil.NoSuchProcess, psutil.AccessDenied):
+                continue
+        return out
+
+    def kill_all(self) -> None:
+        try:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        for p in self.survivors():
+            p.kill()
+
+
+@pytest.fixture
+def start(tmp_path):
+    runs: list[Run] = []
+
+    def _start(*args: str) -> Run:
+        run = Run(tmp_path / f"runs{len(runs)}", *args)
+        runs.append(run)
+        return run
+
+    yield _start
+    for run in runs:
+        if run.proc.poll() is None:
+            run.kill_all()
+            run.proc.wait()
+        left = run.survivors()
+        for p in left:
+            p.kill()
+        assert not left, f"processes left behind: {left}"
+
+
+def test_indoor_coverage_stages_over_separate_processes(start):
+    events = "[" + ", ".join(
+        "{" + f't_s = {e["t_s"]}, action = "{e["action"]}", robot = "{e["robot"]}"' + "}" for e in SHORT_EVENTS
+    ) + "]"
+    run = start("--duration", "60", "--set", "run.time_scale=4", "--set", f"events={events}")
+    run.wait_for(lambda: run.started(), 30, "the world clock to start")
+    info = run.info()
+    agents = {name: pid for name, pid in info["pids"].items() if name.startswith("agent-")}
+    assert len(agents) == 3 and len(set(agents.values())) == 3
+    procs = {name: psutil.Process(pid) for name, pid in info["pids"].items()}
+    assert all(p.is_running() for p in procs.values())
+    assert len({p.pid for p in procs.values()} | {run.proc.pid}) == len(procs) + 1
+
+    rc = run.finish(timeout_s=90)
+    assert rc == 0, run.output
+    assert "coverage cost H by stage" in run.output
+    for pid in info["pids"].values():
+        assert not psutil.pid_exists(pid) or psutil.Process(pid).status() == psutil.STATUS_ZOMBIE
+
+    cfg = load_config(run.run_dir / "config.toml")
+    check_stages(run.run_dir, 3)
+    check_tables_drop(run.run_dir, cfg.mesh.staleness_s, cfg.mesh.frame_s)
+    assert ENTITIES <= recorded_entities(run.run_dir / "recording.rrd")
+    for name in ("config.toml", "events.jsonl", "metrics.csv", "summary.json"):
+        assert (run.run_dir / name).stat().st_size > 0
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_signal_stops_every_process_within_5_s(start, sig):
+    run = start("--duration", "600")
+    run.wait_for(lambda: run.started(), 30, "the world clock to start")
+    pids = run.info()["pids"]
+    time.sleep(1.0)
+    t0 = time.monotonic()
+    run.proc.send_signal(sig)
+    rc = run.finish(timeout_s=10)
+    assert time.monotonic() - t0 < 5.0
+    assert rc == 0, run.output
+    assert "interrupted" in run.output
+    gone = [pid for pid in pids.values() if psutil.pid_exists(pid)
+            and psutil.Process(pid).status() != psutil.STATUS_ZOMBIE]
+    assert not gone
+    assert (run.run_dir / "recording.rrd").stat().st_size > 0
+
+
+def test_inject_freeze_then_crash_of_world_is_reported(start):
+    run = start("--duration", "600")
+    run.wait_for(lambda: run.started(), 30, "the world clock to start")
+    run_id = run.run_dir.name
+    out = subprocess.run(
+        [sys.executable, "-m", "camnet", "inject", run_id, "freeze", "r2", "--runs-dir", str(run.runs_dir)],
+        capture_output=True, text=True, timeout=20,
+    )
+    assert out.returncode == 0, out.stderr
+    # The frozen agent stops renewing its lease: the world sees it go in about a second.
+    run.wait_for(lambda: "r2" in left_times(run.run_dir), 10, "the world to notice the frozen agent")
+    world_pid = run.info()["pids"]["world"]
+    os.kill(world_pid, signal.SIGKILL)
+    t0 = time.monotonic()
+    rc = run.finish(timeout_s=15)
+    assert time.monotonic() - t0 < 6.0
+    assert rc == 1
+    assert f"world (pid {world_pid}) exited with code -9" in run.output
+    assert "last log lines" in run.output
+
+
+def test_inject_rejects_unknown_run(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "camnet", "inject", "nope", "kill", "r1",
+                          "--runs-dir", str(tmp_path)], capture_output=True, text=True, timeout=20)
+    assert out.returncode == 2 and "no run 'nope'" in out.stderr
