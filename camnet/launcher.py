@@ -178,13 +178,27 @@ def up(cfg: Config, *, runs_root: Path = Path("runs"), viewer: bool = False, web
         rc = 1
     finally:
         launcher.stop_all()
+    report(cfg, run_dir)
+    return rc
+
+
+def report(cfg: Config, run_dir: Path) -> dict:  # type: ignore[type-arg]
+    """The end-of-run summary, plot and pointers, for either run mode."""
+    from camnet.plots import plot_coverage
+
     summary = stage_summary(run_dir)
     print(format_summary(summary))
+    try:
+        plot = plot_coverage(run_dir, cfg, summary)
+        print(f"plot:      {plot}")
+    except (OSError, ValueError) as err:
+        print(f"plot:      not drawn ({err})")
     rrd = run_dir / "recording.rrd"
     print(f"recording: {rrd}")
-    print(f"  open it with:  .venv/bin/rerun {rrd}    (or: camnet view needs a display; rerun --web-viewer {rrd})")
-    print(f"  run folder:    {run_dir}/ (config.toml, events.jsonl, metrics.csv, summary.json, logs/)")
-    return rc
+    print(f"  open it in the native viewer (needs a display):  .venv/bin/rerun {rrd}")
+    print(f"  or in a browser:  .venv/bin/rerun --web-viewer --bind 127.0.0.1 {rrd}")
+    print(f"run folder: {run_dir}/  (config.toml, events.jsonl, metrics.csv, summary.json, logs/)")
+    return summary
 
 
 def supervise(launcher: Launcher, stop) -> int:  # type: ignore[no-untyped-def]

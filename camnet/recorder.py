@@ -76,6 +76,8 @@ class Recorder:
         for rid, pose in robots.items():
             p = np.asarray(pose[:3])
             self.positions[rid] = p
+            for axis, v in zip("xyz", p):
+                self.files.metric(msg.t_s, "world", f"{axis}_m/{rid}", float(v))
             color = robot_color(self.roster, rid)
             self.rec.log(f"world/robots/{rid}", rr.Points3D([p], colors=[color], radii=0.05, labels=[rid]))
             self.rec.log(

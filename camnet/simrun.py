@@ -17,7 +17,7 @@ import rerun as rr
 from agents.coverage.agent import CoverageAgent
 from camnet.config import Config, EventCfg
 from camnet.recorder import Recorder
-from camnet.runfolder import create_run_dir, format_summary, new_run_id, stage_summary
+from camnet.runfolder import create_run_dir, new_run_id, stage_summary
 from mesh import wire
 from world_sim.world import World
 
@@ -119,9 +119,11 @@ def run_sim(cfg: Config, *, runs_root: Path = Path("runs"), quiet: bool = False)
         recorder.close()
         rec.flush()
         rec.disconnect()
-    summary = stage_summary(run_dir)
+    if quiet:
+        summary = stage_summary(run_dir)
+    else:
+        from camnet.launcher import report
+
+        summary = report(cfg, run_dir)
     summary["run_dir"] = str(run_dir)
-    if not quiet:
-        print(format_summary(summary))
-        print(f"recording: {run_dir / 'recording.rrd'}")
     return summary
