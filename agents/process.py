@@ -1,8 +1,10 @@
 """The agent process: one robot's controller and mesh node, over Zenoh.
 
 A thin shell around `CoverageAgent`: Zenoh callbacks only enqueue; this loop
-hands pose measurements and air frames to the agent and calls `tick` on every
-world-clock tick, publishing what it returns. It ends when the world clock
+hands pose measurements and air frames to the agent, keeps a world-clock
+estimate from the world's clock messages, and calls `tick` when the agent
+next has work (its TDMA slot, a delivery, a control step), publishing what it
+returns. It ends when the world clock
 stops, when the robot is removed from the world, or on SIGINT/SIGTERM.
 """
 
@@ -11,6 +13,7 @@ from __future__ import annotations
 import argparse
 import queue
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +24,11 @@ from camnet.config import Config, load_config
 from camnet.proc import log, stop_event, subscribe_into
 from camnet.zenoh_conf import Keys, session_config
 from mesh import wire
+from mesh.clock import ClockSync
 from world_sim.world import environment_from_config
+
+
+MAX_AHEAD_S = 0.5  # world seconds an agent may run past the last clock message
 
 
 def run(cfg: Config, session: zenoh.Session, robot_id: str, run_id: str, stop: threading.Event) -> int:
@@ -45,42 +52,50 @@ def run(cfg: Config, session: zenoh.Session, robot_id: str, run_id: str, stop: t
     token = session.liveliness().declare_token(keys.alive("agent", robot_id))
     log(name, f"up, slot {agent.node.slot} of {len(cfg.roster)}")
 
+    # Clock messages are sync beacons; between them the loop extrapolates the
+    # world clock and wakes at the agent's next slot or control step.
+    clock = ClockSync(time_scale=cfg.run.time_scale, max_ahead_s=MAX_AHEAD_S)
     now_s = 0.0
     reason = "stopped"
     while not stop.is_set():
+        mono = time.monotonic()
+        est = clock.now(mono)
+        timeout = 0.2 if est is None else min(0.2, clock.wall_until(agent.next_wake_s(est), mono))
         try:
-            tag, key, data = inbox.get(timeout=0.2)
+            tag, key, data = inbox.get(timeout=timeout) if timeout > 0 else inbox.get_nowait()
         except queue.Empty:
-            continue
+            tag = ""
         if tag == "air":
             if not key.endswith("/" + robot_id):
                 agent.on_air(now_s, data)
+        elif tag:
+            msg = wire.decode(data, drops, expect=tag)
+            if msg is None:
+                continue
+            if tag == "sense":
+                agent.on_pose(msg.t_s, np.asarray(msg.body["pose"]))
+            elif tag == "ctl":
+                b = msg.body
+                if b["action"] == "remove" and b["robot"] == robot_id:
+                    reason = "removed from the world"
+                    break
+                agent.node.apply_ctl(b["action"], b["robot"], b["args"])
+            elif tag == "clock":
+                if not msg.body["running"]:
+                    reason = "world clock stopped"
+                    break
+                clock.beacon(msg.t_s, time.monotonic())
+        est = clock.now(time.monotonic())
+        if est is None or est < agent.next_wake_s(max(est, now_s)) or est < now_s:
             continue
-        msg = wire.decode(data, drops, expect=tag)
-        if msg is None:
-            continue
-        if tag == "sense":
-            agent.on_pose(msg.t_s, np.asarray(msg.body["pose"]))
-        elif tag == "ctl":
-            b = msg.body
-            if b["action"] == "remove" and b["robot"] == robot_id:
-                reason = "removed from the world"
-                break
-            agent.node.apply_ctl(b["action"], b["robot"], b["args"])
-        elif tag == "clock":
-            if not msg.body["running"]:
-                reason = "world clock stopped"
-                break
-            now_s = msg.t_s
-            if inbox.qsize() > 0 and _newer_clock_queued(inbox):
-                continue  # behind: skip to the newest tick rather than replay old ones
-            out = agent.tick(now_s)
-            if out.air is not None:
-                air_pub.put(out.air)
-            if out.waypoint_m is not None:
-                cmd_pub.put(wire.encode("cmd", robot_id, now_s, waypoint=[float(v) for v in out.waypoint_m]))
-            if out.telemetry is not None:
-                tel_pub.put(wire.encode("telemetry", robot_id, now_s, values=out.telemetry, heard=out.heard))
+        now_s = est
+        out = agent.tick(now_s)
+        if out.air is not None:
+            air_pub.put(out.air)
+        if out.waypoint_m is not None:
+            cmd_pub.put(wire.encode("cmd", robot_id, now_s, waypoint=[float(v) for v in out.waypoint_m]))
+        if out.telemetry is not None:
+            tel_pub.put(wire.encode("telemetry", robot_id, now_s, values=out.telemetry, heard=out.heard))
     s = agent.node.stats
     log(name, f"exiting ({reason}): sent {s.frames_sent} frames, heard {s.frames_heard}, "
               f"missed {s.missed_slots} slots, dropped {dict(s.link_drops)} by link, {dict(drops.by_reason)} bad")
@@ -89,11 +104,6 @@ def run(cfg: Config, session: zenoh.Session, robot_id: str, run_id: str, stop: t
         sub.undeclare()
     token.undeclare()
     return 0
-
-
-def _newer_clock_queued(inbox: queue.Queue[tuple[str, str, bytes]]) -> bool:
-    with inbox.mutex:
-        return any(item[0] == "clock" for item in inbox.queue)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -141,11 +141,6 @@ class Config(_Strict):
         for ev in self.events:
             if ev.action in ("remove", "kill", "freeze", "cut", "restore") and ev.robot not in ids:
                 raise ValueError(f"event at t_s={ev.t_s} names unknown robot {ev.robot!r}")
-        if self.mesh.frame_s / len(self.robots) < self.world.dt_s:
-            raise ValueError(
-                "mesh.frame_s / number of robots (the TDMA slot) must be >= world.dt_s, "
-                "the clock tick slots are keyed to"
-            )
         if self.controller.z_min_m <= self.camera.b_m:
             raise ValueError("controller.z_min_m must exceed camera.b_m (f of (3) needs z > b)")
         return self
@@ -194,17 +189,3 @@ def load_config(path: str | Path, overrides: dict[str, Any] | None = None) -> Co
     for key, value in (overrides or {}).items():
         set_key(data, key, value)
     return parse_config(data, str(path))
-
-
-def config_to_data(cfg: Config) -> dict[str, Any]:
-    """Plain data for writing the resolved config (inf written as a string)."""
-    def clean(x: Any) -> Any:
-        if isinstance(x, float) and math.isinf(x):
-            return "inf"
-        if isinstance(x, dict):
-            return {k: clean(v) for k, v in x.items()}
-        if isinstance(x, (list, tuple)):
-            return [clean(v) for v in x]
-        return x
-
-    return clean(cfg.model_dump(mode="python"))  # type: ignore[no-any-return]

@@ -8,6 +8,7 @@ viewer, `web` serves the web viewer on 127.0.0.1. Process joins and leaves
 from __future__ import annotations
 
 import argparse
+import os
 import queue
 import threading
 from pathlib import Path
@@ -35,7 +36,9 @@ def open_recording(run_id: str, run_dir: Path, *, viewer: bool, web_port: int | 
         url = f"rerun+http://127.0.0.1:{web_port + 1}/proxy"
         rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=url)
         log(NAME, f"web viewer: http://127.0.0.1:{web_port}/?url={url}")
-    if viewer:
+    if viewer and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        log(NAME, "--viewer: no display here (DISPLAY is unset); recording to the file only")
+    elif viewer:
         rec.spawn(connect=False)  # a viewer of its own; the file sink keeps the record
         rec.set_sinks(*sinks, rr.GrpcSink())
     return rec

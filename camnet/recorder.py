@@ -100,7 +100,9 @@ class Recorder:
                         self.rec.log(f"mesh/age/{rid}/{about}", rr.Scalars(v))
             else:
                 self.files.metric(msg.t_s, rid, name, value)
-        self.rec.log(f"metrics/{rid}/grad_norm", rr.Scalars(values.get("grad_norm", 0.0)))
+        for name in ("grad_norm", "local_cost"):
+            if isinstance(values.get(name), float):
+                self.rec.log(f"metrics/{rid}/{name}", rr.Scalars(values[name]))
         me = self.positions.get(rid)
         strips = [
             np.array([self.positions[s], me]) for s in msg.body["heard"] if me is not None and s in self.positions

@@ -62,6 +62,21 @@ class SimRun:
             for agent in self.agents.values():
                 agent.node.apply_ctl(ev.action, ev.robot, ev.args)
 
+    def _agents_at(self, t: float) -> None:
+        sent: list[tuple[str, bytes]] = []
+        for rid, agent in self.agents.items():
+            out = agent.tick(t)
+            if out.air is not None:
+                sent.append((rid, out.air))
+            if out.waypoint_m is not None:
+                self.world.set_waypoint(rid, out.waypoint_m)
+            if out.telemetry is not None:
+                self._record(wire.encode("telemetry", rid, t, values=out.telemetry, heard=out.heard))
+        for src, data in sent:
+            for rid, agent in self.agents.items():
+                if rid != src:
+                    agent.on_air(t, data)
+
     def step(self) -> None:
         """One world tick: truth, sensing, every agent's tick, the air, metrics."""
         w = self.world
@@ -73,19 +88,13 @@ class SimRun:
             for rid in w.present:
                 if rid in self.agents:
                     self.agents[rid].on_pose(t, w.sense_pose(rid))
-        sent: list[tuple[str, bytes]] = []
-        for rid, agent in self.agents.items():
-            out = agent.tick(t)
-            if out.air is not None:
-                sent.append((rid, out.air))
-            if out.waypoint_m is not None:
-                w.set_waypoint(rid, out.waypoint_m)
-            if out.telemetry is not None:
-                self._record(wire.encode("telemetry", rid, t, values=out.telemetry, heard=out.heard))
-        for src, data in sent:
-            for rid, agent in self.agents.items():
-                if rid != src:
-                    agent.on_air(t, data)
+        # Agents act at their own wake times inside the tick (TDMA slots may
+        # be shorter than the world tick); the air is exchanged at each.
+        tau = t
+        t_next = t + self.cfg.world.dt_s
+        while tau < t_next - 1e-12:
+            self._agents_at(tau)
+            tau = min((a.next_wake_s(tau + 1e-9) for a in self.agents.values()), default=t_next)
         if w.metrics_due():
             robots = {rid: [float(v) for v in p] for rid, p in w.truth().items()}
             metrics = {"H": w.coverage_H(), "n_robots": float(len(robots))}

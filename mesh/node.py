@@ -148,6 +148,19 @@ class MeshNode:
         self.stats.frames_sent += 1
         return wire.encode("air", self.own_id, now_s, frame=frame, entries=entries)
 
+    def next_wake_s(self, now_s: float) -> float:
+        """The next world time this node has something to do: its next slot
+        start (once it knows its own state), or the next emulated delivery."""
+        wake = float("inf")
+        if self.own_state() is not None:
+            frame = max(self.schedule.due_frame(now_s, self.slot), self.last_frame_sent)
+            if frame <= self.last_frame_sent:
+                frame = self.last_frame_sent + 1
+            wake = max(now_s, self.schedule.slot_start_s(frame, self.slot))  # an unsent due frame: now
+        if self._queue:
+            wake = min(wake, self._queue[0][0])
+        return wake
+
     # --- run-time link control --------------------------------------------
 
     def apply_ctl(self, action: str, robot: str, args: list[str]) -> bool:

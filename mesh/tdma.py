@@ -10,6 +10,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+EPS = 1e-9  # a time computed as a slot start counts as inside that slot
+
 
 @dataclass(frozen=True)
 class TdmaSchedule:
@@ -25,10 +27,10 @@ class TdmaSchedule:
 
     def owner_at(self, t_s: float) -> tuple[int, int]:
         """(frame, slot) in force at world time t_s."""
-        frame = math.floor(t_s / self.frame_s)
-        slot = min(int((t_s - frame * self.frame_s) / self.slot_s), self.n_slots - 1)
+        frame = math.floor(t_s / self.frame_s + EPS)
+        slot = min(max(int((t_s - frame * self.frame_s) / self.slot_s + EPS), 0), self.n_slots - 1)
         return frame, slot
 
     def due_frame(self, t_s: float, slot: int) -> int:
         """The latest frame whose slot `slot` has started by t_s (-1 if none)."""
-        return math.floor((t_s - slot * self.slot_s) / self.frame_s)
+        return math.floor((t_s - slot * self.slot_s) / self.frame_s + EPS)

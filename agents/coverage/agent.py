@@ -39,6 +39,7 @@ class CoverageAgent:
     cam: CircularCamera
     next_control_s: float = 0.0
     grad_norm: float = 0.0
+    local_cost: float = 0.0
     n_used: int = 0
     last_report_frame: int = -1
 
@@ -83,10 +84,16 @@ class CoverageAgent:
             own, others, env=self.env, grid=self.grid, cam=self.cam, arc_spacing_m=c.arc_spacing_m
         )
         self.grad_norm = float(np.linalg.norm(grad.dH_dp))
+        self.local_cost = grad.local_cost
         self.n_used = len(others)
         return control_step(
             own, grad.dH_dp, gain=c.gain, max_step_m=c.max_step_m, z_limits_m=(c.z_min_m, c.z_max_m)
         )
+
+    def next_wake_s(self, t_s: float) -> float:
+        """When `tick` next has work: a slot, a delivery or a control step."""
+        control = max(self.next_control_s, t_s) if self.node.own_state() is not None else float("inf")
+        return min(self.node.next_wake_s(t_s), control)
 
     def tick(self, t_s: float) -> TickOutput:
         self.node.deliver_due(t_s)
@@ -106,6 +113,7 @@ class CoverageAgent:
         s = self.node.stats
         values: dict[str, object] = {
             "grad_norm": self.grad_norm,
+            "local_cost": self.local_cost,
             "neighbours": float(len(self.node.table.neighbours(t_s))),
             "frames_sent": float(s.frames_sent),
             "frames_heard": float(s.frames_heard),

@@ -65,9 +65,11 @@ def coverage_cost(states: FloatArray, grid: SampledQ, cam: CircularCamera) -> fl
 
 @dataclass(frozen=True)
 class Gradient:
-    """dH/dp_i = (dH/dc_x, dH/dc_y, dH/dz) and how many sample points it used."""
+    """dH/dp_i = (dH/dc_x, dH/dc_y, dH/dz), the part of H (6) over Q ∩ B_i as
+    robot i sees it, and how many sample points it used."""
 
     dH_dp: FloatArray
+    local_cost: float
     n_interior: int
     n_boundary: int
 
@@ -126,6 +128,7 @@ def coverage_gradient(
 
     return Gradient(
         dH_dp=np.array([dH_dc[0], dH_dc[1], dH_dz]),
+        local_cost=float(np.sum(h_n * phii) * grid.cell_area_m2),
         n_interior=int(inside.sum()),
         n_boundary=len(qb),
     )

@@ -138,3 +138,13 @@ def test_robot_whose_fov_misses_Q_gets_zero_gradient(setup):
                           arc_spacing_m=0.01)
     assert g.n_interior == 0 and g.n_boundary == 0
     np.testing.assert_array_equal(g.dH_dp, 0.0)
+
+
+def test_local_cost_is_H_over_the_own_fov(setup):
+    """For one robot, H = (its local cost over Q ∩ B_i) + w |Q \\ B_i|."""
+    env, grid, H = setup
+    own = np.array([1.0, 1.0, 1.0])
+    g = coverage_gradient(own, np.zeros((0, 3)), env=env, grid=grid, cam=CAM, arc_spacing_m=0.01)
+    area_in_fov = g.n_interior * grid.cell_area_m2
+    outside = CAM.w_m2 * (env.area_m2 - area_in_fov)
+    assert g.local_cost + outside == pytest.approx(H(own[None, :]), rel=2e-3)

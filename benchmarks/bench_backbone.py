@@ -1,0 +1,278 @@
+"""Backbone benchmarks: numbers for the README, not tests.
+
+    python benchmarks/bench_backbone.py [controller|latency|agent|capacity|all]
+
+controller  Algorithm 1 step time per robot against sample points m and robots n
+latency     one-way loopback latency of a mesh frame through the Zenoh router
+agent       CPU and resident memory of agent, world and monitor processes in an
+            indoor `camnet up` run at time scale 1
+capacity    how many agent processes this machine holds at the indoor rates
+            (4 Hz TDMA frames, 1 Hz waypoints, real time) before slots are missed
+
+Results go to benchmarks/results/backbone.json and are printed as markdown.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import psutil
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from agents.coverage.circular import CircularCamera, coverage_gradient  # noqa: E402
+from camnet.runfolder import read_metrics  # noqa: E402
+from camnet.zenoh_conf import free_loopback_endpoint  # noqa: E402
+from world_sim.environment import Environment, sample_grid  # noqa: E402
+
+RESULTS = ROOT / "benchmarks" / "results" / "backbone.json"
+CAM = CircularCamera(a=1e-5, b_m=0.1, half_angle_rad=math.radians(35), w_m2=1e-5)
+
+
+def say(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
+
+
+def bench_controller() -> list[dict]:
+    """Robot i at the centre of a square Q just holding its FoV (radius 1 m);
+    the grid spacing gives m points in Q ∩ B_i and m on ∂B_i; n - 1 others
+    overlap it."""
+    rows = []
+    z = 1.0 / CAM.tan_theta  # FoV radius 1 m
+    env = Environment(polygons=(np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]),), phi=(1.0,))
+    rng = np.random.default_rng(0)
+    for m in (1_000, 3_000, 10_000, 30_000, 100_000):
+        spacing = math.sqrt(math.pi / m)
+        grid = sample_grid(env, spacing)
+        for n in (3, 10, 25, 50):
+            others = np.column_stack([rng.uniform(-1, 1, (n - 1, 2)), rng.uniform(0.8, 1.6, n - 1) * z])
+            own = np.array([0.0, 0.0, z])
+            reps = max(3, int(2e5 / (m * n)))
+            times = []
+            for _ in range(reps):
+                t0 = time.perf_counter()
+                g = coverage_gradient(own, others, env=env, grid=grid, cam=CAM, arc_spacing_m=2 * math.pi / m)
+                times.append(time.perf_counter() - t0)
+            rows.append({"m": m, "n": n, "m_interior": g.n_interior, "m_boundary": g.n_boundary,
+                         "median_ms": 1e3 * statistics.median(times)})
+            say(f"controller m={m:>6} n={n:>2}: {rows[-1]['median_ms']:.2f} ms")
+    return rows
+
+
+SUBSCRIBER = r"""
+import sys, time, zenoh
+from camnet.zenoh_conf import session_config
+from mesh import wire
+endpoint, n = sys.argv[1], int(sys.argv[2])
+drops = wire.DropCounter()
+lat = []
+with zenoh.open(session_config(mode="client", endpoint=endpoint)) as s:
+    sub = s.declare_subscriber("camnet/bench/air/*")
+    print("ready", flush=True)
+    deadline = time.monotonic() + 60
+    while len(lat) < n and time.monotonic() < deadline:
+        sample = sub.try_recv()
+        if sample is None:
+            time.sleep(0.0002)
+            continue
+        msg = wire.decode(sample.payload.to_bytes(), drops, expect="air")
+        if msg is not None:
+            lat.append(time.monotonic() - msg.t_s)
+print(" ".join(f"{x:.7f}" for x in lat), flush=True)
+"""
+
+
+def bench_latency(n_frames: int = 2000, rate_hz: float = 200.0) -> dict:
+    """A publisher and a subscriber process, both clients of one router. The
+    frame's time field carries CLOCK_MONOTONIC at send (shared by processes);
+    the subscriber decodes and validates it, as an agent does."""
+    import zenoh
+
+    from camnet.zenoh_conf import session_config
+    from mesh import wire
+
+    endpoint = free_loopback_endpoint()
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    router = subprocess.Popen([sys.executable, "-m", "camnet.router", "--endpoint", endpoint], env=env,
+                              stderr=subprocess.DEVNULL)
+    sub = None
+    try:
+        time.sleep(1.0)
+        sub = subprocess.Popen([sys.executable, "-c", SUBSCRIBER, endpoint, str(n_frames)], env=env,
+                               stdout=subprocess.PIPE, text=True)
+        assert sub.stdout is not None
+        assert sub.stdout.readline().strip() == "ready"
+        entries = [[f"r{k}", 1.0, [0.1 * k, 0.2, 1.5]] for k in range(3)]
+        with zenoh.open(session_config(mode="client", endpoint=endpoint)) as s:
+            pub = s.declare_publisher("camnet/bench/air/r1")
+            time.sleep(0.5)
+            for k in range(n_frames):
+                pub.put(wire.encode("air", "r1", time.monotonic(), frame=k, entries=entries))
+                time.sleep(1.0 / rate_hz)
+            out, _ = sub.communicate(timeout=30)
+    finally:
+        if sub and sub.poll() is None:
+            sub.kill()
+        router.send_signal(signal.SIGTERM)
+        router.wait(timeout=5)
+    lat_ms = np.array([float(x) for x in out.split()]) * 1e3
+    result = {"frames": n_frames, "received": len(lat_ms), "rate_hz": rate_hz,
+              "median_ms": float(np.median(lat_ms)), "p99_ms": float(np.percentile(lat_ms, 99)),
+              "max_ms": float(lat_ms.max())}
+    say(f"latency: {result}")
+    return result
+
+
+def write_config(path: Path, n: int, *, duration_s: float) -> None:
+    """The indoor scenario with n robots on a grid over a room scaled to hold
+    them, at the indoor rates and time scale 1."""
+    base = (ROOT / "configs" / "indoor_coverage.toml").read_text()
+    head = base.split("[[robots]]")[0]
+    scale = max(1.0, math.sqrt(n / 3))
+    verts = [[0.0, 0.0], [3.0 * scale, 0.0], [3.7 * scale, 2.2 * scale], [0.7 * scale, 2.2 * scale]]
+    head = head.replace("vertices = [[0.0, 0.0], [3.0, 0.0], [3.7, 2.2], [0.7, 2.2]]", f"vertices = {verts}")
+    head = head.replace("duration_s = 150.0", f"duration_s = {duration_s}")
+    head = head.replace("time_scale = 2.0", "time_scale = 1.0")
+    cols = math.ceil(math.sqrt(n * 1.5))
+    robots = []
+    for k in range(n):
+        x = 0.8 * scale + (k % cols) * 2.4 * scale / cols
+        y = 0.3 * scale + (k // cols) * 1.6 * scale / math.ceil(n / cols)
+        robots.append(f'[[robots]]\nid = "r{k + 1}"\nstart = [{x:.3f}, {y:.3f}, 0.5]\n')
+    path.write_text(head + "\n".join(robots))
+
+
+def run_up(n: int, duration_s: float, sample: bool) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = Path(tmp) / f"n{n}.toml"
+        write_config(cfg, n, duration_s=duration_s)
+        runs = Path(tmp) / "runs"
+        t0 = time.monotonic()
+        launcher = subprocess.Popen([sys.executable, "-m", "camnet", "up", str(cfg), "--runs-dir", str(runs)],
+                                    cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        usage: dict[str, list[tuple[float, float]]] = {}
+        procs: dict[str, psutil.Process] = {}
+        while launcher.poll() is None:
+            time.sleep(1.0)
+            if not sample:
+                continue
+            run_json = next(runs.glob("*/run.json"), None) if runs.exists() else None
+            if run_json and not procs:
+                try:
+                    procs = {k: psutil.Process(v) for k, v in json.loads(run_json.read_text())["pids"].items()}
+                    for p in procs.values():
+                        p.cpu_percent()
+                except (json.JSONDecodeError, psutil.NoSuchProcess, KeyError):
+                    procs = {}
+                continue
+            for name, p in procs.items():
+                try:
+                    usage.setdefault(name, []).append((p.cpu_percent(), p.memory_info().rss / 2**20))
+                except psutil.NoSuchProcess:
+                    pass
+        out = launcher.stdout.read() if launcher.stdout else ""
+        wall = time.monotonic() - t0
+        run_json = next(runs.glob("*/run.json"), None) if runs.exists() else None
+        if run_json is None:
+            raise RuntimeError(f"camnet up with {n} robots did not start:\n{out[-2000:]}")
+        run_dir = run_json.parent
+        rows = read_metrics(run_dir)
+        last: dict[tuple[str, str], float] = {}
+        for _t, src, name, v in rows:
+            last[(src, name)] = v
+        agents = [f"r{k + 1}" for k in range(n)]
+        sent = sum(last.get((a, "frames_sent"), 0.0) for a in agents)
+        missed = sum(last.get((a, "missed_slots"), 0.0) for a in agents)
+        overruns = last.get(("world", "overruns"), float("nan"))
+        result = {"n": n, "wall_s": wall, "frames_sent": sent, "missed_slots": missed,
+                  "missed_pct": 100.0 * missed / max(1.0, sent + missed), "world_overruns": overruns,
+                  "rc": launcher.returncode}
+        if sample:
+            def stats(names: list[str]) -> dict:
+                samples = [s for nm in names for s in usage.get(nm, [])[2:]]  # skip start-up
+                if not samples:
+                    return {}
+                cpu = [c for c, _ in samples]
+                return {"cpu_pct_mean": statistics.mean(cpu), "rss_mib_max": max(r for _, r in samples)}
+            result["agent"] = stats([f"agent-{a}" for a in agents])
+            result["world"] = stats(["world"])
+            result["monitor"] = stats(["monitor"])
+            result["router"] = stats(["router"])
+        if launcher.returncode != 0:
+            result["output_tail"] = out.splitlines()[-10:]
+        say(f"up n={n}: {result}")
+        return result
+
+
+def bench_agent() -> dict:
+    return run_up(3, 40.0, sample=True)
+
+
+def bench_capacity(ns: tuple[int, ...] = (3, 6, 12, 18, 24, 32, 40)) -> list[dict]:
+    return [run_up(n, 20.0, sample=True) for n in ns]
+
+
+def markdown(results: dict) -> str:
+    out = []
+    if "controller" in results:
+        rows = results["controller"]
+        ns = sorted({r["n"] for r in rows})
+        out.append("Controller step (Algorithm 1, one robot), median ms:\n")
+        out.append("| m (points in FoV and on its boundary) | " + " | ".join(f"n = {n}" for n in ns) + " |")
+        out.append("|---|" + "---|" * len(ns))
+        for m in sorted({r["m"] for r in rows}):
+            cells = [next(r for r in rows if r["m"] == m and r["n"] == n)["median_ms"] for n in ns]
+            out.append(f"| {m:,} | " + " | ".join(f"{c:.2f}" for c in cells) + " |")
+    if "latency" in results:
+        lat = results["latency"]
+        out.append(f"\nMesh frame one-way loopback latency through the router ({lat['received']}/{lat['frames']} "
+                   f"frames at {lat['rate_hz']:.0f} Hz, decode included): median {lat['median_ms']:.2f} ms, "
+                   f"p99 {lat['p99_ms']:.2f} ms, max {lat['max_ms']:.2f} ms")
+    if "agent" in results:
+        a = results["agent"]
+        out.append("\nProcesses of the indoor run (3 robots, time scale 1):\n")
+        out.append("| process | CPU % (mean) | RSS MiB (max) |\n|---|---|---|")
+        for role in ("agent", "world", "monitor", "router"):
+            if a.get(role):
+                out.append(f"| {role} | {a[role]['cpu_pct_mean']:.1f} | {a[role]['rss_mib_max']:.0f} |")
+    if "capacity" in results:
+        out.append("\nCapacity at the indoor rates (4 Hz frames, 1 Hz waypoints, real time, 20 s):\n")
+        out.append("| robots | missed TDMA slots | world ticks late | agent CPU % | agent RSS MiB |")
+        out.append("|---|---|---|---|---|")
+        for r in results["capacity"]:
+            ag = r.get("agent", {})
+            out.append(f"| {r['n']} | {r['missed_pct']:.1f} % ({r['missed_slots']:.0f}/"
+                       f"{r['frames_sent'] + r['missed_slots']:.0f}) | {r['world_overruns']:.0f} | "
+                       f"{ag.get('cpu_pct_mean', float('nan')):.1f} | {ag.get('rss_mib_max', float('nan')):.0f} |")
+    return "\n".join(out)
+
+
+def main() -> int:
+    which = sys.argv[1] if len(sys.argv) > 1 else "all"
+    results = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
+    results["machine"] = {"cpus": os.cpu_count(), "python": platform.python_version(),
+                          "date": time.strftime("%Y-%m-%d")}
+    jobs = {"controller": bench_controller, "latency": bench_latency, "agent": bench_agent,
+            "capacity": bench_capacity}
+    for name, job in jobs.items():
+        if which in (name, "all"):
+            results[name] = job()
+    RESULTS.write_text(json.dumps(results, indent=2) + "\n")
+    print(markdown(results))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
