@@ -116,8 +116,8 @@ class Launcher:
             if rc is None or child.reported:
                 continue
             child.reported = True
-            if child.expected_exit or (rc == 0 and child.role == "agent"):
-                continue
+            if child.expected_exit or (rc == 0 and child.role in ("agent", "world")):
+                continue  # an agent removed from the world, or the world at the end of its clock
             say(f"{child.name} (pid {child.proc.pid}) exited with code {rc}; last log lines:\n{child.tail()}")
             publish_event("crashed", child.name, f"exit code {rc}")
             if child.role in ("router", "world", "monitor"):
@@ -227,6 +227,8 @@ def supervise(launcher: Launcher, stop) -> int:  # type: ignore[no-untyped-def]
                     say(f"stopping the run: {', '.join(c.name for c in fatal)} is gone")
                     rc = 1
                     break
+                if launcher.children["world"].proc.poll() == 0:
+                    break  # the world finished; its end event may still be in flight
                 try:
                     tag, _, data = inbox.get(timeout=0.1)
                 except queue.Empty:
