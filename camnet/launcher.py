@@ -74,6 +74,22 @@ class Launcher:
         self.children[name] = child
         return child
 
+    def spawn_web_viewer(self, grpc_port: int) -> None:
+        """The Rerun binary itself (not its Python wrapper, which would leave
+        it behind when terminated) serving the web viewer on 127.0.0.1."""
+        import rerun_cli
+
+        exe = str(Path(rerun_cli.__file__).parent / "rerun")
+        source = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
+        log_path = self.run_dir / "logs" / "web_viewer.log"
+        with log_path.open("wb") as fh:
+            proc = subprocess.Popen(
+                [exe, "--web-viewer", "--bind", "127.0.0.1", "--web-viewer-port", str(self.web_port), source],
+                stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+            )
+        self.children["web_viewer"] = Child("web_viewer", "viewer", proc, log_path)
+        say(f"web viewer: open http://127.0.0.1:{self.web_port}/?url={source}")
+
     def start(self) -> None:
         cfgp = str(self.run_dir / "config.toml")
         self.spawn("router", "router", "camnet.router", "--lease-ms", str(self.cfg.zenoh.lease_ms))
@@ -81,9 +97,13 @@ class Launcher:
         mon_args = ["--config", cfgp, "--run-dir", str(self.run_dir)]
         if self.viewer:
             mon_args.append("--viewer")
+        grpc_port = None
         if self.web_port is not None:
-            mon_args += ["--web-port", str(self.web_port)]
+            grpc_port = endpoint_host_port(free_loopback_endpoint())[1]
+            mon_args += ["--grpc-port", str(grpc_port)]
         self.spawn("monitor", "monitor", "camnet.monitor", *mon_args)
+        if grpc_port is not None:
+            self.spawn_web_viewer(grpc_port)
         for rid in self.cfg.roster:
             self.spawn(f"agent-{rid}", "agent", "agents.process", "--config", cfgp, "--robot", rid)
         self.spawn("world", "world", "world_sim.process", "--config", cfgp)
@@ -129,7 +149,7 @@ class Launcher:
         for child in self.children.values():
             if child.frozen and child.proc.poll() is None:
                 child.proc.send_signal(signal.SIGCONT)
-        for group in (("world", "agent"), ("monitor",), ("router",)):
+        for group in (("world", "agent"), ("monitor", "viewer"), ("router",)):
             members = [c for c in self.children.values() if c.role in group and c.proc.poll() is None]
             for c in members:
                 c.expected_exit = True

@@ -26,16 +26,15 @@ from world_sim.world import environment_from_config
 NAME = "monitor"
 
 
-def open_recording(run_id: str, run_dir: Path, *, viewer: bool, web_port: int | None) -> rr.RecordingStream:
+def open_recording(run_id: str, run_dir: Path, *, viewer: bool, grpc_port: int | None) -> rr.RecordingStream:
+    """The run's recording: always the file; with `grpc_port` also a gRPC
+    server on 127.0.0.1 that the web viewer (started by the launcher) reads."""
     rec = rr.RecordingStream("camnet", recording_id=run_id)
     sinks: list[rr.sinks.LogSinkLike] = [rr.FileSink(str(run_dir / "recording.rrd"))]
-    if web_port is not None:
-        sinks.append(rr.GrpcServerSink(grpc_port=web_port + 1))
+    if grpc_port is not None:
+        sinks.append(rr.GrpcServerSink(bind_ip="127.0.0.1", port=grpc_port))
+        log(NAME, f"serving the live recording on rerun+http://127.0.0.1:{grpc_port}/proxy")
     rec.set_sinks(*sinks)
-    if web_port is not None:
-        url = f"rerun+http://127.0.0.1:{web_port + 1}/proxy"
-        rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=url)
-        log(NAME, f"web viewer: http://127.0.0.1:{web_port}/?url={url}")
     if viewer and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         log(NAME, "--viewer: no display here (DISPLAY is unset); recording to the file only")
     elif viewer:
@@ -52,10 +51,10 @@ def run(
     stop: threading.Event,
     *,
     viewer: bool = False,
-    web_port: int | None = None,
+    grpc_port: int | None = None,
 ) -> int:
     keys = Keys(run_id)
-    rec = open_recording(run_id, run_dir, viewer=viewer, web_port=web_port)
+    rec = open_recording(run_id, run_dir, viewer=viewer, grpc_port=grpc_port)
     recorder = Recorder(cfg, environment_from_config(cfg), run_dir, rec)
     drops = wire.DropCounter()
     inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
@@ -103,12 +102,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--run-dir", type=Path, required=True)
     p.add_argument("--endpoint", required=True)
     p.add_argument("--viewer", action="store_true")
-    p.add_argument("--web-port", type=int, default=None)
+    p.add_argument("--grpc-port", type=int, default=None)
     a = p.parse_args(argv)
     cfg = load_config(a.config)
     stop = stop_event()
     with zenoh.open(session_config(mode="client", endpoint=a.endpoint, lease_ms=cfg.zenoh.lease_ms)) as session:
-        return run(cfg, session, a.run_id, a.run_dir, stop, viewer=a.viewer, web_port=a.web_port)
+        return run(cfg, session, a.run_id, a.run_dir, stop, viewer=a.viewer, grpc_port=a.grpc_port)
 
 
 if __name__ == "__main__":
