@@ -19,6 +19,7 @@ import pytest
 from helpers import SHORT_EVENTS, check_stages, check_tables_drop, left_times, recorded_entities
 
 from camnet.config import load_config
+from camnet.runfolder import read_metrics
 
 pytestmark = pytest.mark.integration
 CONFIG = "configs/indoor_coverage.toml"
@@ -157,17 +158,40 @@ def test_signal_stops_every_process_within_5_s(start, sig):
     assert (run.run_dir / "recording.rrd").stat().st_size > 0
 
 
-def test_inject_freeze_then_crash_of_world_is_reported(start):
+def inject(run: Run, *args: str) -> float:
+    t0 = time.monotonic()
+    out = subprocess.run([sys.executable, "-m", "camnet", "inject", run.run_dir.name, *args,
+                          "--runs-dir", str(run.runs_dir)], capture_output=True, text=True, timeout=20)
+    assert out.returncode == 0, out.stderr
+    return t0
+
+
+def test_garbage_injections_and_world_crash(start):
+    """Garbage on the run's keys is dropped and counted; freeze, remove and kill
+    from `camnet inject` each take a robot out; a killed world is reported and
+    ends the run."""
+    import zenoh
+
+    from camnet.zenoh_conf import Keys, session_config
+
     run = start("--duration", "600")
     run.wait_for(lambda: run.started(), 30, "the world clock to start")
-    run_id = run.run_dir.name
-    out = subprocess.run(
-        [sys.executable, "-m", "camnet", "inject", run_id, "freeze", "r2", "--runs-dir", str(run.runs_dir)],
-        capture_output=True, text=True, timeout=20,
-    )
-    assert out.returncode == 0, out.stderr
-    # The frozen agent stops renewing its lease: the world sees it go in about a second.
+    keys = Keys(run.run_dir.name)
+    with zenoh.open(session_config(mode="client", endpoint=run.info()["endpoint"])) as s:
+        for key in (keys.air("r9"), keys.cmd("r1"), keys.clock, keys.sense("r2"), keys.ctl, keys.world):
+            for junk in (b"", b"\xc1", b"\x81\xa1v\x02", bytes(range(256)) * 300):
+                s.put(key, junk)
+        time.sleep(0.5)
+
+    t0 = inject(run, "freeze", "r2")
     run.wait_for(lambda: "r2" in left_times(run.run_dir), 10, "the world to notice the frozen agent")
+    assert time.monotonic() - t0 < 3.5, "a frozen process is noticed within about a lease"
+    inject(run, "remove", "r3")
+    run.wait_for(lambda: "r3" in left_times(run.run_dir), 10, "r3 to be removed")
+    inject(run, "kill", "r1")
+    run.wait_for(lambda: "r1" in left_times(run.run_dir), 10, "r1 to be lost")
+    assert run.proc.poll() is None, "the run goes on without its robots"
+
     world_pid = run.info()["pids"]["world"]
     os.kill(world_pid, signal.SIGKILL)
     t0 = time.monotonic()
@@ -176,6 +200,10 @@ def test_inject_freeze_then_crash_of_world_is_reported(start):
     assert rc == 1
     assert f"world (pid {world_pid}) exited with code -9" in run.output
     assert "last log lines" in run.output
+    logs = {p.stem: p.read_text() for p in (run.run_dir / "logs").glob("*.log")}
+    assert "exiting (removed from the world)" in logs["agent-r3"]
+    drops = [v for _, src, name, v in read_metrics(run.run_dir) if name == "wire_drops" and src == "r3"]
+    assert drops and max(drops) >= 4, "junk on air/ and sense/ reached r3 and was counted"
 
 
 def test_inject_rejects_unknown_run(tmp_path):
