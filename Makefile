@@ -19,6 +19,7 @@ demo: $(STAMP)
 	$(BIN)/camnet up configs/indoor_coverage.toml
 
 test: $(STAMP)
+	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
 
 test-fast: $(STAMP)

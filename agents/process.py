@@ -10,23 +10,20 @@ stops, when the robot is removed from the world, or on SIGINT/SIGTERM.
 
 from __future__ import annotations
 
-import argparse
 import queue
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import zenoh
 
 from agents.coverage.agent import CoverageAgent
 from camnet.config import Config, load_config
-from camnet.proc import log, stop_event, subscribe_into
-from camnet.zenoh_conf import Keys, session_config
+from camnet.proc import log, open_client, process_parser, stop_event, subscribe_into
+from camnet.zenoh_conf import Keys
 from mesh import wire
 from mesh.clock import ClockSync
 from world_sim.world import environment_from_config
-
 
 MAX_AHEAD_S = 0.5  # world seconds an agent may run past the last clock message
 
@@ -107,15 +104,12 @@ def run(cfg: Config, session: zenoh.Session, robot_id: str, run_id: str, stop: t
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m agents.process")
-    p.add_argument("--config", type=Path, required=True)
-    p.add_argument("--run-id", required=True)
-    p.add_argument("--endpoint", required=True)
+    p = process_parser("python -m agents.process")
     p.add_argument("--robot", required=True)
     a = p.parse_args(argv)
     cfg = load_config(a.config)
     stop = stop_event()
-    with zenoh.open(session_config(mode="client", endpoint=a.endpoint, lease_ms=cfg.zenoh.lease_ms)) as session:
+    with open_client(a.endpoint, cfg.zenoh.lease_ms) as session:
         return run(cfg, session, a.robot, a.run_id, stop)
 
 

@@ -26,7 +26,12 @@ import zenoh
 from camnet.config import Config
 from camnet.proc import stop_event, subscribe_into
 from camnet.runfolder import create_run_dir, format_summary, new_run_id, stage_summary
-from camnet.zenoh_conf import Keys, endpoint_host_port, free_loopback_endpoint, session_config
+from camnet.zenoh_conf import (
+    Keys,
+    endpoint_host_port,
+    free_loopback_endpoint,
+    session_config,
+)
 from mesh import wire
 
 STOP_GRACE_S = 2.0

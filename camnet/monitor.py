@@ -7,7 +7,6 @@ viewer, `web` serves the web viewer on 127.0.0.1. Process joins and leaves
 
 from __future__ import annotations
 
-import argparse
 import os
 import queue
 import threading
@@ -17,9 +16,16 @@ import rerun as rr
 import zenoh
 
 from camnet.config import Config, load_config
-from camnet.proc import log, stop_event, subscribe_into, watch_liveliness
+from camnet.proc import (
+    log,
+    open_client,
+    process_parser,
+    stop_event,
+    subscribe_into,
+    watch_liveliness,
+)
 from camnet.recorder import Recorder
-from camnet.zenoh_conf import Keys, session_config
+from camnet.zenoh_conf import Keys
 from mesh import wire
 from world_sim.world import environment_from_config
 
@@ -96,17 +102,14 @@ def run(
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m camnet.monitor")
-    p.add_argument("--config", type=Path, required=True)
-    p.add_argument("--run-id", required=True)
+    p = process_parser("python -m camnet.monitor")
     p.add_argument("--run-dir", type=Path, required=True)
-    p.add_argument("--endpoint", required=True)
     p.add_argument("--viewer", action="store_true")
     p.add_argument("--grpc-port", type=int, default=None)
     a = p.parse_args(argv)
     cfg = load_config(a.config)
     stop = stop_event()
-    with zenoh.open(session_config(mode="client", endpoint=a.endpoint, lease_ms=cfg.zenoh.lease_ms)) as session:
+    with open_client(a.endpoint, cfg.zenoh.lease_ms) as session:
         return run(cfg, session, a.run_id, a.run_dir, stop, viewer=a.viewer, grpc_port=a.grpc_port)
 
 

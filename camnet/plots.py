@@ -31,7 +31,8 @@ def plot_coverage(run_dir: Path, cfg: Config, summary: dict) -> Path:  # type: i
     for s in stages[1:]:
         ax.axvline(s["t_start_s"], color="grey", ls="--", lw=1)
     for s in stages:
-        ax.annotate(f"{s['n_robots']} robot{'' if s['n_robots'] == 1 else 's'}", xy=((s["t_start_s"] + s["t_end_s"]) / 2, 1.0),
+        label = f"{s['n_robots']} robot" + ("" if s["n_robots"] == 1 else "s")
+        ax.annotate(label, xy=((s["t_start_s"] + s["t_end_s"]) / 2, 1.0),
                     xycoords=("data", "axes fraction"), ha="center", va="top")
     ax.set_xlabel("world time [s]")
     ax.set_ylabel("coverage cost H")

@@ -73,3 +73,24 @@ def watch_liveliness(session: Any, key: str, inbox: Any) -> Any:
         inbox.put(("alive", str(sample.key_expr), b"+" if joined else b"-"))
 
     return session.liveliness().declare_subscriber(key, on_sample, history=True)
+
+
+def process_parser(prog: str) -> Any:
+    """The arguments every run process takes from the launcher."""
+    import argparse
+    from pathlib import Path
+
+    p = argparse.ArgumentParser(prog=prog)
+    p.add_argument("--config", type=Path, required=True, help="the run folder's resolved config.toml")
+    p.add_argument("--run-id", required=True)
+    p.add_argument("--endpoint", required=True, help="the run's Zenoh router, e.g. tcp/127.0.0.1:7447")
+    return p
+
+
+def open_client(endpoint: str, lease_ms: int) -> Any:
+    """A client session to the run's router (use it in a `with` block)."""
+    import zenoh
+
+    from camnet.zenoh_conf import session_config
+
+    return zenoh.open(session_config(mode="client", endpoint=endpoint, lease_ms=lease_ms))

@@ -8,18 +8,23 @@ their liveliness tokens (a robot whose process is gone leaves the world).
 
 from __future__ import annotations
 
-import argparse
 import queue
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import zenoh
 
 from camnet.config import Config, EventCfg, load_config
-from camnet.proc import log, stop_event, subscribe_into, watch_liveliness
-from camnet.zenoh_conf import Keys, session_config
+from camnet.proc import (
+    log,
+    open_client,
+    process_parser,
+    stop_event,
+    subscribe_into,
+    watch_liveliness,
+)
+from camnet.zenoh_conf import Keys
 from mesh import wire
 from world_sim.world import World
 
@@ -140,14 +145,11 @@ def execute(ev: EventCfg, world: World, ctl: zenoh.Publisher, event, leave) -> N
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m world_sim.process")
-    p.add_argument("--config", type=Path, required=True)
-    p.add_argument("--run-id", required=True)
-    p.add_argument("--endpoint", required=True)
+    p = process_parser("python -m world_sim.process")
     a = p.parse_args(argv)
     cfg = load_config(a.config)
     stop = stop_event()
-    with zenoh.open(session_config(mode="client", endpoint=a.endpoint, lease_ms=cfg.zenoh.lease_ms)) as session:
+    with open_client(a.endpoint, cfg.zenoh.lease_ms) as session:
         return run(cfg, session, a.run_id, stop)
 
 

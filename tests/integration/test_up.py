@@ -16,7 +16,13 @@ from pathlib import Path
 
 import psutil
 import pytest
-from helpers import SHORT_EVENTS, check_stages, check_tables_drop, left_times, recorded_entities
+from helpers import (
+    SHORT_EVENTS,
+    check_stages,
+    check_tables_drop,
+    left_times,
+    recorded_entities,
+)
 
 from camnet.config import load_config
 from camnet.runfolder import read_metrics
