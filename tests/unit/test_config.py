@@ -31,3 +31,17 @@ def test_bad_values_are_named():
         load_config("configs/indoor_coverage.toml", {"events": [{"t_s": 1.0, "action": "remove", "robot": "r9"}]})
     with pytest.raises(ConfigError, match="no such config file"):
         load_config("configs/nope.toml")
+
+
+def test_cli_names_a_bad_override(tmp_path):
+    import subprocess
+    import sys
+
+    out = subprocess.run(
+        [sys.executable, "-m", "camnet", "sim", "configs/indoor_coverage.toml", "--set", "mesh.gama=3",
+         "--runs-dir", str(tmp_path)],
+        capture_output=True, text=True, timeout=60,
+    )
+    assert out.returncode == 2
+    assert "configs/indoor_coverage.toml" in out.stderr and "mesh.gama: unknown key" in out.stderr
+    assert not list(tmp_path.iterdir()), "a rejected config starts no run"

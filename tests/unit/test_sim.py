@@ -59,3 +59,16 @@ def test_partition_isolates_groups(tmp_path):
     assert any(src == "r1" and name == "age/r2" and t < 5.0 for t, src, name, _ in rows)
     assert not any(src == "r1" and name.startswith("age/") and t > late for t, src, name, _ in rows)
     assert any(src == "r2" and name == "age/r3" and t > late for t, src, name, _ in rows)
+
+
+@pytest.mark.parametrize("selection", ["deterministic", "probabilistic", "flooding"])
+def test_every_selection_policy_spreads_states_and_converges(tmp_path, selection):
+    cfg = short_config(**{"run.duration_s": 15.0, "events": [], "mesh.selection": selection})
+    run_dir = Path(run_sim(cfg, runs_root=tmp_path, quiet=True)["run_dir"])
+    from camnet.runfolder import read_metrics
+
+    rows = read_metrics(run_dir)
+    H = [v for _, src, name, v in rows if src == "world" and name == "H"]
+    assert H[-1] < 0.8 * H[0]
+    final_neighbours = {src: v for _, src, name, v in rows if name == "neighbours"}
+    assert final_neighbours == {"r1": 2.0, "r2": 2.0, "r3": 2.0}
