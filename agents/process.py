@@ -11,6 +11,7 @@ stops, when the robot is removed from the world, or on SIGINT/SIGTERM.
 from __future__ import annotations
 
 import queue
+import signal
 import threading
 import time
 
@@ -19,13 +20,11 @@ import zenoh
 
 from agents.coverage.agent import CoverageAgent
 from camnet.config import Config, load_config
-from camnet.proc import log, open_client, process_parser, stop_event, subscribe_into
+from camnet.proc import Guard, log, open_client, process_parser, stop_event, subscribe_into
 from camnet.zenoh_conf import Keys
 from mesh import wire
 from mesh.clock import ClockSync
 from world_sim.world import environment_from_config
-
-MAX_AHEAD_S = 0.5  # world seconds an agent may run past the last clock message
 
 
 def run(cfg: Config, session: zenoh.Session, robot_id: str, run_id: str, stop: threading.Event) -> int:
@@ -51,48 +50,66 @@ def run(cfg: Config, session: zenoh.Session, robot_id: str, run_id: str, stop: t
 
     # Clock messages are sync beacons; between them the loop extrapolates the
     # world clock and wakes at the agent's next slot or control step.
-    clock = ClockSync(time_scale=cfg.run.time_scale, max_ahead_s=MAX_AHEAD_S)
-    now_s = 0.0
+    # The world ticks every dt_s; an agent may run up to two ticks past the
+    # last clock message, and waits for the world beyond that.
+    clock = ClockSync(time_scale=cfg.run.time_scale, max_ahead_s=2 * cfg.world.dt_s)
+    guard = Guard(name, drops)
+    now_s = 0.0  # world time of the last tick; never goes back
+
+    def handle(tag: str, key: str, data: bytes) -> str | None:
+        """One queued message; returns why the agent should exit, if it should."""
+        if tag == "air":
+            if not key.endswith("/" + robot_id):
+                agent.on_air(now_s, data)
+            return None
+        msg = wire.decode(data, drops, expect=tag)
+        if msg is None:
+            return None
+        if tag == "sense":
+            agent.on_pose(msg.t_s, np.asarray(msg.body["pose"]))
+        elif tag == "ctl":
+            b = msg.body
+            if b["action"] == "remove" and b["robot"] == robot_id:
+                return "removed from the world"
+            agent.node.apply_ctl(b["action"], b["robot"], b["args"])
+        elif tag == "clock":
+            if not msg.body["running"]:
+                return "world clock stopped"
+            clock.beacon(msg.t_s, time.monotonic())
+        return None
+
+    def tick(t_s: float) -> None:
+        out = agent.tick(t_s)
+        if out.air is not None:
+            air_pub.put(out.air)
+        if out.waypoint_m is not None:
+            cmd_pub.put(wire.encode("cmd", robot_id, t_s, waypoint=[float(v) for v in out.waypoint_m]))
+        if out.telemetry is not None:
+            tel_pub.put(wire.encode("telemetry", robot_id, t_s, values=out.telemetry, heard=out.heard))
+
     reason = "stopped"
     while not stop.is_set():
         mono = time.monotonic()
         est = clock.now(mono)
-        timeout = 0.2 if est is None else min(0.2, clock.wall_until(agent.next_wake_s(est), mono))
+        # Sleep until the next wake, measured from the later of the estimate
+        # and the last tick: when a beacon moves the estimate back, wait for
+        # it to catch up instead of spinning.
+        wake = None if est is None else agent.next_wake_s(max(est, now_s))
+        timeout = 0.2 if wake is None else min(0.2, clock.wall_until(wake, mono))
         try:
-            tag, key, data = inbox.get(timeout=timeout) if timeout > 0 else inbox.get_nowait()
+            item = inbox.get(timeout=timeout) if timeout > 0 else inbox.get_nowait()
         except queue.Empty:
-            tag = ""
-        if tag == "air":
-            if not key.endswith("/" + robot_id):
-                agent.on_air(now_s, data)
-        elif tag:
-            msg = wire.decode(data, drops, expect=tag)
-            if msg is None:
-                continue
-            if tag == "sense":
-                agent.on_pose(msg.t_s, np.asarray(msg.body["pose"]))
-            elif tag == "ctl":
-                b = msg.body
-                if b["action"] == "remove" and b["robot"] == robot_id:
-                    reason = "removed from the world"
-                    break
-                agent.node.apply_ctl(b["action"], b["robot"], b["args"])
-            elif tag == "clock":
-                if not msg.body["running"]:
-                    reason = "world clock stopped"
-                    break
-                clock.beacon(msg.t_s, time.monotonic())
+            item = None
+        if item is not None:
+            why = guard(handle, *item)
+            if why is not None:
+                reason = why
+                break
         est = clock.now(time.monotonic())
-        if est is None or est < agent.next_wake_s(max(est, now_s)) or est < now_s:
+        if est is None or est < now_s or est < agent.next_wake_s(est):
             continue
         now_s = est
-        out = agent.tick(now_s)
-        if out.air is not None:
-            air_pub.put(out.air)
-        if out.waypoint_m is not None:
-            cmd_pub.put(wire.encode("cmd", robot_id, now_s, waypoint=[float(v) for v in out.waypoint_m]))
-        if out.telemetry is not None:
-            tel_pub.put(wire.encode("telemetry", robot_id, now_s, values=out.telemetry, heard=out.heard))
+        guard(tick, now_s)
     s = agent.node.stats
     log(name, f"exiting ({reason}): sent {s.frames_sent} frames, heard {s.frames_heard}, "
               f"missed {s.missed_slots} slots, dropped {dict(s.link_drops)} by link, {dict(drops.by_reason)} bad")
@@ -108,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--robot", required=True)
     a = p.parse_args(argv)
     cfg = load_config(a.config)
-    stop = stop_event()
+    stop = stop_event(death_signal=signal.SIGKILL)  # holds no data; may be frozen
     with open_client(a.endpoint, cfg.zenoh.lease_ms) as session:
         return run(cfg, session, a.robot, a.run_id, stop)
 

@@ -145,6 +145,8 @@ def write_config(path: Path, n: int, *, duration_s: float) -> None:
     head = head.replace("vertices = [[0.0, 0.0], [3.0, 0.0], [3.7, 2.2], [0.7, 2.2]]", f"vertices = {verts}")
     head = head.replace("duration_s = 150.0", f"duration_s = {duration_s}")
     head = head.replace("time_scale = 2.0", "time_scale = 1.0")
+    # 4 Hz frames at any team size: n slots of gamma = 2 estimates in 0.25 s
+    head = head.replace("entry_airtime_s = 0.04 ", f"entry_airtime_s = {0.25 / (2 * n):.6f} ")
     cols = math.ceil(math.sqrt(n * 1.5))
     robots = []
     for k in range(n):

@@ -99,10 +99,18 @@ class LinkCfg(_Strict):
 
 class MeshCfg(_Strict):
     selection: Literal["deterministic", "probabilistic", "flooding"] = "deterministic"
-    slot_len: int = Field(3, ge=1, description="gamma: state estimates per slot")
-    frame_s: float = Field(0.25, gt=0, description="TDMA frame length [s; world clock]")
+    slot_len: int = Field(3, ge=1, description="gamma: state estimates per slot (flooding: n)")
+    entry_airtime_s: float = Field(0.04, gt=0, description="air time of one state estimate [s; world clock]")
     staleness_s: float = Field(2.0, gt=0)
     link: LinkCfg = LinkCfg()
+
+    def slot_entries(self, n_robots: int) -> int:
+        """gamma: simple flooding sends the whole table, so its slot is n long (§VI-A)."""
+        return n_robots if self.selection == "flooding" else self.slot_len
+
+    def frame_s(self, n_robots: int) -> float:
+        """TDMA frame length [s]: n slots of gamma estimates each."""
+        return n_robots * self.slot_entries(n_robots) * self.entry_airtime_s
 
 
 class RobotCfg(_Strict):

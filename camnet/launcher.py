@@ -24,7 +24,7 @@ from pathlib import Path
 import zenoh
 
 from camnet.config import Config
-from camnet.proc import stop_event, subscribe_into
+from camnet.proc import LAUNCHER_PID_ENV, stop_event, subscribe_into
 from camnet.runfolder import create_run_dir, format_summary, new_run_id, stage_summary
 from camnet.zenoh_conf import (
     Keys,
@@ -34,7 +34,7 @@ from camnet.zenoh_conf import (
 )
 from mesh import wire
 
-STOP_GRACE_S = 2.0
+STOP_GRACE_S = 1.5  # per group; three groups stay inside the 5 s bound
 
 
 def say(text: str) -> None:
@@ -73,7 +73,8 @@ class Launcher:
         log_path = self.run_dir / "logs" / f"{name.replace(' ', '_')}.log"
         fh = log_path.open("wb")
         cmd = [sys.executable, "-m", module, "--run-id", self.run_id, "--endpoint", self.endpoint, *args]
-        proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        env = {**os.environ, LAUNCHER_PID_ENV: str(os.getpid())}
+        proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env)
         fh.close()
         child = Child(name, role, proc, log_path)
         self.children[name] = child
@@ -97,8 +98,11 @@ class Launcher:
 
     def start(self) -> None:
         cfgp = str(self.run_dir / "config.toml")
-        self.spawn("router", "router", "camnet.router", "--lease-ms", str(self.cfg.zenoh.lease_ms))
-        wait_for_port(self.endpoint, timeout_s=10.0, proc=self.children["router"].proc)
+        if self.cfg.zenoh.router_endpoint and port_open(self.endpoint):
+            say(f"using the router already listening on {self.endpoint}")
+        else:
+            self.spawn("router", "router", "camnet.router", "--lease-ms", str(self.cfg.zenoh.lease_ms))
+            wait_for_port(self.endpoint, timeout_s=10.0, proc=self.children["router"].proc)
         mon_args = ["--config", cfgp, "--run-dir", str(self.run_dir)]
         if self.viewer:
             mon_args.append("--viewer")
@@ -167,6 +171,15 @@ class Launcher:
                     say(f"{c.name} did not stop within {STOP_GRACE_S:.0f} s: killing it")
                     c.proc.kill()
                     c.proc.wait()
+
+
+def port_open(endpoint: str) -> bool:
+    host, port = endpoint_host_port(endpoint)
+    try:
+        with socket.create_connection((host, port), timeout=0.5):
+            return True
+    except OSError:
+        return False
 
 
 def wait_for_port(endpoint: str, *, timeout_s: float, proc: subprocess.Popen[bytes]) -> None:
@@ -266,7 +279,8 @@ def supervise(launcher: Launcher, stop) -> int:  # type: ignore[no-untyped-def]
                     if time.monotonic() - last_progress > 10.0:
                         last_progress = time.monotonic()
                         H, n = msg.body["metrics"].get("H"), msg.body["metrics"].get("n_robots")
-                        say(f"t = {now_s:6.1f} / {cfg.run.duration_s:.0f} s   robots {n:.0f}   H = {H:.4e}")
+                        if isinstance(H, float) and isinstance(n, float):
+                            say(f"t = {now_s:6.1f} / {cfg.run.duration_s:.0f} s   robots {n:.0f}   H = {H:.4e}")
                 elif tag == "ctl" and msg.body["action"] in ("kill", "freeze"):
                     what = launcher.signal_robot(msg.body["robot"], msg.body["action"])
                     say(f"{msg.body['action']} {msg.body['robot']}: {what}")
@@ -279,8 +293,8 @@ def supervise(launcher: Launcher, stop) -> int:  # type: ignore[no-untyped-def]
                         break
             if stop.is_set():
                 say("interrupted: stopping every process")
-            # give agents a moment to see the clock stop and exit on their own
-            deadline = time.monotonic() + 1.0
+            # at the end of the clock, give agents a moment to exit on their own
+            deadline = time.monotonic() + (0.0 if stop.is_set() else 1.0)
             while time.monotonic() < deadline and any(
                 c.proc.poll() is None for c in launcher.children.values() if c.role == "agent" and not c.frozen
             ):

@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import queue
 import threading
+import time
 from pathlib import Path
 
 import rerun as rr
@@ -17,6 +18,7 @@ import zenoh
 
 from camnet.config import Config, load_config
 from camnet.proc import (
+    Guard,
     log,
     open_client,
     process_parser,
@@ -30,6 +32,7 @@ from mesh import wire
 from world_sim.world import environment_from_config
 
 NAME = "monitor"
+DRAIN_S = 0.5  # how long a stopping monitor keeps recording what is queued
 
 
 def open_recording(run_id: str, run_dir: Path, *, viewer: bool, grpc_port: int | None) -> rr.RecordingStream:
@@ -74,23 +77,39 @@ def run(
     token = session.liveliness().declare_token(keys.alive("monitor"))
     log(NAME, f"recording to {run_dir / 'recording.rrd'}")
     now_s = 0.0
+    guard = Guard(NAME, drops)
+
+    def handle(tag: str, key: str, data: bytes) -> None:
+        nonlocal now_s
+        if tag == "alive":
+            who = "/".join(key.split("/")[3:])
+            recorder.event(now_s, NAME, "joined" if data == b"+" else "gone", who)
+            return
+        msg = wire.decode(data, drops, expect=tag)
+        if msg is None:
+            return
+        if tag == "ctl":  # a request, stamped when the monitor saw it
+            b = msg.body
+            recorder.event(now_s, msg.src, b["action"], b["robot"], " ".join(b["args"]))
+            return
+        now_s = max(now_s, msg.t_s)
+        recorder.on_message(msg)
+
     try:
         while not stop.is_set():
             try:
-                tag, key, data = inbox.get(timeout=0.2)
+                item = inbox.get(timeout=0.2)
             except queue.Empty:
+                recorder.flush_if_due()
                 continue
-            if tag == "alive":
-                who = "/".join(key.split("/")[3:])
-                recorder.event(now_s, NAME, "joined" if data == b"+" else "gone", who)
-                continue
-            msg = wire.decode(data, drops, expect=tag)
-            if msg is not None and tag == "ctl":  # a request, stamped when the monitor saw it
-                b = msg.body
-                recorder.event(now_s, msg.src, b["action"], b["robot"], " ".join(b["args"]))
-            elif msg is not None:
-                now_s = max(now_s, msg.t_s)
-                recorder.on_message(msg)
+            guard(handle, *item)
+        # Stopping: record what already arrived, within a bound.
+        deadline = time.monotonic() + DRAIN_S
+        while time.monotonic() < deadline:
+            try:
+                guard(handle, *inbox.get_nowait())
+            except queue.Empty:
+                break
     finally:
         for sub in subs:
             sub.undeclare()

@@ -15,8 +15,16 @@ from typing import Any
 PR_SET_PDEATHSIG = 1
 
 
-def stop_event() -> threading.Event:
-    """An event set by SIGINT or SIGTERM, or when the parent process dies."""
+LAUNCHER_PID_ENV = "CAMNET_LAUNCHER_PID"
+
+
+def stop_event(death_signal: int = signal.SIGTERM) -> threading.Event:
+    """An event set by SIGINT or SIGTERM, or when the launcher dies.
+
+    On Linux the kernel also sends `death_signal` when the parent dies:
+    SIGKILL for processes that hold no data (agents, world), which also ends
+    one that is frozen (SIGSTOP) and could never act on a SIGTERM.
+    """
     stop = threading.Event()
 
     def handler(signum: int, frame: Any) -> None:
@@ -24,15 +32,19 @@ def stop_event() -> threading.Event:
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
-    parent = os.getppid()
-    try:  # Linux: have the kernel send SIGTERM if the launcher dies
-        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, death_signal)
     except (OSError, AttributeError):
         pass
+    # The launcher passes its pid: if it died before prctl above was armed,
+    # the parent is already someone else.
+    parent = int(os.environ.get(LAUNCHER_PID_ENV, os.getppid()))
 
     def watch_parent() -> None:
         while not stop.is_set():
             if os.getppid() != parent:
+                if death_signal == signal.SIGKILL:
+                    os.kill(os.getpid(), signal.SIGKILL)
                 stop.set()
             time.sleep(0.5)
 
@@ -94,3 +106,24 @@ def open_client(endpoint: str, lease_ms: int) -> Any:
     from camnet.zenoh_conf import session_config
 
     return zenoh.open(session_config(mode="client", endpoint=endpoint, lease_ms=lease_ms))
+
+
+HANDLER_FAULTS = (ValueError, TypeError, KeyError, IndexError, OverflowError, ArithmeticError)
+
+
+class Guard:
+    """Runs one message's handling; a fault that a validated message still
+    sets off is counted (in the process's DropCounter, as 'handler') and
+    logged the first few times, never raised into the process's loop."""
+
+    def __init__(self, name: str, drops: Any, log_first: int = 5) -> None:
+        self.name, self.drops, self.log_first = name, drops, log_first
+
+    def __call__(self, fn: Any, *args: Any) -> Any:
+        try:
+            return fn(*args)
+        except HANDLER_FAULTS as err:
+            self.drops.count("handler")
+            if self.drops.by_reason["handler"] <= self.log_first:
+                log(self.name, f"dropped a message its handler could not use: {type(err).__name__}: {err}")
+            return None

@@ -63,6 +63,10 @@ class Recorder:
         handler = getattr(self, f"_on_{msg.kind}", None)
         if handler is not None:
             handler(msg)
+        self.flush_if_due()
+
+    def flush_if_due(self) -> None:
+        """Flush at least every second while the run goes."""
         if time.monotonic() - self._last_flush > 1.0:
             self.flush()
 

@@ -21,6 +21,10 @@ from mesh.tdma import TdmaSchedule
 
 FloatArray = npt.NDArray[np.float64]
 
+MAX_FRAME_LAG = 40  # frames; older frames are dropped as out of time
+MAX_FRAME_LEAD = 8  # frames a sender's clock may run ahead of the receiver's
+MAX_CLOCK_LEAD_S = 5.0
+
 
 @dataclass
 class MeshStats:
@@ -93,14 +97,26 @@ class MeshNode:
             if msg is not None and msg.src not in self.roster:
                 self.stats.wire_drops.count("unknown_sender")
             return
+        # Consistency with this node's clock: a frame from far in the past or
+        # future, or carrying an estimate newer than the frame itself, is not
+        # from a working peer (and an absurd frame number would make the
+        # Gilbert-Elliott chain step for ever).
         entries = msg.body["entries"]
+        frame = msg.body["frame"]
+        now_frame = self.schedule.owner_at(now_s)[0]
+        if not now_frame - MAX_FRAME_LAG <= frame <= now_frame + MAX_FRAME_LEAD or msg.t_s > now_s + MAX_CLOCK_LEAD_S:
+            self.stats.wire_drops.count("out_of_time")
+            return
+        if any(stamp > msg.t_s + 1e-6 for _, stamp, _ in entries):
+            self.stats.wire_drops.count("stamp_after_frame")
+            return
         me = self.own_state()
         first = entries[0] if entries else None
         if me is not None and first is not None and first[0] == msg.src:
             distance = float(np.linalg.norm(np.asarray(first[2][:3]) - me[:3]))
         else:
             distance = 0.0
-        verdict = self.links.decide(msg.src, self.own_id, msg.body["frame"], distance)
+        verdict = self.links.decide(msg.src, self.own_id, frame, distance)
         if not verdict.delivered:
             self.stats.link_drops[verdict.reason] += 1
             return

@@ -22,6 +22,9 @@ MAX_ID_CHARS = 64
 MAX_ENTRIES = 256
 MAX_STATE_DIM = 16
 MAX_TEXT_CHARS = 4096
+MAX_TIME_S = 1e7  # world clock bound (about 115 days): later times are not real
+MAX_FRAME = 10**9
+MIN_STATE_DIM = 3  # every state starts with a position [m; world]
 
 
 class Invalid(Exception):
@@ -63,6 +66,20 @@ def _int(x: Any) -> int:
     if isinstance(x, bool) or not isinstance(x, int):
         raise Invalid("type")
     return x
+
+
+def _time(x: Any) -> float:
+    t = _finite(x)
+    if not 0.0 <= t <= MAX_TIME_S:
+        raise Invalid("range")
+    return t
+
+
+def _frame(x: Any) -> int:
+    f = _int(x)
+    if not 0 <= f <= MAX_FRAME:
+        raise Invalid("range")
+    return f
 
 
 def _ident(x: Any) -> str:
@@ -107,7 +124,7 @@ def _map_of(value: Callable[[Any], Any], hi: int = MAX_ENTRIES) -> Callable[[Any
 def _entry(x: Any) -> tuple[str, float, list[float]]:
     if not isinstance(x, list) or len(x) != 3:
         raise Invalid("type")
-    return _ident(x[0]), _finite(x[1]), _vector(1, MAX_STATE_DIM)(x[2])
+    return _ident(x[0]), _time(x[1]), _vector(MIN_STATE_DIM, MAX_STATE_DIM)(x[2])
 
 
 def _any_scalar_map(x: Any, depth: int = 0) -> dict[str, Any]:
@@ -121,11 +138,11 @@ def _any_scalar_map(x: Any, depth: int = 0) -> dict[str, Any]:
     return out
 
 
-_pose = _vector(3, MAX_STATE_DIM)
+_pose = _vector(MIN_STATE_DIM, MAX_STATE_DIM)
 
 # required fields per kind; optional fields in _OPTIONAL
 SCHEMAS: dict[str, dict[str, Callable[[Any], Any]]] = {
-    "air": {"frame": _int, "entries": _list_of(_entry, MAX_ENTRIES)},
+    "air": {"frame": _frame, "entries": _list_of(_entry, MAX_ENTRIES)},
     "sense": {"pose": _pose},
     "cmd": {"waypoint": _pose},
     "clock": {"running": lambda x: bool(x) if isinstance(x, bool) else _int(x)},
@@ -172,7 +189,7 @@ def decode(data: bytes, drops: DropCounter, *, expect: str | None = None) -> Mes
         return None
     try:
         src = _ident(raw.get("src"))
-        t_s = _finite(raw.get("t"))
+        t_s = _time(raw.get("t"))
         body = {name: check(raw[name]) for name, check in schema.items()}
     except KeyError:
         drops.count("missing")

@@ -9,6 +9,7 @@ their liveliness tokens (a robot whose process is gone leaves the world).
 from __future__ import annotations
 
 import queue
+import signal
 import threading
 import time
 
@@ -17,6 +18,7 @@ import zenoh
 
 from camnet.config import Config, EventCfg, load_config
 from camnet.proc import (
+    Guard,
     log,
     open_client,
     process_parser,
@@ -56,6 +58,7 @@ def run(
             event("left", robot, why)
             log(NAME, f"t={world.t_s:.2f}s {robot} left the world ({why})")
 
+    guard = Guard(NAME, drops)
     alive_agents: set[str] = set()
     monitor_up = False
 
@@ -76,7 +79,7 @@ def run(
         msg = wire.decode(data, drops, expect=tag)
         if msg is None:
             return
-        if tag == "cmd" and msg.src in world.bodies:
+        if tag == "cmd" and msg.src in world.bodies and key.rsplit("/", 1)[-1] == msg.src:
             world.set_waypoint(msg.src, np.asarray(msg.body["waypoint"]))
         elif tag == "ctl" and msg.body["action"] == "remove":
             leave(msg.body["robot"], "removed")
@@ -84,7 +87,7 @@ def run(
     def drain() -> None:
         while True:
             try:
-                handle(*inbox.get_nowait())
+                guard(handle, *inbox.get_nowait())
             except queue.Empty:
                 return
 
@@ -148,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     p = process_parser("python -m world_sim.process")
     a = p.parse_args(argv)
     cfg = load_config(a.config)
-    stop = stop_event()
+    stop = stop_event(death_signal=signal.SIGKILL)  # holds no data; may be frozen
     with open_client(a.endpoint, cfg.zenoh.lease_ms) as session:
         return run(cfg, session, a.run_id, stop)
 

@@ -140,20 +140,29 @@ def test_indoor_coverage_stages_over_separate_processes(start):
 
     cfg = load_config(run.run_dir / "config.toml")
     check_stages(run.run_dir, 3)
-    check_tables_drop(run.run_dir, cfg.mesh.staleness_s, cfg.mesh.frame_s)
+    check_tables_drop(run.run_dir, cfg.mesh.staleness_s, cfg.mesh.frame_s(len(cfg.roster)))
     assert ENTITIES <= recorded_entities(run.run_dir / "recording.rrd")
     for name in ("config.toml", "events.jsonl", "metrics.csv", "summary.json"):
         assert (run.run_dir / name).stat().st_size > 0
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_signal_stops_every_process_within_5_s(start, sig):
+@pytest.mark.parametrize(
+    "sig,group",
+    [(signal.SIGINT, False), (signal.SIGTERM, False), (signal.SIGINT, True)],
+    ids=["SIGINT-launcher", "SIGTERM-launcher", "ctrl-c-whole-group"],
+)
+def test_signal_stops_every_process_within_5_s(start, sig, group):
+    """A signal to the launcher, or Ctrl-C, which the terminal sends to the
+    whole foreground group (router and monitor then stop at the same time)."""
     run = start("--duration", "600")
     run.wait_for(lambda: run.started(), 30, "the world clock to start")
     pids = run.info()["pids"]
     time.sleep(1.0)
     t0 = time.monotonic()
-    run.proc.send_signal(sig)
+    if group:
+        os.killpg(run.proc.pid, sig)
+    else:
+        run.proc.send_signal(sig)
     rc = run.finish(timeout_s=10)
     assert time.monotonic() - t0 < 5.0
     assert rc == 0, run.output

@@ -87,3 +87,20 @@ def test_bad_air_frames_counted_not_raised():
     node.receive(0.0, wire.encode("air", "zz", 0.0, frame=0, entries=[["zz", 0.0, [0.0, 0.0, 0.0]]]))
     assert node.stats.wire_drops.total == 2
     assert node.table.neighbours(0.0) == {}
+
+
+def test_frames_out_of_time_are_dropped():
+    """A frame number far from the receiver's clock (which would also make a
+    Gilbert-Elliott chain step for ever), a frame from the future, or an
+    estimate stamped after its frame: dropped and counted."""
+    params = LinkParams(model="gilbert_elliott")
+    node = make_nodes(["a", "b"], 2, params)["a"]
+    node.table.set_own(10.0, np.zeros(3))
+    state = [0.0, 0.0, 1.0]
+    node.receive(10.0, wire.encode("air", "b", 10.0, frame=10**8, entries=[["b", 10.0, state]]))
+    node.receive(10.0, wire.encode("air", "b", 60.0, frame=33, entries=[["b", 10.0, state]]))
+    node.receive(10.0, wire.encode("air", "b", 10.0, frame=33, entries=[["b", 11.0, state]]))
+    assert node.stats.wire_drops.by_reason == {"out_of_time": 2, "stamp_after_frame": 1}
+    node.receive(10.0, wire.encode("air", "b", 10.0, frame=33, entries=[["b", 10.0, state]]))
+    node.deliver_due(10.0)
+    assert "b" in node.table.neighbours(10.0) or node.stats.link_drops["burst"] == 1

@@ -51,7 +51,7 @@ def test_frequency_ordered_by_importance_and_everyone_selected():
             if first_seen[k] < 0:
                 first_seen[k] = f
     others = counts[1:]  # importance falls with distance 1..7
-    assert np.all(np.diff(others) <= 2), others  # non-increasing, up to rounding of the cycle
+    assert np.all(np.diff(others) < 0), others  # strictly falls with distance
     assert others[0] > others[-1]
     assert np.all(first_seen >= 0), "every robot's entry is eventually selected"
     assert first_seen.max() < 50

@@ -30,7 +30,7 @@ def test_stages_lower_cost_and_removals_raise_it(sim_run):
 
 def test_tables_drop_removed_robots_within_staleness(sim_run):
     cfg = short_config()
-    check_tables_drop(sim_run, cfg.mesh.staleness_s, cfg.mesh.frame_s)
+    check_tables_drop(sim_run, cfg.mesh.staleness_s, cfg.mesh.frame_s(len(cfg.roster)))
 
 
 def test_recording_reads_back_with_rerun(sim_run):
@@ -55,7 +55,7 @@ def test_partition_isolates_groups(tmp_path):
     from camnet.runfolder import read_metrics
 
     rows = read_metrics(run_dir)
-    late = 5.0 + cfg.mesh.staleness_s + 2 * cfg.mesh.frame_s
+    late = 5.0 + cfg.mesh.staleness_s + 2 * cfg.mesh.frame_s(len(cfg.roster))
     assert any(src == "r1" and name == "age/r2" and t < 5.0 for t, src, name, _ in rows)
     assert not any(src == "r1" and name.startswith("age/") and t > late for t, src, name, _ in rows)
     assert any(src == "r2" and name == "age/r3" and t > late for t, src, name, _ in rows)

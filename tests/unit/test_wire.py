@@ -82,3 +82,29 @@ def test_deeply_nested_telemetry_is_dropped_not_raised():
     data = msgpack.packb({"v": 1, "k": "telemetry", "src": "r1", "t": 0.0, "values": nested, "heard": []})
     drops = wire.DropCounter()
     assert wire.decode(data, drops) is None and drops.by_reason["size"] == 1
+
+
+def test_time_and_frame_bounds():
+    assert reason_for(raw(t=-1.0)) == "range"
+    assert reason_for(raw(t=1e12)) == "range"
+    assert reason_for(raw(frame=-3)) == "range"
+    assert reason_for(raw(frame=10**15)) == "range"
+    assert reason_for(raw(entries=[["r1", 1e300, [0.0, 0.0, 1.0]]])) == "range"
+
+
+def test_states_shorter_than_a_position_are_rejected():
+    assert reason_for(raw(entries=[["r2", 0.0, [1.0, 2.0]]])) == "size"
+    assert reason_for(raw(entries=[["r2", 0.0, [1.0]]])) == "size"
+
+
+@given(st.lists(st.tuples(st.text(min_size=1, max_size=8), st.floats(allow_nan=True, allow_infinity=True),
+                          st.lists(st.floats(allow_nan=True, allow_infinity=True), max_size=20)), max_size=5),
+       st.integers(-(2**40), 2**40), st.floats(allow_nan=True, allow_infinity=True))
+def test_well_formed_msgpack_of_any_shape_never_raises(entries, frame, t):
+    data = msgpack.packb({"v": 1, "k": "air", "src": "r1", "t": t, "frame": frame,
+                          "entries": [list(e) for e in entries]})
+    drops = wire.DropCounter()
+    msg = wire.decode(data, drops)
+    if msg is not None:
+        for _, stamp, state in msg.body["entries"]:
+            assert 0 <= stamp <= wire.MAX_TIME_S and 3 <= len(state) <= wire.MAX_STATE_DIM
