@@ -49,9 +49,8 @@ def run(cfg: Config, session: zenoh.Session, robot_id: str, run_id: str, stop: t
     log(name, f"up, slot {agent.node.slot} of {len(cfg.roster)}")
 
     # Clock messages are sync beacons; between them the loop extrapolates the
-    # world clock and wakes at the agent's next slot or control step.
-    # The world ticks every dt_s; an agent may run up to two ticks past the
-    # last clock message, and waits for the world beyond that.
+    # world clock (at most two world ticks past the last beacon, then it waits
+    # for the world) and wakes at the agent's next slot, delivery or control step.
     clock = ClockSync(time_scale=cfg.run.time_scale, max_ahead_s=2 * cfg.world.dt_s)
     guard = Guard(name, drops)
     now_s = 0.0  # world time of the last tick; never goes back

@@ -198,8 +198,13 @@ def run_up(n: int, duration_s: float, sample: bool) -> dict:
         sent = sum(last.get((a, "frames_sent"), 0.0) for a in agents)
         missed = sum(last.get((a, "missed_slots"), 0.0) for a in agents)
         overruns = last.get(("world", "overruns"), float("nan"))
+        from camnet.runfolder import read_events
+
+        ends = [e for e in read_events(run_dir) if e["source"] == "world" and e["action"] == "end"]
+        clock_wall_s = float(ends[0]["detail"].split(" s wall")[0]) if ends else float("nan")
         result = {"n": n, "wall_s": wall, "frames_sent": sent, "missed_slots": missed,
                   "missed_pct": 100.0 * missed / max(1.0, sent + missed), "world_overruns": overruns,
+                  "world_speed": duration_s / clock_wall_s,
                   "rc": launcher.returncode}
         if sample:
             def stats(names: list[str]) -> dict:
@@ -251,13 +256,15 @@ def markdown(results: dict) -> str:
                 out.append(f"| {role} | {a[role]['cpu_pct_mean']:.1f} | {a[role]['rss_mib_max']:.0f} |")
     if "capacity" in results:
         out.append("\nCapacity at the indoor rates (4 Hz frames, 1 Hz waypoints, real time, 20 s):\n")
-        out.append("| robots | missed TDMA slots | world ticks late | agent CPU % | agent RSS MiB |")
-        out.append("|---|---|---|---|---|")
+        out.append("| robots | missed TDMA slots | world s per wall s | world ticks late | agent CPU % | "
+                   "agent RSS MiB | world CPU % |")
+        out.append("|---|---|---|---|---|---|---|")
         for r in results["capacity"]:
-            ag = r.get("agent", {})
+            ag, wo = r.get("agent", {}), r.get("world", {})
             out.append(f"| {r['n']} | {r['missed_pct']:.1f} % ({r['missed_slots']:.0f}/"
-                       f"{r['frames_sent'] + r['missed_slots']:.0f}) | {r['world_overruns']:.0f} | "
-                       f"{ag.get('cpu_pct_mean', float('nan')):.1f} | {ag.get('rss_mib_max', float('nan')):.0f} |")
+                       f"{r['frames_sent'] + r['missed_slots']:.0f}) | {r.get('world_speed', float('nan')):.2f} | "
+                       f"{r['world_overruns']:.0f} | {ag.get('cpu_pct_mean', float('nan')):.1f} | "
+                       f"{ag.get('rss_mib_max', float('nan')):.0f} | {wo.get('cpu_pct_mean', float('nan')):.0f} |")
     return "\n".join(out)
 
 

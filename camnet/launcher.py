@@ -168,31 +168,28 @@ class Launcher:
                 try:
                     c.proc.wait(timeout=max(0.05, deadline - time.monotonic()))
                 except subprocess.TimeoutExpired:
-                    say(f"{c.name} did not stop within {STOP_GRACE_S:.0f} s: killing it")
+                    say(f"{c.name} did not stop within {STOP_GRACE_S:.1f} s: killing it")
                     c.proc.kill()
                     c.proc.wait()
 
 
-def port_open(endpoint: str) -> bool:
+def port_open(endpoint: str, timeout_s: float = 0.5) -> bool:
     host, port = endpoint_host_port(endpoint)
     try:
-        with socket.create_connection((host, port), timeout=0.5):
+        with socket.create_connection((host, port), timeout=timeout_s):
             return True
     except OSError:
         return False
 
 
 def wait_for_port(endpoint: str, *, timeout_s: float, proc: subprocess.Popen[bytes]) -> None:
-    host, port = endpoint_host_port(endpoint)
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if proc.poll() is not None:
             raise RuntimeError(f"the Zenoh router exited with code {proc.returncode} before listening")
-        try:
-            with socket.create_connection((host, port), timeout=0.2):
-                return
-        except OSError:
-            time.sleep(0.05)
+        if port_open(endpoint, timeout_s=0.2):
+            return
+        time.sleep(0.05)
     raise RuntimeError(f"the Zenoh router did not listen on {endpoint} within {timeout_s:.0f} s")
 
 

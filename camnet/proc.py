@@ -1,5 +1,6 @@
 """What every camnet process shell shares: stop on SIGINT/SIGTERM, die with
-the launcher, log lines with a name, drain a Zenoh FIFO without blocking."""
+the launcher, log lines with a name, Zenoh subscriptions that only enqueue,
+and a guard that keeps a bad message out of the loop."""
 
 from __future__ import annotations
 
@@ -9,12 +10,9 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator
 from typing import Any
 
 PR_SET_PDEATHSIG = 1
-
-
 LAUNCHER_PID_ENV = "CAMNET_LAUNCHER_PID"
 
 
@@ -54,15 +52,6 @@ def stop_event(death_signal: int = signal.SIGTERM) -> threading.Event:
 
 def log(name: str, text: str) -> None:
     print(f"{time.strftime('%H:%M:%S')} [{name}] {text}", file=sys.stderr, flush=True)
-
-
-def drain(sub: Any, limit: int = 10_000) -> Iterator[Any]:
-    """Every sample queued on a Zenoh subscriber's FIFO, without blocking."""
-    for _ in range(limit):
-        sample = sub.try_recv()
-        if sample is None:
-            return
-        yield sample
 
 
 def subscribe_into(session: Any, key: str, inbox: Any, tag: str) -> Any:

@@ -114,8 +114,12 @@ def run(
         lag = wall0 + world.t_s / cfg.run.time_scale - time.monotonic()
         if lag > 0:
             stop.wait(lag)
-        elif lag < -cfg.world.dt_s:
+        elif lag < -cfg.world.dt_s / cfg.run.time_scale:
+            # Late by more than a tick: let world time slip against the wall
+            # rather than catch up in a burst of ticks, which would jump every
+            # agent's clock over its TDMA slot.
             overruns += 1
+            wall0 -= lag
         drain()
         while pending and pending[0].t_s <= world.t_s + 1e-9:
             execute(pending.pop(0), world, pub["ctl"], event, leave)
