@@ -58,6 +58,13 @@ def main(argv: list[str] | None = None) -> int:
     inj.add_argument("args", nargs="*", help="cut/restore: the other robot; partition: groups like r1,r2 r3")
     inj.add_argument("--runs-dir", type=Path, default=Path("runs"))
 
+    vw = sub.add_parser("view", help="open a run's recording in Rerun (native viewer, or web on 127.0.0.1)")
+    vw.add_argument("run_id")
+    vw.add_argument("--web", action="store_true",
+                    help="serve the web viewer on 127.0.0.1 (the default without a display)")
+    vw.add_argument("--web-port", type=int, default=None, help="web viewer port (default: a free one)")
+    vw.add_argument("--runs-dir", type=Path, default=Path("runs"))
+
     rt = sub.add_parser("router", help="run a standalone camnet Zenoh router (multi-host runs)")
     rt.add_argument("--endpoint", default="tcp/127.0.0.1:7447")
 
@@ -80,6 +87,10 @@ def main(argv: list[str] | None = None) -> int:
                 a.robot = ""
             print(inject(a.run_id, a.action, a.robot, a.args, runs_root=a.runs_dir))
             return 0
+        if a.cmd == "view":
+            from camnet.view import view
+
+            return view(a.run_id, runs_root=a.runs_dir, web=a.web, web_port=a.web_port)
         if a.cmd == "router":
             from camnet.router import run as run_router
 

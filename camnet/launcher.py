@@ -83,18 +83,18 @@ class Launcher:
     def spawn_web_viewer(self, grpc_port: int) -> None:
         """The Rerun binary itself (not its Python wrapper, which would leave
         it behind when terminated) serving the web viewer on 127.0.0.1."""
-        import rerun_cli
+        from camnet.view import viewer_url, web_viewer_command
 
-        exe = str(Path(rerun_cli.__file__).parent / "rerun")
+        assert self.web_port is not None
         source = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
         log_path = self.run_dir / "logs" / "web_viewer.log"
         with log_path.open("wb") as fh:
-            proc = subprocess.Popen(
-                [exe, "--web-viewer", "--bind", "127.0.0.1", "--web-viewer-port", str(self.web_port), source],
-                stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-            )
+            proc = subprocess.Popen(web_viewer_command(source, web_port=self.web_port),
+                                    stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
         self.children["web_viewer"] = Child("web_viewer", "viewer", proc, log_path)
-        say(f"web viewer: open http://127.0.0.1:{self.web_port}/?url={source}")
+        say(f"web viewer: open {viewer_url(self.web_port, grpc_port)}")
+        say(f"  from another machine: ssh -N -L {self.web_port}:127.0.0.1:{self.web_port} "
+            f"-L {grpc_port}:127.0.0.1:{grpc_port} THIS_HOST, then open the same URL there")
 
     def start(self) -> None:
         cfgp = str(self.run_dir / "config.toml")
@@ -230,8 +230,9 @@ def report(cfg: Config, run_dir: Path) -> dict:  # type: ignore[type-arg]
         print(f"plot:      not drawn ({err})")
     rrd = run_dir / "recording.rrd"
     print(f"recording: {rrd}")
-    print(f"  open it in the native viewer (needs a display):  .venv/bin/rerun {rrd}")
-    print(f"  or in a browser:  .venv/bin/rerun --web-viewer --bind 127.0.0.1 {rrd}")
+    print(f"  open it with:  .venv/bin/camnet view {run_dir.name}"
+          + (f" --runs-dir {run_dir.parent}" if run_dir.parent != Path("runs") else "")
+          + "   (native viewer with a display, else the web viewer on 127.0.0.1)")
     print(f"run folder: {run_dir}/  (config.toml, events.jsonl, metrics.csv, summary.json, logs/)")
     return summary
 

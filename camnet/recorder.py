@@ -1,12 +1,19 @@
 """Turns run messages into the Rerun recording and the run folder's files.
 
 The monitor process feeds it from Zenoh; `camnet sim` feeds it in process. It
-consumes decoded `wire.Message`s, so both modes record through one path.
+consumes decoded `wire.Message`s, so both modes record through one path, and
+it sends the default layout (`camnet.blueprint`) with the recording.
 
-Entities: world/environment (outline of Q, ground plane z = 0), world/robots/<id>
-(camera position [m; world]), world/robots/<id>/fov (footprint on the ground),
-world/links/<receiver> (senders heard in the receiver's last frame),
-metrics/H, metrics/<id>/grad_norm, mesh/age/<observer>/<about> [s], events.
+Entities (units and frames in the names; see camnet/blueprint.py):
+world/environment        outline of Q on the ground, z = 0 [m; ENU]
+world/robots/<id>        camera position [m; ENU]
+world/robots/<id>/fov    footprint of the field of view on the ground
+world/robots/<id>/cone   edges of the viewing cone, camera to footprint
+world/links/<id>         segments from each robot heard in <id>'s last frame
+metrics/team/H, metrics/team/n_robots
+metrics/robots/grad_norm/<id>, metrics/robots/local_cost/<id>
+mesh/age_s/<observer>/<about>   age of observer's copy of about's state [s]
+events                   text log: joins, removals, kills, link changes
 """
 
 from __future__ import annotations
@@ -18,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
+from camnet.blueprint import EVENTS, MESH_AGE, ROBOT_METRICS, TEAM_COST, WORLD, default_blueprint
 from camnet.config import Config
 from camnet.runfolder import RunFiles
 from mesh.wire import Message
@@ -28,6 +36,10 @@ PALETTE = [
     (70, 240, 240), (240, 50, 230), (210, 245, 60), (250, 190, 212), (0, 128, 128),
 ]
 TIMELINE = "sim_time"
+Q_OUTLINE = (255, 200, 60)  # amber: apart from every robot colour
+H_LINE = (128, 128, 128)  # grey: visible on the light and the dark theme
+ROBOT_SERIES = ("grad_norm", "local_cost")
+WARN_ACTIONS = ("crashed", "kill", "freeze", "lost", "left", "gone", "cut", "partition")
 
 
 def robot_color(roster: list[str], robot: str) -> tuple[int, int, int]:
@@ -50,13 +62,21 @@ class Recorder:
         self.files = RunFiles.open(run_dir)
         self.tan_theta = math.tan(math.radians(cfg.camera.half_angle_deg))
         self.positions: dict[str, np.ndarray] = {}
+        self._styled: set[str] = set()
         self._last_flush = time.monotonic()
+        rec.send_blueprint(default_blueprint(env.bounds), make_active=True, make_default=True)
+        rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         rec.log(
-            "world/environment",
+            f"{WORLD}/environment",
             rr.LineStrips3D([np.column_stack([r, np.zeros(len(r))]) for r in env.outlines()],
-                            colors=[(255, 255, 255)], radii=0.01),
+                            colors=[Q_OUTLINE], radii=0.012),
             static=True,
         )
+        rec.log(TEAM_COST, rr.SeriesLines(colors=[H_LINE], names=["H"], widths=[2.5]), static=True)
+        for rid in self.roster:
+            color = [robot_color(self.roster, rid)]
+            for name in ROBOT_SERIES:
+                rec.log(f"{ROBOT_METRICS}/{name}/{rid}", rr.SeriesLines(colors=color, names=[rid]), static=True)
 
     def on_message(self, msg: Message) -> None:
         self.rec.set_time(TIMELINE, duration=msg.t_s)
@@ -74,8 +94,8 @@ class Recorder:
         robots = msg.body["robots"]
         for rid in list(self.positions):
             if rid not in robots:  # left the world: clear its entities
-                self.rec.log(f"world/robots/{rid}", rr.Clear(recursive=True))
-                self.rec.log(f"world/links/{rid}", rr.Clear(recursive=True))
+                self.rec.log(f"{WORLD}/robots/{rid}", rr.Clear(recursive=True))
+                self.rec.log(f"{WORLD}/links/{rid}", rr.Clear(recursive=True))
                 del self.positions[rid]
         for rid, pose in robots.items():
             p = np.asarray(pose[:3])
@@ -83,14 +103,17 @@ class Recorder:
             for axis, v in zip("xyz", p):
                 self.files.metric(msg.t_s, "world", f"{axis}_m/{rid}", float(v))
             color = robot_color(self.roster, rid)
-            self.rec.log(f"world/robots/{rid}", rr.Points3D([p], colors=[color], radii=0.05, labels=[rid]))
+            footprint = circle_m(p[:2], p[2] * self.tan_theta)
+            base = f"{WORLD}/robots/{rid}"
+            self.rec.log(base, rr.Points3D([p], colors=[color], radii=0.05, labels=[rid]))
+            self.rec.log(f"{base}/fov", rr.LineStrips3D([footprint], colors=[color], radii=0.008))
             self.rec.log(
-                f"world/robots/{rid}/fov",
-                rr.LineStrips3D([circle_m(p[:2], p[2] * self.tan_theta)], colors=[color], radii=0.008),
+                f"{base}/cone",
+                rr.LineStrips3D([np.array([p, footprint[k]]) for k in (0, 16, 32, 48)], colors=[color], radii=0.003),
             )
         for name, value in msg.body["metrics"].items():
             if isinstance(value, float):
-                self.rec.log(f"metrics/{name}", rr.Scalars(value))
+                self.rec.log(f"metrics/team/{name}", rr.Scalars(value))
                 self.files.metric(msg.t_s, "world", name, value)
 
     def _on_telemetry(self, msg: Message) -> None:
@@ -101,24 +124,35 @@ class Recorder:
                 for about, v in value.items():
                     self.files.metric(msg.t_s, rid, f"{name}/{about}", v)
                     if name == "age":
-                        self.rec.log(f"mesh/age/{rid}/{about}", rr.Scalars(v))
+                        self._age(rid, about, v)
             else:
                 self.files.metric(msg.t_s, rid, name, value)
-        for name in ("grad_norm", "local_cost"):
+        for name in ROBOT_SERIES:
             if isinstance(values.get(name), float):
-                self.rec.log(f"metrics/{rid}/{name}", rr.Scalars(values[name]))
+                self.rec.log(f"{ROBOT_METRICS}/{name}/{rid}", rr.Scalars(values[name]))
         me = self.positions.get(rid)
         strips = [
             np.array([self.positions[s], me]) for s in msg.body["heard"] if me is not None and s in self.positions
         ]
-        self.rec.log(f"world/links/{rid}", rr.LineStrips3D(strips, colors=[robot_color(self.roster, rid)], radii=0.004))
+        self.rec.log(f"{WORLD}/links/{rid}", rr.LineStrips3D(strips, colors=[robot_color(self.roster, rid)],
+                                                              radii=0.004))
+
+    def _age(self, observer: str, about: str, age_s: float) -> None:
+        """One line per (observer, about), in the colour of the robot whose
+        state is ageing."""
+        path = f"{MESH_AGE}/{observer}/{about}"
+        if path not in self._styled:
+            self._styled.add(path)
+            self.rec.log(path, rr.SeriesLines(colors=[robot_color(self.roster, about)],
+                                              names=[f"{about} held by {observer}"]), static=True)
+        self.rec.log(path, rr.Scalars(age_s))
 
     def _on_event(self, msg: Message) -> None:
         b = msg.body
         self.files.event(msg.t_s, msg.src, b["action"], b["robot"], b["detail"])
         text = f"[{msg.src}] {b['action']} {b['robot']} {b['detail']}".strip()
-        level = "WARN" if b["action"] in ("crashed", "kill", "freeze", "lost") else "INFO"
-        self.rec.log("events", rr.TextLog(text, level=level))
+        level = "WARN" if b["action"] in WARN_ACTIONS else "INFO"
+        self.rec.log(EVENTS, rr.TextLog(text, level=level))
 
     def event(self, t_s: float, source: str, action: str, robot: str = "", detail: str = "") -> None:
         """Record an event that did not come over the wire (the recorder's own host)."""

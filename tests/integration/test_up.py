@@ -29,8 +29,8 @@ from camnet.runfolder import read_metrics
 
 pytestmark = pytest.mark.integration
 CONFIG = "configs/indoor_coverage.toml"
-ENTITIES = {"/world/environment", "/world/robots/r1", "/world/robots/r1/fov", "/world/links/r1",
-            "/metrics/H", "/mesh/age/r1/r2", "/events"}
+ENTITIES = {"/world/environment", "/world/robots/r1", "/world/robots/r1/fov", "/world/robots/r1/cone",
+            "/world/links/r1", "/metrics/team/H", "/metrics/robots/grad_norm/r1", "/mesh/age_s/r1/r2", "/events"}
 
 
 class Run:

@@ -8,8 +8,8 @@ from helpers import SHORT_EVENTS, check_stages, check_tables_drop, recorded_enti
 from camnet.config import load_config
 from camnet.simrun import run_sim
 
-ENTITIES = {"/world/environment", "/world/robots/r1", "/world/robots/r1/fov", "/world/links/r1",
-            "/metrics/H", "/mesh/age/r1/r2", "/events"}
+ENTITIES = {"/world/environment", "/world/robots/r1", "/world/robots/r1/fov", "/world/robots/r1/cone",
+            "/world/links/r1", "/metrics/team/H", "/metrics/robots/grad_norm/r1", "/mesh/age_s/r1/r2", "/events"}
 
 
 def short_config(**extra):
