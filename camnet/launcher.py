@@ -96,6 +96,21 @@ class Launcher:
         say(f"  from another machine: ssh -N -L {self.web_port}:127.0.0.1:{self.web_port} "
             f"-L {grpc_port}:127.0.0.1:{grpc_port} THIS_HOST, then open the same URL there")
 
+    def spawn_native_viewer(self, grpc_port: int) -> None:
+        """The desktop viewer on the live recording, where a display exists.
+        It is the user's window: started in a session of its own, it stays
+        open after the run so the recording can still be explored."""
+        from camnet.view import has_display, native_viewer_command
+
+        if not has_display():
+            say("--viewer: no display here (DISPLAY is unset); use --web, or camnet view after the run")
+            return
+        with (self.run_dir / "logs" / "native_viewer.log").open("wb") as fh:
+            proc = subprocess.Popen(native_viewer_command(f"rerun+http://127.0.0.1:{grpc_port}/proxy"),
+                                    stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                    start_new_session=True)
+        say(f"native viewer: pid {proc.pid} (stays open after the run)")
+
     def start(self) -> None:
         cfgp = str(self.run_dir / "config.toml")
         if self.cfg.zenoh.router_endpoint and port_open(self.endpoint):
@@ -104,15 +119,15 @@ class Launcher:
             self.spawn("router", "router", "camnet.router", "--lease-ms", str(self.cfg.zenoh.lease_ms))
             wait_for_port(self.endpoint, timeout_s=10.0, proc=self.children["router"].proc)
         mon_args = ["--config", cfgp, "--run-dir", str(self.run_dir)]
-        if self.viewer:
-            mon_args.append("--viewer")
         grpc_port = None
-        if self.web_port is not None:
+        if self.web_port is not None or self.viewer:
             grpc_port = endpoint_host_port(free_loopback_endpoint())[1]
             mon_args += ["--grpc-port", str(grpc_port)]
         self.spawn("monitor", "monitor", "camnet.monitor", *mon_args)
-        if grpc_port is not None:
+        if grpc_port is not None and self.web_port is not None:
             self.spawn_web_viewer(grpc_port)
+        if grpc_port is not None and self.viewer:
+            self.spawn_native_viewer(grpc_port)
         for rid in self.cfg.roster:
             self.spawn(f"agent-{rid}", "agent", "agents.process", "--config", cfgp, "--robot", rid)
         self.spawn("world", "world", "world_sim.process", "--config", cfgp)

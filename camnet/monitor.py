@@ -1,13 +1,13 @@
 """The monitor process: everything on the run's keys -> Rerun and the run folder.
 
-Always saves runs/<run_id>/recording.rrd; `viewer` also spawns the native
-viewer, `web` serves the web viewer on 127.0.0.1. Process joins and leaves
+Always saves runs/<run_id>/recording.rrd; with a gRPC port it also serves
+the live recording on 127.0.0.1, for the viewers the launcher starts (web, or
+native where a display exists). Process joins and leaves
 (liveliness) become events.
 """
 
 from __future__ import annotations
 
-import os
 import queue
 import threading
 import time
@@ -35,20 +35,15 @@ NAME = "monitor"
 DRAIN_S = 0.5  # how long a stopping monitor keeps recording what is queued
 
 
-def open_recording(run_id: str, run_dir: Path, *, viewer: bool, grpc_port: int | None) -> rr.RecordingStream:
+def open_recording(run_id: str, run_dir: Path, *, grpc_port: int | None) -> rr.RecordingStream:
     """The run's recording: always the file; with `grpc_port` also a gRPC
-    server on 127.0.0.1 that the web viewer (started by the launcher) reads."""
+    server on 127.0.0.1 that the viewers (started by the launcher) read."""
     rec = rr.RecordingStream("camnet", recording_id=run_id)
     sinks: list[rr.sinks.LogSinkLike] = [rr.FileSink(str(run_dir / "recording.rrd"))]
     if grpc_port is not None:
         sinks.append(rr.GrpcServerSink(bind_ip="127.0.0.1", port=grpc_port))
         log(NAME, f"serving the live recording on rerun+http://127.0.0.1:{grpc_port}/proxy")
     rec.set_sinks(*sinks)
-    if viewer and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        log(NAME, "--viewer: no display here (DISPLAY is unset); recording to the file only")
-    elif viewer:
-        rec.spawn(connect=False)  # a viewer of its own; the file sink keeps the record
-        rec.set_sinks(*sinks, rr.GrpcSink())
     return rec
 
 
@@ -59,11 +54,10 @@ def run(
     run_dir: Path,
     stop: threading.Event,
     *,
-    viewer: bool = False,
     grpc_port: int | None = None,
 ) -> int:
     keys = Keys(run_id)
-    rec = open_recording(run_id, run_dir, viewer=viewer, grpc_port=grpc_port)
+    rec = open_recording(run_id, run_dir, grpc_port=grpc_port)
     recorder = Recorder(cfg, environment_from_config(cfg), run_dir, rec)
     drops = wire.DropCounter()
     inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
@@ -123,13 +117,12 @@ def run(
 def main(argv: list[str] | None = None) -> int:
     p = process_parser("python -m camnet.monitor")
     p.add_argument("--run-dir", type=Path, required=True)
-    p.add_argument("--viewer", action="store_true")
     p.add_argument("--grpc-port", type=int, default=None)
     a = p.parse_args(argv)
     cfg = load_config(a.config)
     stop = stop_event()
     with open_client(a.endpoint, cfg.zenoh.lease_ms) as session:
-        return run(cfg, session, a.run_id, a.run_dir, stop, viewer=a.viewer, grpc_port=a.grpc_port)
+        return run(cfg, session, a.run_id, a.run_dir, stop, grpc_port=a.grpc_port)
 
 
 if __name__ == "__main__":

@@ -47,13 +47,19 @@ def web_viewer_command(source: str, *, web_port: int, grpc_port: int | None = No
             "--port", str(grpc_port), source]
 
 
+def native_viewer_command(source: str) -> list[str]:
+    """The desktop viewer on `source`. Left alone it would also host a gRPC
+    server on 0.0.0.0:9876; bind that to loopback on a free port."""
+    return [rerun_binary(), "--bind", "127.0.0.1", "--port", str(free_port()), source]
+
+
 def view(run_id: str, *, runs_root: Path, web: bool, web_port: int | None) -> int:
     run_dir = find_run_dir(run_id, runs_root)
     rrd = run_dir / "recording.rrd"
     if not rrd.exists() or rrd.stat().st_size == 0:
         raise FileNotFoundError(f"run {run_id} has no recording ({rrd} is missing or empty)")
     if not web and has_display():
-        return subprocess.call([rerun_binary(), str(rrd)])
+        return subprocess.call(native_viewer_command(str(rrd)))
     if not web:
         print("camnet: no display here (DISPLAY is unset): serving the web viewer instead", file=sys.stderr)
     web_port = web_port or free_port()
