@@ -1,0 +1,138 @@
+"""Coverage with a downward-facing camera, rectangular field of view and yaw.
+
+Schwager et al. §IV-A: R(psi) of (13), the field of view (14), and the
+gradient of Theorem 3, (15)-(17), with two errata from papers/INDEX.md, both
+checked against finite differences of H:
+
+- (16): the boundary factor is tan(theta)^T |n_k| (the half-width of the
+  edge's direction), not tan(theta)^T n_k, which is negative on edges 3, 4;
+- (17): the sign is wrong. The transport theorem gives the normal velocity
+  of an edge point under yaw as -(q - c)^T R(psi + pi/2)^T n_k, so
+  dH/dpsi = -sum_k int (h_N - h_N\\i) (q - c)^T R(psi + pi/2)^T n_k phi dq.
+
+A state is p = (c_x, c_y, z, psi) [m, m, m, rad; world frame, psi about +z].
+f (3), h (5) and H (6) are those of the circular case.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from agents.coverage.circular import Gradient
+from world_sim.environment import Environment, SampledQ
+
+FloatArray = npt.NDArray[np.float64]
+
+# Outward edge normals in the FoV frame, n_1..n_4 of §IV-A.
+EDGE_NORMALS = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
+
+
+@dataclass(frozen=True)
+class RectCamera:
+    """Optics of (3) with the two half angles theta = (theta_1, theta_2) of (14)."""
+
+    a: float
+    b_m: float
+    half_angles_rad: tuple[float, float]
+    w_m2: float
+
+    @property
+    def tan_theta(self) -> FloatArray:
+        return np.tan(np.asarray(self.half_angles_rad, float))
+
+
+def rotation(psi_rad: float) -> FloatArray:
+    """R(psi) of (13): world vectors into the FoV frame."""
+    c, s = math.cos(psi_rad), math.sin(psi_rad)
+    return np.array([[c, s], [-s, c]])
+
+
+def in_fov(q: FloatArray, states: FloatArray, cam: RectCamera) -> npt.NDArray[np.bool_]:
+    """(m, n) membership of points q (m, 2) in B_j of (14) for states (n, 4)."""
+    if len(states) == 0:
+        return np.zeros((len(q), 0), bool)
+    d = q[:, None, :] - states[None, :, :2]  # (m, n, 2)
+    cos, sin = np.cos(states[:, 3]), np.sin(states[:, 3])
+    u1 = cos * d[..., 0] + sin * d[..., 1]
+    u2 = -sin * d[..., 0] + cos * d[..., 1]
+    half = states[:, 2:3] * cam.tan_theta[None, :]  # (n, 2)
+    return (np.abs(u1) <= half[:, 0]) & (np.abs(u2) <= half[:, 1])
+
+
+def _inverse_f(q: FloatArray, states: FloatArray, cam: RectCamera) -> FloatArray:
+    f = cam.a * (cam.b_m - states[:, 2]) ** 2
+    return np.where(in_fov(q, states, cam), 1.0 / f[None, :], 0.0)
+
+
+def coverage_cost(states: FloatArray, grid: SampledQ, cam: RectCamera) -> float:
+    """H of (6) for rectangular-FoV cameras, by midpoint quadrature."""
+    states = np.asarray(states, float).reshape(-1, 4)
+    h = 1.0 / (_inverse_f(grid.points, states, cam).sum(axis=1) + 1.0 / cam.w_m2)
+    return float(np.sum(h * grid.phi) * grid.cell_area_m2)
+
+
+def edge_samples(
+    own: FloatArray, cam: RectCamera, env: Environment, spacing_m: float
+) -> list[tuple[FloatArray, FloatArray, float]]:
+    """Points of Q ∩ l_k for each edge k: (points (m_k, 2), phi (m_k,), ds)."""
+    c, z, psi = own[:2], own[2], own[3]
+    half = z * cam.tan_theta
+    R_T = rotation(psi).T
+    out = []
+    for n in EDGE_NORMALS:
+        along = np.array([-n[1], n[0]])  # the edge's direction in the FoV frame
+        length = 2.0 * float(np.abs(along) @ half)
+        m = max(8, math.ceil(length / spacing_m))
+        s = (np.arange(m) + 0.5) / m - 0.5
+        u = (np.abs(n) @ half) * n[None, :] + (s * length)[:, None] * along[None, :]
+        pts = c[None, :] + u @ R_T.T
+        phi = env.phi_at(pts)
+        keep = phi > 0.0
+        out.append((pts[keep], phi[keep], length / m))
+    return out
+
+
+def coverage_gradient(
+    own: FloatArray,
+    others: FloatArray,
+    *,
+    env: Environment,
+    grid: SampledQ,
+    cam: RectCamera,
+    edge_spacing_m: float,
+) -> Gradient:
+    """Theorem 3, (15)-(17) with the errata above, discretized as Algorithm 1:
+    dH/dp_i = (dH/dc_x, dH/dc_y, dH/dz, dH/dpsi)."""
+    own = np.asarray(own, float)
+    others = np.asarray(others, float).reshape(-1, 4)
+    c, z, psi = own[:2], own[2], own[3]
+    f_i = cam.a * (cam.b_m - z) ** 2
+    R_T = rotation(psi).T
+    R90_T = rotation(psi + math.pi / 2).T
+    dH_dc, dH_dz, dH_dpsi = np.zeros(2), 0.0, 0.0
+    n_boundary = 0
+    for n_k, (q, phi, ds) in zip(EDGE_NORMALS, edge_samples(own, cam, env, edge_spacing_m)):
+        if not len(q):
+            continue
+        n_boundary += len(q)
+        h_wo = 1.0 / (_inverse_f(q, others, cam).sum(axis=1) + 1.0 / cam.w_m2)
+        h_with = 1.0 / (1.0 / h_wo + 1.0 / f_i)  # i included explicitly on its own boundary
+        weight = (h_with - h_wo) * phi * ds
+        dH_dc += weight.sum() * (R_T @ n_k)  # (15)
+        dH_dz += weight.sum() * float(cam.tan_theta @ np.abs(n_k))  # (16), erratum |n_k|
+        dH_dpsi -= float(weight @ ((q - c) @ (R90_T @ n_k)))  # (17), erratum sign
+
+    inside = in_fov(grid.points, own[None, :], cam)[:, 0]
+    qi, phii = grid.points[inside], grid.phi[inside]
+    h_n = 1.0 / (_inverse_f(qi, others, cam).sum(axis=1) + 1.0 / f_i + 1.0 / cam.w_m2)
+    dH_dz -= np.sum(2.0 * h_n**2 / (cam.a * (cam.b_m - z) ** 3) * phii) * grid.cell_area_m2  # (16)
+    return Gradient(
+        dH_dp=np.array([dH_dc[0], dH_dc[1], dH_dz, dH_dpsi]),
+        local_cost=float(np.sum(h_n * phii) * grid.cell_area_m2),
+        n_interior=int(inside.sum()),
+        n_boundary=n_boundary,
+    )
