@@ -14,6 +14,8 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from agents.coverage.circular import CircularCamera
+from agents.coverage.models import CoverageModel
+from agents.coverage.rectangular import RectCamera
 from mesh.links import LinkParams
 
 
@@ -52,27 +54,56 @@ class WorldCfg(_Strict):
 
 
 class CameraCfg(_Strict):
-    """Circular FoV camera of (2)-(3) and the prior w of (5)."""
+    """A downward-facing camera: circular FoV (2) with half angle theta, or
+    rectangular FoV (14) with half angles (theta_1, theta_2) and yaw; optics
+    of (3) and the prior w of (5)."""
 
-    model: Literal["circular"] = "circular"
+    model: Literal["circular", "rectangular"] = "circular"
     a: float = Field(gt=0)
     b_m: float = Field(gt=0)
-    half_angle_deg: float = Field(gt=0, lt=90)
+    half_angle_deg: float | None = Field(None, gt=0, lt=90, description="circular")
+    half_angles_deg: tuple[float, float] | None = Field(None, description="rectangular: (theta_1, theta_2)")
     w_m2: float = Field(gt=0)
 
-    def optics(self) -> CircularCamera:
-        return CircularCamera(
-            a=self.a, b_m=self.b_m, half_angle_rad=math.radians(self.half_angle_deg), w_m2=self.w_m2
-        )
+    @model_validator(mode="after")
+    def _angles(self) -> CameraCfg:
+        if self.model == "circular" and self.half_angle_deg is None:
+            raise ValueError("camera.half_angle_deg is required for model = 'circular'")
+        if self.model == "rectangular":
+            if self.half_angles_deg is None:
+                raise ValueError("camera.half_angles_deg = [theta_1, theta_2] is required for model = 'rectangular'")
+            if not all(0 < t < 90 for t in self.half_angles_deg):
+                raise ValueError("camera.half_angles_deg must lie in (0, 90)")
+        return self
+
+    def optics(self) -> CircularCamera | RectCamera:
+        if self.model == "circular":
+            assert self.half_angle_deg is not None
+            return CircularCamera(
+                a=self.a, b_m=self.b_m, half_angle_rad=math.radians(self.half_angle_deg), w_m2=self.w_m2
+            )
+        assert self.half_angles_deg is not None
+        t1, t2 = self.half_angles_deg
+        return RectCamera(a=self.a, b_m=self.b_m, half_angles_rad=(math.radians(t1), math.radians(t2)),
+                          w_m2=self.w_m2)
+
+    def model_(self) -> CoverageModel:
+        return CoverageModel(self.optics())
+
+    @property
+    def state_dim(self) -> int:
+        return 3 if self.model == "circular" else 4
 
 
 class ControllerCfg(_Strict):
-    kind: Literal["coverage_circular"] = "coverage_circular"
+    kind: Literal["coverage"] = "coverage"
     rate_hz: float = Field(1.0, gt=0)
-    gain: float = Field(gt=0, description="k of (10)")
+    gain: float = Field(gt=0, description="k of (10) for the position components")
+    yaw_gain: float = Field(0.0, ge=0, description="k of (10) for yaw (rectangular FoV)")
     grid_m: float = Field(0.05, gt=0, description="Algorithm 1 interior grid spacing")
-    arc_spacing_m: float = Field(0.02, gt=0, description="Algorithm 1 boundary point spacing")
+    boundary_spacing_m: float = Field(0.02, gt=0, description="Algorithm 1 boundary point spacing")
     max_step_m: float = Field(0.5, gt=0)
+    max_yaw_step_rad: float = Field(0.5, gt=0)
     z_min_m: float = Field(0.3, gt=0)
     z_max_m: float = Field(3.0, gt=0)
 
@@ -80,6 +111,7 @@ class ControllerCfg(_Strict):
 class VehicleCfg(_Strict):
     kind: Literal["integrator"] = "integrator"
     max_speed_mps: float = Field(0.5, gt=0)
+    max_yaw_rate_rps: float = Field(1.0, gt=0)
 
 
 class LinkCfg(_Strict):
@@ -115,7 +147,7 @@ class MeshCfg(_Strict):
 
 class RobotCfg(_Strict):
     id: str = Field(pattern=r"^[A-Za-z0-9_-]{1,32}$")
-    start: tuple[float, float, float]
+    start: list[float] = Field(min_length=3, max_length=4, description="[x, y, z] or [x, y, z, yaw_rad]")
 
 
 class EventCfg(_Strict):
@@ -149,6 +181,9 @@ class Config(_Strict):
         for ev in self.events:
             if ev.action in ("remove", "kill", "freeze", "cut", "restore") and ev.robot not in ids:
                 raise ValueError(f"event at t_s={ev.t_s} names unknown robot {ev.robot!r}")
+        for r in self.robots:
+            if self.camera.state_dim == 3 and len(r.start) != 3:
+                raise ValueError(f"robot {r.id}: start is [x, y, z] for a circular camera")
         if self.controller.z_min_m <= self.camera.b_m:
             raise ValueError("controller.z_min_m must exceed camera.b_m (f of (3) needs z > b)")
         return self
@@ -156,6 +191,10 @@ class Config(_Strict):
     @property
     def roster(self) -> list[str]:
         return [r.id for r in self.robots]
+
+    def start_state(self, robot: RobotCfg) -> list[float]:
+        """The robot's start as a full state (yaw 0 where the config gives none)."""
+        return list(robot.start) + [0.0] * (self.camera.state_dim - len(robot.start))
 
 
 def _format(err: ValidationError, source: str) -> str:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import matplotlib
@@ -40,20 +39,22 @@ def plot_coverage(run_dir: Path, cfg: Config, summary: dict) -> Path:  # type: i
     ax.grid(alpha=0.3)
 
     env = environment_from_config(cfg)
-    tan_t = math.tan(math.radians(cfg.camera.half_angle_deg))
+    model = cfg.camera.model_()
     for k, s in enumerate(stages):
         sub = fig.add_subplot(grid[1, k])
         for ring in env.outlines():
             sub.plot(ring[:, 0], ring[:, 1], color="black", lw=1)
         t_end = s["t_end_s"]
         for rid in cfg.roster:
-            pos = {a: [v for t, src, name, v in rows if src == "world" and name == f"{a}_m/{rid}" and t == t_end]
-                   for a in "xyz"}
-            if not pos["x"]:
+            names = ("x_m", "y_m", "z_m", "yaw_rad")[: model.state_dim]
+            pos = {a: [v for t, src, name, v in rows if src == "world" and name == f"{a}/{rid}" and t == t_end]
+                   for a in names}
+            if not all(pos.values()):
                 continue
-            x, y, z = pos["x"][0], pos["y"][0], pos["z"][0]
+            state = np.array([pos[a][0] for a in names])
+            x, y, z = state[:3]
             color = np.array(robot_color(cfg.roster, rid)) / 255.0
-            sub.add_patch(plt.Circle((x, y), z * tan_t, color=color, alpha=0.25))
+            sub.add_patch(plt.Polygon(model.footprint(state), color=color, alpha=0.25))
             sub.plot([x], [y], "o", color=color)
             sub.annotate(f"{rid}\nz={z:.2f} m", (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)
         sub.set_aspect("equal")

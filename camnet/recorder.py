@@ -18,7 +18,6 @@ events                   text log: joins, removals, kills, link changes
 
 from __future__ import annotations
 
-import math
 import time
 from pathlib import Path
 
@@ -47,20 +46,13 @@ def robot_color(roster: list[str], robot: str) -> tuple[int, int, int]:
     return PALETTE[idx % len(PALETTE)]
 
 
-def circle_m(center_xy: np.ndarray, radius_m: float, n: int = 64) -> np.ndarray:
-    ang = np.linspace(0.0, 2.0 * math.pi, n + 1)
-    return np.column_stack(
-        [center_xy[0] + radius_m * np.cos(ang), center_xy[1] + radius_m * np.sin(ang), np.zeros(n + 1)]
-    )
-
-
 class Recorder:
     def __init__(self, cfg: Config, env: Environment, run_dir: Path, rec: rr.RecordingStream) -> None:
         self.cfg = cfg
         self.roster = cfg.roster
         self.rec = rec
         self.files = RunFiles.open(run_dir)
-        self.tan_theta = math.tan(math.radians(cfg.camera.half_angle_deg))
+        self.model = cfg.camera.model_()
         self.positions: dict[str, np.ndarray] = {}
         self._styled: set[str] = set()
         self._last_flush = time.monotonic()
@@ -98,18 +90,21 @@ class Recorder:
                 self.rec.log(f"{WORLD}/links/{rid}", rr.Clear(recursive=True))
                 del self.positions[rid]
         for rid, pose in robots.items():
-            p = np.asarray(pose[:3])
+            state = np.asarray(pose)
+            p = state[:3]
             self.positions[rid] = p
-            for axis, v in zip("xyz", p):
-                self.files.metric(msg.t_s, "world", f"{axis}_m/{rid}", float(v))
+            for axis, v in zip(("x_m", "y_m", "z_m", "yaw_rad"), state):
+                self.files.metric(msg.t_s, "world", f"{axis}/{rid}", float(v))
             color = robot_color(self.roster, rid)
-            footprint = circle_m(p[:2], p[2] * self.tan_theta)
+            ring = self.model.footprint(state)
+            footprint = np.column_stack([ring, np.zeros(len(ring))])
+            corners = footprint[:-1:max(1, (len(footprint) - 1) // 4)][:4]
             base = f"{WORLD}/robots/{rid}"
             self.rec.log(base, rr.Points3D([p], colors=[color], radii=0.05, labels=[rid]))
             self.rec.log(f"{base}/fov", rr.LineStrips3D([footprint], colors=[color], radii=0.008))
             self.rec.log(
                 f"{base}/cone",
-                rr.LineStrips3D([np.array([p, footprint[k]]) for k in (0, 16, 32, 48)], colors=[color], radii=0.003),
+                rr.LineStrips3D([np.array([p, corner]) for corner in corners], colors=[color], radii=0.003),
             )
         for name, value in msg.body["metrics"].items():
             if isinstance(value, float):

@@ -21,7 +21,7 @@ import tomli_w
 from camnet.config import Config
 
 RUNS_DIR = Path("runs")
-STAGE_ACTIONS = ("remove", "kill", "freeze")
+MERGE_DEPARTURES_S = 2.0  # departures closer than this end one stage together
 
 
 def new_run_id(name: str) -> str:
@@ -31,7 +31,7 @@ def new_run_id(name: str) -> str:
 def create_run_dir(cfg: Config, run_id: str, root: Path = RUNS_DIR) -> Path:
     run_dir = root / run_id
     (run_dir / "logs").mkdir(parents=True, exist_ok=False)
-    (run_dir / "config.toml").write_text(tomli_w.dumps(cfg.model_dump(mode="python")))
+    (run_dir / "config.toml").write_text(tomli_w.dumps(cfg.model_dump(mode="python", exclude_none=True)))
     return run_dir
 
 
@@ -105,19 +105,27 @@ def read_events(run_dir: Path) -> list[dict[str, Any]]:
 
 
 def stage_summary(run_dir: Path) -> dict[str, Any]:
-    """H at the start and end of each stage; stages are cut where a robot
-    leaves the world (remove, kill, freeze). Written to summary.json."""
+    """H at the start and end of each stage; stages are cut where robots
+    leave the world (remove, kill, freeze). Departures within
+    MERGE_DEPARTURES_S of each other are one cut: the stage before ends at
+    the first, the next starts after the last. Written to summary.json."""
     rows = read_metrics(run_dir)
     H = sorted((t, v) for t, src, name, v in rows if src == "world" and name == "H")
     n_rob = sorted((t, v) for t, src, name, v in rows if src == "world" and name == "n_robots")
     cuts = sorted(
         e["t_s"] for e in read_events(run_dir) if e.get("source") == "world" and e.get("action") == "left"
     )
+    groups: list[list[float]] = []
+    for t in cuts:
+        if groups and t - groups[-1][-1] <= MERGE_DEPARTURES_S:
+            groups[-1].append(t)
+        else:
+            groups.append([t])
     stages = []
     if H:
-        bounds = [H[0][0], *cuts, H[-1][0] + 1e-9]
-        for k in range(len(bounds) - 1):
-            lo, hi = bounds[k], bounds[k + 1]
+        starts = [H[0][0]] + [g[-1] for g in groups]
+        ends = [g[0] for g in groups] + [H[-1][0] + 1e-9]
+        for lo, hi in zip(starts, ends):
             seg = [(t, v) for t, v in H if lo <= t < hi]
             if not seg:
                 continue

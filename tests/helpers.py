@@ -27,7 +27,7 @@ def check_stages(run_dir: Path, n_stages: int) -> list[dict]:
         assert s["H_end"] < s["H_start"], f"stage {s['stage']} did not lower H: {s}"
     for prev, nxt in zip(stages, stages[1:]):
         assert nxt["H_start"] > prev["H_end"], "H rises when a robot leaves"
-        assert nxt["n_robots"] == prev["n_robots"] - 1
+        assert nxt["n_robots"] < prev["n_robots"]
     return stages
 
 

@@ -11,10 +11,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from agents.coverage.circular import coverage_cost
 from camnet.config import Config
 from world_sim.environment import Environment, SampledQ, sample_grid
-from world_sim.kinematics import integrator_step
+from world_sim.kinematics import integrator_step, yaw_step
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -30,6 +29,8 @@ def environment_from_config(cfg: Config) -> Environment:
 
 @dataclass
 class Body:
+    """A camera's true state (x, y, z[, yaw]) [m, rad; world] and its waypoint."""
+
     pos_m: FloatArray
     waypoint_m: FloatArray
 
@@ -47,9 +48,11 @@ class World:
     def __post_init__(self) -> None:
         self.env = environment_from_config(self.cfg)
         self.metrics_grid = sample_grid(self.env, self.cfg.world.metrics_grid_m)
-        self.bodies = {
-            r.id: Body(np.array(r.start, float), np.array(r.start, float)) for r in self.cfg.robots
-        }
+        self.model = self.cfg.camera.model_()
+        self.bodies = {}
+        for r in self.cfg.robots:
+            start = np.array(self.cfg.start_state(r), float)
+            self.bodies[r.id] = Body(start, start.copy())
 
     @property
     def present(self) -> list[str]:
@@ -59,7 +62,10 @@ class World:
         body = self.bodies.get(robot)
         if body is None or not np.all(np.isfinite(waypoint_m)):
             return False
-        body.waypoint_m = np.asarray(waypoint_m, float)[:3].copy()
+        wp = np.asarray(waypoint_m, float)
+        if len(wp) < self.model.state_dim:
+            return False
+        body.waypoint_m = wp[: self.model.state_dim].copy()
         return True
 
     def remove(self, robot: str) -> bool:
@@ -68,10 +74,13 @@ class World:
     def step(self) -> None:
         """Advance truth by one world tick dt_s."""
         dt = self.cfg.world.dt_s
+        v = self.cfg.vehicle
         for body in self.bodies.values():
-            body.pos_m = integrator_step(
-                body.pos_m, body.waypoint_m, max_speed_mps=self.cfg.vehicle.max_speed_mps, dt_s=dt
-            )
+            body.pos_m[:3] = integrator_step(body.pos_m[:3], body.waypoint_m[:3], max_speed_mps=v.max_speed_mps,
+                                             dt_s=dt)
+            if self.model.state_dim == 4:
+                body.pos_m[3] = yaw_step(body.pos_m[3], body.waypoint_m[3], max_rate_rps=v.max_yaw_rate_rps,
+                                         dt_s=dt)
         self.step_index += 1
         self.t_s = self.step_index * dt
 
@@ -89,14 +98,16 @@ class World:
         return self._crossed(self.cfg.world.metrics_rate_hz)
 
     def sense_pose(self, robot: str) -> FloatArray:
-        """Own-pose measurement: truth plus N(0, pose_noise^2) per axis [m]."""
-        noise = self.cfg.world.pose_noise_m
-        return self.bodies[robot].pos_m + noise * self.rng.standard_normal(3)
+        """Own-pose measurement: truth plus N(0, pose_noise^2) per position axis
+        [m] (yaw, where there is one, is measured exactly)."""
+        noise = np.zeros(self.model.state_dim)
+        noise[:3] = self.cfg.world.pose_noise_m * self.rng.standard_normal(3)
+        return self.bodies[robot].pos_m + noise
 
     def truth(self) -> dict[str, FloatArray]:
         return {rid: b.pos_m.copy() for rid, b in self.bodies.items()}
 
     def coverage_H(self) -> float:
         """H of (6) at the true states of the robots in the world."""
-        states = np.array([b.pos_m for b in self.bodies.values()]).reshape(-1, 3)
-        return coverage_cost(states, self.metrics_grid, self.cfg.camera.optics())
+        states = np.array([b.pos_m for b in self.bodies.values()]).reshape(-1, self.model.state_dim)
+        return self.model.cost(states, self.metrics_grid)

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from agents.coverage.circular import CircularCamera, control_step, coverage_gradient
+from agents.coverage.models import CoverageModel, control_step
 from camnet.config import Config
 from mesh.node import MeshNode
 from world_sim.environment import Environment, SampledQ, sample_grid
@@ -36,7 +36,7 @@ class CoverageAgent:
     env: Environment
     node: MeshNode
     grid: SampledQ
-    cam: CircularCamera
+    model: CoverageModel
     next_control_s: float = 0.0
     grad_norm: float = 0.0
     local_cost: float = 0.0
@@ -62,12 +62,13 @@ class CoverageAgent:
             env=env,
             node=node,
             grid=sample_grid(env, cfg.controller.grid_m),
-            cam=cfg.camera.optics(),
+            model=cfg.camera.model_(),
         )
 
     def on_pose(self, t_s: float, pose_m: FloatArray) -> None:
-        if np.all(np.isfinite(pose_m)):
-            self.node.table.set_own(t_s, np.asarray(pose_m, float)[:3])
+        pose_m = np.asarray(pose_m, float)
+        if len(pose_m) >= self.model.state_dim and np.all(np.isfinite(pose_m)):
+            self.node.table.set_own(t_s, pose_m[: self.model.state_dim])
 
     def on_air(self, t_s: float, data: bytes) -> None:
         self.node.receive(t_s, data)
@@ -78,16 +79,16 @@ class CoverageAgent:
         if own is None:
             return None
         neighbours = self.node.table.neighbours(t_s)
-        others = np.array([e.state[:3] for e in neighbours.values()]).reshape(-1, 3)
+        d = self.model.state_dim
+        others = np.array([e.state[:d] for e in neighbours.values() if len(e.state) >= d]).reshape(-1, d)
         c = self.cfg.controller
-        grad = coverage_gradient(
-            own, others, env=self.env, grid=self.grid, cam=self.cam, arc_spacing_m=c.arc_spacing_m
-        )
+        grad = self.model.gradient(own, others, env=self.env, grid=self.grid, spacing_m=c.boundary_spacing_m)
         self.grad_norm = float(np.linalg.norm(grad.dH_dp))
         self.local_cost = grad.local_cost
         self.n_used = len(others)
         return control_step(
-            own, grad.dH_dp, gain=c.gain, max_step_m=c.max_step_m, z_limits_m=(c.z_min_m, c.z_max_m)
+            own, grad.dH_dp, gain=c.gain, yaw_gain=c.yaw_gain, max_step_m=c.max_step_m,
+            max_yaw_step_rad=c.max_yaw_step_rad, z_limits_m=(c.z_min_m, c.z_max_m),
         )
 
     def next_wake_s(self, t_s: float) -> float:

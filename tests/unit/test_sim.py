@@ -72,3 +72,22 @@ def test_every_selection_policy_spreads_states_and_converges(tmp_path, selection
     assert H[-1] < 0.8 * H[0]
     final_neighbours = {src: v for _, src, name, v in rows if name == "neighbours"}
     assert final_neighbours == {"r1": 2.0, "r2": 2.0, "r3": 2.0}
+
+
+def test_outdoor_rectangular_fov_stages(tmp_path):
+    """§VII-B in short: five (x, y, z, yaw) flyers over the nonconvex field,
+    states over a range-limited TDMA mesh; H falls in each stage and rises
+    when robots leave; the last robot climbs to take in the field."""
+    events = [{"t_s": 60.0, "action": "remove", "robot": r} for r in ("r4", "r5")] + [
+        {"t_s": 110.0, "action": "remove", "robot": r} for r in ("r2", "r3")]
+    cfg = load_config("configs/outdoor_coverage.toml", {"run.duration_s": 160.0, "events": events})
+    run_dir = Path(run_sim(cfg, runs_root=tmp_path, quiet=True)["run_dir"])
+    stages = check_stages(run_dir, 3)
+    assert [s["n_robots"] for s in stages] == [5, 3, 1]
+    assert stages[0]["H_end_over_start"] < 0.5
+    from camnet.runfolder import read_metrics
+
+    rows = read_metrics(run_dir)
+    z_last = [v for _, src, name, v in rows if src == "world" and name == "z_m/r1"][-1]
+    assert z_last > 45.0
+    assert any(name == "link_drops" and v > 0 for _, _, name, v in rows), "the radio range cut some frames"
