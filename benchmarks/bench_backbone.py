@@ -32,13 +32,16 @@ import psutil
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from agents.coverage.circular import CircularCamera, coverage_gradient  # noqa: E402
+from agents.coverage.circular import CircularCamera  # noqa: E402
+from agents.coverage.models import CoverageModel  # noqa: E402
+from agents.coverage.rectangular import RectCamera  # noqa: E402
 from camnet.runfolder import read_metrics  # noqa: E402
 from camnet.zenoh_conf import free_loopback_endpoint  # noqa: E402
 from world_sim.environment import Environment, sample_grid  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "backbone.json"
 CAM = CircularCamera(a=1e-5, b_m=0.1, half_angle_rad=math.radians(35), w_m2=1e-5)
+RECT = RectCamera(a=1e-5, b_m=0.1, half_angles_rad=(math.radians(35), math.radians(20)), w_m2=1e-5)
 
 
 def say(text: str) -> None:
@@ -46,28 +49,40 @@ def say(text: str) -> None:
 
 
 def bench_controller() -> list[dict]:
-    """Robot i at the centre of a square Q just holding its FoV (radius 1 m);
-    the grid spacing gives m points in Q ∩ B_i and m on ∂B_i; n - 1 others
-    overlap it."""
+    """Robot i at the centre of a square Q just holding its FoV; the grid
+    spacing gives about m points in Q ∩ B_i and m on its boundary; n - 1
+    others overlap it. Circular FoV (Theorem 1) and rectangular with yaw
+    (Theorem 3)."""
     rows = []
-    z = 1.0 / CAM.tan_theta  # FoV radius 1 m
-    env = Environment(polygons=(np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]),), phi=(1.0,))
     rng = np.random.default_rng(0)
-    for m in (1_000, 3_000, 10_000, 30_000, 100_000):
-        spacing = math.sqrt(math.pi / m)
-        grid = sample_grid(env, spacing)
-        for n in (3, 10, 25, 50):
-            others = np.column_stack([rng.uniform(-1, 1, (n - 1, 2)), rng.uniform(0.8, 1.6, n - 1) * z])
-            own = np.array([0.0, 0.0, z])
-            reps = max(3, int(2e5 / (m * n)))
-            times = []
-            for _ in range(reps):
-                t0 = time.perf_counter()
-                g = coverage_gradient(own, others, env=env, grid=grid, cam=CAM, arc_spacing_m=2 * math.pi / m)
-                times.append(time.perf_counter() - t0)
-            rows.append({"m": m, "n": n, "m_interior": g.n_interior, "m_boundary": g.n_boundary,
-                         "median_ms": 1e3 * statistics.median(times)})
-            say(f"controller m={m:>6} n={n:>2}: {rows[-1]['median_ms']:.2f} ms")
+    for fov, model in (("circular", CoverageModel(CAM)), ("rectangular", CoverageModel(RECT))):
+        if fov == "circular":
+            z = 1.0 / CAM.tan_theta  # FoV radius 1 m
+            half = np.array([1.0, 1.0])
+            area, perimeter = math.pi, 2 * math.pi
+        else:
+            z = 1.0 / RECT.tan_theta[0]  # half-widths 1 m and tan(20)/tan(35) m
+            half = z * RECT.tan_theta
+            area, perimeter = 4 * half[0] * half[1], 4 * (half[0] + half[1])
+        square = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]) * half
+        env = Environment(polygons=(square,), phi=(1.0,))
+        for m in (1_000, 3_000, 10_000, 30_000, 100_000):
+            grid = sample_grid(env, math.sqrt(area / m))
+            for n in (3, 10, 25, 50):
+                others = np.column_stack([rng.uniform(-1, 1, (n - 1, 2)) * half, rng.uniform(0.8, 1.6, n - 1) * z])
+                own = np.array([0.0, 0.0, z])
+                if fov == "rectangular":
+                    others = np.column_stack([others, rng.uniform(-math.pi, math.pi, n - 1)])
+                    own = np.append(own, 0.0)
+                reps = max(3, int(2e5 / (m * n)))
+                times = []
+                for _ in range(reps):
+                    t0 = time.perf_counter()
+                    g = model.gradient(own, others, env=env, grid=grid, spacing_m=perimeter / m)
+                    times.append(time.perf_counter() - t0)
+                rows.append({"fov": fov, "m": m, "n": n, "m_interior": g.n_interior, "m_boundary": g.n_boundary,
+                             "median_ms": 1e3 * statistics.median(times)})
+                say(f"controller {fov} m={m:>6} n={n:>2}: {rows[-1]['median_ms']:.2f} ms")
     return rows
 
 
@@ -234,14 +249,18 @@ def bench_capacity(ns: tuple[int, ...] = (3, 6, 12, 18, 24, 32, 40)) -> list[dic
 def markdown(results: dict) -> str:
     out = []
     if "controller" in results:
-        rows = results["controller"]
-        ns = sorted({r["n"] for r in rows})
-        out.append("Controller step (Algorithm 1, one robot), median ms:\n")
-        out.append("| m (points in FoV and on its boundary) | " + " | ".join(f"n = {n}" for n in ns) + " |")
-        out.append("|---|" + "---|" * len(ns))
-        for m in sorted({r["m"] for r in rows}):
-            cells = [next(r for r in rows if r["m"] == m and r["n"] == n)["median_ms"] for n in ns]
-            out.append(f"| {m:,} | " + " | ".join(f"{c:.2f}" for c in cells) + " |")
+        for fov in ("circular", "rectangular"):
+            rows = [r for r in results["controller"] if r.get("fov", "circular") == fov]
+            if not rows:
+                continue
+            ns = sorted({r["n"] for r in rows})
+            theorem = "Theorem 1" if fov == "circular" else "Theorem 3, with yaw"
+            out.append(f"\nController step, {fov} FoV ({theorem}; one robot), median ms:\n")
+            out.append("| m (points in FoV and on its boundary) | " + " | ".join(f"n = {n}" for n in ns) + " |")
+            out.append("|---|" + "---|" * len(ns))
+            for m in sorted({r["m"] for r in rows}):
+                cells = [next(r for r in rows if r["m"] == m and r["n"] == n)["median_ms"] for n in ns]
+                out.append(f"| {m:,} | " + " | ".join(f"{c:.2f}" for c in cells) + " |")
     if "latency" in results:
         lat = results["latency"]
         out.append(f"\nMesh frame one-way loopback latency through the router ({lat['received']}/{lat['frames']} "
