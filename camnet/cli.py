@@ -58,6 +58,13 @@ def main(argv: list[str] | None = None) -> int:
     inj.add_argument("args", nargs="*", help="cut/restore: the other robot; partition: groups like r1,r2 r3")
     inj.add_argument("--runs-dir", type=Path, default=Path("runs"))
 
+    ex = sub.add_parser("experiment", help="run one of the papers' experiments (trials, summary, plot)")
+    ex.add_argument("name", help="coverage-indoor-removal | coverage-outdoor-removal")
+    ex.add_argument("--mode", choices=["sim", "up"], default="sim")
+    ex.add_argument("--quick", action="store_true", help="a short form (fewer trials, shorter stages)")
+    ex.add_argument("--trials", type=int, default=None)
+    ex.add_argument("--runs-dir", type=Path, default=Path("runs"))
+
     vw = sub.add_parser("view", help="open a run's recording in Rerun (native viewer, or web on 127.0.0.1)")
     vw.add_argument("run_id")
     vw.add_argument("--web", action="store_true",
@@ -86,6 +93,11 @@ def main(argv: list[str] | None = None) -> int:
                 a.args = [a.robot, *a.args]
                 a.robot = ""
             print(inject(a.run_id, a.action, a.robot, a.args, runs_root=a.runs_dir))
+            return 0
+        if a.cmd == "experiment":
+            from camnet.experiments import run_experiment
+
+            run_experiment(a.name, mode=a.mode, quick=a.quick, trials=a.trials, runs_root=a.runs_dir)
             return 0
         if a.cmd == "view":
             from camnet.view import view

@@ -78,3 +78,14 @@ def control_step(
     dpsi = float(np.clip(-yaw_gain * grad[3], -max_yaw_step_rad, max_yaw_step_rad))
     psi = math.remainder(own[3] + dpsi, 2.0 * math.pi)
     return np.append(wp, psi)
+
+
+def covered_fraction(model: CoverageModel, states: FloatArray, grid: SampledQ) -> float:
+    """Fraction of Q (weighted by phi) inside at least one field of view."""
+    states = np.asarray(states, float).reshape(-1, model.state_dim)
+    if isinstance(model.cam, CircularCamera):
+        seen = circular._inverse_f(grid.points, states, model.cam) > 0
+    else:
+        seen = rectangular.in_fov(grid.points, states, model.cam)
+    weight = grid.phi
+    return float(np.sum(weight * seen.any(axis=1)) / np.sum(weight)) if len(weight) else 0.0

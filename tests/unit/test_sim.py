@@ -91,3 +91,25 @@ def test_outdoor_rectangular_fov_stages(tmp_path):
     z_last = [v for _, src, name, v in rows if src == "world" and name == "z_m/r1"][-1]
     assert z_last > 45.0
     assert any(name == "link_drops" and v > 0 for _, _, name, v in rows), "the radio range cut some frames"
+
+
+@pytest.mark.parametrize("name", ["coverage-indoor-removal", "coverage-outdoor-removal"])
+def test_removal_experiments_quick(tmp_path, name):
+    """The experiment commands in their quick form: the summary holds what
+    the issue names, and the paper's qualitative claim (Figs. 11, 13): H falls
+    in every stage and rises at every removal, in every trial."""
+    import json
+
+    from camnet.experiments import run_experiment
+
+    summary = run_experiment(name, quick=True, runs_root=tmp_path, say=lambda s: None)
+    exp_dir = Path(summary["experiment_dir"])
+    on_disk = json.loads((exp_dir / "summary.json").read_text())
+    for key in ("H_initial", "H_final", "H_stage_end", "converged", "trials", "covered_fraction"):
+        assert key in on_disk
+    assert on_disk["trials"] == 2 and len(on_disk["H_stage_end"]) == 3
+    assert on_disk["converged"] and on_disk["falls_in_every_stage"] and on_disk["rises_at_every_removal"]
+    assert on_disk["H_final"]["mean"] > on_disk["H_stage_end"][0]["mean"], "fewer robots cover worse"
+    assert all(0.0 < c["mean"] <= 1.0 for c in on_disk["covered_fraction"])
+    assert (exp_dir / f"{name}.png").stat().st_size > 10_000
+    assert len((exp_dir / "metrics.csv").read_text().splitlines()) == 1 + 2 * 3

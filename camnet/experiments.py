@@ -1,0 +1,245 @@
+"""`camnet experiment NAME`: a paper's experiment as a command.
+
+Each experiment is a scenario config run for several trials with varied
+starts (and seeds), in `camnet sim` (default: virtual time, fast) or
+`camnet up` (distributed, real time). It writes runs/<id>/ with every trial's
+run folder under trials/, summary.json, metrics.csv (one row per trial and
+stage) and a PNG in the style of the paper's figure, and prints the summary.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.coverage.models import covered_fraction
+from camnet.config import Config, load_config
+from camnet.runfolder import new_run_id, read_metrics
+from world_sim.environment import sample_grid
+from world_sim.world import environment_from_config
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+
+
+@dataclass(frozen=True)
+class Experiment:
+    name: str
+    figure: str
+    config: str
+    trials: int
+    start_jitter_m: float
+    paper: str
+    quick: dict[str, Any] = field(default_factory=dict)
+    quick_trials: int = 2
+
+
+def _removals(pairs: list[tuple[float, list[str]]]) -> list[dict[str, Any]]:
+    return [{"t_s": t, "action": "remove", "robot": r} for t, robots in pairs for r in robots]
+
+
+EXPERIMENTS = {
+    e.name: e
+    for e in [
+        Experiment(
+            name="coverage-indoor-removal",
+            figure="Figs. 10-11",
+            config="indoor_coverage.toml",
+            trials=20,
+            start_jitter_m=0.25,
+            paper="§VII-A, Fig. 11 (mean of 19 runs): the cost falls as three robots converge, rises when one "
+                  "is removed, falls as two re-cover, rises when a second is removed, falls again.",
+            quick={"run.duration_s": 60.0, "events": _removals([(20.0, ["r3"]), (40.0, ["r2"])])},
+        ),
+        Experiment(
+            name="coverage-outdoor-removal",
+            figure="Figs. 12-13",
+            config="outdoor_coverage.toml",
+            trials=10,
+            start_jitter_m=3.0,
+            paper="§VII-B, Fig. 13 (mean of 10 runs): five robots converge; the cost rises when two are "
+                  "removed and falls as three re-cover (several equilibria, large spread); rises when two more "
+                  "leave and falls as the last one moves to view the whole environment.",
+            quick={"run.duration_s": 160.0,
+                   "events": _removals([(60.0, ["r4", "r5"]), (110.0, ["r2", "r3"])])},
+        ),
+    ]
+}
+
+
+def trial_config(base: Config, exp: Experiment, trial: int) -> Config:
+    """Trial k: seed base + k, each start moved by U(-j, j) in x and y."""
+    rng = np.random.default_rng([base.run.seed, 97, trial])
+    data = base.model_dump(mode="python", exclude_none=True)
+    data["run"]["seed"] = base.run.seed + trial
+    data["run"]["name"] = f"{exp.name}-t{trial:02d}"
+    for robot in data["robots"]:
+        if trial > 0:
+            robot["start"][0] += float(rng.uniform(-exp.start_jitter_m, exp.start_jitter_m))
+            robot["start"][1] += float(rng.uniform(-exp.start_jitter_m, exp.start_jitter_m))
+    return Config.model_validate(data)
+
+
+def _stage_coverage(cfg: Config, run_dir: Path, t_end: float) -> float:
+    rows = [(name, v) for t, src, name, v in read_metrics(run_dir) if src == "world" and t == t_end]
+    model = cfg.camera.model_()
+    names = ("x_m", "y_m", "z_m", "yaw_rad")[: model.state_dim]
+    states = []
+    for rid in cfg.roster:
+        values = dict(rows)
+        if all(f"{a}/{rid}" in values for a in names):
+            states.append([values[f"{a}/{rid}"] for a in names])
+    grid = sample_grid(environment_from_config(cfg), cfg.world.metrics_grid_m)
+    return covered_fraction(model, np.array(states), grid)
+
+
+def _run_trial(cfg: Config, mode: str, root: Path) -> Path:
+    if mode == "sim":
+        from camnet.simrun import run_sim
+
+        return Path(run_sim(cfg, runs_root=root, quiet=True)["run_dir"])
+    from camnet.launcher import up
+
+    before = set(root.glob("*")) if root.exists() else set()
+    rc = up(cfg, runs_root=root)
+    if rc != 0:
+        raise RuntimeError(f"camnet up exited with {rc}")
+    (new,) = set(root.glob("*")) - before
+    return new
+
+
+def mean_std(values: list[float]) -> dict[str, float]:
+    a = np.asarray(values, float)
+    return {"mean": float(a.mean()), "std": float(a.std(ddof=1)) if len(a) > 1 else 0.0}
+
+
+def run_experiment(
+    name: str,
+    *,
+    mode: str = "sim",
+    quick: bool = False,
+    trials: int | None = None,
+    runs_root: Path = Path("runs"),
+    say: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
+) -> dict[str, Any]:
+    if name not in EXPERIMENTS:
+        raise ValueError(f"unknown experiment {name!r}; one of: {', '.join(EXPERIMENTS)}")
+    if mode not in ("sim", "up"):
+        raise ValueError("--mode is sim or up")
+    exp = EXPERIMENTS[name]
+    base = load_config(CONFIGS / exp.config, exp.quick if quick else None)
+    n_trials = trials or (exp.quick_trials if quick else exp.trials)
+    exp_id = new_run_id(name + ("-quick" if quick else ""))
+    exp_dir = runs_root / exp_id
+    (exp_dir / "trials").mkdir(parents=True)
+    say(f"experiment {name} ({exp.figure}): {n_trials} trials in {mode} mode -> {exp_dir}")
+    per_trial: list[dict[str, Any]] = []
+    wall0 = time.monotonic()
+    for k in range(n_trials):
+        cfg = trial_config(base, exp, k)
+        run_dir = _run_trial(cfg, mode, exp_dir / "trials")
+        stages = json.loads((run_dir / "summary.json").read_text())["stages"]
+        for s in stages:
+            s["covered_fraction"] = _stage_coverage(cfg, run_dir, s["t_end_s"])
+        H = sorted((t, v) for t, src, n, v in read_metrics(run_dir) if src == "world" and n == "H")
+        per_trial.append({"trial": k, "run_dir": str(run_dir), "stages": stages, "H": H})
+        say(f"  trial {k + 1}/{n_trials}: H end/start by stage "
+            + ", ".join(f"{s['H_end_over_start']:.3f}" for s in stages)
+            + f"   ({time.monotonic() - wall0:.0f} s)")
+    summary = summarize(exp, mode, quick, per_trial)
+    summary["experiment_dir"] = str(exp_dir)
+    (exp_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    with (exp_dir / "metrics.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["trial", "stage", "n_robots", "t_start_s", "t_end_s", "H_start", "H_end", "covered_fraction"])
+        for tr in per_trial:
+            for s in tr["stages"]:
+                w.writerow([tr["trial"], s["stage"], s["n_robots"], s["t_start_s"], s["t_end_s"], s["H_start"],
+                            s["H_end"], f"{s['covered_fraction']:.4f}"])
+    summary["plot"] = str(plot_experiment(exp, per_trial, summary, exp_dir))
+    print(format_experiment(summary))
+    return summary
+
+
+def summarize(exp: Experiment, mode: str, quick: bool, per_trial: list[dict[str, Any]]) -> dict[str, Any]:
+    n_stages = min(len(t["stages"]) for t in per_trial)
+    stage = [[t["stages"][k] for t in per_trial] for k in range(n_stages)]
+    falls = all(s["H_end"] < s["H_start"] for t in per_trial for s in t["stages"])
+    rises = all(
+        t["stages"][k + 1]["H_start"] > t["stages"][k]["H_end"] for t in per_trial for k in range(n_stages - 1)
+    )
+    return {
+        "experiment": exp.name,
+        "figure": exp.figure,
+        "mode": mode,
+        "quick": quick,
+        "trials": len(per_trial),
+        "paper": exp.paper,
+        "H_initial": mean_std([t["stages"][0]["H_start"] for t in per_trial]),
+        "H_final": mean_std([t["stages"][-1]["H_end"] for t in per_trial]),
+        "H_stage_start": [mean_std([s["H_start"] for s in st]) for st in stage],
+        "H_stage_end": [mean_std([s["H_end"] for s in st]) for st in stage],
+        "n_robots": [st[0]["n_robots"] for st in stage],
+        "covered_fraction": [mean_std([s["covered_fraction"] for s in st]) for st in stage],
+        "falls_in_every_stage": falls,
+        "rises_at_every_removal": rises,
+        "converged": falls and rises,
+    }
+
+
+def format_experiment(s: dict[str, Any]) -> str:
+    lines = [f"{s['experiment']} ({s['figure']}), {s['trials']} trials, {s['mode']} mode"
+             + (" (quick)" if s["quick"] else "")]
+    lines.append("  stage  robots        H_start (mean ± std)          H_end (mean ± std)   covered")
+    for k, (a, b, c) in enumerate(zip(s["H_stage_start"], s["H_stage_end"], s["covered_fraction"])):
+        lines.append(f"  {k + 1:>5}  {s['n_robots'][k]:>6}   {a['mean']:.4e} ± {a['std']:.1e}"
+                     f"   {b['mean']:.4e} ± {b['std']:.1e}   {100 * c['mean']:5.1f} %")
+    lines.append(f"  falls in every stage: {s['falls_in_every_stage']};"
+                 f" rises at every removal: {s['rises_at_every_removal']}")
+    lines.append(f"  paper: {s['paper']}")
+    lines.append(f"  summary: {s['experiment_dir']}/summary.json   plot: {s.get('plot', '')}")
+    return "\n".join(lines)
+
+
+def plot_experiment(exp: Experiment, per_trial: list[dict[str, Any]], summary: dict[str, Any], out_dir: Path) -> Path:
+    """Mean H over the trials with a one-std band and the stage ends with
+    error bars, in the style of Figs. 11 and 13."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t_end = min(t["H"][-1][0] for t in per_trial)
+    grid = np.linspace(0.0, t_end, 400)
+    series = np.array([np.interp(grid, [p[0] for p in t["H"]], [p[1] for p in t["H"]]) for t in per_trial])
+    mean, std = series.mean(axis=0), series.std(axis=0)
+    fig, ax = plt.subplots(figsize=(9, 4.5), constrained_layout=True)
+    ax.fill_between(grid, mean - std, mean + std, color="tab:blue", alpha=0.2, label="± 1 std")
+    ax.plot(grid, mean, color="tab:blue", lw=1.8, label=f"mean of {len(per_trial)} trials")
+    ends = [np.mean([t["stages"][k]["t_end_s"] for t in per_trial]) for k in range(len(summary["H_stage_end"]))]
+    ax.errorbar(ends, [s["mean"] for s in summary["H_stage_end"]], yerr=[s["std"] for s in summary["H_stage_end"]],
+                fmt="o", color="black", capsize=4, label="stage end")
+    for st in per_trial[0]["stages"][1:]:
+        ax.axvline(st["t_start_s"], color="grey", ls="--", lw=1)
+    for k, n in enumerate(summary["n_robots"]):
+        st = per_trial[0]["stages"][k]
+        ax.annotate(f"{n} robot{'s' if n != 1 else ''}", xy=((st["t_start_s"] + st["t_end_s"]) / 2, 1.0),
+                    xycoords=("data", "axes fraction"), ha="center", va="top")
+    ax.set_xlabel("world time [s]")
+    ax.set_ylabel("coverage cost H (6)")
+    ax.set_title(f"{exp.name}: cf. {exp.figure} of Schwager et al.")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper right", fontsize=8)
+    out = out_dir / f"{exp.name}.png"
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
