@@ -40,8 +40,34 @@ class PolygonCfg(_Strict):
     phi: float = Field(1.0, gt=0)
 
 
+class BumpCfg(_Strict):
+    center: tuple[float, float]
+    sigma_m: float = Field(gt=0)
+    peak: float = Field(gt=0)
+
+
+class RasterCfg(_Strict):
+    """Importance added cell by cell: values[row][col], row 0 at origin's y."""
+
+    values: list[list[float]] = Field(min_length=1)
+    origin: tuple[float, float] = (0.0, 0.0)
+    cell_m: float = Field(gt=0)
+
+    @model_validator(mode="after")
+    def _rect(self) -> RasterCfg:
+        if len({len(r) for r in self.values}) != 1 or not self.values[0]:
+            raise ValueError("raster.values must be a rectangular, non-empty table")
+        if any(v < 0 or not math.isfinite(v) for r in self.values for v in r):
+            raise ValueError("raster.values must be finite and >= 0")
+        return self
+
+
 class EnvironmentCfg(_Strict):
+    """Q and phi(q): each polygon's constant phi, plus Gaussian bumps and a raster."""
+
     polygons: list[PolygonCfg] = Field(min_length=1)
+    bumps: list[BumpCfg] = []
+    raster: RasterCfg | None = None
 
 
 class WorldCfg(_Strict):

@@ -21,16 +21,48 @@ FloatArray = npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True)
+class Bump:
+    """A Gaussian added to phi: peak * exp(-|q - center|^2 / (2 sigma^2))."""
+
+    center_m: tuple[float, float]
+    sigma_m: float
+    peak: float
+
+
+@dataclass(frozen=True)
+class Raster:
+    """phi values on a grid of square cells: values[row][col] covers
+    x in origin_x + [col, col + 1) * cell, y in origin_y + [row, row + 1) * cell;
+    added to phi where a point falls in a cell, nothing outside the grid."""
+
+    values: FloatArray
+    origin_m: tuple[float, float]
+    cell_m: float
+
+    def at(self, q: FloatArray) -> FloatArray:
+        col = np.floor((q[:, 0] - self.origin_m[0]) / self.cell_m).astype(int)
+        row = np.floor((q[:, 1] - self.origin_m[1]) / self.cell_m).astype(int)
+        rows, cols = self.values.shape
+        inside = (row >= 0) & (row < rows) & (col >= 0) & (col < cols)
+        out = np.zeros(len(q))
+        out[inside] = self.values[row[inside], col[inside]]
+        return out
+
+
+@dataclass(frozen=True)
 class Environment:
-    """Q as polygons with a constant importance phi on each.
+    """Q as polygons (with holes), and its importance phi(q) of (1).
 
     `polygons[k]` is a (V, 2) array of vertices [m; world frame], `holes[k]` a
-    list of such arrays, `phi[k]` the importance of polygon k (> 0).
+    list of such arrays, `phi[k]` the constant importance of polygon k (> 0);
+    `bumps` and `raster` add to it inside Q (phi is 0 outside Q).
     """
 
     polygons: tuple[FloatArray, ...]
     phi: tuple[float, ...]
     holes: tuple[tuple[FloatArray, ...], ...] = ()
+    bumps: tuple[Bump, ...] = ()
+    raster: Raster | None = None
     _shapes: tuple[Polygon, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -64,13 +96,21 @@ class Environment:
         return float(self.union.area)
 
     def phi_at(self, q: FloatArray) -> FloatArray:
-        """phi(q) for points q (m, 2); 0 outside Q. Overlapping polygons: the max."""
-        q = np.asarray(q, float)
+        """phi(q) for points q (m, 2); 0 outside Q. Overlapping polygons: the
+        largest constant; bumps and raster are added inside Q."""
+        q = np.asarray(q, float).reshape(-1, 2)
         out = np.zeros(len(q))
         for shape, phi in zip(self._shapes, self.phi):
             inside = shapely.contains_xy(shape, q[:, 0], q[:, 1])
             out = np.where(inside, np.maximum(out, phi), out)
-        return out
+        in_Q = out > 0.0
+        extra = np.zeros(len(q))
+        for b in self.bumps:
+            d2 = np.sum((q - np.asarray(b.center_m)) ** 2, axis=1)
+            extra += b.peak * np.exp(-d2 / (2.0 * b.sigma_m**2))
+        if self.raster is not None:
+            extra += self.raster.at(q)
+        return np.where(in_Q, out + extra, 0.0)
 
     def contains(self, q: FloatArray) -> npt.NDArray[np.bool_]:
         return self.phi_at(q) > 0.0

@@ -12,18 +12,23 @@ import numpy as np
 import numpy.typing as npt
 
 from camnet.config import Config
-from world_sim.environment import Environment, SampledQ, sample_grid
+from world_sim.environment import Bump, Environment, Raster, SampledQ, sample_grid
 from world_sim.kinematics import integrator_step, yaw_step
 
 FloatArray = npt.NDArray[np.float64]
 
 
 def environment_from_config(cfg: Config) -> Environment:
-    polys = cfg.world.environment.polygons
+    e = cfg.world.environment
+    raster = None
+    if e.raster is not None:
+        raster = Raster(values=np.asarray(e.raster.values, float), origin_m=e.raster.origin, cell_m=e.raster.cell_m)
     return Environment(
-        polygons=tuple(np.asarray(p.vertices, float) for p in polys),
-        phi=tuple(p.phi for p in polys),
-        holes=tuple(tuple(np.asarray(h, float) for h in p.holes) for p in polys),
+        polygons=tuple(np.asarray(p.vertices, float) for p in e.polygons),
+        phi=tuple(p.phi for p in e.polygons),
+        holes=tuple(tuple(np.asarray(h, float) for h in p.holes) for p in e.polygons),
+        bumps=tuple(Bump(center_m=b.center, sigma_m=b.sigma_m, peak=b.peak) for b in e.bumps),
+        raster=raster,
     )
 
 

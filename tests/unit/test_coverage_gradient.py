@@ -148,3 +148,39 @@ def test_local_cost_is_H_over_the_own_fov(setup):
     area_in_fov = g.n_interior * grid.cell_area_m2
     outside = CAM.w_m2 * (env.area_m2 - area_in_fov)
     assert g.local_cost + outside == pytest.approx(H(own[None, :]), rel=2e-3)
+
+
+BUMP = dict(center=(1.0, 0.8), sigma=0.4, peak=3.0)
+
+
+def test_gradient_with_a_gaussian_importance_bump():
+    """Theorem 1 holds for any phi(q): with a Gaussian bump (and phi = 1
+    under it), against finite differences of the reference H weighted by its
+    own phi."""
+    from world_sim.environment import Bump
+
+    env = Environment(polygons=(L_SHAPE,), phi=(1.0,),
+                      bumps=(Bump(center_m=BUMP["center"], sigma_m=BUMP["sigma"], peak=BUMP["peak"]),))
+    grid = sample_grid(env, 0.005)
+    ref = ReferenceH(L_SHAPE, FINE_M)
+    d2 = np.sum((ref.q - np.array(BUMP["center"])) ** 2, axis=1)
+    phi = 1.0 + BUMP["peak"] * np.exp(-d2 / (2 * BUMP["sigma"] ** 2))
+
+    def H(states):
+        pixels_per_area = np.full(len(ref.q), 1.0 / CAM.w_m2)
+        for c_x, c_y, z in states:
+            in_B = np.hypot(ref.q[:, 0] - c_x, ref.q[:, 1] - c_y) <= z * math.tan(CAM.half_angle_rad)
+            pixels_per_area[in_B] += 1.0 / (CAM.a * (CAM.b_m - z) ** 2)
+        return float(np.sum(phi / pixels_per_area) * ref.dA)
+
+    states = configurations()[0]
+    for i in range(len(states)):
+        g = coverage_gradient(states[i], np.delete(states, i, axis=0), env=env, grid=grid, cam=CAM,
+                              arc_spacing_m=0.002).dH_dp
+        fd = np.zeros(3)
+        for k in range(3):
+            plus, minus = states.copy(), states.copy()
+            plus[i, k] += STEP_M
+            minus[i, k] -= STEP_M
+            fd[k] = (H(plus) - H(minus)) / (2 * STEP_M)
+        np.testing.assert_allclose(g, fd, atol=0.03 * np.linalg.norm(fd))

@@ -1,0 +1,43 @@
+"""Q and phi(q): polygons with holes, constants, Gaussian bumps, raster."""
+
+import numpy as np
+import pytest
+
+from camnet.config import ConfigError, load_config
+from world_sim.environment import Bump, Environment, Raster, sample_grid
+from world_sim.world import environment_from_config
+
+SQUARE = np.array([[0, 0], [4, 0], [4, 4], [0, 4]], float)
+HOLE = np.array([[1, 1], [2, 1], [2, 2], [1, 2]], float)
+
+
+def test_holes_are_outside_Q_and_area_counts_them():
+    env = Environment(polygons=(SQUARE,), phi=(2.0,), holes=((HOLE,),))
+    assert env.area_m2 == pytest.approx(15.0)
+    assert env.phi_at(np.array([[1.5, 1.5], [3.0, 3.0], [5.0, 5.0]])).tolist() == [0.0, 2.0, 0.0]
+    grid = sample_grid(env, 0.05)
+    assert len(grid.points) * grid.cell_area_m2 == pytest.approx(15.0, rel=1e-3)
+
+
+def test_bumps_and_raster_add_inside_Q_only():
+    raster = Raster(values=np.array([[0.5, 0.0], [0.0, 7.0]]), origin_m=(0.0, 0.0), cell_m=2.0)
+    env = Environment(polygons=(SQUARE,), phi=(1.0,), bumps=(Bump((3.0, 1.0), 0.5, 4.0),), raster=raster)
+    q = np.array([[3.0, 1.0], [0.5, 0.5], [3.5, 3.5], [9.0, 9.0], [3.0, 3.0]])
+    phi = env.phi_at(q)
+    bump = lambda p: 4.0 * np.exp(-np.sum((np.array(p) - [3.0, 1.0]) ** 2) / 0.5)  # noqa: E731
+    assert phi[0] == pytest.approx(1.0 + 4.0)
+    assert phi[1] == pytest.approx(1.0 + 0.5 + bump([0.5, 0.5]))
+    assert phi[2] == pytest.approx(1.0 + 7.0 + bump([3.5, 3.5]))
+    assert phi[3] == 0.0
+
+
+def test_importance_from_config(tmp_path):
+    cfg = load_config("configs/indoor_coverage.toml", {
+        "world.environment.bumps": [{"center": [1.5, 1.0], "sigma_m": 0.3, "peak": 5.0}],
+        "world.environment.raster": {"values": [[1.0, 2.0]], "origin": [0.0, 0.0], "cell_m": 1.0},
+    })
+    env = environment_from_config(cfg)
+    assert env.phi_at(np.array([[1.5, 0.5]]))[0] == pytest.approx(1.0 + 2.0 + 5.0 * np.exp(-0.25 / 0.18))
+    with pytest.raises(ConfigError, match="rectangular"):
+        load_config("configs/indoor_coverage.toml",
+                    {"world.environment.raster": {"values": [[1.0, 2.0], [1.0]], "cell_m": 1.0}})
