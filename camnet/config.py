@@ -171,9 +171,15 @@ class MeshCfg(_Strict):
         return n_robots * self.slot_entries(n_robots) * self.entry_airtime_s
 
 
+STATE_COMPONENTS = ("x", "y", "z", "yaw")
+
+
 class RobotCfg(_Strict):
     id: str = Field(pattern=r"^[A-Za-z0-9_-]{1,32}$")
     start: list[float] = Field(min_length=3, max_length=4, description="[x, y, z] or [x, y, z, yaw_rad]")
+    controls: list[Literal["x", "y", "z", "yaw"]] | None = Field(
+        None, description="state components this robot moves (§IV-C); all of them when absent"
+    )
 
 
 class EventCfg(_Strict):
@@ -210,6 +216,8 @@ class Config(_Strict):
         for r in self.robots:
             if self.camera.state_dim == 3 and len(r.start) != 3:
                 raise ValueError(f"robot {r.id}: start is [x, y, z] for a circular camera")
+            if r.controls is not None and "yaw" in r.controls and self.camera.state_dim == 3:
+                raise ValueError(f"robot {r.id}: a circular camera has no yaw to control")
         if self.controller.z_min_m <= self.camera.b_m:
             raise ValueError("controller.z_min_m must exceed camera.b_m (f of (3) needs z > b)")
         return self
@@ -217,6 +225,12 @@ class Config(_Strict):
     @property
     def roster(self) -> list[str]:
         return [r.id for r in self.robots]
+
+    def control_mask(self, robot_id: str) -> list[bool]:
+        """Which components of the state the robot moves (§IV-C)."""
+        robot = next(r for r in self.robots if r.id == robot_id)
+        names = STATE_COMPONENTS[: self.camera.state_dim]
+        return [robot.controls is None or n in robot.controls for n in names]
 
     def start_state(self, robot: RobotCfg) -> list[float]:
         """The robot's start as a full state (yaw 0 where the config gives none)."""

@@ -34,10 +34,12 @@ def environment_from_config(cfg: Config) -> Environment:
 
 @dataclass
 class Body:
-    """A camera's true state (x, y, z[, yaw]) [m, rad; world] and its waypoint."""
+    """A camera's true state (x, y, z[, yaw]) [m, rad; world], its waypoint,
+    and which components its vehicle can actuate (§IV-C)."""
 
     pos_m: FloatArray
     waypoint_m: FloatArray
+    actuated: npt.NDArray[np.bool_]
 
 
 @dataclass
@@ -57,7 +59,7 @@ class World:
         self.bodies = {}
         for r in self.cfg.robots:
             start = np.array(self.cfg.start_state(r), float)
-            self.bodies[r.id] = Body(start, start.copy())
+            self.bodies[r.id] = Body(start, start.copy(), np.array(self.cfg.control_mask(r.id)))
 
     @property
     def present(self) -> list[str]:
@@ -70,7 +72,8 @@ class World:
         wp = np.asarray(waypoint_m, float)
         if len(wp) < self.model.state_dim:
             return False
-        body.waypoint_m = wp[: self.model.state_dim].copy()
+        # A component the vehicle cannot actuate stays where it is.
+        body.waypoint_m = np.where(body.actuated, wp[: self.model.state_dim], body.pos_m)
         return True
 
     def remove(self, robot: str) -> bool:

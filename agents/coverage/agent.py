@@ -37,6 +37,7 @@ class CoverageAgent:
     node: MeshNode
     grid: SampledQ
     model: CoverageModel
+    control_mask: npt.NDArray[np.bool_]
     next_control_s: float = 0.0
     grad_norm: float = 0.0
     local_cost: float = 0.0
@@ -63,6 +64,7 @@ class CoverageAgent:
             node=node,
             grid=sample_grid(env, cfg.controller.grid_m),
             model=cfg.camera.model_(),
+            control_mask=np.array(cfg.control_mask(robot_id)),
         )
 
     def on_pose(self, t_s: float, pose_m: FloatArray) -> None:
@@ -83,13 +85,16 @@ class CoverageAgent:
         others = np.array([e.state[:d] for e in neighbours.values() if len(e.state) >= d]).reshape(-1, d)
         c = self.cfg.controller
         grad = self.model.gradient(own, others, env=self.env, grid=self.grid, spacing_m=c.boundary_spacing_m)
-        self.grad_norm = float(np.linalg.norm(grad.dH_dp))
+        # §IV-C: (10) on the controllable components only; the others stay put.
+        dH_dp = np.where(self.control_mask, grad.dH_dp, 0.0)
+        self.grad_norm = float(np.linalg.norm(dH_dp))
         self.local_cost = grad.local_cost
         self.n_used = len(others)
-        return control_step(
-            own, grad.dH_dp, gain=c.gain, yaw_gain=c.yaw_gain, max_step_m=c.max_step_m,
+        waypoint = control_step(
+            own, dH_dp, gain=c.gain, yaw_gain=c.yaw_gain, max_step_m=c.max_step_m,
             max_yaw_step_rad=c.max_yaw_step_rad, z_limits_m=(c.z_min_m, c.z_max_m),
         )
+        return np.where(self.control_mask, waypoint, own)  # fixed components hold exactly
 
     def next_wake_s(self, t_s: float) -> float:
         """When `tick` next has work: a slot, a delivery or a control step."""

@@ -2,6 +2,7 @@
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 from helpers import SHORT_EVENTS, check_stages, check_tables_drop, recorded_entities
 
@@ -113,3 +114,33 @@ def test_removal_experiments_quick(tmp_path, name):
     assert all(0.0 < c["mean"] <= 1.0 for c in on_disk["covered_fraction"])
     assert (exp_dir / f"{name}.png").stat().st_size > 10_000
     assert len((exp_dir / "metrics.csv").read_text().splitlines()) == 1 + 2 * 3
+
+
+def test_heterogeneous_team_moves_only_what_it_controls(tmp_path):
+    """§IV-C: a translate-only flyer keeps its yaw, a fixed-altitude one its
+    z, a yaw-only mount its position; the team still lowers H (the masked
+    controller is the gradient of H_het, (31))."""
+    robots = [
+        {"id": "r1", "start": [5.0, 5.0, 8.0, 0.4], "controls": ["x", "y", "z"]},
+        {"id": "r2", "start": [12.0, 4.0, 20.0, 0.3], "controls": ["x", "y", "yaw"]},
+        {"id": "r3", "start": [30.0, 20.0, 30.0, -0.3], "controls": ["yaw"]},
+        {"id": "r4", "start": [8.0, 11.0, 8.0, 1.2]},
+    ]
+    cfg = load_config("configs/outdoor_coverage.toml", {"run.duration_s": 40.0, "events": [], "robots": robots,
+                                                         "mesh.entry_airtime_s": 0.25 / 12})
+    run_dir = Path(run_sim(cfg, runs_root=tmp_path, quiet=True)["run_dir"])
+    from camnet.runfolder import read_metrics
+
+    rows = read_metrics(run_dir)
+
+    def series(name):
+        return [v for _, src, n, v in rows if src == "world" and n == name]
+
+    np.testing.assert_allclose(series("yaw_rad/r1"), 0.4, atol=1e-12)
+    np.testing.assert_allclose(series("z_m/r2"), 20.0, atol=1e-12)
+    np.testing.assert_allclose(series("x_m/r3"), 30.0, atol=1e-12)
+    np.testing.assert_allclose(series("z_m/r3"), 30.0, atol=1e-12)
+    assert abs(series("yaw_rad/r3")[-1] + 0.3) > 0.05, "the yaw-only mount turns"
+    assert abs(series("z_m/r1")[-1] - 8.0) > 1.0 and abs(series("x_m/r4")[-1] - 8.0) > 1.0
+    H = series("H")
+    assert H[-1] < 0.6 * H[0]
