@@ -16,6 +16,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from agents.coverage.circular import CircularCamera
 from agents.coverage.models import CoverageModel
 from agents.coverage.rectangular import RectCamera
+from agents.coverage.sixdof import PanTiltCamera
 from mesh.links import LinkParams
 
 
@@ -84,7 +85,7 @@ class CameraCfg(_Strict):
     rectangular FoV (14) with half angles (theta_1, theta_2) and yaw; optics
     of (3) and the prior w of (5)."""
 
-    model: Literal["circular", "rectangular"] = "circular"
+    model: Literal["circular", "rectangular", "pantilt"] = "circular"
     a: float = Field(gt=0)
     b_m: float = Field(gt=0)
     half_angle_deg: float | None = Field(None, gt=0, lt=90, description="circular")
@@ -95,14 +96,14 @@ class CameraCfg(_Strict):
     def _angles(self) -> CameraCfg:
         if self.model == "circular" and self.half_angle_deg is None:
             raise ValueError("camera.half_angle_deg is required for model = 'circular'")
-        if self.model == "rectangular":
+        if self.model in ("rectangular", "pantilt"):
             if self.half_angles_deg is None:
-                raise ValueError("camera.half_angles_deg = [theta_1, theta_2] is required for model = 'rectangular'")
+                raise ValueError(f"camera.half_angles_deg = [theta_1, theta_2] is required for model = '{self.model}'")
             if not all(0 < t < 90 for t in self.half_angles_deg):
                 raise ValueError("camera.half_angles_deg must lie in (0, 90)")
         return self
 
-    def optics(self) -> CircularCamera | RectCamera:
+    def optics(self) -> CircularCamera | RectCamera | PanTiltCamera:
         if self.model == "circular":
             assert self.half_angle_deg is not None
             return CircularCamera(
@@ -110,15 +111,15 @@ class CameraCfg(_Strict):
             )
         assert self.half_angles_deg is not None
         t1, t2 = self.half_angles_deg
-        return RectCamera(a=self.a, b_m=self.b_m, half_angles_rad=(math.radians(t1), math.radians(t2)),
-                          w_m2=self.w_m2)
+        kind = RectCamera if self.model == "rectangular" else PanTiltCamera
+        return kind(a=self.a, b_m=self.b_m, half_angles_rad=(math.radians(t1), math.radians(t2)), w_m2=self.w_m2)
 
     def model_(self) -> CoverageModel:
         return CoverageModel(self.optics())
 
     @property
     def state_dim(self) -> int:
-        return 3 if self.model == "circular" else 4
+        return {"circular": 3, "rectangular": 4, "pantilt": 6}[self.model]
 
 
 class ControllerCfg(_Strict):
@@ -129,7 +130,9 @@ class ControllerCfg(_Strict):
     grid_m: float = Field(0.05, gt=0, description="Algorithm 1 interior grid spacing")
     boundary_spacing_m: float = Field(0.02, gt=0, description="Algorithm 1 boundary point spacing")
     max_step_m: float = Field(0.5, gt=0)
-    max_yaw_step_rad: float = Field(0.5, gt=0)
+    max_yaw_step_rad: float = Field(0.5, gt=0, description="per waypoint, for every angle")
+    pan_tilt_gain: float = Field(0.0, ge=0, description="k of (10) for pan and tilt (pantilt camera)")
+    pan_tilt_margin_rad: float = Field(0.1, gt=0, description="kept inside the pan/tilt limits of P")
     z_min_m: float = Field(0.3, gt=0)
     z_max_m: float = Field(3.0, gt=0)
 
@@ -171,13 +174,14 @@ class MeshCfg(_Strict):
         return n_robots * self.slot_entries(n_robots) * self.entry_airtime_s
 
 
-STATE_COMPONENTS = ("x", "y", "z", "yaw")
+STATE_COMPONENTS = ("x", "y", "z", "yaw", "pan", "tilt")
 
 
 class RobotCfg(_Strict):
     id: str = Field(pattern=r"^[A-Za-z0-9_-]{1,32}$")
-    start: list[float] = Field(min_length=3, max_length=4, description="[x, y, z] or [x, y, z, yaw_rad]")
-    controls: list[Literal["x", "y", "z", "yaw"]] | None = Field(
+    start: list[float] = Field(min_length=3, max_length=6,
+                               description="[x, y, z], + yaw_rad, + pan_rad, tilt_rad as the camera has them")
+    controls: list[Literal["x", "y", "z", "yaw", "pan", "tilt"]] | None = Field(
         None, description="state components this robot moves (§IV-C); all of them when absent"
     )
 
@@ -216,8 +220,12 @@ class Config(_Strict):
         for r in self.robots:
             if self.camera.state_dim == 3 and len(r.start) != 3:
                 raise ValueError(f"robot {r.id}: start is [x, y, z] for a circular camera")
-            if r.controls is not None and "yaw" in r.controls and self.camera.state_dim == 3:
-                raise ValueError(f"robot {r.id}: a circular camera has no yaw to control")
+            if len(r.start) > self.camera.state_dim:
+                raise ValueError(f"robot {r.id}: start has {len(r.start)} values, the camera's state "
+                                 f"{self.camera.state_dim}")
+            extra = set(r.controls or []) - set(STATE_COMPONENTS[: self.camera.state_dim])
+            if extra:
+                raise ValueError(f"robot {r.id}: a {self.camera.model} camera has no {sorted(extra)} to control")
         if self.controller.z_min_m <= self.camera.b_m:
             raise ValueError("controller.z_min_m must exceed camera.b_m (f of (3) needs z > b)")
         return self
@@ -225,6 +233,16 @@ class Config(_Strict):
     @property
     def roster(self) -> list[str]:
         return [r.id for r in self.robots]
+
+    def pan_tilt_limits_rad(self) -> tuple[float, float]:
+        """Pan and tilt bounds kept by controller and world: the limits of P
+        less a margin (the trapezoid is unbounded at the limits)."""
+        cam = self.camera.optics()
+        if not isinstance(cam, PanTiltCamera):
+            return (0.0, 0.0)
+        m = self.controller.pan_tilt_margin_rad
+        p, t = cam.pan_tilt_limits_rad()
+        return (p - m, t - m)
 
     def control_mask(self, robot_id: str) -> list[bool]:
         """Which components of the state the robot moves (§IV-C)."""

@@ -22,6 +22,7 @@ import numpy as np
 
 from agents.coverage.models import covered_fraction
 from camnet.config import Config, load_config
+from camnet.recorder import STATE_METRICS
 from camnet.runfolder import new_run_id, read_metrics
 from world_sim.environment import sample_grid
 from world_sim.world import environment_from_config
@@ -39,6 +40,7 @@ class Experiment:
     paper: str
     quick: dict[str, Any] = field(default_factory=dict)
     quick_trials: int = 2
+    angle_jitter_rad: float = 0.0  # trials also turn every start angle by U(-j, j)
 
 
 def _removals(pairs: list[tuple[float, list[str]]]) -> list[dict[str, Any]]:
@@ -48,6 +50,18 @@ def _removals(pairs: list[tuple[float, list[str]]]) -> list[dict[str, Any]]:
 EXPERIMENTS = {
     e.name: e
     for e in [
+        Experiment(
+            name="coverage-corner-cameras",
+            figure="Fig. 6",
+            config="corner_cameras.toml",
+            trials=5,
+            start_jitter_m=0.0,
+            angle_jitter_rad=0.2,
+            paper="§V, Fig. 6: four rotate-only cameras in the upper corners of a square room turn their fields "
+                  "of view into it; the cost falls to a very small fraction of its initial value (not zero).",
+            quick={"run.duration_s": 40.0},
+            quick_trials=1,
+        ),
         Experiment(
             name="coverage-indoor-removal",
             figure="Figs. 10-11",
@@ -84,13 +98,15 @@ def trial_config(base: Config, exp: Experiment, trial: int) -> Config:
         if trial > 0:
             robot["start"][0] += float(rng.uniform(-exp.start_jitter_m, exp.start_jitter_m))
             robot["start"][1] += float(rng.uniform(-exp.start_jitter_m, exp.start_jitter_m))
+            for k in range(3, len(robot["start"])):
+                robot["start"][k] += float(rng.uniform(-exp.angle_jitter_rad, exp.angle_jitter_rad))
     return Config.model_validate(data)
 
 
 def _stage_coverage(cfg: Config, run_dir: Path, t_end: float) -> float:
     rows = [(name, v) for t, src, name, v in read_metrics(run_dir) if src == "world" and t == t_end]
     model = cfg.camera.model_()
-    names = ("x_m", "y_m", "z_m", "yaw_rad")[: model.state_dim]
+    names = STATE_METRICS[: model.state_dim]
     states = []
     for rid in cfg.roster:
         values = dict(rows)
@@ -151,7 +167,7 @@ def run_experiment(
         H = sorted((t, v) for t, src, n, v in read_metrics(run_dir) if src == "world" and n == "H")
         per_trial.append({"trial": k, "run_dir": str(run_dir), "stages": stages, "H": H})
         say(f"  trial {k + 1}/{n_trials}: H end/start by stage "
-            + ", ".join(f"{s['H_end_over_start']:.3f}" for s in stages)
+            + ", ".join(f"{s['H_end_over_start']:.3g}" for s in stages)
             + f"   ({time.monotonic() - wall0:.0f} s)")
     summary = summarize(exp, mode, quick, per_trial)
     summary["experiment_dir"] = str(exp_dir)
@@ -190,6 +206,8 @@ def summarize(exp: Experiment, mode: str, quick: bool, per_trial: list[dict[str,
         "covered_fraction": [mean_std([s["covered_fraction"] for s in st]) for st in stage],
         "falls_in_every_stage": falls,
         "rises_at_every_removal": rises,
+        "H_final_over_initial": float(np.mean([t["stages"][-1]["H_end"] / t["stages"][0]["H_start"]
+                                               for t in per_trial])),
         "converged": falls and rises,
     }
 

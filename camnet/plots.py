@@ -11,7 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from camnet.config import Config  # noqa: E402
-from camnet.recorder import robot_color  # noqa: E402
+from camnet.recorder import STATE_METRICS, robot_color  # noqa: E402
 from camnet.runfolder import read_metrics  # noqa: E402
 from world_sim.world import environment_from_config  # noqa: E402
 
@@ -46,7 +46,7 @@ def plot_coverage(run_dir: Path, cfg: Config, summary: dict) -> Path:  # type: i
             sub.plot(ring[:, 0], ring[:, 1], color="black", lw=1)
         t_end = s["t_end_s"]
         for rid in cfg.roster:
-            names = ("x_m", "y_m", "z_m", "yaw_rad")[: model.state_dim]
+            names = STATE_METRICS[: model.state_dim]
             pos = {a: [v for t, src, name, v in rows if src == "world" and name == f"{a}/{rid}" and t == t_end]
                    for a in names}
             if not all(pos.values()):

@@ -35,6 +35,7 @@ PALETTE = [
     (70, 240, 240), (240, 50, 230), (210, 245, 60), (250, 190, 212), (0, 128, 128),
 ]
 TIMELINE = "sim_time"
+STATE_METRICS = ("x_m", "y_m", "z_m", "yaw_rad", "pan_rad", "tilt_rad")  # metrics.csv names per component
 Q_OUTLINE = (255, 200, 60)  # amber: apart from every robot colour
 H_LINE = (128, 128, 128)  # grey: visible on the light and the dark theme
 ROBOT_SERIES = ("grad_norm", "local_cost")
@@ -93,7 +94,7 @@ class Recorder:
             state = np.asarray(pose)
             p = state[:3]
             self.positions[rid] = p
-            for axis, v in zip(("x_m", "y_m", "z_m", "yaw_rad"), state):
+            for axis, v in zip(STATE_METRICS, state):
                 self.files.metric(msg.t_s, "world", f"{axis}/{rid}", float(v))
             color = robot_color(self.roster, rid)
             ring = self.model.footprint(state)

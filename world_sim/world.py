@@ -56,6 +56,7 @@ class World:
         self.env = environment_from_config(self.cfg)
         self.metrics_grid = sample_grid(self.env, self.cfg.world.metrics_grid_m)
         self.model = self.cfg.camera.model_()
+        self.pan_tilt_limits = self.cfg.pan_tilt_limits_rad()
         self.bodies = {}
         for r in self.cfg.robots:
             start = np.array(self.cfg.start_state(r), float)
@@ -86,9 +87,14 @@ class World:
         for body in self.bodies.values():
             body.pos_m[:3] = integrator_step(body.pos_m[:3], body.waypoint_m[:3], max_speed_mps=v.max_speed_mps,
                                              dt_s=dt)
-            if self.model.state_dim == 4:
+            if self.model.state_dim >= 4:
                 body.pos_m[3] = yaw_step(body.pos_m[3], body.waypoint_m[3], max_rate_rps=v.max_yaw_rate_rps,
                                          dt_s=dt)
+            if self.model.state_dim == 6:  # pan and tilt: rate limited, inside P
+                reach = v.max_yaw_rate_rps * dt
+                for k, limit in ((4, self.pan_tilt_limits[0]), (5, self.pan_tilt_limits[1])):
+                    target = min(max(body.waypoint_m[k], -limit), limit)
+                    body.pos_m[k] += min(max(target - body.pos_m[k], -reach), reach)
         self.step_index += 1
         self.t_s = self.step_index * dt
 

@@ -93,6 +93,7 @@ class CoverageAgent:
         waypoint = control_step(
             own, dH_dp, gain=c.gain, yaw_gain=c.yaw_gain, max_step_m=c.max_step_m,
             max_yaw_step_rad=c.max_yaw_step_rad, z_limits_m=(c.z_min_m, c.z_max_m),
+            pan_tilt_gain=c.pan_tilt_gain, pan_tilt_limits_rad=self.cfg.pan_tilt_limits_rad(),
         )
         return np.where(self.control_mask, waypoint, own)  # fixed components hold exactly
 

@@ -1,7 +1,8 @@
 """One seam over the camera models of the coverage controller, so the agent,
 the world's metric and the monitor need not know which field of view a team
-flies: circular (§III, state (x, y, z)) or rectangular with yaw (§IV-A,
-state (x, y, z, psi))."""
+flies: circular (§III, state (x, y, z)), rectangular with yaw (§IV-A,
+state (x, y, z, psi)) or six degrees of freedom (§IV-B, state (x, y, z,
+psi_r, psi_p, psi_t))."""
 
 from __future__ import annotations
 
@@ -11,9 +12,10 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from agents.coverage import circular, rectangular
+from agents.coverage import circular, rectangular, sixdof
 from agents.coverage.circular import CircularCamera, Gradient
 from agents.coverage.rectangular import RectCamera
+from agents.coverage.sixdof import PanTiltCamera
 from world_sim.environment import Environment, SampledQ
 
 FloatArray = npt.NDArray[np.float64]
@@ -21,29 +23,35 @@ FloatArray = npt.NDArray[np.float64]
 
 @dataclass(frozen=True)
 class CoverageModel:
-    cam: CircularCamera | RectCamera
+    cam: CircularCamera | RectCamera | PanTiltCamera
 
     @property
     def state_dim(self) -> int:
-        return 3 if isinstance(self.cam, CircularCamera) else 4
+        if isinstance(self.cam, CircularCamera):
+            return 3
+        return 4 if isinstance(self.cam, RectCamera) else 6
 
     def cost(self, states: FloatArray, grid: SampledQ) -> float:
         """H of (6) at the given states (n, state_dim)."""
         states = np.asarray(states, float).reshape(-1, self.state_dim)
         if isinstance(self.cam, CircularCamera):
             return circular.coverage_cost(states, grid, self.cam)
-        return rectangular.coverage_cost(states, grid, self.cam)
+        if isinstance(self.cam, RectCamera):
+            return rectangular.coverage_cost(states, grid, self.cam)
+        return sixdof.coverage_cost(states, grid, self.cam)
 
     def gradient(
         self, own: FloatArray, others: FloatArray, *, env: Environment, grid: SampledQ, spacing_m: float
     ) -> Gradient:
-        """Theorem 1 or Theorem 3 (with the INDEX errata), Algorithm 1 sampling."""
+        """Theorem 1, 3 (with the INDEX errata) or 4, Algorithm 1 sampling."""
         others = np.asarray(others, float).reshape(-1, self.state_dim)
         if isinstance(self.cam, CircularCamera):
             return circular.coverage_gradient(own, others, env=env, grid=grid, cam=self.cam,
                                               arc_spacing_m=spacing_m)
-        return rectangular.coverage_gradient(own, others, env=env, grid=grid, cam=self.cam,
-                                             edge_spacing_m=spacing_m)
+        if isinstance(self.cam, RectCamera):
+            return rectangular.coverage_gradient(own, others, env=env, grid=grid, cam=self.cam,
+                                                 edge_spacing_m=spacing_m)
+        return sixdof.coverage_gradient(own, others, env=env, grid=grid, cam=self.cam, edge_spacing_m=spacing_m)
 
     def footprint(self, state: FloatArray, n: int = 64) -> FloatArray:
         """The field of view on the ground as a closed ring (k, 2) [m; world]."""
@@ -52,6 +60,9 @@ class CoverageModel:
             ang = np.linspace(0.0, 2.0 * math.pi, n + 1)
             r = z * self.cam.tan_theta
             return c[None, :] + r * np.column_stack([np.cos(ang), np.sin(ang)])
+        if isinstance(self.cam, PanTiltCamera):
+            v = sixdof.vertices(np.asarray(state, float), self.cam)
+            return np.vstack([v, v[:1]])
         half = z * self.cam.tan_theta
         corners = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1], [1, 1]], float) * half
         return c[None, :] + corners @ rectangular.rotation(float(state[3]))
@@ -66,18 +77,27 @@ def control_step(
     max_step_m: float,
     max_yaw_step_rad: float,
     z_limits_m: tuple[float, float],
+    pan_tilt_gain: float = 0.0,
+    pan_tilt_limits_rad: tuple[float, float] = (0.0, 0.0),
 ) -> FloatArray:
     """Next waypoint of Algorithm 1, p_i - k dH/dp_i, per component gains
-    (k for position, yaw_gain for psi, as the paper's gain vector); the
-    position step is clipped to the travel possible before the next
-    waypoint, the yaw step likewise; z stays in the flyable band."""
+    (the paper's gain vector: k for position, yaw_gain for psi_r,
+    pan_tilt_gain for psi_p and psi_t); the position step is clipped to the
+    travel possible before the next waypoint, each angle step to
+    max_yaw_step_rad; z stays in the flyable band and pan/tilt inside the
+    state space P (|pan|, |tilt| below their limits)."""
     own = np.asarray(own, float)
     wp = circular.control_step(own[:3], grad[:3], gain=gain, max_step_m=max_step_m, z_limits_m=z_limits_m)
     if len(own) == 3:
         return wp
     dpsi = float(np.clip(-yaw_gain * grad[3], -max_yaw_step_rad, max_yaw_step_rad))
-    psi = math.remainder(own[3] + dpsi, 2.0 * math.pi)
-    return np.append(wp, psi)
+    out = np.append(wp, math.remainder(own[3] + dpsi, 2.0 * math.pi))
+    if len(own) == 4:
+        return out
+    for k, limit in ((4, pan_tilt_limits_rad[0]), (5, pan_tilt_limits_rad[1])):
+        step = float(np.clip(-pan_tilt_gain * grad[k], -max_yaw_step_rad, max_yaw_step_rad))
+        out = np.append(out, float(np.clip(own[k] + step, -limit, limit)))
+    return out
 
 
 def covered_fraction(model: CoverageModel, states: FloatArray, grid: SampledQ) -> float:
@@ -85,7 +105,9 @@ def covered_fraction(model: CoverageModel, states: FloatArray, grid: SampledQ) -
     states = np.asarray(states, float).reshape(-1, model.state_dim)
     if isinstance(model.cam, CircularCamera):
         seen = circular._inverse_f(grid.points, states, model.cam) > 0
-    else:
+    elif isinstance(model.cam, RectCamera):
         seen = rectangular.in_fov(grid.points, states, model.cam)
+    else:
+        seen = sixdof.in_fov(grid.points, states, model.cam)
     weight = grid.phi
     return float(np.sum(weight * seen.any(axis=1)) / np.sum(weight)) if len(weight) else 0.0

@@ -144,3 +144,19 @@ def test_heterogeneous_team_moves_only_what_it_controls(tmp_path):
     assert abs(series("z_m/r1")[-1] - 8.0) > 1.0 and abs(series("x_m/r4")[-1] - 8.0) > 1.0
     H = series("H")
     assert H[-1] < 0.6 * H[0]
+
+
+def test_corner_cameras_quick(tmp_path):
+    """Fig. 6 in short: four rotate-only 6-DOF cameras in the corners of a
+    square room; H falls to a very small fraction of its start, the cameras
+    never leave their corners, and together they see nearly all of the room."""
+    from camnet.experiments import run_experiment
+
+    s = run_experiment("coverage-corner-cameras", quick=True, runs_root=tmp_path, say=lambda _: None)
+    assert s["falls_in_every_stage"] and s["H_final_over_initial"] < 1e-3
+    assert s["covered_fraction"][0]["mean"] > 0.97
+    from camnet.runfolder import read_metrics
+
+    trial = next((Path(s["experiment_dir"]) / "trials").iterdir())
+    xs = {v for _, src, n, v in read_metrics(trial) if src == "world" and n == "x_m/c2"}
+    assert xs == {6.0}
