@@ -59,7 +59,8 @@ def main(argv: list[str] | None = None) -> int:
     inj.add_argument("--runs-dir", type=Path, default=Path("runs"))
 
     ex = sub.add_parser("experiment", help="run one of the papers' experiments (trials, summary, plot)")
-    ex.add_argument("name", help="coverage-corner-cameras | coverage-indoor-removal | coverage-outdoor-removal")
+    ex.add_argument("name", help="coverage-corner-cameras | coverage-nonconvex-5 | coverage-heterogeneous | "
+                                      "coverage-indoor-removal | coverage-outdoor-removal")
     ex.add_argument("--mode", choices=["sim", "up"], default="sim")
     ex.add_argument("--quick", action="store_true", help="a short form (fewer trials, shorter stages)")
     ex.add_argument("--trials", type=int, default=None)

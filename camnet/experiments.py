@@ -63,6 +63,32 @@ EXPERIMENTS = {
             quick_trials=1,
         ),
         Experiment(
+            name="coverage-nonconvex-5",
+            figure="Fig. 7",
+            config="nonconvex_flyers.toml",
+            trials=5,
+            start_jitter_m=0.5,
+            angle_jitter_rad=0.3,
+            paper="§V, Fig. 7: five flyers (x, y, z, yaw) with rectangular FoVs start in an arbitrary "
+                  "configuration over a nonconvex environment and spread out and up until they cover it; "
+                  "the cost decreases (jaggedly, from the discretization).",
+            quick={"run.duration_s": 60.0},
+            quick_trials=1,
+        ),
+        Experiment(
+            name="coverage-heterogeneous",
+            figure="Fig. 8",
+            config="heterogeneous_cameras.toml",
+            trials=5,
+            start_jitter_m=0.0,
+            angle_jitter_rad=0.2,
+            paper="§V, Fig. 8: two fixed cameras in opposite corners rotate about three axes while three "
+                  "6-DOF flyers spread out and up; the team settles covering the environment; the cost "
+                  "decreases.",
+            quick={"run.duration_s": 40.0},
+            quick_trials=1,
+        ),
+        Experiment(
             name="coverage-indoor-removal",
             figure="Figs. 10-11",
             config="indoor_coverage.toml",

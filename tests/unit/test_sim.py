@@ -160,3 +160,23 @@ def test_corner_cameras_quick(tmp_path):
     trial = next((Path(s["experiment_dir"]) / "trials").iterdir())
     xs = {v for _, src, n, v in read_metrics(trial) if src == "world" and n == "x_m/c2"}
     assert xs == {6.0}
+
+
+def test_nonconvex_flyers_and_heterogeneous_team_quick(tmp_path):
+    """Figs. 7 and 8 in short: yaw flyers over the nonconvex L cover it and
+    H falls by orders of magnitude; in the heterogeneous team the fixed
+    cameras stay in their corners while the team lowers H and sees most of
+    the room."""
+    from camnet.experiments import run_experiment
+    from camnet.runfolder import read_metrics
+
+    s7 = run_experiment("coverage-nonconvex-5", quick=True, runs_root=tmp_path, say=lambda _: None)
+    assert s7["falls_in_every_stage"] and s7["H_final_over_initial"] < 1e-3
+    assert s7["covered_fraction"][0]["mean"] > 0.99
+    s8 = run_experiment("coverage-heterogeneous", quick=True, runs_root=tmp_path, say=lambda _: None)
+    assert s8["falls_in_every_stage"] and s8["H_final_over_initial"] < 0.1
+    assert s8["covered_fraction"][0]["mean"] > 0.9
+    trial = next((Path(s8["experiment_dir"]) / "trials").iterdir())
+    rows = read_metrics(trial)
+    assert {v for _, src, n, v in rows if src == "world" and n == "x_m/fixed2"} == {8.0}
+    assert len({round(v, 3) for _, src, n, v in rows if src == "world" and n == "x_m/fly1"}) > 5
