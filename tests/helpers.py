@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 from rerun.chunk import RrdReader
 
 from camnet.runfolder import read_events, read_metrics
@@ -50,3 +51,14 @@ def check_tables_drop(run_dir: Path, staleness_s: float, frame_s: float) -> None
             assert max(seen) <= t_left + staleness_s + 2 * frame_s, (
                 f"{obs} still held {gone} {max(seen) - t_left:.2f} s after it left"
             )
+
+
+def central_differences(H, states, i: int, steps) -> np.ndarray:
+    """dH/dp_i by central differences, one step per component of robot i."""
+    fd = np.zeros(len(steps))
+    for k, step in enumerate(steps):
+        plus, minus = states.copy(), states.copy()
+        plus[i, k] += step
+        minus[i, k] -= step
+        fd[k] = (H(plus) - H(minus)) / (2 * step)
+    return fd

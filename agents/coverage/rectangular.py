@@ -32,13 +32,18 @@ EDGE_NORMALS = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
 
 
 @dataclass(frozen=True)
-class RectCamera:
-    """Optics of (3) with the two half angles theta = (theta_1, theta_2) of (14)."""
+class TwoAngleOptics:
+    """Optics of (3)/(27) with two half angles theta = (theta_1, theta_2) and the prior w."""
 
     a: float
     b_m: float
     half_angles_rad: tuple[float, float]
     w_m2: float
+
+
+@dataclass(frozen=True)
+class RectCamera(TwoAngleOptics):
+    """A downward camera with the rectangular field of view (14)."""
 
     @property
     def tan_theta(self) -> FloatArray:

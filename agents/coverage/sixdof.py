@@ -21,6 +21,7 @@ import numpy as np
 import numpy.typing as npt
 
 from agents.coverage.circular import Gradient
+from agents.coverage.rectangular import TwoAngleOptics
 from world_sim.environment import Environment, SampledQ
 
 FloatArray = npt.NDArray[np.float64]
@@ -29,13 +30,8 @@ R_FLIP = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # R^f o
 
 
 @dataclass(frozen=True)
-class PanTiltCamera:
-    """Optics of (27) with half angles (theta_1, theta_2) of the pyramid."""
-
-    a: float
-    b_m: float
-    half_angles_rad: tuple[float, float]
-    w_m2: float
+class PanTiltCamera(TwoAngleOptics):
+    """A camera on pan/tilt gimbals: the pyramid's half angles are theta."""
 
     @property
     def face_normals(self) -> FloatArray:

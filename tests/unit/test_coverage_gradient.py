@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from helpers import central_differences
 from matplotlib.path import Path as MplPath
 
 from agents.coverage.circular import CircularCamera, control_step, coverage_gradient
@@ -108,12 +109,7 @@ def test_gradient_matches_finite_differences(setup, states):
         g = coverage_gradient(
             states[i], np.delete(states, i, axis=0), env=env, grid=grid, cam=CAM, arc_spacing_m=0.002
         ).dH_dp
-        fd = np.zeros(3)
-        for k in range(3):
-            plus, minus = states.copy(), states.copy()
-            plus[i, k] += step
-            minus[i, k] -= step
-            fd[k] = (H(plus) - H(minus)) / (2 * step)
+        fd = central_differences(H, states, i, [step] * 3)
         scale = np.linalg.norm(fd)
         assert scale > 0
         np.testing.assert_allclose(g, fd, atol=0.03 * scale, err_msg=f"robot {i} of\n{states}")
@@ -177,10 +173,5 @@ def test_gradient_with_a_gaussian_importance_bump():
     for i in range(len(states)):
         g = coverage_gradient(states[i], np.delete(states, i, axis=0), env=env, grid=grid, cam=CAM,
                               arc_spacing_m=0.002).dH_dp
-        fd = np.zeros(3)
-        for k in range(3):
-            plus, minus = states.copy(), states.copy()
-            plus[i, k] += STEP_M
-            minus[i, k] -= STEP_M
-            fd[k] = (H(plus) - H(minus)) / (2 * STEP_M)
+        fd = central_differences(H, states, i, [STEP_M] * 3)
         np.testing.assert_allclose(g, fd, atol=0.03 * np.linalg.norm(fd))

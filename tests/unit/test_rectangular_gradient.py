@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pytest
+from helpers import central_differences
 from matplotlib.path import Path as MplPath
 
 from agents.coverage.rectangular import RectCamera, coverage_gradient
@@ -66,12 +67,7 @@ def test_theorem3_matches_finite_differences(setup, states):
     for i in range(len(states)):
         g = coverage_gradient(states[i], np.delete(states, i, axis=0), env=env, grid=grid, cam=CAM,
                               edge_spacing_m=0.002).dH_dp
-        fd = np.zeros(4)
-        for k, step in enumerate([STEP["xy"], STEP["xy"], STEP["z"], STEP["psi"]]):
-            plus, minus = states.copy(), states.copy()
-            plus[i, k] += step
-            minus[i, k] -= step
-            fd[k] = (H(plus) - H(minus)) / (2 * step)
+        fd = central_differences(H, states, i, [STEP["xy"], STEP["xy"], STEP["z"], STEP["psi"]])
         # Relative error, per block of like units: position (m) and yaw (rad).
         pos_err = np.linalg.norm(g[:3] - fd[:3]) / np.linalg.norm(fd[:3])
         yaw_err = abs(g[3] - fd[3]) / max(abs(fd[3]), 0.05 * np.linalg.norm(fd[:3]))

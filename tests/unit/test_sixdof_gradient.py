@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 import pytest
+from helpers import central_differences
 from matplotlib.path import Path as MplPath
 
 from agents.coverage.sixdof import PanTiltCamera, coverage_gradient, rotation, vertices
@@ -82,12 +83,7 @@ def test_theorem4_matches_finite_differences(setup, states):
     for i in range(len(states)):
         g = coverage_gradient(states[i], np.delete(states, i, axis=0), env=env, grid=grid, cam=CAM,
                               edge_spacing_m=0.002).dH_dp
-        fd = np.zeros(6)
-        for k, step in enumerate([0.01] * 3 + [0.005] * 3):
-            plus, minus = states.copy(), states.copy()
-            plus[i, k] += step
-            minus[i, k] -= step
-            fd[k] = (H(plus) - H(minus)) / (2 * step)
+        fd = central_differences(H, states, i, [0.01] * 3 + [0.005] * 3)
         pos_err = np.linalg.norm(g[:3] - fd[:3]) / np.linalg.norm(fd[:3])
         ang_err = np.linalg.norm(g[3:] - fd[3:]) / max(np.linalg.norm(fd[3:]), 0.05 * np.linalg.norm(fd[:3]))
         assert pos_err < 0.05 and ang_err < 0.05, (i, g, fd, pos_err, ang_err)
