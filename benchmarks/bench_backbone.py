@@ -35,6 +35,7 @@ sys.path.insert(0, str(ROOT))
 from agents.coverage.circular import CircularCamera  # noqa: E402
 from agents.coverage.models import CoverageModel  # noqa: E402
 from agents.coverage.rectangular import RectCamera  # noqa: E402
+from agents.coverage.sixdof import PanTiltCamera  # noqa: E402
 from camnet.runfolder import read_metrics  # noqa: E402
 from camnet.zenoh_conf import free_loopback_endpoint  # noqa: E402
 from world_sim.environment import Environment, sample_grid  # noqa: E402
@@ -42,6 +43,7 @@ from world_sim.environment import Environment, sample_grid  # noqa: E402
 RESULTS = ROOT / "benchmarks" / "results" / "backbone.json"
 CAM = CircularCamera(a=1e-5, b_m=0.1, half_angle_rad=math.radians(35), w_m2=1e-5)
 RECT = RectCamera(a=1e-5, b_m=0.1, half_angles_rad=(math.radians(35), math.radians(20)), w_m2=1e-5)
+PANTILT = PanTiltCamera(a=1e-5, b_m=0.1, half_angles_rad=(math.radians(35), math.radians(20)), w_m2=1e-5)
 
 
 def say(text: str) -> None:
@@ -55,12 +57,13 @@ def bench_controller() -> list[dict]:
     (Theorem 3)."""
     rows = []
     rng = np.random.default_rng(0)
-    for fov, model in (("circular", CoverageModel(CAM)), ("rectangular", CoverageModel(RECT))):
+    for fov, model in (("circular", CoverageModel(CAM)), ("rectangular", CoverageModel(RECT)),
+                       ("pantilt", CoverageModel(PANTILT))):
         if fov == "circular":
             z = 1.0 / CAM.tan_theta  # FoV radius 1 m
             half = np.array([1.0, 1.0])
             area, perimeter = math.pi, 2 * math.pi
-        else:
+        else:  # rectangular, and pan/tilt at pan = tilt = 0 (the same footprint)
             z = 1.0 / RECT.tan_theta[0]  # half-widths 1 m and tan(20)/tan(35) m
             half = z * RECT.tan_theta
             area, perimeter = 4 * half[0] * half[1], 4 * (half[0] + half[1])
@@ -71,9 +74,12 @@ def bench_controller() -> list[dict]:
             for n in (3, 10, 25, 50):
                 others = np.column_stack([rng.uniform(-1, 1, (n - 1, 2)) * half, rng.uniform(0.8, 1.6, n - 1) * z])
                 own = np.array([0.0, 0.0, z])
-                if fov == "rectangular":
+                if fov != "circular":
                     others = np.column_stack([others, rng.uniform(-math.pi, math.pi, n - 1)])
                     own = np.append(own, 0.0)
+                if fov == "pantilt":
+                    others = np.column_stack([others, rng.uniform(-0.3, 0.3, (n - 1, 2))])
+                    own = np.append(own, [0.0, 0.0])
                 reps = max(3, int(2e5 / (m * n)))
                 times = []
                 for _ in range(reps):
@@ -249,12 +255,13 @@ def bench_capacity(ns: tuple[int, ...] = (3, 6, 12, 18, 24, 32, 40)) -> list[dic
 def markdown(results: dict) -> str:
     out = []
     if "controller" in results:
-        for fov in ("circular", "rectangular"):
+        for fov in ("circular", "rectangular", "pantilt"):
             rows = [r for r in results["controller"] if r.get("fov", "circular") == fov]
             if not rows:
                 continue
             ns = sorted({r["n"] for r in rows})
-            theorem = "Theorem 1" if fov == "circular" else "Theorem 3, with yaw"
+            theorem = {"circular": "Theorem 1", "rectangular": "Theorem 3, with yaw",
+                       "pantilt": "Theorem 4, 6-DOF"}[fov]
             out.append(f"\nController step, {fov} FoV ({theorem}; one robot), median ms:\n")
             out.append("| m (points in FoV and on its boundary) | " + " | ".join(f"n = {n}" for n in ns) + " |")
             out.append("|---|" + "---|" * len(ns))
