@@ -24,7 +24,7 @@ from agents.coverage.models import covered_fraction
 from camnet.config import Config, load_config
 from camnet.recorder import STATE_METRICS
 from camnet.runfolder import new_run_id, read_metrics
-from world_sim.environment import sample_grid
+from world_sim.environment import SampledQ, sample_grid
 from world_sim.world import environment_from_config
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -129,16 +129,15 @@ def trial_config(base: Config, exp: Experiment, trial: int) -> Config:
     return Config.model_validate(data)
 
 
-def _stage_coverage(cfg: Config, run_dir: Path, t_end: float) -> float:
-    rows = [(name, v) for t, src, name, v in read_metrics(run_dir) if src == "world" and t == t_end]
+def _stage_coverage(
+    cfg: Config, grid: SampledQ, rows: list[tuple[float, str, str, float]], t_end: float
+) -> float:
+    """Fraction of Q seen at t_end, from the true states in a trial's metrics."""
     model = cfg.camera.model_()
     names = STATE_METRICS[: model.state_dim]
-    states = []
-    for rid in cfg.roster:
-        values = dict(rows)
-        if all(f"{a}/{rid}" in values for a in names):
-            states.append([values[f"{a}/{rid}"] for a in names])
-    grid = sample_grid(environment_from_config(cfg), cfg.world.metrics_grid_m)
+    values = {name: v for t, src, name, v in rows if src == "world" and t == t_end}
+    states = [[values[f"{a}/{rid}"] for a in names] for rid in cfg.roster
+              if all(f"{a}/{rid}" in values for a in names)]
     return covered_fraction(model, np.array(states), grid)
 
 
@@ -183,14 +182,16 @@ def run_experiment(
     (exp_dir / "trials").mkdir(parents=True)
     say(f"experiment {name} ({exp.figure}): {n_trials} trials in {mode} mode -> {exp_dir}")
     per_trial: list[dict[str, Any]] = []
+    grid = sample_grid(environment_from_config(base), base.world.metrics_grid_m)  # trials share Q
     wall0 = time.monotonic()
     for k in range(n_trials):
         cfg = trial_config(base, exp, k)
         run_dir = _run_trial(cfg, mode, exp_dir / "trials")
         stages = json.loads((run_dir / "summary.json").read_text())["stages"]
+        rows = read_metrics(run_dir)
         for s in stages:
-            s["covered_fraction"] = _stage_coverage(cfg, run_dir, s["t_end_s"])
-        H = sorted((t, v) for t, src, n, v in read_metrics(run_dir) if src == "world" and n == "H")
+            s["covered_fraction"] = _stage_coverage(cfg, grid, rows, s["t_end_s"])
+        H = sorted((t, v) for t, src, n, v in rows if src == "world" and n == "H")
         per_trial.append({"trial": k, "run_dir": str(run_dir), "stages": stages, "H": H})
         say(f"  trial {k + 1}/{n_trials}: H end/start by stage "
             + ", ".join(f"{s['H_end_over_start']:.3g}" for s in stages)

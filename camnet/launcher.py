@@ -25,7 +25,8 @@ import zenoh
 
 from camnet.config import Config
 from camnet.proc import LAUNCHER_PID_ENV, stop_event, subscribe_into
-from camnet.runfolder import create_run_dir, format_summary, new_run_id, stage_summary
+from camnet.report import report
+from camnet.runfolder import create_run_dir, new_run_id
 from camnet.zenoh_conf import (
     Keys,
     endpoint_host_port,
@@ -230,26 +231,6 @@ def up(cfg: Config, *, runs_root: Path = Path("runs"), viewer: bool = False, web
         launcher.stop_all()
     report(cfg, run_dir)
     return rc
-
-
-def report(cfg: Config, run_dir: Path) -> dict:  # type: ignore[type-arg]
-    """The end-of-run summary, plot and pointers, for either run mode."""
-    from camnet.plots import plot_coverage
-
-    summary = stage_summary(run_dir)
-    print(format_summary(summary))
-    try:
-        plot = plot_coverage(run_dir, cfg, summary)
-        print(f"plot:      {plot}")
-    except (OSError, ValueError) as err:
-        print(f"plot:      not drawn ({err})")
-    rrd = run_dir / "recording.rrd"
-    print(f"recording: {rrd}")
-    print(f"  open it with:  .venv/bin/camnet view {run_dir.name}"
-          + (f" --runs-dir {run_dir.parent}" if run_dir.parent != Path("runs") else "")
-          + "   (native viewer with a display, else the web viewer on 127.0.0.1)")
-    print(f"run folder: {run_dir}/  (config.toml, events.jsonl, metrics.csv, summary.json, logs/)")
-    return summary
 
 
 def supervise(launcher: Launcher, stop) -> int:  # type: ignore[no-untyped-def]

@@ -17,9 +17,10 @@ import rerun as rr
 from agents.coverage.agent import CoverageAgent
 from camnet.config import Config, EventCfg
 from camnet.recorder import Recorder
+from camnet.report import report
 from camnet.runfolder import create_run_dir, new_run_id, stage_summary
 from mesh import wire
-from world_sim.world import World
+from world_sim.world import World, environment_from_config
 
 
 @dataclass
@@ -109,7 +110,7 @@ def run_sim(cfg: Config, *, runs_root: Path = Path("runs"), quiet: bool = False)
     (run_dir / "run.json").write_text(f'{{"run_id": "{run_id}", "mode": "sim"}}\n')
     rec = rr.RecordingStream("camnet", recording_id=run_id)
     rec.save(str(run_dir / "recording.rrd"))
-    recorder = Recorder(cfg, World(cfg, np.random.default_rng(0)).env, run_dir, rec)
+    recorder = Recorder(cfg, environment_from_config(cfg), run_dir, rec)
     sim = SimRun(cfg, recorder)
     events = sorted(cfg.events, key=lambda e: e.t_s)
     n_steps = int(round(cfg.run.duration_s / cfg.world.dt_s))
@@ -131,8 +132,6 @@ def run_sim(cfg: Config, *, runs_root: Path = Path("runs"), quiet: bool = False)
     if quiet:
         summary = stage_summary(run_dir)
     else:
-        from camnet.launcher import report
-
         summary = report(cfg, run_dir)
     summary["run_dir"] = str(run_dir)
     return summary

@@ -41,6 +41,7 @@ class MeshStats:
 class MeshNode:
     own_id: str
     roster: list[str]
+    slot: int  # this node's TDMA slot: its index in the roster
     schedule: TdmaSchedule
     slot_len: int
     table: StateTable
@@ -72,16 +73,13 @@ class MeshNode:
         return cls(
             own_id=own_id,
             roster=list(roster),
+            slot=own,
             schedule=TdmaSchedule(frame_s=frame_s, n_slots=len(roster)),
             slot_len=slot_len,
             table=StateTable(own_id, staleness_s),
             selector=make_selector(selection, n=len(roster), own=own, slot_len=slot_len, rng=rng),
             links=LinkEmulator(link, seed),
         )
-
-    @property
-    def slot(self) -> int:
-        return self.roster.index(self.own_id)
 
     def own_state(self) -> FloatArray | None:
         e = self.table.entries.get(self.own_id)

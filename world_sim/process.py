@@ -122,7 +122,7 @@ def run(
             wall0 -= lag
         drain()
         while pending and pending[0].t_s <= world.t_s + 1e-9:
-            execute(pending.pop(0), world, pub["ctl"], event, leave)
+            execute(pending.pop(0), world, pub["ctl"], leave)
         t = world.t_s
         if world.pose_due():
             for rid in world.present:
@@ -143,7 +143,7 @@ def run(
     return 0
 
 
-def execute(ev: EventCfg, world: World, ctl: zenoh.Publisher, event, leave) -> None:  # type: ignore[no-untyped-def]
+def execute(ev: EventCfg, world: World, ctl: zenoh.Publisher, leave) -> None:  # type: ignore[no-untyped-def]
     """A scripted event at its time: the world acts on removals itself; the
     launcher acts on kill/freeze, the agents on link changes (via ctl)."""
     ctl.put(wire.encode("ctl", "scenario", world.t_s, action=ev.action, robot=ev.robot, args=ev.args))

@@ -38,6 +38,7 @@ class CoverageAgent:
     grid: SampledQ
     model: CoverageModel
     control_mask: npt.NDArray[np.bool_]
+    pan_tilt_limits_rad: tuple[float, float]
     next_control_s: float = 0.0
     grad_norm: float = 0.0
     local_cost: float = 0.0
@@ -65,6 +66,7 @@ class CoverageAgent:
             grid=sample_grid(env, cfg.controller.grid_m),
             model=cfg.camera.model_(),
             control_mask=np.array(cfg.control_mask(robot_id)),
+            pan_tilt_limits_rad=cfg.pan_tilt_limits_rad(),
         )
 
     def on_pose(self, t_s: float, pose_m: FloatArray) -> None:
@@ -93,7 +95,7 @@ class CoverageAgent:
         waypoint = control_step(
             own, dH_dp, gain=c.gain, yaw_gain=c.yaw_gain, max_step_m=c.max_step_m,
             max_yaw_step_rad=c.max_yaw_step_rad, z_limits_m=(c.z_min_m, c.z_max_m),
-            pan_tilt_gain=c.pan_tilt_gain, pan_tilt_limits_rad=self.cfg.pan_tilt_limits_rad(),
+            pan_tilt_gain=c.pan_tilt_gain, pan_tilt_limits_rad=self.pan_tilt_limits_rad,
         )
         return np.where(self.control_mask, waypoint, own)  # fixed components hold exactly
 

@@ -1,0 +1,29 @@
+"""The end-of-run report, the same for `camnet up` and `camnet sim`: stage
+summary, plot, and where the recording and run folder are."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from camnet.config import Config
+from camnet.runfolder import format_summary, stage_summary
+
+
+def report(cfg: Config, run_dir: Path) -> dict:  # type: ignore[type-arg]
+    """The end-of-run summary, plot and pointers, for either run mode."""
+    from camnet.plots import plot_coverage
+
+    summary = stage_summary(run_dir)
+    print(format_summary(summary))
+    try:
+        plot = plot_coverage(run_dir, cfg, summary)
+        print(f"plot:      {plot}")
+    except (OSError, ValueError) as err:
+        print(f"plot:      not drawn ({err})")
+    rrd = run_dir / "recording.rrd"
+    print(f"recording: {rrd}")
+    print(f"  open it with:  .venv/bin/camnet view {run_dir.name}"
+          + (f" --runs-dir {run_dir.parent}" if run_dir.parent != Path("runs") else "")
+          + "   (native viewer with a display, else the web viewer on 127.0.0.1)")
+    print(f"run folder: {run_dir}/  (config.toml, events.jsonl, metrics.csv, summary.json, logs/)")
+    return summary
