@@ -10,12 +10,13 @@ bugs.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
 import shapely
-from shapely.geometry import MultiPolygon, Polygon
+from shapely.geometry import LineString, MultiPolygon, Polygon
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -64,6 +65,7 @@ class Environment:
     bumps: tuple[Bump, ...] = ()
     raster: Raster | None = None
     _shapes: tuple[Polygon, ...] = field(init=False, repr=False, compare=False)
+    _union: MultiPolygon | Polygon = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not self.polygons:
@@ -81,10 +83,13 @@ class Environment:
             shapely.prepare(poly)
             shapes.append(poly)
         object.__setattr__(self, "_shapes", tuple(shapes))
+        union = shapely.union_all(shapes)
+        shapely.prepare(union)
+        object.__setattr__(self, "_union", union)
 
     @property
     def union(self) -> MultiPolygon | Polygon:
-        return shapely.union_all(self._shapes)
+        return self._union
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:
@@ -115,6 +120,55 @@ class Environment:
     def contains(self, q: FloatArray) -> npt.NDArray[np.bool_]:
         return self.phi_at(q) > 0.0
 
+    def clip(self, line: FloatArray) -> list[FloatArray]:
+        """The parts of a polyline (V, 2) that lie in Q, each as (V', 2), cut
+        exactly where the line crosses Q's boundary (shapely), in the line's
+        own direction. Parts that only touch Q (zero length) are left out."""
+        piece = shapely.intersection(LineString(np.asarray(line, float)), self._union)
+        parts = [g for g in getattr(piece, "geoms", [piece]) if isinstance(g, LineString) and g.length > 0.0]
+        return [np.asarray(g.coords) for g in parts]
+
+    def segment_samples(self, start: FloatArray, end: FloatArray, spacing_m: float) -> BoundarySamples:
+        """Algorithm 1's points on Q ∩ [start, end]: the segment clipped
+        against Q exactly, each part split into equal pieces of at most
+        `spacing_m`, a point at each piece's middle with the piece's length."""
+        start, end = np.asarray(start, float), np.asarray(end, float)
+        if not np.all(np.isfinite(start)) or not np.all(np.isfinite(end)) or np.allclose(start, end):
+            return BoundarySamples.empty()
+        pts, ds = [], []
+        for part in self.clip(np.array([start, end])):
+            a, b = part[0], part[-1]
+            length = float(np.linalg.norm(b - a))
+            m = max(1, math.ceil(length / spacing_m))
+            s = (np.arange(m) + 0.5) / m
+            pts.append(a[None, :] + s[:, None] * (b - a)[None, :])
+            ds.append(np.full(m, length / m))
+        return BoundarySamples.of(self, pts, ds)
+
+    def arc_samples(self, center: FloatArray, radius_m: float, spacing_m: float) -> BoundarySamples:
+        """Algorithm 1's points on Q ∩ (circle of `radius_m` about `center`):
+        the circle clipped against Q by shapely (on a polygon whose chords
+        stray less than 0.1 % of the radius from the arc), each part's angle
+        interval split into equal arcs of at most `spacing_m`, a point at each
+        arc's middle, on the true circle, with the arc's length."""
+        c = np.asarray(center, float)
+        if not radius_m > 0.0 or not np.all(np.isfinite(c)):
+            return BoundarySamples.empty()
+        n = max(128, math.ceil(2.0 * math.pi * radius_m / spacing_m))
+        ang = np.linspace(0.0, 2.0 * math.pi, n + 1)
+        ring = c[None, :] + radius_m * np.column_stack([np.cos(ang), np.sin(ang)])
+        pts, ds = [], []
+        for part in self.clip(ring):
+            theta = np.unwrap(np.arctan2(part[:, 1] - c[1], part[:, 0] - c[0]))
+            lo, hi = sorted((float(theta[0]), float(theta[-1])))
+            if np.allclose(part[0], part[-1]) and len(part) > 2:  # the whole circle lies in Q
+                lo, hi = 0.0, 2.0 * math.pi
+            m = max(1, math.ceil(radius_m * (hi - lo) / spacing_m))
+            t = lo + (np.arange(m) + 0.5) * ((hi - lo) / m)
+            pts.append(c[None, :] + radius_m * np.column_stack([np.cos(t), np.sin(t)]))
+            ds.append(np.full(m, radius_m * (hi - lo) / m))
+        return BoundarySamples.of(self, pts, ds)
+
     def outlines(self) -> list[FloatArray]:
         """Closed rings (exterior and holes) as (V+1, 2) arrays, for display."""
         rings: list[FloatArray] = []
@@ -122,6 +176,33 @@ class Environment:
             rings.append(np.asarray(shape.exterior.coords))
             rings.extend(np.asarray(r.coords) for r in shape.interiors)
         return rings
+
+
+@dataclass(frozen=True)
+class BoundarySamples:
+    """Points on Q ∩ (a FoV boundary) for Algorithm 1's line integrals:
+    `points` (m, 2) [m], `phi` (m,) there, `ds` (m,) the boundary length
+    each point stands for [m]."""
+
+    points: FloatArray
+    phi: FloatArray
+    ds: FloatArray
+
+    @classmethod
+    def empty(cls) -> BoundarySamples:
+        return cls(np.zeros((0, 2)), np.zeros(0), np.zeros(0))
+
+    @classmethod
+    def of(cls, env: Environment, pts: list[FloatArray], ds: list[FloatArray]) -> BoundarySamples:
+        if not pts:
+            return cls.empty()
+        q = np.concatenate(pts)
+        phi = env.phi_at(q)
+        keep = phi > 0.0  # a point on Q's own boundary tests outside half the time
+        return cls(q[keep], phi[keep], np.concatenate(ds)[keep])
+
+    def __len__(self) -> int:
+        return len(self.phi)
 
 
 @dataclass(frozen=True)

@@ -74,18 +74,6 @@ class Gradient:
     n_boundary: int
 
 
-def boundary_samples(
-    c: FloatArray, radius_m: float, env: Environment, spacing_m: float
-) -> tuple[FloatArray, FloatArray, float]:
-    """Points of Q ∩ ∂B_i (Algorithm 1): arc points, their phi, arc length per point."""
-    n = max(16, math.ceil(2.0 * math.pi * radius_m / spacing_m))
-    ang = (np.arange(n) + 0.5) * (2.0 * math.pi / n)
-    pts = c[None, :] + radius_m * np.column_stack([np.cos(ang), np.sin(ang)])
-    phi = env.phi_at(pts)
-    keep = phi > 0.0
-    return pts[keep], phi[keep], 2.0 * math.pi * radius_m / n
-
-
 def coverage_gradient(
     own: FloatArray,
     others: FloatArray,
@@ -109,7 +97,8 @@ def coverage_gradient(
     f_i = float(area_per_pixel(z, cam))
 
     # Boundary integrals of (8) and the first term of (9).
-    qb, phib, ds = boundary_samples(c, radius, env, arc_spacing_m)
+    arc = env.arc_samples(c, radius, arc_spacing_m)
+    qb, phib, ds = arc.points, arc.phi, arc.ds
     h_wo = 1.0 / (_inverse_f(qb, others, cam).sum(axis=1) + 1.0 / cam.w_m2)
     h_with = 1.0 / (1.0 / h_wo + 1.0 / f_i)
     weight = (h_with - h_wo) * phib * ds

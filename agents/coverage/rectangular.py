@@ -23,7 +23,7 @@ import numpy as np
 import numpy.typing as npt
 
 from agents.coverage.circular import Gradient
-from world_sim.environment import Environment, SampledQ
+from world_sim.environment import BoundarySamples, Environment, SampledQ
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -80,24 +80,18 @@ def coverage_cost(states: FloatArray, grid: SampledQ, cam: RectCamera) -> float:
     return float(np.sum(h * grid.phi) * grid.cell_area_m2)
 
 
-def edge_samples(
-    own: FloatArray, cam: RectCamera, env: Environment, spacing_m: float
-) -> list[tuple[FloatArray, FloatArray, float]]:
-    """Points of Q ∩ l_k for each edge k: (points (m_k, 2), phi (m_k,), ds)."""
+def edge_samples(own: FloatArray, cam: RectCamera, env: Environment, spacing_m: float) -> list[BoundarySamples]:
+    """Points of Q ∩ l_k for each edge k, l_k clipped against Q exactly."""
     c, z, psi = own[:2], own[2], own[3]
     half = z * cam.tan_theta
     R_T = rotation(psi).T
     out = []
     for n in EDGE_NORMALS:
         along = np.array([-n[1], n[0]])  # the edge's direction in the FoV frame
-        length = 2.0 * float(np.abs(along) @ half)
-        m = max(8, math.ceil(length / spacing_m))
-        s = (np.arange(m) + 0.5) / m - 0.5
-        u = (np.abs(n) @ half) * n[None, :] + (s * length)[:, None] * along[None, :]
-        pts = c[None, :] + u @ R_T.T
-        phi = env.phi_at(pts)
-        keep = phi > 0.0
-        out.append((pts[keep], phi[keep], length / m))
+        mid = (np.abs(n) @ half) * n
+        reach = float(np.abs(along) @ half) * along
+        ends = c[None, :] + np.array([mid - reach, mid + reach]) @ R_T.T
+        out.append(env.segment_samples(ends[0], ends[1], spacing_m))
     return out
 
 
@@ -120,7 +114,8 @@ def coverage_gradient(
     R90_T = rotation(psi + math.pi / 2).T
     dH_dc, dH_dz, dH_dpsi = np.zeros(2), 0.0, 0.0
     n_boundary = 0
-    for n_k, (q, phi, ds) in zip(EDGE_NORMALS, edge_samples(own, cam, env, edge_spacing_m)):
+    for n_k, edge in zip(EDGE_NORMALS, edge_samples(own, cam, env, edge_spacing_m)):
+        q, phi, ds = edge.points, edge.phi, edge.ds
         if not len(q):
             continue
         n_boundary += len(q)

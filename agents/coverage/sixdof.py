@@ -159,14 +159,8 @@ def coverage_gradient(
     dH = np.zeros(6)
     n_boundary = 0
     for k in range(4):  # leg l_k runs from v_k to v_{k+1}
-        start, end = verts[k], verts[(k + 1) % 4]
-        length = float(np.linalg.norm(end - start))
-        m = max(8, math.ceil(length / edge_spacing_m))
-        s = (np.arange(m) + 0.5) / m
-        q = start[None, :] + s[:, None] * (end - start)[None, :]
-        phi = env.phi_at(q)
-        keep = phi > 0.0
-        q, phi = q[keep], phi[keep]
+        edge = env.segment_samples(verts[k], verts[(k + 1) % 4], edge_spacing_m)  # clipped to Q exactly
+        q, phi = edge.points, edge.phi
         if not len(q):
             continue
         n_boundary += len(q)
@@ -174,7 +168,7 @@ def coverage_gradient(
         f_i = cam.a * (cam.b_m - np.linalg.norm(Q3 - rho, axis=1)) ** 2
         h_wo = 1.0 / (_inverse_f(q, others, cam).sum(axis=1) + 1.0 / cam.w_m2)
         h_with = 1.0 / (1.0 / h_wo + 1.0 / f_i)  # i included explicitly on its own boundary
-        weight = (h_with - h_wo) * phi * (length / m)
+        weight = (h_with - h_wo) * phi * edge.ds
         Rm = R.T @ M[k]  # the face normal in the world frame
         scale = float(np.linalg.norm(Rm[:2]))  # |I_{2,3} R^T m_k|
         dH[:3] += weight.sum() * Rm / scale  # (28), boundary term

@@ -41,3 +41,46 @@ def test_importance_from_config(tmp_path):
     with pytest.raises(ConfigError, match="rectangular"):
         load_config("configs/indoor_coverage.toml",
                     {"world.environment.raster": {"values": [[1.0, 2.0], [1.0]], "cell_m": 1.0}})
+
+
+# Exact clipping of FoV boundaries (Algorithm 1's line integrals). The
+# expected lengths are worked out by hand from the geometry.
+
+TWO_ROOMS = Environment(polygons=(SQUARE, SQUARE + [6.0, 0.0]), phi=(1.0, 3.0), holes=((HOLE,), ()))
+
+
+@pytest.mark.parametrize(
+    "start, end, inside_m",
+    [
+        ((-1.0, 3.0), (5.0, 3.0), 4.0),  # through the first room, past the walls
+        ((-1.0, 1.5), (5.0, 1.5), 3.0),  # through the hole: 4 m of room less 1 m of hole
+        ((-1.0, 3.0), (11.0, 3.0), 8.0),  # across both rooms (disconnected Q)
+        ((3.0, 3.0), (3.5, 3.5), np.hypot(0.5, 0.5)),  # wholly inside
+        ((5.0, -1.0), (5.0, 5.0), 0.0),  # in the gap between the rooms
+    ],
+)
+def test_segment_clipped_to_Q_exactly(start, end, inside_m):
+    s = TWO_ROOMS.segment_samples(np.array(start), np.array(end), 0.07)
+    assert s.ds.sum() == pytest.approx(inside_m, abs=1e-9)
+    assert np.all(s.ds <= 0.07 + 1e-12)
+    assert np.all(TWO_ROOMS.contains(s.points))
+    if len(s):  # phi of the room each point lies in
+        assert set(np.unique(s.phi)) <= {1.0, 3.0}
+
+
+@pytest.mark.parametrize(
+    "center, radius, fraction",
+    [
+        ((2.0, 3.0), 0.5, 1.0),  # inside the room, clear of the hole
+        ((0.0, 3.0), 0.5, 0.5),  # centred on a wall: half the circle
+        ((4.0, 4.0), 0.5, 0.25),  # centred on a corner: a quarter
+        ((1.5, 1.5), 0.5, 0.0),  # inside the hole
+        ((5.0, 2.5), 1.5, 2.0 * np.arccos(1.0 / 1.5) / np.pi),  # between the rooms: two arcs
+    ],
+)
+def test_circle_clipped_to_Q(center, radius, fraction):
+    s = TWO_ROOMS.arc_samples(np.array(center), radius, 0.01)
+    # The clip runs on a polygon with chords within 0.03 % of the arc.
+    assert s.ds.sum() == pytest.approx(fraction * 2 * np.pi * radius, rel=1e-3, abs=1e-9)
+    assert np.allclose(np.linalg.norm(s.points - center, axis=1), radius)
+    assert np.all(TWO_ROOMS.contains(s.points))
