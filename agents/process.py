@@ -24,15 +24,16 @@ from camnet.proc import Guard, log, open_client, process_parser, stop_event, sub
 from camnet.zenoh_conf import Keys
 from mesh import wire
 from mesh.clock import ClockSync
+from mesh.roster import slots_from_body
 from world_sim.world import environment_from_config
 
 
-def run(cfg: Config, session: zenoh.Session, robot_id: str, run_id: str, stop: threading.Event) -> int:
-    if robot_id not in cfg.roster:
-        raise ValueError(f"robot {robot_id!r} is not in the config's roster {cfg.roster}")
+def run(
+    cfg: Config, session: zenoh.Session, robot_id: str, run_id: str, stop: threading.Event, *, controls: str = ""
+) -> int:
     keys = Keys(run_id)
     name = f"agent {robot_id}"
-    agent = CoverageAgent.create(robot_id, cfg, environment_from_config(cfg))
+    agent = CoverageAgent.create(cfg.joined_robot(robot_id, controls), cfg, environment_from_config(cfg))
     drops = agent.node.stats.wire_drops
     inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
     air_pub = session.declare_publisher(keys.air(robot_id), congestion_control=zenoh.CongestionControl.DROP)
@@ -44,9 +45,11 @@ def run(cfg: Config, session: zenoh.Session, robot_id: str, run_id: str, stop: t
         subscribe_into(session, keys.sense(robot_id), inbox, "sense"),
         subscribe_into(session, keys.air_all, inbox, "air"),
         subscribe_into(session, keys.ctl, inbox, "ctl"),
+        subscribe_into(session, keys.roster, inbox, "roster"),
     ]
     token = session.liveliness().declare_token(keys.alive("agent", robot_id))
-    log(name, f"up, slot {agent.node.slot} of {len(cfg.roster)}")
+    slot = agent.node.slot
+    log(name, f"up, slot {slot} of {cfg.n_slots}" if slot >= 0 else "up, waiting for the world's roster to give a slot")
 
     # Clock messages are sync beacons; between them the loop extrapolates the
     # world clock (at most two world ticks past the last beacon, then it waits
@@ -58,14 +61,22 @@ def run(cfg: Config, session: zenoh.Session, robot_id: str, run_id: str, stop: t
     def handle(tag: str, key: str, data: bytes) -> str | None:
         """One queued message; returns why the agent should exit, if it should."""
         if tag == "air":
-            if not key.endswith("/" + robot_id):
-                agent.on_air(now_s, data)
+            est = clock.now(time.monotonic())
+            if est is None:
+                drops.count("before_clock")  # no world time yet to judge the frame by
+            elif not key.endswith("/" + robot_id):
+                agent.on_air(max(est, now_s), data)
             return None
         msg = wire.decode(data, drops, expect=tag)
         if msg is None:
             return None
         if tag == "sense":
             agent.on_pose(msg.t_s, np.asarray(msg.body["pose"]))
+        elif tag == "roster":
+            before = agent.node.slot
+            agent.on_roster(msg.body["version"], slots_from_body(msg.body))
+            if agent.node.slot != before:
+                log(name, f"t={msg.t_s:.2f}s slot {agent.node.slot} of {cfg.n_slots}")
         elif tag == "ctl":
             b = msg.body
             if b["action"] == "remove" and b["robot"] == robot_id:
@@ -122,11 +133,12 @@ def run(cfg: Config, session: zenoh.Session, robot_id: str, run_id: str, stop: t
 def main(argv: list[str] | None = None) -> int:
     p = process_parser("python -m agents.process")
     p.add_argument("--robot", required=True)
+    p.add_argument("--controls", default="", help="a robot added at run time: the components it moves")
     a = p.parse_args(argv)
     cfg = load_config(a.config)
     stop = stop_event(death_signal=signal.SIGKILL)  # holds no data; may be frozen
     with open_client(a.endpoint, cfg.zenoh.lease_ms) as session:
-        return run(cfg, session, a.robot, a.run_id, stop)
+        return run(cfg, session, a.robot, a.run_id, stop, controls=a.controls)
 
 
 if __name__ == "__main__":

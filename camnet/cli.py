@@ -53,9 +53,11 @@ def main(argv: list[str] | None = None) -> int:
 
     inj = sub.add_parser("inject", help="inject a failure into a running `camnet up`")
     inj.add_argument("run_id")
-    inj.add_argument("action", choices=["kill", "freeze", "remove", "cut", "restore", "partition", "heal"])
+    inj.add_argument("action", choices=["kill", "freeze", "remove", "add", "cut", "restore", "partition", "heal"])
     inj.add_argument("robot", nargs="?", default="", help="robot id (cut/restore: the first end)")
     inj.add_argument("args", nargs="*", help="cut/restore: the other robot; partition: groups like r1,r2 r3")
+    inj.add_argument("--at", help="add: the new robot's start, x,y,z[,yaw,...] [m, rad]")
+    inj.add_argument("--controls", help="add: the components it moves, e.g. x,y,z (default: all)")
     inj.add_argument("--runs-dir", type=Path, default=Path("runs"))
 
     ex = sub.add_parser("experiment", help="run one of the papers' experiments (trials, summary, plot)")
@@ -93,6 +95,12 @@ def main(argv: list[str] | None = None) -> int:
             if a.action == "partition" and a.robot:
                 a.args = [a.robot, *a.args]
                 a.robot = ""
+            if a.action == "add":
+                if not a.robot or a.at is None:
+                    raise ValueError("add needs a robot id and --at x,y,z, e.g. camnet inject RUN add r4 --at 1,1,2")
+                a.args = [f"at={a.at}"] + ([f"controls={a.controls}"] if a.controls else [])
+            elif a.at is not None or a.controls is not None:
+                raise ValueError("--at and --controls go with add")
             print(inject(a.run_id, a.action, a.robot, a.args, runs_root=a.runs_dir))
             return 0
         if a.cmd == "experiment":

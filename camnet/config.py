@@ -18,6 +18,7 @@ from agents.coverage.models import CoverageModel
 from agents.coverage.rectangular import RectCamera
 from agents.coverage.sixdof import PanTiltCamera
 from mesh.links import LinkParams
+from mesh.roster import FREE
 
 
 class ConfigError(ValueError):
@@ -159,6 +160,8 @@ class LinkCfg(_Strict):
 
 
 class MeshCfg(_Strict):
+    slots: int | None = Field(None, ge=1, description="TDMA slots per frame; default: the robots plus one per "
+                              "[[events]] add")
     selection: Literal["deterministic", "probabilistic", "flooding"] = "deterministic"
     slot_len: int = Field(3, ge=1, description="gamma: state estimates per slot (flooding: n)")
     entry_airtime_s: float = Field(0.04, gt=0, description="air time of one state estimate [s; world clock]")
@@ -175,22 +178,60 @@ class MeshCfg(_Strict):
 
 
 STATE_COMPONENTS = ("x", "y", "z", "yaw", "pan", "tilt")
+Component = Literal["x", "y", "z", "yaw", "pan", "tilt"]
+ROBOT_ID = r"^[A-Za-z0-9_-]{1,32}$"
+
+
+class TieCfg(_Strict):
+    """A component held on a curve of another, y = g(x) (§IV-C): g is the
+    polynomial sum_k poly[k] x^k. The controller moves x along (32) and sets
+    y = g(x); y is not controlled on its own."""
+
+    component: Component
+    follows: Component
+    poly: list[float] = Field(min_length=1, description="g(x) = poly[0] + poly[1] x + poly[2] x^2 + ...")
+
+    def g(self, x: float) -> float:
+        return sum(c * x**k for k, c in enumerate(self.poly))
+
+    def dg(self, x: float) -> float:
+        return sum(k * c * x ** (k - 1) for k, c in enumerate(self.poly) if k > 0)
 
 
 class RobotCfg(_Strict):
-    id: str = Field(pattern=r"^[A-Za-z0-9_-]{1,32}$")
+    id: str = Field(pattern=ROBOT_ID)
     start: list[float] = Field(min_length=3, max_length=6,
                                description="[x, y, z], + yaw_rad, + pan_rad, tilt_rad as the camera has them")
-    controls: list[Literal["x", "y", "z", "yaw", "pan", "tilt"]] | None = Field(
+    controls: list[Component] | None = Field(
         None, description="state components this robot moves (§IV-C); all of them when absent"
     )
+    ties: list[TieCfg] = Field([], description="components on a curve y = g(x) of another, (32)")
 
 
 class EventCfg(_Strict):
     t_s: float = Field(ge=0)
-    action: Literal["remove", "kill", "freeze", "cut", "restore", "partition", "heal"]
+    action: Literal["remove", "kill", "freeze", "cut", "restore", "partition", "heal", "add"]
     robot: str = ""
     args: list[str] = []
+    at: list[float] | None = Field(None, min_length=3, max_length=6, description="add: the new robot's start")
+    controls: list[Component] | None = Field(None, description="add: what the new robot moves (default all)")
+
+    def ctl_args(self) -> list[str]:
+        """The args of this event's ctl request (an add's start and controls)."""
+        if self.action != "add" or self.at is None:
+            return list(self.args)
+        return [f"at={','.join(repr(v) for v in self.at)}"] + (
+            [f"controls={','.join(self.controls)}"] if self.controls else [])
+
+    def new_robot(self) -> RobotCfg:
+        """The robot an `add` event brings."""
+        if self.action != "add" or self.at is None:
+            raise ValueError(f"event at t_s={self.t_s}: action 'add' needs at = [x, y, z, ...]")
+        try:
+            return RobotCfg(id=self.robot, start=self.at, controls=self.controls)
+        except ValidationError as err:
+            raise ValueError(f"event at t_s={self.t_s}: add {self.robot!r}: "
+                             + "; ".join(e["msg"] for e in err.errors())) from None
 
 
 class ZenohCfg(_Strict):
@@ -215,24 +256,114 @@ class Config(_Strict):
         if len(set(ids)) != len(ids):
             raise ValueError(f"robot ids must be unique: {ids}")
         for ev in self.events:
-            if ev.action in ("remove", "kill", "freeze", "cut", "restore") and ev.robot not in ids:
+            if ev.action == "add":
+                self.check_robot(ev.new_robot())
+            elif ev.action in ("remove", "kill", "freeze", "cut", "restore") and ev.robot not in self.all_robot_ids:
                 raise ValueError(f"event at t_s={ev.t_s} names unknown robot {ev.robot!r}")
         for r in self.robots:
-            if self.camera.state_dim == 3 and len(r.start) != 3:
-                raise ValueError(f"robot {r.id}: start is [x, y, z] for a circular camera")
-            if len(r.start) > self.camera.state_dim:
-                raise ValueError(f"robot {r.id}: start has {len(r.start)} values, the camera's state "
-                                 f"{self.camera.state_dim}")
-            extra = set(r.controls or []) - set(STATE_COMPONENTS[: self.camera.state_dim])
-            if extra:
-                raise ValueError(f"robot {r.id}: a {self.camera.model} camera has no {sorted(extra)} to control")
+            self.check_robot(r)
+        if self.mesh.slots is not None and self.mesh.slots < len(self.robots):
+            raise ValueError(f"mesh.slots = {self.mesh.slots} is fewer than the {len(self.robots)} robots")
         if self.controller.z_min_m <= self.camera.b_m:
             raise ValueError("controller.z_min_m must exceed camera.b_m (f of (3) needs z > b)")
         return self
 
+    def check_robot(self, r: RobotCfg) -> None:
+        """Raise ValueError if robot r cannot fly this config's camera."""
+        dim = self.camera.state_dim
+        names = STATE_COMPONENTS[:dim]
+        if dim == 3 and len(r.start) != 3:
+            raise ValueError(f"robot {r.id}: start is [x, y, z] for a circular camera")
+        if len(r.start) > dim:
+            raise ValueError(f"robot {r.id}: start has {len(r.start)} values, the camera's state {dim}")
+        extra = set(r.controls or []) - set(names)
+        if extra:
+            raise ValueError(f"robot {r.id}: a {self.camera.model} camera has no {sorted(extra)} to control")
+        tied = [t.component for t in r.ties]
+        for t in r.ties:
+            if t.component not in names or t.follows not in names:
+                raise ValueError(f"robot {r.id}: a {self.camera.model} camera has no {t.component}/{t.follows}")
+            if t.component == t.follows or t.follows in tied or tied.count(t.component) > 1:
+                raise ValueError(f"robot {r.id}: tie {t.component} = g({t.follows}) must follow a free "
+                                 "component, once")
+            if r.controls is not None and (t.component in r.controls or t.follows not in r.controls):
+                raise ValueError(f"robot {r.id}: tie {t.component} = g({t.follows}) needs {t.follows} in "
+                                 f"controls and {t.component} not")
+
     @property
     def roster(self) -> list[str]:
+        """The robots at the start, in slot order."""
         return [r.id for r in self.robots]
+
+    @property
+    def all_robot_ids(self) -> list[str]:
+        """The start roster, then robots [[events]] add, each once."""
+        out = self.roster
+        for ev in self.events:
+            if ev.action == "add" and ev.robot not in out:
+                out.append(ev.robot)
+        return out
+
+    @property
+    def n_slots(self) -> int:
+        """TDMA slots per frame (fixed for the run: the frame does not change
+        length when the team does)."""
+        if self.mesh.slots is not None:
+            return self.mesh.slots
+        return len(self.robots) + sum(ev.action == "add" for ev in self.events)
+
+    def added_robot(self, robot_id: str, args: list[str]) -> RobotCfg:
+        """The robot of an `add` request (`camnet inject RUN add ID --at ...`),
+        from its args ["at=x,y,z[,...]", "controls=x,y,..."]. Raises
+        ValueError naming what is wrong."""
+        fields: dict[str, str] = {}
+        for arg in args:
+            key, sep, value = arg.partition("=")
+            if not sep or key not in ("at", "controls"):
+                raise ValueError(f"add {robot_id}: expected at=x,y,z or controls=x,y,..., got {arg!r}")
+            fields[key] = value
+        if "at" not in fields:
+            raise ValueError(f"add {robot_id}: where? give --at x,y,z")
+        try:
+            at = [float(v) for v in fields["at"].split(",")]
+        except ValueError:
+            raise ValueError(f"add {robot_id}: --at {fields['at']!r} is not a list of numbers") from None
+        if not all(math.isfinite(v) for v in at):
+            raise ValueError(f"add {robot_id}: --at must be finite")
+        controls = [c for c in fields.get("controls", "").split(",") if c] or None
+        try:
+            robot = RobotCfg(id=robot_id, start=at, controls=controls)  # type: ignore[arg-type]
+        except ValidationError as err:
+            names = {"start": "at", "id": "robot id"}
+            raise ValueError(f"add {robot_id!r}: " + "; ".join(
+                f"{names.get(str(e['loc'][0]), e['loc'][0]) if e['loc'] else 'request'}: {e['msg']}"
+                for e in err.errors())) from None
+        self.check_robot(robot)
+        return robot
+
+    def joined_robot(self, robot_id: str, controls: str) -> RobotCfg:
+        """The config of a robot the world's roster names: from the config
+        when it is there, else built from the roster's `controls` (its start
+        is not needed by its agent: the world holds the truth)."""
+        try:
+            return self.robot(robot_id)
+        except KeyError:
+            return self.added_robot(robot_id, ["at=" + ",".join(["0"] * 3)]
+                                    + ([f"controls={controls}"] if controls else []))
+
+    def initial_slots(self) -> list[str]:
+        """Owner per TDMA slot at the start: the roster in order, then free slots."""
+        return self.roster + [FREE] * (self.n_slots - len(self.robots))
+
+    def robot(self, robot_id: str) -> RobotCfg:
+        """A start-roster robot by id, else the last [[events]] add of it."""
+        for r in self.robots:
+            if r.id == robot_id:
+                return r
+        for ev in reversed(self.events):
+            if ev.action == "add" and ev.robot == robot_id:
+                return ev.new_robot()
+        raise KeyError(f"robot {robot_id!r} is not in the config (roster {self.roster})")
 
     def pan_tilt_limits_rad(self) -> tuple[float, float]:
         """Pan and tilt bounds kept by controller and world: the limits of P
@@ -244,15 +375,26 @@ class Config(_Strict):
         p, t = cam.pan_tilt_limits_rad()
         return (p - m, t - m)
 
-    def control_mask(self, robot_id: str) -> list[bool]:
-        """Which components of the state the robot moves (§IV-C)."""
-        robot = next(r for r in self.robots if r.id == robot_id)
+    def control_mask(self, robot: RobotCfg) -> list[bool]:
+        """Which components the controller moves by (10) (§IV-C): those in
+        `controls` (all when absent) that are not tied to another."""
         names = STATE_COMPONENTS[: self.camera.state_dim]
-        return [robot.controls is None or n in robot.controls for n in names]
+        tied = {t.component for t in robot.ties}
+        return [(robot.controls is None or n in robot.controls) and n not in tied for n in names]
+
+    def actuated_mask(self, robot: RobotCfg) -> list[bool]:
+        """Which components the vehicle moves: the controlled and the tied."""
+        names = STATE_COMPONENTS[: self.camera.state_dim]
+        tied = {t.component for t in robot.ties}
+        return [c or n in tied for c, n in zip(self.control_mask(robot), names)]
 
     def start_state(self, robot: RobotCfg) -> list[float]:
-        """The robot's start as a full state (yaw 0 where the config gives none)."""
-        return list(robot.start) + [0.0] * (self.camera.state_dim - len(robot.start))
+        """The robot's start as a full state (yaw 0 where the config gives
+        none), with each tied component put on its curve, y = g(x)."""
+        state = list(robot.start) + [0.0] * (self.camera.state_dim - len(robot.start))
+        for t in robot.ties:
+            state[STATE_COMPONENTS.index(t.component)] = t.g(state[STATE_COMPONENTS.index(t.follows)])
+        return state
 
 
 def _format(err: ValidationError, source: str) -> str:

@@ -1,6 +1,8 @@
 """`camnet inject RUN_ID ACTION ROBOT [ARGS]`: a failure into a running run.
 
-Publishes a ctl message on the run's router: the world acts on `remove`, the
+Publishes a ctl message on the run's router: the world acts on `remove` and
+`add ROBOT at=x,y,z [controls=x,y,...]` (a new robot, which takes a free TDMA
+slot and gets its own agent process from the launcher), the
 launcher on `kill` and `freeze`, every agent's link emulator on `cut A B`,
 `restore A B`, `partition a,b c,d` and `heal`.
 """
@@ -13,11 +15,12 @@ from pathlib import Path
 
 import zenoh
 
+from camnet.config import load_config
 from camnet.runfolder import find_run_dir
 from camnet.zenoh_conf import Keys, session_config
 from mesh import wire
 
-ACTIONS = ("kill", "freeze", "remove", "cut", "restore", "partition", "heal")
+ACTIONS = ("kill", "freeze", "remove", "add", "cut", "restore", "partition", "heal")
 
 
 def inject(run_id: str, action: str, robot: str, args: list[str], *, runs_root: Path = Path("runs")) -> str:
@@ -27,6 +30,8 @@ def inject(run_id: str, action: str, robot: str, args: list[str], *, runs_root: 
     info = json.loads((run_dir / "run.json").read_text())
     if info.get("mode") != "up":
         raise ValueError(f"run {run_id} was a `camnet sim` run; inject works on a running `camnet up`")
+    if action == "add":  # the world decides, but a malformed request is refused here, at once
+        load_config(run_dir / "config.toml").added_robot(robot, args)
     keys = Keys(run_id)
     with zenoh.open(session_config(mode="client", endpoint=info["endpoint"])) as s:
         s.put(keys.ctl, wire.encode("ctl", "inject", 0.0, action=action, robot=robot, args=args))

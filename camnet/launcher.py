@@ -69,10 +69,11 @@ class Launcher:
     viewer: bool = False
     web_port: int | None = None
     children: dict[str, Child] = field(default_factory=dict)
+    joined: set[tuple[str, int]] = field(default_factory=set)  # (robot, roster version) spawned for
 
     def spawn(self, name: str, role: str, module: str, *args: str) -> Child:
         log_path = self.run_dir / "logs" / f"{name.replace(' ', '_')}.log"
-        fh = log_path.open("wb")
+        fh = log_path.open("ab")  # a robot added again after it left appends to its log
         cmd = [sys.executable, "-m", module, "--run-id", self.run_id, "--endpoint", self.endpoint, *args]
         env = {**os.environ, LAUNCHER_PID_ENV: str(os.getpid())}
         proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env)
@@ -132,6 +133,28 @@ class Launcher:
         for rid in self.cfg.roster:
             self.spawn(f"agent-{rid}", "agent", "agents.process", "--config", cfgp, "--robot", rid)
         self.spawn("world", "world", "world_sim.process", "--config", cfgp)
+        self.write_info()
+
+    def spawn_joined(self, members: list[tuple[int, str, int, str]], publish_event) -> None:  # type: ignore[no-untyped-def]
+        """An agent process for each robot the world's roster says joined
+        during the run (joined > 0) that has none yet. Keyed by (robot,
+        joined): a robot that was killed is not brought back, one that left
+        and was added again gets a new process."""
+        for _, robot, joined, controls in members:
+            if joined == 0 or (robot, joined) in self.joined:
+                continue
+            self.joined.add((robot, joined))
+            old = self.children.get(f"agent-{robot}")
+            if old is not None and old.proc.poll() is None:
+                continue  # still running (its own roster will give it the slot)
+            self.check_children(publish_event)  # report the old process before its entry is replaced
+            args = ["--config", str(self.run_dir / "config.toml"), "--robot", robot]
+            child = self.spawn(f"agent-{robot}", "agent", "agents.process", *args, *(
+                ["--controls", controls] if controls else []))
+            say(f"{robot} joined: agent process pid {child.proc.pid}")
+            self.write_info()
+
+    def write_info(self) -> None:
         info = {
             "run_id": self.run_id,
             "mode": "up",
@@ -249,6 +272,7 @@ def supervise(launcher: Launcher, stop) -> int:  # type: ignore[no-untyped-def]
             subscribe_into(s, keys.ctl, inbox, "ctl"),
             subscribe_into(s, keys.event, inbox, "event"),
             subscribe_into(s, keys.world, inbox, "world"),
+            subscribe_into(s, keys.roster, inbox, "roster"),
         ]
         last_progress = time.monotonic()
         rc = 0
@@ -275,13 +299,16 @@ def supervise(launcher: Launcher, stop) -> int:  # type: ignore[no-untyped-def]
                         H, n = msg.body["metrics"].get("H"), msg.body["metrics"].get("n_robots")
                         if isinstance(H, float) and isinstance(n, float):
                             say(f"t = {now_s:6.1f} / {cfg.run.duration_s:.0f} s   robots {n:.0f}   H = {H:.4e}")
+                elif tag == "roster":
+                    launcher.spawn_joined(msg.body["members"], publish_event)
                 elif tag == "ctl" and msg.body["action"] in ("kill", "freeze"):
                     what = launcher.signal_robot(msg.body["robot"], msg.body["action"])
                     say(f"{msg.body['action']} {msg.body['robot']}: {what}")
                     publish_event(msg.body["action"], msg.body["robot"], what)
                 elif tag == "event" and msg.src == "world":
-                    if msg.body["action"] == "left":
-                        say(f"t = {msg.t_s:6.1f} s   {msg.body['robot']} left the world ({msg.body['detail']})")
+                    if msg.body["action"] in ("left", "added", "refused", "waiting"):
+                        say(f"t = {msg.t_s:6.1f} s   {msg.body['robot']} {msg.body['action']} "
+                            f"({msg.body['detail']})")
                     elif msg.body["action"] == "end":
                         say(f"world clock ended: {msg.body['detail']}")
                         break

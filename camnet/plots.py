@@ -35,17 +35,22 @@ def plot_coverage(run_dir: Path, cfg: Config, summary: dict) -> Path:  # type: i
                     xycoords=("data", "axes fraction"), ha="center", va="top")
     ax.set_xlabel("world time [s]")
     ax.set_ylabel("coverage cost H")
-    ax.set_title(f"{cfg.run.name}: cost by stage (dashed: a robot leaves)")
+    ax.set_title(f"{cfg.run.name}: cost by stage (dashed: the team changes)")
     ax.grid(alpha=0.3)
 
     env = environment_from_config(cfg)
     model = cfg.camera.model_()
+    robots = cfg.all_robot_ids  # and any that joined at run time, in the recorder's colour order
+    for _, src, name, _ in rows:
+        rid = name.partition("/")[2]
+        if src == "world" and name.startswith("x_m/") and rid not in robots:
+            robots.append(rid)
     for k, s in enumerate(stages):
         sub = fig.add_subplot(grid[1, k])
         for ring in env.outlines():
             sub.plot(ring[:, 0], ring[:, 1], color="black", lw=1)
         t_end = s["t_end_s"]
-        for rid in cfg.roster:
+        for rid in robots:
             names = STATE_METRICS[: model.state_dim]
             pos = {a: [v for t, src, name, v in rows if src == "world" and name == f"{a}/{rid}" and t == t_end]
                    for a in names}
@@ -53,7 +58,7 @@ def plot_coverage(run_dir: Path, cfg: Config, summary: dict) -> Path:  # type: i
                 continue
             state = np.array([pos[a][0] for a in names])
             x, y, z = state[:3]
-            color = np.array(robot_color(cfg.roster, rid)) / 255.0
+            color = np.array(robot_color(robots, rid)) / 255.0
             sub.add_patch(plt.Polygon(model.footprint(state), color=color, alpha=0.25))
             sub.plot([x], [y], "o", color=color)
             sub.annotate(f"{rid}\nz={z:.2f} m", (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)

@@ -50,7 +50,7 @@ def robot_color(roster: list[str], robot: str) -> tuple[int, int, int]:
 class Recorder:
     def __init__(self, cfg: Config, env: Environment, run_dir: Path, rec: rr.RecordingStream) -> None:
         self.cfg = cfg
-        self.roster = cfg.roster
+        self.roster = cfg.all_robot_ids  # grows as robots join: colours stay put
         self.rec = rec
         self.files = RunFiles.open(run_dir)
         self.model = cfg.camera.model_()
@@ -67,9 +67,12 @@ class Recorder:
         )
         rec.log(TEAM_COST, rr.SeriesLines(colors=[H_LINE], names=["H"], widths=[2.5]), static=True)
         for rid in self.roster:
-            color = [robot_color(self.roster, rid)]
-            for name in ROBOT_SERIES:
-                rec.log(f"{ROBOT_METRICS}/{name}/{rid}", rr.SeriesLines(colors=color, names=[rid]), static=True)
+            self._style_robot(rid)
+
+    def _style_robot(self, rid: str) -> None:
+        color = [robot_color(self.roster, rid)]
+        for name in ROBOT_SERIES:
+            self.rec.log(f"{ROBOT_METRICS}/{name}/{rid}", rr.SeriesLines(colors=color, names=[rid]), static=True)
 
     def on_message(self, msg: Message) -> None:
         self.rec.set_time(TIMELINE, duration=msg.t_s)
@@ -91,6 +94,9 @@ class Recorder:
                 self.rec.log(f"{WORLD}/links/{rid}", rr.Clear(recursive=True))
                 del self.positions[rid]
         for rid, pose in robots.items():
+            if rid not in self.roster:  # joined at run time (camnet inject add)
+                self.roster.append(rid)
+                self._style_robot(rid)
             state = np.asarray(pose)
             p = state[:3]
             self.positions[rid] = p

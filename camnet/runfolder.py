@@ -21,7 +21,8 @@ import tomli_w
 from camnet.config import Config
 
 RUNS_DIR = Path("runs")
-MERGE_DEPARTURES_S = 2.0  # departures closer than this end one stage together
+MERGE_DEPARTURES_S = 2.0  # team changes closer than this end one stage together
+TEAM_CHANGES = ("left", "added")  # the world's events that cut a stage
 
 
 def new_run_id(name: str) -> str:
@@ -105,15 +106,16 @@ def read_events(run_dir: Path) -> list[dict[str, Any]]:
 
 
 def stage_summary(run_dir: Path) -> dict[str, Any]:
-    """H at the start and end of each stage; stages are cut where robots
-    leave the world (remove, kill, freeze). Departures within
-    MERGE_DEPARTURES_S of each other are one cut: the stage before ends at
-    the first, the next starts after the last. Written to summary.json."""
+    """H at the start and end of each stage; stages are cut where the team
+    changes: a robot leaves the world (remove, kill, freeze) or joins it
+    (add). Changes within MERGE_DEPARTURES_S of each other are one cut: the
+    stage before ends at the first, the next starts after the last. Written
+    to summary.json."""
     rows = read_metrics(run_dir)
     H = sorted((t, v) for t, src, name, v in rows if src == "world" and name == "H")
     n_rob = sorted((t, v) for t, src, name, v in rows if src == "world" and name == "n_robots")
     cuts = sorted(
-        e["t_s"] for e in read_events(run_dir) if e.get("source") == "world" and e.get("action") == "left"
+        e["t_s"] for e in read_events(run_dir) if e.get("source") == "world" and e.get("action") in TEAM_CHANGES
     )
     groups: list[list[float]] = []
     for t in cuts:

@@ -15,7 +15,7 @@ import numpy as np
 import rerun as rr
 
 from agents.coverage.agent import CoverageAgent
-from camnet.config import Config, EventCfg
+from camnet.config import Config, EventCfg, RobotCfg
 from camnet.recorder import Recorder
 from camnet.report import report
 from camnet.runfolder import create_run_dir, new_run_id, stage_summary
@@ -35,7 +35,34 @@ class SimRun:
 
     def __post_init__(self) -> None:
         self.world = World(self.cfg, np.random.default_rng([self.cfg.run.seed, 0]))
-        self.agents = {r: CoverageAgent.create(r, self.cfg, self.world.env) for r in self.cfg.roster}
+        self.agents = {r.id: CoverageAgent.create(r, self.cfg, self.world.env) for r in self.cfg.robots}
+        self.roster_version = self.world.roster.version
+
+    def _roster_changed(self) -> None:
+        """Every agent adopts the world's slot table (in `camnet up` it goes
+        out as a `roster` message on every change and once a second)."""
+        r = self.world.roster
+        if r.version != self.roster_version:
+            self.roster_version = r.version
+            for agent in self.agents.values():
+                agent.on_roster(r.version, r.slots())
+
+    def _join(self, robot: RobotCfg, slot: int) -> None:
+        self.agents[robot.id] = CoverageAgent.create(robot, self.cfg, self.world.env)
+        at = ", ".join(f"{v:.2f}" for v in self.world.bodies[robot.id].pos_m[:3])
+        self._event("world", "added", robot.id, f"slot {slot} at ({at})")
+
+    def add(self, robot: RobotCfg) -> None:
+        try:
+            slot = self.world.add(robot)
+        except ValueError as err:
+            self._event("world", "refused", robot.id, str(err))
+            return
+        if slot is None:
+            self._event("world", "waiting", robot.id, "for a TDMA slot to come free")
+        else:
+            self._join(robot, slot)
+        self._roster_changed()
 
     def _record(self, data: bytes) -> None:
         msg = wire.decode(data, self.drops)
@@ -48,11 +75,14 @@ class SimRun:
     def _leave(self, robot: str, why: str) -> None:
         if self.world.remove(robot):
             self._event("world", "left", robot, why)
+        self._roster_changed()
 
     def apply(self, ev: EventCfg) -> None:
         t = self.world.t_s
-        self._event("scenario", ev.action, ev.robot, " ".join(ev.args))
-        if ev.action == "remove":
+        self._event("scenario", ev.action, ev.robot, " ".join(ev.ctl_args()))
+        if ev.action == "add":
+            self.add(self.cfg.added_robot(ev.robot, ev.ctl_args()))
+        elif ev.action == "remove":
             self.agents.pop(ev.robot, None)
             self._leave(ev.robot, "removed")
         elif ev.action in ("kill", "freeze"):
@@ -85,6 +115,9 @@ class SimRun:
         for due, robot, why in [p for p in self.pending_leave if p[0] <= t]:
             self.pending_leave.remove((due, robot, why))
             self._leave(robot, why)
+        for robot, slot in w.admit_waiting():
+            self._join(robot, slot)
+        self._roster_changed()
         if w.pose_due():
             for rid in w.present:
                 if rid in self.agents:

@@ -56,6 +56,7 @@ class Keys:
         self.world = f"{self.root}/world"
         self.event = f"{self.root}/event"
         self.ctl = f"{self.root}/ctl"
+        self.roster = f"{self.root}/roster"
         self.alive_all = f"{self.root}/alive/**"
 
     def air(self, robot: str) -> str:

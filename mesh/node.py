@@ -15,7 +15,7 @@ import numpy.typing as npt
 
 from mesh import wire
 from mesh.links import LinkEmulator, LinkParams
-from mesh.selection import Selector, importance, make_selector
+from mesh.selection import DeterministicSelector, Selector, importance, make_selector
 from mesh.table import StateTable
 from mesh.tdma import TdmaSchedule
 
@@ -40,13 +40,16 @@ class MeshStats:
 @dataclass
 class MeshNode:
     own_id: str
-    roster: list[str]
-    slot: int  # this node's TDMA slot: its index in the roster
+    roster: list[str]  # owner per TDMA slot (mesh.roster.FREE where none)
+    slot: int  # this node's TDMA slot: its index in the roster, -1 while it has none
     schedule: TdmaSchedule
     slot_len: int
     table: StateTable
     selector: Selector
     links: LinkEmulator
+    selection: str
+    seed: int
+    roster_version: int = -1
     stats: MeshStats = field(default_factory=MeshStats)
     last_frame_sent: int = -1
     heard_since_report: set[str] = field(default_factory=set)
@@ -68,8 +71,9 @@ class MeshNode:
         link: LinkParams,
         seed: int,
     ) -> MeshNode:
-        own = roster.index(own_id)
-        rng = np.random.default_rng([seed, 1, own])
+        """A node for `own_id` with the roster (owner per slot) it starts
+        from; a robot not in it waits for a roster that gives it a slot."""
+        own = roster.index(own_id) if own_id in roster else -1
         return cls(
             own_id=own_id,
             roster=list(roster),
@@ -77,9 +81,43 @@ class MeshNode:
             schedule=TdmaSchedule(frame_s=frame_s, n_slots=len(roster)),
             slot_len=slot_len,
             table=StateTable(own_id, staleness_s),
-            selector=make_selector(selection, n=len(roster), own=own, slot_len=slot_len, rng=rng),
+            selector=cls._selector(selection, len(roster), own, slot_len, seed),
             links=LinkEmulator(link, seed),
+            selection=selection,
+            seed=seed,
         )
+
+    @staticmethod
+    def _selector(selection: str, n: int, own: int, slot_len: int, seed: int) -> Selector:
+        rng = np.random.default_rng([seed, 1, max(own, 0)])
+        return make_selector(selection, n=n, own=max(own, 0), slot_len=slot_len, rng=rng)
+
+    def set_roster(self, version: int, roster: list[str]) -> bool:
+        """Adopt the world's slot table (idempotent; older versions are
+        ignored). A robot that left is forgotten at once; a slot that changed
+        owner starts its Algorithm 2 counter afresh. Returns True if the
+        table changed. A table of another size cannot be this run's."""
+        if len(roster) != self.schedule.n_slots:
+            self.stats.wire_drops.count("roster_size")
+            return False
+        if version <= self.roster_version:
+            return False
+        self.roster_version = version
+        if roster == self.roster:
+            return False
+        changed = [k for k, (a, b) in enumerate(zip(self.roster, roster)) if a != b]
+        for rid in set(self.roster) - set(roster):
+            if rid != self.own_id:
+                self.table.entries.pop(rid, None)
+        self.roster = list(roster)
+        own = roster.index(self.own_id) if self.own_id in roster else -1
+        if own != self.slot:
+            self.slot = own
+            self.last_frame_sent = -1
+            self.selector = self._selector(self.selection, len(roster), own, self.slot_len, self.seed)
+        elif isinstance(self.selector, DeterministicSelector):
+            self.selector.counters[changed] = 1.0
+        return True
 
     def own_state(self) -> FloatArray | None:
         e = self.table.entries.get(self.own_id)
@@ -138,16 +176,17 @@ class MeshNode:
         A slot that passed unseen (the process fell behind) is counted missed:
         transmitting late would collide with the next slot's owner."""
         me = self.own_state()
-        if me is None:
+        if me is None or self.slot < 0:
             return None
         frame = self.schedule.due_frame(now_s, self.slot)
         if frame <= self.last_frame_sent or frame < 0:
             return None
         slot_end = self.schedule.slot_start_s(frame, self.slot) + self.schedule.slot_s
-        self.stats.missed_slots += max(0, frame - self.last_frame_sent - 1) if self.last_frame_sent >= 0 else 0
+        first = self.last_frame_sent < 0  # a slot that ended before the node had it is not missed
+        self.stats.missed_slots += 0 if first else max(0, frame - self.last_frame_sent - 1)
         self.last_frame_sent = frame
         if now_s >= slot_end:
-            self.stats.missed_slots += 1
+            self.stats.missed_slots += 0 if first else 1
             return None
         fresh = self.table.fresh(now_s)
         available = np.array([rid in fresh for rid in self.roster])
@@ -166,7 +205,7 @@ class MeshNode:
         """The next world time this node has something to do: its next slot
         start (once it knows its own state), or the next emulated delivery."""
         wake = float("inf")
-        if self.own_state() is not None:
+        if self.own_state() is not None and self.slot >= 0:
             frame = max(self.schedule.due_frame(now_s, self.slot), self.last_frame_sent)
             if frame <= self.last_frame_sent:
                 frame = self.last_frame_sent + 1

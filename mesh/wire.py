@@ -140,6 +140,29 @@ def _any_scalar_map(x: Any, depth: int = 0) -> dict[str, Any]:
 
 _pose = _vector(MIN_STATE_DIM, MAX_STATE_DIM)
 
+
+def _count(x: Any) -> int:
+    n = _int(x)
+    if not 0 <= n <= MAX_FRAME:
+        raise Invalid("range")
+    return n
+
+
+def _member(x: Any) -> tuple[int, str, int, str]:
+    """[slot, robot, joined, controls] of a roster message."""
+    if not isinstance(x, list) or len(x) != 4:
+        raise Invalid("type")
+    return _count(x[0]), _ident(x[1]), _count(x[2]), _text(x[3])
+
+
+def _roster_consistent(body: dict[str, Any]) -> None:
+    if not 1 <= body["n_slots"] <= MAX_ENTRIES:
+        raise Invalid("range")
+    slots = [m[0] for m in body["members"]]
+    robots = [m[1] for m in body["members"]]
+    if any(k >= body["n_slots"] for k in slots) or len(set(slots)) != len(slots) or len(set(robots)) != len(robots):
+        raise Invalid("roster")
+
 # required fields per kind; optional fields in _OPTIONAL
 SCHEMAS: dict[str, dict[str, Callable[[Any], Any]]] = {
     "air": {"frame": _frame, "entries": _list_of(_entry, MAX_ENTRIES)},
@@ -153,7 +176,10 @@ SCHEMAS: dict[str, dict[str, Callable[[Any], Any]]] = {
     },
     "event": {"action": _ident, "robot": _text, "detail": _text},
     "ctl": {"action": _ident, "robot": _text, "args": _list_of(_text, MAX_ENTRIES)},
+    "roster": {"version": _count, "n_slots": _count, "members": _list_of(_member, MAX_ENTRIES)},
 }
+# checks across the fields of a kind, after each field passed its own
+CONSISTENT: dict[str, Callable[[dict[str, Any]], None]] = {"roster": _roster_consistent}
 
 
 def encode(kind: str, src: str, t_s: float, **body: Any) -> bytes:
@@ -191,6 +217,8 @@ def decode(data: bytes, drops: DropCounter, *, expect: str | None = None) -> Mes
         src = _ident(raw.get("src"))
         t_s = _time(raw.get("t"))
         body = {name: check(raw[name]) for name, check in schema.items()}
+        if kind in CONSISTENT:
+            CONSISTENT[kind](body)
     except KeyError:
         drops.count("missing")
         return None

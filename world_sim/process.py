@@ -16,7 +16,7 @@ import time
 import numpy as np
 import zenoh
 
-from camnet.config import Config, EventCfg, load_config
+from camnet.config import Config, EventCfg, RobotCfg, load_config
 from camnet.proc import (
     Guard,
     log,
@@ -41,8 +41,18 @@ def run(
     world = World(cfg, np.random.default_rng([cfg.run.seed, 0]))
     drops = wire.DropCounter()
     pub = {name: session.declare_publisher(k) for name, k in
-           [("clock", keys.clock), ("world", keys.world), ("event", keys.event), ("ctl", keys.ctl)]}
-    sense = {rid: session.declare_publisher(keys.sense(rid)) for rid in cfg.roster}
+           [("clock", keys.clock), ("world", keys.world), ("event", keys.event), ("ctl", keys.ctl),
+            ("roster", keys.roster)]}
+    sense: dict[str, zenoh.Publisher] = {}
+    roster_sent = -1
+
+    def publish_roster(force: bool = False) -> None:
+        """The slot table: on every change, and periodically (`force`) so a
+        node that missed one, or joined late, catches up."""
+        nonlocal roster_sent
+        if force or world.roster.version != roster_sent:
+            roster_sent = world.roster.version
+            pub["roster"].put(wire.encode("roster", NAME, world.t_s, **world.roster.body()))
     token = session.liveliness().declare_token(keys.alive("world"))
     subs = [
         subscribe_into(session, keys.cmd_all, inbox, "cmd"),
@@ -57,6 +67,26 @@ def run(
         if world.remove(robot):
             event("left", robot, why)
             log(NAME, f"t={world.t_s:.2f}s {robot} left the world ({why})")
+            publish_roster()
+
+    def joined(robot: RobotCfg, slot: int) -> None:
+        at = ", ".join(f"{v:.2f}" for v in world.bodies[robot.id].pos_m[:3])
+        event("added", robot.id, f"slot {slot} at ({at})")
+        log(NAME, f"t={world.t_s:.2f}s {robot.id} joined in slot {slot} at ({at})")
+        publish_roster()
+
+    def add(robot_id: str, args: list[str]) -> None:
+        try:
+            robot = cfg.added_robot(robot_id, args)
+            slot = world.add(robot)
+        except ValueError as err:
+            event("refused", robot_id, str(err))
+            log(NAME, f"t={world.t_s:.2f}s add {robot_id} refused: {err}")
+            return
+        if slot is None:
+            event("waiting", robot_id, "for a TDMA slot to come free")
+        else:
+            joined(robot, slot)
 
     guard = Guard(NAME, drops)
     alive_agents: set[str] = set()
@@ -70,6 +100,7 @@ def run(
             if role == "agent":
                 if data == b"+":
                     alive_agents.add(name)
+                    publish_roster(force=True)  # a joining agent learns its slot at once
                 else:
                     alive_agents.discard(name)
                     leave(name, "lost")
@@ -83,6 +114,8 @@ def run(
             world.set_waypoint(msg.src, np.asarray(msg.body["waypoint"]))
         elif tag == "ctl" and msg.body["action"] == "remove":
             leave(msg.body["robot"], "removed")
+        elif tag == "ctl" and msg.body["action"] == "add" and msg.src != "scenario":
+            add(msg.body["robot"], msg.body["args"])  # the world's own [[events]] add is done in `execute`
 
     def drain() -> None:
         while True:
@@ -122,10 +155,15 @@ def run(
             wall0 -= lag
         drain()
         while pending and pending[0].t_s <= world.t_s + 1e-9:
-            execute(pending.pop(0), world, pub["ctl"], leave)
+            execute(pending.pop(0), world, pub["ctl"], leave, add)
+        for robot, slot in world.admit_waiting():
+            joined(robot, slot)
         t = world.t_s
+        publish_roster(force=world.roster_due())
         if world.pose_due():
             for rid in world.present:
+                if rid not in sense:
+                    sense[rid] = session.declare_publisher(keys.sense(rid))
                 sense[rid].put(wire.encode("sense", NAME, t, pose=[float(v) for v in world.sense_pose(rid)]))
         pub["clock"].put(wire.encode("clock", NAME, t, running=True))
         if world.metrics_due():
@@ -143,12 +181,15 @@ def run(
     return 0
 
 
-def execute(ev: EventCfg, world: World, ctl: zenoh.Publisher, leave) -> None:  # type: ignore[no-untyped-def]
-    """A scripted event at its time: the world acts on removals itself; the
-    launcher acts on kill/freeze, the agents on link changes (via ctl)."""
-    ctl.put(wire.encode("ctl", "scenario", world.t_s, action=ev.action, robot=ev.robot, args=ev.args))
+def execute(ev: EventCfg, world: World, ctl: zenoh.Publisher, leave, add) -> None:  # type: ignore[no-untyped-def]
+    """A scripted event at its time: the world acts on removals and adds
+    itself; the launcher acts on kill/freeze, the agents on link changes
+    (via ctl)."""
+    ctl.put(wire.encode("ctl", "scenario", world.t_s, action=ev.action, robot=ev.robot, args=ev.ctl_args()))
     if ev.action == "remove":
         leave(ev.robot, "removed")
+    elif ev.action == "add":
+        add(ev.robot, ev.ctl_args())
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -11,11 +11,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from camnet.config import Config
+from camnet.config import Config, RobotCfg
+from mesh.roster import Roster
 from world_sim.environment import Bump, Environment, Raster, SampledQ, sample_grid
 from world_sim.kinematics import integrator_step, yaw_step
 
 FloatArray = npt.NDArray[np.float64]
+ROSTER_RATE_HZ = 1.0  # the slot table is republished this often, and on every change
 
 
 def environment_from_config(cfg: Config) -> Environment:
@@ -58,9 +60,43 @@ class World:
         self.model = self.cfg.camera.model_()
         self.pan_tilt_limits = self.cfg.pan_tilt_limits_rad()
         self.bodies = {}
+        self.roster = Roster.initial(self.cfg.roster, self.cfg.n_slots, hold_s=self.cfg.mesh.staleness_s)
+        self.waiting: list[RobotCfg] = []  # adds waiting for a slot to come free
         for r in self.cfg.robots:
-            start = np.array(self.cfg.start_state(r), float)
-            self.bodies[r.id] = Body(start, start.copy(), np.array(self.cfg.control_mask(r.id)))
+            self._place(r)
+
+    def _place(self, robot: RobotCfg) -> None:
+        start = np.array(self.cfg.start_state(robot), float)
+        self.bodies[robot.id] = Body(start, start.copy(), np.array(self.cfg.actuated_mask(robot)))
+
+    def add(self, robot: RobotCfg) -> int | None:
+        """Bring a robot into the world at its start: its TDMA slot, or None
+        when it waits for a slot that is coming free (see `admit_waiting`).
+        Raises ValueError when it cannot join: a robot of that id is here,
+        or every slot has an owner (mesh.slots)."""
+        self.cfg.check_robot(robot)
+        if robot.id in self.bodies or any(w.id == robot.id for w in self.waiting):
+            raise ValueError(f"robot {robot.id!r} is already in the world")
+        if len(self.roster.members) + len(self.waiting) >= self.roster.n_slots:
+            raise ValueError(f"no free TDMA slot: all {self.roster.n_slots} have owners (raise mesh.slots)")
+        slot = self.roster.assign(robot.id, self.t_s, ",".join(robot.controls or []))
+        if slot is None:
+            self.waiting.append(robot)
+            return None
+        self._place(robot)
+        return slot
+
+    def admit_waiting(self) -> list[tuple[RobotCfg, int]]:
+        """Robots that were waiting and now have a slot."""
+        admitted = []
+        while self.waiting:
+            slot = self.roster.assign(self.waiting[0].id, self.t_s, ",".join(self.waiting[0].controls or []))
+            if slot is None:
+                break
+            robot = self.waiting.pop(0)
+            self._place(robot)
+            admitted.append((robot, slot))
+        return admitted
 
     @property
     def present(self) -> list[str]:
@@ -78,6 +114,9 @@ class World:
         return True
 
     def remove(self, robot: str) -> bool:
+        """Take a robot out of the world; its slot comes free after the
+        staleness bound."""
+        self.roster.release(robot, self.t_s)
         return self.bodies.pop(robot, None) is not None
 
     def step(self) -> None:
@@ -104,6 +143,9 @@ class World:
         k_now = math.floor(self.t_s * rate_hz + 1e-9)
         k_prev = math.floor((self.t_s - dt) * rate_hz + 1e-9)
         return self.step_index == 0 or k_now > k_prev
+
+    def roster_due(self) -> bool:
+        return self._crossed(ROSTER_RATE_HZ)
 
     def pose_due(self) -> bool:
         return self._crossed(self.cfg.world.pose_rate_hz)

@@ -14,11 +14,22 @@ import numpy as np
 import numpy.typing as npt
 
 from agents.coverage.models import CoverageModel, control_step
-from camnet.config import Config
+from camnet.config import STATE_COMPONENTS, Config, RobotCfg, TieCfg
 from mesh.node import MeshNode
 from world_sim.environment import Environment, SampledQ, sample_grid
 
 FloatArray = npt.NDArray[np.float64]
+
+
+def constrained_gradient(dH_dp: FloatArray, ties: list[tuple[int, int, TieCfg]], state: FloatArray) -> FloatArray:
+    """(32): dH_cnstr/dx = dH/dx + dH/dy dg/dx for each tie y = g(x); the
+    tied y's own entry is dropped (it is not a free variable)."""
+    out = np.asarray(dH_dp, float).copy()
+    for y, x, tie in ties:
+        out[x] += dH_dp[y] * tie.dg(float(state[x]))
+    for y, _, _ in ties:
+        out[y] = 0.0
+    return out
 
 
 @dataclass(frozen=True)
@@ -39,6 +50,7 @@ class CoverageAgent:
     model: CoverageModel
     control_mask: npt.NDArray[np.bool_]
     pan_tilt_limits_rad: tuple[float, float]
+    ties: list[tuple[int, int, TieCfg]]  # (tied component y, the x it follows, g)
     next_control_s: float = 0.0
     grad_norm: float = 0.0
     local_cost: float = 0.0
@@ -46,14 +58,17 @@ class CoverageAgent:
     last_report_frame: int = -1
 
     @classmethod
-    def create(cls, robot_id: str, cfg: Config, env: Environment) -> CoverageAgent:
+    def create(cls, robot: RobotCfg, cfg: Config, env: Environment) -> CoverageAgent:
+        """The agent of `robot`; its mesh node starts from the config's slot
+        table (a robot added later gets its slot from the world's roster)."""
         m = cfg.mesh
+        robot_id = robot.id
         node = MeshNode.create(
             robot_id,
-            cfg.roster,
+            cfg.initial_slots(),
             selection=m.selection,
-            slot_len=m.slot_entries(len(cfg.roster)),
-            frame_s=m.frame_s(len(cfg.roster)),
+            slot_len=m.slot_entries(cfg.n_slots),
+            frame_s=m.frame_s(cfg.n_slots),
             staleness_s=m.staleness_s,
             link=m.link.params(),
             seed=cfg.run.seed,
@@ -65,8 +80,10 @@ class CoverageAgent:
             node=node,
             grid=sample_grid(env, cfg.controller.grid_m),
             model=cfg.camera.model_(),
-            control_mask=np.array(cfg.control_mask(robot_id)),
+            control_mask=np.array(cfg.control_mask(robot)),
             pan_tilt_limits_rad=cfg.pan_tilt_limits_rad(),
+            ties=[(STATE_COMPONENTS.index(t.component), STATE_COMPONENTS.index(t.follows), t)
+                  for t in robot.ties],
         )
 
     def on_pose(self, t_s: float, pose_m: FloatArray) -> None:
@@ -87,8 +104,11 @@ class CoverageAgent:
         others = np.array([e.state[:d] for e in neighbours.values() if len(e.state) >= d]).reshape(-1, d)
         c = self.cfg.controller
         grad = self.model.gradient(own, others, env=self.env, grid=self.grid, spacing_m=c.boundary_spacing_m)
-        # §IV-C: (10) on the controllable components only; the others stay put.
-        dH_dp = np.where(self.control_mask, grad.dH_dp, 0.0)
+        # §IV-C: (10) on the controllable components only; the others stay
+        # put, except a component y tied to x by y = g(x), whose slope enters
+        # x's gradient by the chain rule (32) and which then follows x.
+        dH_dp = constrained_gradient(grad.dH_dp, self.ties, own)
+        dH_dp = np.where(self.control_mask, dH_dp, 0.0)
         self.grad_norm = float(np.linalg.norm(dH_dp))
         self.local_cost = grad.local_cost
         self.n_used = len(others)
@@ -97,7 +117,14 @@ class CoverageAgent:
             max_yaw_step_rad=c.max_yaw_step_rad, z_limits_m=(c.z_min_m, c.z_max_m),
             pan_tilt_gain=c.pan_tilt_gain, pan_tilt_limits_rad=self.pan_tilt_limits_rad,
         )
-        return np.where(self.control_mask, waypoint, own)  # fixed components hold exactly
+        waypoint = np.where(self.control_mask, waypoint, own)  # fixed components hold exactly
+        for y, x, tie in self.ties:
+            waypoint[y] = tie.g(waypoint[x])
+        return waypoint
+
+    def on_roster(self, version: int, slots: list[str]) -> None:
+        """The world's slot table (a robot joined or left)."""
+        self.node.set_roster(version, slots)
 
     def next_wake_s(self, t_s: float) -> float:
         """When `tick` next has work: a slot, a delivery or a control step."""

@@ -85,3 +85,34 @@ def test_printed_17_has_the_wrong_sign(setup):
     minus[0, 3] -= 0.01
     fd = (H(plus) - H(minus)) / 0.02
     assert abs(fd) > 0 and np.sign(g[3]) == np.sign(fd)
+
+
+@pytest.mark.parametrize("poly", [[0.3, 2.5, -0.4], [-2.0, 1.5]], ids=["quadratic", "affine"])
+def test_chain_rule_32_for_a_tied_component(setup, poly):
+    """§IV-C, (32): with yaw held on the curve psi = g(x), the derivative of
+    H_cnstr(x) = H(x, y, z, g(x)) by central differences matches
+    dH/dx + dH/dpsi g'(x) from Theorem 3; the tied yaw has no entry of its own."""
+    from agents.coverage.agent import constrained_gradient
+    from camnet.config import TieCfg
+
+    env, grid, H = setup
+    tie = TieCfg(component="yaw", follows="x", poly=poly)
+    chain_terms = []
+    # FoVs partly outside Q, over the hole and on the neighbour (else yaw does not change H)
+    for x0, y0, z0 in [(0.3, 2.3, 0.9), (1.5, 1.2, 1.0), (2.4, 0.7, 1.1)]:
+        states = np.array([[x0, y0, z0, tie.g(x0)], [1.7, 1.1, 1.0, 2.0]])
+
+        def H_cnstr(x: float, states=states) -> float:
+            s = states.copy()
+            s[0, 0], s[0, 3] = x, tie.g(x)
+            return H(s)
+
+        h = STEP["xy"]
+        fd = (H_cnstr(x0 + h) - H_cnstr(x0 - h)) / (2 * h)
+        g = coverage_gradient(states[0], states[1:], env=env, grid=grid, cam=CAM, edge_spacing_m=0.002).dH_dp
+        chained = constrained_gradient(g, [(3, 0, tie)], states[0])
+        scale = np.linalg.norm(g[:3])  # relative to the position block, as in the Theorem 3 test
+        assert chained[3] == 0.0
+        assert abs(chained[0] - fd) < 0.05 * scale, (x0, y0, chained, fd)
+        chain_terms.append(abs(chained[0] - g[0]) / scale)
+    assert max(chain_terms) > 0.1  # twice the tolerance: without the slope term the check would fail

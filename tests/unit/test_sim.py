@@ -146,6 +146,32 @@ def test_heterogeneous_team_moves_only_what_it_controls(tmp_path):
     assert H[-1] < 0.6 * H[0]
 
 
+def test_tied_component_stays_on_its_curve(tmp_path):
+    """(32): a camera on a sloped cable, z = 0.4 + 0.3 x, moves in x (and y)
+    by the chained gradient; its true state never leaves the curve and the
+    team still lowers H."""
+    robots = [
+        {"id": "r1", "start": [0.6, 0.4, 0.5]},
+        {"id": "r2", "start": [1.2, 0.3, 0.5]},
+        {"id": "r3", "start": [1.8, 0.5, 0.0], "controls": ["x", "y"],
+         "ties": [{"component": "z", "follows": "x", "poly": [0.4, 0.3]}]},
+    ]
+    cfg = load_config("configs/indoor_coverage.toml", {"run.duration_s": 30.0, "events": [], "robots": robots})
+    run_dir = Path(run_sim(cfg, runs_root=tmp_path, quiet=True)["run_dir"])
+    from camnet.runfolder import read_metrics
+
+    rows = read_metrics(run_dir)
+
+    def series(name):
+        return np.array([v for _, src, n, v in rows if src == "world" and n == name])
+
+    x, z = series("x_m/r3"), series("z_m/r3")
+    np.testing.assert_allclose(z, 0.4 + 0.3 * x, atol=1e-9)  # the start is put on the curve too
+    assert abs(x[-1] - x[0]) > 0.1, "the tied camera moves along its cable"
+    H = series("H")
+    assert H[-1] < 0.8 * H[0]
+
+
 def test_corner_cameras_quick(tmp_path):
     """Fig. 6 in short: four rotate-only 6-DOF cameras in the corners of a
     square room; H falls to a very small fraction of its start, the cameras
