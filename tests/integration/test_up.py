@@ -25,7 +25,7 @@ from helpers import (
 )
 
 from camnet.config import load_config
-from camnet.runfolder import read_metrics
+from camnet.runfolder import read_events, read_metrics
 
 pytestmark = pytest.mark.integration
 CONFIG = "configs/indoor_coverage.toml"
@@ -219,6 +219,53 @@ def test_garbage_injections_and_world_crash(start):
     assert "exiting (removed from the world)" in logs["agent-r3"]
     drops = [v for _, src, name, v in read_metrics(run.run_dir) if name == "wire_drops" and src == "r3"]
     assert drops and max(drops) >= 4, "junk on air/ and sense/ reached r3 and was counted"
+
+
+def test_robots_join_while_running(start):
+    """Item 5 over processes: an [[events]] add and `camnet inject add` each
+    bring a robot with its own agent process, which takes a free TDMA slot
+    and is heard by the team; a full frame refuses the next; a robot removed
+    and added again gets a new process; nothing is left behind."""
+    events = ('[{t_s = 8.0, action = "remove", robot = "r3"}, '
+              '{t_s = 12.0, action = "add", robot = "r4", at = [3.0, 1.8, 0.6]}]')
+    run = start("--duration", "60", "--set", "run.time_scale=4", "--set", "mesh.slots=4", "--set", f"events={events}")
+    run.wait_for(lambda: run.started(), 30, "the world clock to start")
+
+    def world_event(action, robot, n=1):
+        return sum(e["source"] == "world" and e["action"] == action and e["robot"] == robot
+                   for e in read_events(run.run_dir)) >= n
+
+    run.wait_for(lambda: world_event("added", "r4"), 20, "r4 to join from [[events]]")
+    inject(run, "add", "r5", "--at", "0.5,1.9,0.7")
+    run.wait_for(lambda: world_event("added", "r5"), 10, "r5 to join from camnet inject")
+    bad = subprocess.run([sys.executable, "-m", "camnet", "inject", run.run_dir.name, "add", "r7", "--at", "1,2",
+                          "--runs-dir", str(run.runs_dir)], capture_output=True, text=True, timeout=20)
+    assert bad.returncode == 2 and "at: List should have at least 3 items" in bad.stderr
+    inject(run, "add", "r6", "--at", "1,1,0.6")
+    run.wait_for(lambda: world_event("refused", "r6"), 10, "r6 to be refused (every slot taken)")
+    first_r5 = run.info()["pids"]["agent-r5"]
+    inject(run, "remove", "r5")
+    run.wait_for(lambda: world_event("left", "r5"), 10, "r5 to leave")
+    inject(run, "add", "r5", "--at", "2,1,0.5")
+    run.wait_for(lambda: world_event("added", "r5", 2), 10, "r5 to join again")
+    run.wait_for(lambda: run.info()["pids"]["agent-r5"] != first_r5, 10, "a new process for r5")
+
+    rc = run.finish(timeout_s=90)
+    assert rc == 0, run.output
+    assert "r6 refused (no free TDMA slot" in run.output
+    logs = {p.stem: p.read_text() for p in (run.run_dir / "logs").glob("*.log")}
+    assert "slot 2 of 4" in logs["agent-r4"] and logs["agent-r5"].count("exiting") == 2
+    rows = read_metrics(run.run_dir)
+    for newcomer in ("r4", "r5"):
+        sent = [v for _, src, name, v in rows if src == newcomer and name == "frames_sent"]
+        assert sent and max(sent) > 10, f"{newcomer} transmits in its slot"
+        for obs in ("r1", "r2"):
+            assert any(src == obs and name == f"age/{newcomer}" for _, src, name, _ in rows), f"{obs} hears {newcomer}"
+    stages = json.loads((run.run_dir / "summary.json").read_text())["stages"]
+    n = [s["n_robots"] for s in stages]
+    assert n[:2] == [3, 2] and n[2] >= 3, n  # r5 may join within the merge window of r4
+    assert all(s["H_end"] < s["H_start"] for s in stages[:3])
+    assert stages[2]["H_start"] < stages[1]["H_end"], "the team re-covers with its newcomers"
 
 
 def test_inject_rejects_unknown_run(tmp_path):

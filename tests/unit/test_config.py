@@ -45,3 +45,43 @@ def test_cli_names_a_bad_override(tmp_path):
     assert out.returncode == 2
     assert "configs/indoor_coverage.toml" in out.stderr and "mesh.gama: unknown key" in out.stderr
     assert not list(tmp_path.iterdir()), "a rejected config starts no run"
+
+
+def test_add_events_ties_and_slots_are_checked():
+    base = "configs/indoor_coverage.toml"
+    ev = [{"t_s": 5.0, "action": "add", "robot": "r4", "at": [1.0, 1.0, 0.5]},
+          {"t_s": 9.0, "action": "remove", "robot": "r4"}]
+    cfg = load_config(base, {"events": ev})
+    assert cfg.all_robot_ids == ["r1", "r2", "r3", "r4"] and cfg.n_slots == 4
+    assert cfg.initial_slots() == ["r1", "r2", "r3", ""]
+    with pytest.raises(ConfigError, match="needs at"):
+        load_config(base, {"events": [{"t_s": 5.0, "action": "add", "robot": "r4"}]})
+    with pytest.raises(ConfigError, match=r"start is \[x, y, z\]"):
+        load_config(base, {"events": [{"t_s": 5.0, "action": "add", "robot": "r4", "at": [1.0, 1.0, 0.5, 0.1]}]})
+    with pytest.raises(ConfigError, match="fewer than the 3 robots"):
+        load_config(base, {"mesh.slots": 2})
+    robots = [{"id": "r1", "start": [0.5, 0.5, 0.5], "ties": [{"component": "z", "follows": "x", "poly": [1.0]}]}]
+    assert load_config(base, {"robots": robots, "events": []}).control_mask(
+        load_config(base, {"robots": robots, "events": []}).robot("r1")) == [True, True, False]
+    robots[0]["controls"] = ["x", "z"]
+    with pytest.raises(ConfigError, match="needs x in controls and z not"):
+        load_config(base, {"robots": robots, "events": []})
+    robots[0]["controls"] = None
+    robots[0]["ties"] = [{"component": "z", "follows": "z", "poly": [1.0]}]
+    with pytest.raises(ConfigError, match="must follow a free component"):
+        load_config(base, {"robots": robots, "events": []})
+
+
+@pytest.mark.parametrize("args, message", [
+    ([], "give --at x,y,z"),
+    (["at=1,2"], "at: List should have at least 3 items"),
+    (["at=1,x,2"], "is not a list of numbers"),
+    (["at=1,2,nan"], "must be finite"),
+    (["at=1,2,1", "controls=x,q"], "controls"),
+    (["where=1,2,3"], "expected at=x,y,z"),
+])
+def test_add_requests_are_refused_with_a_reason(args, message):
+    cfg = load_config("configs/indoor_coverage.toml")
+    with pytest.raises(ValueError, match=message):
+        cfg.added_robot("r9", args)
+    assert cfg.added_robot("r9", ["at=1,2,1", "controls=x,y"]).controls == ["x", "y"]

@@ -1,5 +1,6 @@
 """`camnet sim`: the indoor scenario in virtual time, deterministic for a seed."""
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -206,3 +207,60 @@ def test_nonconvex_flyers_and_heterogeneous_team_quick(tmp_path):
     rows = read_metrics(trial)
     assert {v for _, src, n, v in rows if src == "world" and n == "x_m/fixed2"} == {8.0}
     assert len({round(v, 3) for _, src, n, v in rows if src == "world" and n == "x_m/fly1"}) > 5
+
+
+ADD_REMOVE = [
+    {"t_s": 10.0, "action": "remove", "robot": "r3"},
+    {"t_s": 15.0, "action": "add", "robot": "r4", "at": [3.0, 1.8, 0.6]},
+    {"t_s": 25.0, "action": "remove", "robot": "r4"},
+    {"t_s": 25.5, "action": "add", "robot": "r5", "at": [2.0, 1.0, 0.6]},  # its slot is still held back
+    {"t_s": 35.0, "action": "remove", "robot": "r1"},
+    {"t_s": 40.0, "action": "add", "robot": "r3", "at": [0.8, 1.8, 0.6]},  # an id that left comes back
+    {"t_s": 50.0, "action": "add", "robot": "r6", "at": [1.0, 1.0, 0.6]},  # no slot left: refused
+    {"t_s": 55.0, "action": "remove", "robot": "r2"},
+    {"t_s": 60.0, "action": "add", "robot": "r2", "at": [1.5, 1.0, 0.8]},
+]
+
+
+def test_repeated_add_and_remove_never_stalls_the_mesh(tmp_path):
+    """Item 5: robots leave and join (three slots for six ids); each newcomer
+    takes a free slot and transmits once every frame from then on, every
+    other robot comes to hold its state, nobody misses a slot, and the team
+    re-covers: H falls in every stage, drops when a camera joins and rises
+    when one leaves."""
+    from camnet.runfolder import read_events, read_metrics
+
+    cfg = load_config("configs/indoor_coverage.toml",
+                      {"run.duration_s": 75.0, "events": ADD_REMOVE, "mesh.slots": 3})
+    run_dir = Path(run_sim(cfg, runs_root=tmp_path, quiet=True)["run_dir"])
+    world = {(e["action"], e["robot"]): e for e in read_events(run_dir) if e["source"] == "world"}
+    assert world[("added", "r4")]["detail"].startswith("slot 2")
+    assert ("waiting", "r5") in world
+    assert world[("added", "r5")]["t_s"] == pytest.approx(25.0 + cfg.mesh.staleness_s, abs=cfg.world.dt_s)
+    assert "no free TDMA slot" in world[("refused", "r6")]["detail"]
+
+    rows = read_metrics(run_dir)
+    frame_s = cfg.mesh.frame_s(cfg.n_slots)
+    assert all(v == 0.0 for _, _, name, v in rows if name == "missed_slots")
+    joins = [(e["robot"], e["t_s"]) for e in read_events(run_dir) if e["source"] == "world" and e["action"] == "added"]
+    leaves = {e["robot"]: e["t_s"] for e in read_events(run_dir) if e["source"] == "world" and e["action"] == "left"}
+    for rid, t_join in joins:
+        t_leave = min([t for r, t in leaves.items() if r == rid and t > t_join] + [cfg.run.duration_s])
+        sent = sorted(t for t, src, name, _ in rows if src == rid and name == "frames_sent" and t_join <= t < t_leave)
+        assert sent[0] - t_join <= 2 * frame_s, f"{rid} took {sent[0] - t_join:.2f} s to transmit"
+        assert max(np.diff(sent)) <= frame_s + 1e-6, f"{rid} went quiet for a frame or more"
+        present = {r for r, t in joins if t <= t_join} | set(cfg.roster)
+        present -= {r for r, t in leaves.items() if t <= t_join}
+        for obs in present - {rid}:
+            held = [t for t, src, name, _ in rows if src == obs and name == f"age/{rid}" and t_join <= t < t_leave]
+            assert held and held[0] - t_join <= cfg.mesh.staleness_s, f"{obs} never held {rid}"
+
+    stages = json.loads((run_dir / "summary.json").read_text())["stages"]
+    assert [s["n_robots"] for s in stages] == [3, 2, 3, 3, 2, 3, 2, 3]
+    for s in stages:
+        assert s["H_end"] < s["H_start"], s
+    for prev, nxt in zip(stages, stages[1:]):
+        if nxt["n_robots"] > prev["n_robots"]:
+            assert nxt["H_start"] < prev["H_end"], "a camera that joins lowers H"
+        elif nxt["n_robots"] < prev["n_robots"]:
+            assert nxt["H_start"] > prev["H_end"], "a camera that leaves raises H"
