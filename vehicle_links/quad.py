@@ -1,0 +1,291 @@
+"""A quadrotor and its autopilot, as a SITL would simulate them: pure, no I/O.
+
+The autopilot follows ArduPilot Copter where a ground station can tell:
+modes STABILIZE, LOITER, GUIDED, LAND, RTL (Copter's custom-mode numbers), a
+start-up period before the estimator and GPS report ready, pre-arm checks
+that refuse arming with a reason, a disarm when no takeoff follows arming
+within DISARM_DELAY, takeoff only in GUIDED and armed, position targets only
+in GUIDED and in the air, and a mode change requested before the vehicle is
+ready that is accepted but reverted a moment later.
+
+Dynamics in the vehicle's local NED frame [m, s]: a cascaded position
+controller (position error -> velocity command, limited to WPNAV_SPEED
+horizontally and WPNAV_SPEED_UP / _DN vertically; velocity error ->
+acceleration command, limited to WPNAV_ACCEL), and a first-order lag of time
+constant `attitude_tau_s` between the commanded and the achieved acceleration
+(the time the airframe takes to tilt). So a waypoint is reached over time,
+never teleported to. The ground is at down = 0.
+
+`vehicle_links/sitl_quad.py` speaks MAVLink around this object.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from vehicle_links.frames import wrap_pi
+
+FloatArray = npt.NDArray[np.float64]
+GRAVITY = 9.80665
+
+# ArduPilot Copter custom modes (the subset simulated).
+MODES = {"STABILIZE": 0, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9}
+MODE_NAMES = {v: k for k, v in MODES.items()}
+ARMABLE_MODES = ("STABILIZE", "GUIDED", "LOITER")
+
+# The parameters a ground station can list and set (ArduPilot names and units).
+DEFAULT_PARAMS: dict[str, float] = {
+    "SYSID_THISMAV": 1.0,
+    "WPNAV_SPEED": 200.0,  # cm/s, horizontal
+    "WPNAV_SPEED_UP": 100.0,  # cm/s
+    "WPNAV_SPEED_DN": 70.0,  # cm/s
+    "WPNAV_ACCEL": 250.0,  # cm/s/s
+    "LAND_SPEED": 50.0,  # cm/s, final descent
+    "RTL_ALT": 1000.0,  # cm above home
+    "DISARM_DELAY": 5.0,  # s armed on the ground without a takeoff
+    "ARMING_CHECK": 1.0,  # 0 skips the pre-arm checks
+    "ATC_SLEW_YAW": 6000.0,  # centi-degrees/s
+}
+
+
+class Result:
+    """MAV_RESULT values the autopilot answers commands with."""
+
+    ACCEPTED = 0
+    TEMPORARILY_REJECTED = 1
+    DENIED = 2
+    UNSUPPORTED = 3
+    FAILED = 4
+
+
+@dataclass
+class QuadAutopilot:
+    startup_s: float = 3.0  # until the EKF and GPS report ready
+    attitude_tau_s: float = 0.15
+    pos_gain: float = 1.0  # 1/s
+    vel_gain: float = 2.5  # 1/s
+    params: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_PARAMS))
+    t_s: float = 0.0
+    pos: FloatArray = field(default_factory=lambda: np.zeros(3))
+    vel: FloatArray = field(default_factory=lambda: np.zeros(3))
+    acc: FloatArray = field(default_factory=lambda: np.zeros(3))
+    yaw: float = 0.0
+    mode: str = "STABILIZE"
+    armed: bool = False
+    landed: bool = True
+    target: FloatArray | None = None
+    target_yaw: float | None = None
+    armed_at_s: float = 0.0
+    took_off: bool = False
+    rtl_phase: str = ""
+    revert_at_s: float | None = None
+    revert_to: str = "STABILIZE"
+    texts: deque[tuple[int, str]] = field(default_factory=deque)  # (MAV_SEVERITY, text) to send
+
+    # --- what a ground station reads --------------------------------------
+
+    def ready(self) -> bool:
+        return self.t_s >= self.startup_s
+
+    def gps_fix_type(self) -> int:
+        """GPS_RAW_INT.fix_type: 1 (no fix) during start-up, then 3 (3-D)."""
+        return 3 if self.ready() else 1
+
+    def ekf_flags(self) -> int:
+        """EKF_STATUS_REPORT.flags: attitude at once; velocity and absolute
+        position once the start-up is over."""
+        attitude = 1
+        if not self.ready():
+            return attitude
+        # ATTITUDE | VELOCITY_HORIZ | VELOCITY_VERT | POS_HORIZ_REL | POS_HORIZ_ABS | POS_VERT_ABS | PRED_POS_HORIZ_*
+        return 1 | 2 | 4 | 8 | 16 | 32 | 256 | 512
+
+    def system_status(self) -> int:
+        """MAV_STATE: CALIBRATING (2) in start-up, STANDBY (3), ACTIVE (4) armed."""
+        if not self.ready():
+            return 2
+        return 4 if self.armed else 3
+
+    def attitude(self) -> tuple[float, float, float]:
+        """(roll, pitch, yaw) [rad] from the achieved acceleration: the tilt
+        that produces it."""
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        fwd = c * self.acc[0] + s * self.acc[1]
+        right = -s * self.acc[0] + c * self.acc[1]
+        return math.atan2(right, GRAVITY), -math.atan2(fwd, GRAVITY), self.yaw
+
+    def say(self, severity: int, text: str) -> None:
+        self.texts.append((severity, text[:50]))
+
+    # --- what a ground station asks ---------------------------------------
+
+    def prearm_failure(self) -> str | None:
+        if self.params["ARMING_CHECK"] == 0:
+            return None
+        if not self.ready():
+            return "PreArm: EKF3 still initialising" if self.t_s < self.startup_s / 2 else "PreArm: GPS: no 3D fix"
+        return None
+
+    def arm(self, *, force: bool = False) -> int:
+        if self.armed:
+            return Result.ACCEPTED
+        if self.mode not in ARMABLE_MODES:
+            self.say(3, f"Arm: Mode not armable ({self.mode})")
+            return Result.FAILED
+        why = None if force else self.prearm_failure()
+        if why is not None:
+            self.say(3, why)
+            return Result.FAILED
+        self.armed, self.armed_at_s, self.took_off = True, self.t_s, False
+        self.say(6, "Arming motors")
+        return Result.ACCEPTED
+
+    def disarm(self, *, force: bool = False) -> int:
+        if not self.armed:
+            return Result.ACCEPTED
+        if not self.landed and not force:
+            self.say(3, "Disarm: vehicle is flying")
+            return Result.FAILED
+        self._disarm("Disarming motors")
+        return Result.ACCEPTED
+
+    def _disarm(self, text: str) -> None:
+        self.armed = False
+        self.say(6, text)
+
+    def set_mode(self, name: str) -> int:
+        if name not in MODES:
+            return Result.UNSUPPORTED
+        if name == "GUIDED" and not self.ready():
+            # Accepted, but the position estimate is not good enough: the
+            # autopilot falls back a moment later (a client must check).
+            self.revert_to, self.revert_at_s = self.mode, self.t_s + 1.5
+        self._enter(name)
+        return Result.ACCEPTED
+
+    def _enter(self, name: str) -> None:
+        if name == self.mode:
+            return
+        self.mode = name
+        self.say(6, f"Mode {name}")
+        if name in ("LOITER", "STABILIZE", "GUIDED"):
+            self.target = None if self.landed else self.pos.copy()
+            self.target_yaw = None
+        if name == "RTL":
+            self.rtl_phase = "climb"
+        if name == "LAND":
+            self.target = None if self.landed else self.pos.copy()  # straight down from here
+
+    def takeoff(self, altitude_m: float) -> int:
+        if self.mode != "GUIDED" or not self.armed:
+            self.say(3, "Takeoff: not armed in GUIDED")
+            return Result.FAILED
+        if not self.landed or not 0.0 < altitude_m < 1000.0:
+            return Result.DENIED
+        self.landed, self.took_off = False, True
+        self.target = np.array([self.pos[0], self.pos[1], -altitude_m])
+        return Result.ACCEPTED
+
+    def land(self) -> int:
+        return self.set_mode("LAND")
+
+    def rtl(self) -> int:
+        return self.set_mode("RTL")
+
+    def set_target(self, pos_ned: FloatArray, yaw_ned: float | None = None) -> bool:
+        """SET_POSITION_TARGET_LOCAL_NED: taken in GUIDED while armed in the air."""
+        p = np.asarray(pos_ned, float)
+        if self.mode != "GUIDED" or not self.armed or self.landed or not np.all(np.isfinite(p)):
+            return False
+        self.target = p.copy()
+        if yaw_ned is not None and math.isfinite(yaw_ned):
+            self.target_yaw = yaw_ned
+        return True
+
+    def set_param(self, name: str, value: float) -> bool:
+        if name not in self.params or not math.isfinite(value):
+            return False
+        self.params[name] = float(value)
+        return True
+
+    # --- time ---------------------------------------------------------------
+
+    def step(self, dt_s: float) -> None:
+        self.t_s += dt_s
+        if self.revert_at_s is not None and self.t_s >= self.revert_at_s:
+            self.revert_at_s = None
+            if not self.ready() and self.mode == "GUIDED":
+                self.say(4, "Mode change to GUIDED failed: requires position")
+                self._enter(self.revert_to)
+        if self.armed and self.landed and not self.took_off and \
+                self.t_s - self.armed_at_s > self.params["DISARM_DELAY"]:
+            self._disarm("Disarming: no takeoff")
+        target, climb_limit = self._target()
+        self._fly(dt_s, target, climb_limit)
+
+    def _target(self) -> tuple[FloatArray | None, float | None]:
+        """Where the position controller steers, and a fixed descent rate
+        (LAND) if there is one."""
+        if not self.armed or self.landed:
+            return None, None
+        land_speed = self.params["LAND_SPEED"] / 100.0
+        if self.mode == "LAND":
+            return np.array([self.pos[0], self.pos[1], 0.0]) if self.target is None else \
+                np.array([self.target[0], self.target[1], 0.0]), land_speed
+        if self.mode == "RTL":
+            alt = max(-self.pos[2], self.params["RTL_ALT"] / 100.0)
+            if self.rtl_phase == "climb":
+                if -self.pos[2] >= alt - 0.1:
+                    self.rtl_phase = "return"
+                return np.array([self.pos[0], self.pos[1], -alt]), None
+            if self.rtl_phase == "return":
+                if math.hypot(self.pos[0], self.pos[1]) < 0.3:
+                    self.rtl_phase = "land"
+                return np.array([0.0, 0.0, -alt]), None
+            return np.array([0.0, 0.0, 0.0]), land_speed
+        if self.target is None:
+            self.target = self.pos.copy()
+        return self.target, None
+
+    def _fly(self, dt: float, target: FloatArray | None, descent_mps: float | None) -> None:
+        p = self.params
+        if target is None:
+            a_cmd = np.array([0.0, 0.0, GRAVITY])  # motors off in the air: it falls
+            if self.landed:
+                self.vel[:] = 0.0
+                self.acc[:] = 0.0
+                return
+        else:
+            v_cmd = self.pos_gain * (target - self.pos)
+            v_xy, v_max = float(np.linalg.norm(v_cmd[:2])), p["WPNAV_SPEED"] / 100.0
+            if v_xy > v_max:
+                v_cmd[:2] *= v_max / v_xy
+            v_cmd[2] = min(max(v_cmd[2], -p["WPNAV_SPEED_UP"] / 100.0), p["WPNAV_SPEED_DN"] / 100.0)
+            if descent_mps is not None:
+                v_cmd[2] = descent_mps
+            a_cmd = self.vel_gain * (v_cmd - self.vel)
+            a_norm, a_max = float(np.linalg.norm(a_cmd)), p["WPNAV_ACCEL"] / 100.0
+            if a_norm > a_max:
+                a_cmd *= a_max / a_norm
+        self.acc += (a_cmd - self.acc) * (1.0 - math.exp(-dt / self.attitude_tau_s))
+        self.vel += self.acc * dt
+        self.pos += self.vel * dt
+        if self.target_yaw is not None:
+            reach = p["ATC_SLEW_YAW"] / 100.0 * math.pi / 180.0 * dt
+            self.yaw = wrap_pi(self.yaw + min(max(wrap_pi(self.target_yaw - self.yaw), -reach), reach))
+        if self.pos[2] >= 0.0 and self.vel[2] >= 0.0:  # touched the ground
+            self.pos[2] = 0.0
+            self.vel[:] = 0.0
+            self.acc[:] = 0.0
+            if not self.landed and (self.mode in ("LAND", "RTL") or not self.armed):
+                self.landed = True
+                self.say(6, "Land complete")
+                if self.armed:
+                    self._disarm("Disarming motors")
+            elif not self.landed and self.took_off and self.t_s - self.armed_at_s > 1.0:
+                self.landed = True  # flown into the ground: stays armed, as Copter does
