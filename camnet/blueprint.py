@@ -3,8 +3,9 @@
 Left: the world in 3-D (ENU, metres, z up): Q's outline on the ground, each
 camera with its field-of-view footprint and cone, the links that delivered in
 each robot's last frame. Right, top to bottom: the team's coverage cost H,
-per-robot metrics (tabs), how old each robot's copy of each other robot's
-state is, and the event log. Each robot keeps one colour in every view.
+per-robot metrics and, for MAVLink vehicles, link health, setpoint error
+and mode / armed state (tabs), how old each robot's copy of each other
+robot's state is, and the event log. Each robot keeps one colour in every view.
 """
 
 from __future__ import annotations
@@ -17,6 +18,8 @@ TEAM_COST = "metrics/team/H"  # coverage cost (6) at the true states
 ROBOT_METRICS = "metrics/robots"  # metrics/robots/<name>/<id>
 MESH_AGE = "mesh/age_s"  # mesh/age_s/<observer>/<about> [s; world clock]
 EVENTS = "events"
+VEHICLE_METRICS = "metrics/vehicles"  # metrics/vehicles/<name>/<id>: MAVLink link health, setpoint error
+VEHICLES = "vehicles"  # vehicles/<id>: a MAVLink vehicle's mode, armed state, phase (text)
 
 
 def _series(name: str, origin: str) -> rrb.TimeSeriesView:
@@ -44,6 +47,9 @@ def default_blueprint(bounds_m: tuple[float, float, float, float]) -> rrb.Bluepr
                 rrb.Tabs(
                     _series("Local cost over own FoV", f"{ROBOT_METRICS}/local_cost"),
                     _series("|dH/dp| per robot", f"{ROBOT_METRICS}/grad_norm"),
+                    _series("Vehicle: setpoint - position [m]", f"{VEHICLE_METRICS}/setpoint_error_m"),
+                    _series("Vehicle: heartbeat age [s]", f"{VEHICLE_METRICS}/heartbeat_age_s"),
+                    rrb.TextLogView(name="Vehicles: mode, armed, phase", origin=VEHICLES),
                 ),
                 _series("Mesh entry age [s]", MESH_AGE),
                 rrb.TextLogView(name="Events", origin=EVENTS),

@@ -139,9 +139,46 @@ class ControllerCfg(_Strict):
 
 
 class VehicleCfg(_Strict):
+    """The team's vehicle limits: world_sim's integrator, and the SITL
+    endpoints camnet starts (their WPNAV_SPEED)."""
+
     kind: Literal["integrator"] = "integrator"
     max_speed_mps: float = Field(0.5, gt=0)
     max_yaw_rate_rps: float = Field(1.0, gt=0)
+
+
+class RobotVehicleCfg(_Strict):
+    """What flies a robot (vehicle_links): world_sim's integrator, a SITL
+    endpoint camnet starts (`sitl`), or any MAVLink autopilot at `url`
+    (`mavlink`: ArduPilot or PX4 SITL, or hardware)."""
+
+    kind: Literal["integrator", "sitl", "mavlink"] = "integrator"
+    url: str = Field("", description="mavlink: tcp:HOST:PORT (ArduPilot SITL 5760 + 10 i), udpin:0.0.0.0:14540 "
+                     "(PX4 SITL 14540 + i), udpout:HOST:PORT, or a serial device")
+    flavor: Literal["auto", "ardupilot", "px4"] = "auto"
+    sysid: int | None = Field(None, ge=1, le=255, description="the vehicle's system id (None: the first heard)")
+    origin_enu: tuple[float, float, float] | None = Field(
+        None, description="where the vehicle's local NED origin lies in camnet's world [m; ENU]; default: on "
+                          "the ground below the robot's start")
+    on_failure: Literal["land", "hold", "retry"] = "land"
+    signing_key: str = Field("", description="MAVLink 2 signing key, 64 hex digits (empty: unsigned)")
+    setpoint_hz: float = Field(10.0, ge=4.0, le=50.0)
+    ready_timeout_s: float = Field(60.0, gt=0)
+    heartbeat_timeout_s: float = Field(3.0, gt=0)
+
+    @model_validator(mode="after")
+    def _url(self) -> RobotVehicleCfg:
+        if self.kind == "mavlink" and not self.url:
+            raise ValueError("vehicle.url is required for kind = 'mavlink'")
+        if self.kind != "mavlink" and self.url:
+            raise ValueError(f"vehicle.url is for kind = 'mavlink' (kind {self.kind!r} needs none)")
+        if self.signing_key:
+            try:
+                if len(bytes.fromhex(self.signing_key)) != 32:
+                    raise ValueError
+            except ValueError:
+                raise ValueError("vehicle.signing_key must be 64 hex digits (32 bytes)") from None
+        return self
 
 
 class LinkCfg(_Strict):
@@ -206,6 +243,7 @@ class RobotCfg(_Strict):
         None, description="state components this robot moves (§IV-C); all of them when absent"
     )
     ties: list[TieCfg] = Field([], description="components on a curve y = g(x) of another, (32)")
+    vehicle: RobotVehicleCfg = RobotVehicleCfg()
 
 
 class EventCfg(_Strict):
@@ -279,6 +317,11 @@ class Config(_Strict):
         extra = set(r.controls or []) - set(names)
         if extra:
             raise ValueError(f"robot {r.id}: a {self.camera.model} camera has no {sorted(extra)} to control")
+        if r.vehicle.kind != "integrator":
+            origin = r.vehicle.origin_enu or (r.start[0], r.start[1], 0.0)
+            if r.start[2] - origin[2] < 0.2:
+                raise ValueError(f"robot {r.id}: a {r.vehicle.kind} vehicle takes off to its start, which must be "
+                                 f"at least 0.2 m above its vehicle's origin (z {origin[2]})")
         tied = [t.component for t in r.ties]
         for t in r.ties:
             if t.component not in names or t.follows not in names:
@@ -350,6 +393,13 @@ class Config(_Strict):
         except KeyError:
             return self.added_robot(robot_id, ["at=" + ",".join(["0"] * 3)]
                                     + ([f"controls={controls}"] if controls else []))
+
+    def origin_enu(self, robot: RobotCfg) -> tuple[float, float, float]:
+        """The robot's vehicle's local NED origin in the world: configured, or
+        on the ground below its start."""
+        if robot.vehicle.origin_enu is not None:
+            return robot.vehicle.origin_enu
+        return (robot.start[0], robot.start[1], 0.0)
 
     def initial_slots(self) -> list[str]:
         """Owner per TDMA slot at the start: the roster in order, then free slots."""

@@ -71,10 +71,11 @@ class Launcher:
     children: dict[str, Child] = field(default_factory=dict)
     joined: set[tuple[str, int]] = field(default_factory=set)  # (robot, roster version) spawned for
 
-    def spawn(self, name: str, role: str, module: str, *args: str) -> Child:
+    def spawn(self, name: str, role: str, module: str, *args: str, zenoh: bool = True) -> Child:
         log_path = self.run_dir / "logs" / f"{name.replace(' ', '_')}.log"
         fh = log_path.open("ab")  # a robot added again after it left appends to its log
-        cmd = [sys.executable, "-m", module, "--run-id", self.run_id, "--endpoint", self.endpoint, *args]
+        run_args = ["--run-id", self.run_id, "--endpoint", self.endpoint] if zenoh else []
+        cmd = [sys.executable, "-m", module, *run_args, *args]
         env = {**os.environ, LAUNCHER_PID_ENV: str(os.getpid())}
         proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env)
         fh.close()
@@ -132,8 +133,39 @@ class Launcher:
             self.spawn_native_viewer(grpc_port)
         for rid in self.cfg.roster:
             self.spawn(f"agent-{rid}", "agent", "agents.process", "--config", cfgp, "--robot", rid)
-        self.spawn("world", "world", "world_sim.process", "--config", cfgp)
+        urls = self.spawn_vehicles()
+        self.spawn("world", "world", "world_sim.process", "--config", cfgp,
+                   *[arg for rid, url in urls.items() for arg in ("--vehicle-url", f"{rid}={url}")])
         self.write_info()
+
+    def spawn_vehicles(self) -> dict[str, str]:
+        """A SITL quadrotor endpoint per robot whose vehicle is `sitl`, each on
+        a free loopback port (reported in a port file), system id = its slot + 1,
+        its speed limits those of [vehicle], its clock at the run's time scale."""
+        pending = {}
+        (self.run_dir / "vehicles").mkdir(exist_ok=True)
+        speed = f"{100.0 * self.cfg.vehicle.max_speed_mps:.1f}"
+        for k, robot in enumerate(self.cfg.robots):
+            if robot.vehicle.kind != "sitl":
+                continue
+            port_file = self.run_dir / "vehicles" / f"{robot.id}.port"
+            self.spawn(f"vehicle-{robot.id}", "vehicle", "vehicle_links.sitl_quad", "--listen", "tcp:127.0.0.1:0",
+                       "--port-file", str(port_file), "--sysid", str(k + 1), "--speedup", str(self.cfg.run.time_scale),
+                       "--param", f"WPNAV_SPEED={speed}", "--param", f"WPNAV_SPEED_UP={speed}",
+                       "--param", f"WPNAV_SPEED_DN={speed}", zenoh=False)
+            pending[robot.id] = port_file
+        urls = {}
+        deadline = time.monotonic() + 15.0
+        for rid, port_file in pending.items():
+            child = self.children[f"vehicle-{rid}"]
+            while not port_file.exists():
+                if child.proc.poll() is not None or time.monotonic() > deadline:
+                    raise RuntimeError(f"the SITL endpoint of {rid} did not start:\n{child.tail()}")
+                time.sleep(0.05)
+            urls[rid] = port_file.read_text().strip()
+        if urls:
+            say("SITL endpoints: " + ", ".join(f"{r} {u}" for r, u in urls.items()))
+        return urls
 
     def spawn_joined(self, members: list[tuple[int, str, int, str]], publish_event) -> None:  # type: ignore[no-untyped-def]
         """An agent process for each robot the world's roster says joined
@@ -190,6 +222,7 @@ class Launcher:
             publish_event("crashed", child.name, f"exit code {rc}")
             if child.role in ("router", "world", "monitor"):
                 fatal.append(child)
+            # a vehicle endpoint that dies only loses its robot: the world sees its heartbeat stop
         return fatal
 
     def stop_all(self) -> None:
@@ -197,7 +230,7 @@ class Launcher:
         for child in self.children.values():
             if child.frozen and child.proc.poll() is None:
                 child.proc.send_signal(signal.SIGCONT)
-        for group in (("world", "agent"), ("monitor", "viewer"), ("router",)):
+        for group in (("world", "agent", "vehicle"), ("monitor", "viewer"), ("router",)):
             members = [c for c in self.children.values() if c.role in group and c.proc.poll() is None]
             for c in members:
                 c.expected_exit = True

@@ -63,6 +63,7 @@ def run(
     inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
     subs = [
         subscribe_into(session, keys.world, inbox, "world"),
+        subscribe_into(session, keys.vehicle, inbox, "vehicle"),
         subscribe_into(session, keys.telemetry_all, inbox, "telemetry"),
         subscribe_into(session, keys.event, inbox, "event"),
         subscribe_into(session, keys.ctl, inbox, "ctl"),

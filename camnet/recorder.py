@@ -12,6 +12,9 @@ world/robots/<id>/cone   edges of the viewing cone, camera to footprint
 world/links/<id>         segments from each robot heard in <id>'s last frame
 metrics/team/H, metrics/team/n_robots
 metrics/robots/grad_norm/<id>, metrics/robots/local_cost/<id>
+world/robots/<id>/setpoint   a MAVLink vehicle's position target, and a line to it
+metrics/vehicles/heartbeat_age_s/<id>, metrics/vehicles/setpoint_error_m/<id>
+vehicles/<id>            a MAVLink vehicle's phase, mode and armed state, on change
 mesh/age_s/<observer>/<about>   age of observer's copy of about's state [s]
 events                   text log: joins, removals, kills, link changes
 """
@@ -24,7 +27,16 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
-from camnet.blueprint import EVENTS, MESH_AGE, ROBOT_METRICS, TEAM_COST, WORLD, default_blueprint
+from camnet.blueprint import (
+    EVENTS,
+    MESH_AGE,
+    ROBOT_METRICS,
+    TEAM_COST,
+    VEHICLE_METRICS,
+    VEHICLES,
+    WORLD,
+    default_blueprint,
+)
 from camnet.config import Config
 from camnet.runfolder import RunFiles
 from mesh.wire import Message
@@ -56,6 +68,7 @@ class Recorder:
         self.model = cfg.camera.model_()
         self.positions: dict[str, np.ndarray] = {}
         self._styled: set[str] = set()
+        self._vehicle_state: dict[str, tuple[str, str, bool]] = {}
         self._last_flush = time.monotonic()
         rec.send_blueprint(default_blueprint(env.bounds), make_active=True, make_default=True)
         rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
@@ -117,6 +130,31 @@ class Recorder:
             if isinstance(value, float):
                 self.rec.log(f"metrics/team/{name}", rr.Scalars(value))
                 self.files.metric(msg.t_s, "world", name, value)
+
+    def _on_vehicle(self, msg: Message) -> None:
+        """MAVLink vehicles: link health, setpoint against position, mode and armed state."""
+        for rid, v in msg.body["vehicles"].items():
+            color = robot_color(self.roster, rid)
+            age = v["hb_age_s"]
+            if age >= 0:
+                self.rec.log(f"{VEHICLE_METRICS}/heartbeat_age_s/{rid}", rr.Scalars(age))
+                self.files.metric(msg.t_s, rid, "vehicle_heartbeat_age_s", age)
+            self.files.metric(msg.t_s, rid, "vehicle_armed", float(v["armed"]))
+            if len(v["position"]) == 3 and len(v["setpoint"]) == 3:
+                p, sp = np.asarray(v["position"]), np.asarray(v["setpoint"])
+                err = float(np.linalg.norm(sp - p))
+                self.rec.log(f"{VEHICLE_METRICS}/setpoint_error_m/{rid}", rr.Scalars(err))
+                self.files.metric(msg.t_s, rid, "vehicle_setpoint_error_m", err)
+                self.rec.log(f"{WORLD}/robots/{rid}/setpoint", rr.Points3D([sp], colors=[color], radii=0.025))
+                self.rec.log(f"{WORLD}/robots/{rid}/setpoint_line",
+                             rr.LineStrips3D([np.array([p, sp])], colors=[color], radii=0.004))
+            state = (v["phase"], v["mode"], v["armed"])
+            if self._vehicle_state.get(rid) != state:
+                self._vehicle_state[rid] = state
+                text = f"{rid}: {v['phase']}, {v['mode']}, {'ARMED' if v['armed'] else 'disarmed'}"
+                level = "WARN" if v["phase"] in ("lost", "failed") else "INFO"
+                self.rec.log(f"{VEHICLES}/{rid}", rr.TextLog(text + (f" ({v['error']})" if v["error"] else ""),
+                                                              level=level))
 
     def _on_telemetry(self, msg: Message) -> None:
         rid = msg.src

@@ -57,6 +57,7 @@ class Keys:
         self.event = f"{self.root}/event"
         self.ctl = f"{self.root}/ctl"
         self.roster = f"{self.root}/roster"
+        self.vehicle = f"{self.root}/vehicle"
         self.alive_all = f"{self.root}/alive/**"
 
     def air(self, robot: str) -> str:

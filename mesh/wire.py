@@ -155,6 +155,18 @@ def _member(x: Any) -> tuple[int, str, int, str]:
     return _count(x[0]), _ident(x[1]), _count(x[2]), _text(x[3])
 
 
+def _vehicle(x: Any) -> dict[str, Any]:
+    """One vehicle's status in a `vehicle` message."""
+    if not isinstance(x, dict):
+        raise Invalid("type")
+    armed = x.get("armed")
+    if not isinstance(armed, bool):
+        raise Invalid("type")
+    return {"phase": _text(x["phase"]), "mode": _text(x["mode"]), "armed": armed,
+            "hb_age_s": _finite(x["hb_age_s"]), "position": _vector(0, 3)(x["position"]),
+            "setpoint": _vector(0, 3)(x["setpoint"]), "error": _text(x["error"])}
+
+
 def _roster_consistent(body: dict[str, Any]) -> None:
     if not 1 <= body["n_slots"] <= MAX_ENTRIES:
         raise Invalid("range")
@@ -176,6 +188,7 @@ SCHEMAS: dict[str, dict[str, Callable[[Any], Any]]] = {
     },
     "event": {"action": _ident, "robot": _text, "detail": _text},
     "ctl": {"action": _ident, "robot": _text, "args": _list_of(_text, MAX_ENTRIES)},
+    "vehicle": {"vehicles": _map_of(_vehicle)},
     "roster": {"version": _count, "n_slots": _count, "members": _list_of(_member, MAX_ENTRIES)},
 }
 # checks across the fields of a kind, after each field passed its own

@@ -318,13 +318,13 @@ def main(argv: list[str] | None = None) -> int:
         tmp.write_text(bound + "\n")
         tmp.replace(a.port_file)  # whoever waits for it never reads half a line
     log(f"sysid {a.sysid} listening on {bound}, x{a.speedup} time, ready after {a.startup_s:.1f} s")
-    stopping = []
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_: stopping.append(1))
+    from camnet.proc import stop_event
+
+    stop = stop_event(death_signal=signal.SIGKILL)  # SIGTERM/SIGINT, or the launcher gone
     ep = Endpoint(conn, a.sysid, ap)
     wall0 = time.monotonic()
     try:
-        while not stopping and (a.duration is None or ap.t_s < a.duration):
+        while not stop.is_set() and (a.duration is None or ap.t_s < a.duration):
             ep.poll()
             ap.step(PHYSICS_DT_S)
             ep.emit()

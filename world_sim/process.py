@@ -33,16 +33,65 @@ from world_sim.world import World
 NAME = "world"
 
 
+def linked_vehicle_factory(cfg: Config, urls: dict[str, str]):  # type: ignore[no-untyped-def]
+    """Vehicles for `camnet up`: a MAVLink adapter thread for each robot on a
+    SITL endpoint (its URL from the launcher) or an external autopilot."""
+    from vehicle_links.frames import LocalFrame
+    from vehicle_links.mavlink_link import LinkSettings, MavlinkVehicle
+    from vehicle_links.vehicles import LinkedVehicle
+
+    def make(robot: RobotCfg) -> LinkedVehicle | None:
+        v = robot.vehicle
+        if v.kind == "integrator":
+            return None
+        url = urls.get(robot.id, "") if v.kind == "sitl" else v.url
+        if not url:
+            raise ValueError(f"robot {robot.id}: no URL for its {v.kind} vehicle")
+        origin = cfg.origin_enu(robot)
+        dim = cfg.camera.state_dim
+        settings = LinkSettings(
+            url=url, frame=LocalFrame(origin), takeoff_alt_m=cfg.start_state(robot)[2] - origin[2],
+            sysid=v.sysid, flavor=v.flavor, setpoint_hz=v.setpoint_hz, heartbeat_timeout_s=v.heartbeat_timeout_s,
+            ready_timeout_s=v.ready_timeout_s, on_failure=v.on_failure,
+            signing_key=bytes.fromhex(v.signing_key) if v.signing_key else None,
+            use_yaw=dim >= 4 and cfg.actuated_mask(robot)[3])
+        link = MavlinkVehicle(robot.id, settings)
+        link.start()
+        log(NAME, f"{robot.id}: MAVLink vehicle at {url} (origin {origin} ENU, takeoff to "
+                  f"{settings.takeoff_alt_m:.2f} m)")
+        return LinkedVehicle(link)
+
+    return make
+
+
+def vehicle_body(st) -> dict:  # type: ignore[no-untyped-def, type-arg]
+    """A VehicleStatus as the `vehicle` message carries it."""
+    return {"phase": st.phase, "mode": st.mode, "armed": bool(st.armed),
+            "hb_age_s": st.heartbeat_age_s if np.isfinite(st.heartbeat_age_s) else -1.0,
+            "position": [] if st.position_enu is None else [float(v) for v in st.position_enu],
+            "setpoint": [] if st.setpoint_enu is None else [float(v) for v in st.setpoint_enu],
+            "error": st.error[:500]}
+
+
 def run(
-    cfg: Config, session: zenoh.Session, run_id: str, stop: threading.Event, *, start_timeout_s: float = 30.0
+    cfg: Config, session: zenoh.Session, run_id: str, stop: threading.Event, *, start_timeout_s: float = 30.0,
+    vehicle_urls: dict[str, str] | None = None, vehicle_timeout_s: float = 120.0,
 ) -> int:
     keys = Keys(run_id)
     inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
-    world = World(cfg, np.random.default_rng([cfg.run.seed, 0]))
+    world = World(cfg, np.random.default_rng([cfg.run.seed, 0]),
+                  vehicle_factory=linked_vehicle_factory(cfg, vehicle_urls or {}))
+    try:
+        return _run(cfg, session, keys, inbox, world, stop, start_timeout_s, vehicle_timeout_s)
+    finally:
+        world.close()
+
+
+def _run(cfg, session, keys, inbox, world, stop, start_timeout_s, vehicle_timeout_s) -> int:  # type: ignore[no-untyped-def]
     drops = wire.DropCounter()
     pub = {name: session.declare_publisher(k) for name, k in
            [("clock", keys.clock), ("world", keys.world), ("event", keys.event), ("ctl", keys.ctl),
-            ("roster", keys.roster)]}
+            ("roster", keys.roster), ("vehicle", keys.vehicle)]}
     sense: dict[str, zenoh.Publisher] = {}
     roster_sent = -1
 
@@ -87,6 +136,19 @@ def run(
             event("waiting", robot_id, "for a TDMA slot to come free")
         else:
             joined(robot, slot)
+
+    def watch_vehicles(seen: dict[str, tuple[str, str, bool]]) -> None:
+        """Events when a vehicle's phase, mode or armed state changes; a
+        vehicle lost or failed takes its robot out of the world."""
+        for rid, st in world.vehicle_status().items():
+            now = (st.phase, st.mode, st.armed)
+            if seen.get(rid) != now:
+                seen[rid] = now
+                detail = f"{st.phase}, {st.mode}, {'armed' if st.armed else 'disarmed'}"
+                event("vehicle", rid, detail + (f": {st.error}" if st.error else ""))
+                log(NAME, f"t={world.t_s:.2f}s {rid} vehicle {detail}" + (f": {st.error}" if st.error else ""))
+            if st.phase in ("lost", "failed"):
+                leave(rid, f"vehicle {st.phase}: {st.error}")
 
     guard = Guard(NAME, drops)
     alive_agents: set[str] = set()
@@ -134,6 +196,20 @@ def run(
     missing = set(cfg.roster) - alive_agents
     if missing:
         log(NAME, f"starting without {sorted(missing)} (not alive after {start_timeout_s:.0f} s)")
+    # Vehicles take off to their starts before the clock runs.
+    deadline = time.monotonic() + vehicle_timeout_s
+    last_note, seen = 0.0, {}
+    while not stop.is_set() and time.monotonic() < deadline:
+        drain()
+        phases = {rid: st.phase for rid, st in world.vehicle_status().items()}
+        watch_vehicles(seen)
+        if all(p in ("flying", "failed", "lost") for p in phases.values()):
+            break
+        if time.monotonic() - last_note > 5.0:
+            last_note = time.monotonic()
+            log(NAME, "waiting for vehicles: " + ", ".join(f"{r} {p}" for r, p in sorted(phases.items())))
+        time.sleep(0.1)
+    watch_vehicles(seen)
     event("start", "", f"seed {cfg.run.seed}, {len(cfg.roster)} robots, time x{cfg.run.time_scale}")
     log(NAME, f"clock started: {cfg.run.duration_s:.0f} s of world time at x{cfg.run.time_scale}")
 
@@ -166,7 +242,12 @@ def run(
                     sense[rid] = session.declare_publisher(keys.sense(rid))
                 sense[rid].put(wire.encode("sense", NAME, t, pose=[float(v) for v in world.sense_pose(rid)]))
         pub["clock"].put(wire.encode("clock", NAME, t, running=True))
+        watch_vehicles(seen)
         if world.metrics_due():
+            vehicles = world.vehicle_status()
+            if vehicles:
+                pub["vehicle"].put(wire.encode("vehicle", NAME, t, vehicles={r: vehicle_body(st)
+                                                                          for r, st in vehicles.items()}))
             robots = {rid: [float(v) for v in p] for rid, p in world.truth().items()}
             metrics = {"H": world.coverage_H(), "n_robots": float(len(robots)), "overruns": float(overruns)}
             pub["world"].put(wire.encode("world", NAME, t, robots=robots, metrics=metrics))
@@ -194,11 +275,14 @@ def execute(ev: EventCfg, world: World, ctl: zenoh.Publisher, leave, add) -> Non
 
 def main(argv: list[str] | None = None) -> int:
     p = process_parser("python -m world_sim.process")
+    p.add_argument("--vehicle-url", action="append", default=[], metavar="ROBOT=URL",
+                   help="where the SITL endpoint of ROBOT listens (camnet up passes these)")
     a = p.parse_args(argv)
     cfg = load_config(a.config)
+    urls = dict(pair.split("=", 1) for pair in a.vehicle_url)
     stop = stop_event(death_signal=signal.SIGKILL)  # holds no data; may be frozen
     with open_client(a.endpoint, cfg.zenoh.lease_ms) as session:
-        return run(cfg, session, a.run_id, stop)
+        return run(cfg, session, a.run_id, stop, vehicle_urls=urls)
 
 
 if __name__ == "__main__":

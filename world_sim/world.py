@@ -6,6 +6,7 @@ step this same object.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -13,6 +14,9 @@ import numpy.typing as npt
 
 from camnet.config import Config, RobotCfg
 from mesh.roster import Roster
+from vehicle_links.frames import LocalFrame
+from vehicle_links.status import VehicleStatus
+from vehicle_links.vehicles import QuadVehicle, Vehicle
 from world_sim.environment import Bump, Environment, Raster, SampledQ, sample_grid
 from world_sim.kinematics import integrator_step, yaw_step
 
@@ -42,12 +46,31 @@ class Body:
     pos_m: FloatArray
     waypoint_m: FloatArray
     actuated: npt.NDArray[np.bool_]
+    vehicle: Vehicle | None = None  # None: world_sim's integrator
+
+
+def sim_vehicle(cfg: Config, robot: RobotCfg) -> Vehicle | None:
+    """The vehicle of a robot in `camnet sim`: the integrator (None), or the
+    SITL quadrotor's dynamics in process. An external autopilot cannot be
+    flown in virtual time."""
+    kind = robot.vehicle.kind
+    if kind == "integrator":
+        return None
+    if kind == "sitl":
+        start = np.array(cfg.start_state(robot), float)
+        v = QuadVehicle.hovering(start[:3], LocalFrame(cfg.origin_enu(robot)), max_speed_mps=cfg.vehicle.max_speed_mps)
+        if len(start) >= 4:
+            v.ap.yaw = LocalFrame.yaw_to_ned(float(start[3]))
+        return v
+    raise ValueError(f"robot {robot.id} flies an external MAVLink vehicle (vehicle.kind = 'mavlink'): "
+                     "`camnet sim` runs in virtual time and cannot fly it; use `camnet up`")
 
 
 @dataclass
 class World:
     cfg: Config
     rng: np.random.Generator
+    vehicle_factory: Callable[[RobotCfg], Vehicle | None] | None = None  # default: `sim_vehicle`
     env: Environment = field(init=False)
     metrics_grid: SampledQ = field(init=False)
     bodies: dict[str, Body] = field(init=False)
@@ -62,12 +85,14 @@ class World:
         self.bodies = {}
         self.roster = Roster.initial(self.cfg.roster, self.cfg.n_slots, hold_s=self.cfg.mesh.staleness_s)
         self.waiting: list[RobotCfg] = []  # adds waiting for a slot to come free
+        self.departed: list[Vehicle] = []  # vehicles of removed robots, landing
         for r in self.cfg.robots:
             self._place(r)
 
     def _place(self, robot: RobotCfg) -> None:
         start = np.array(self.cfg.start_state(robot), float)
-        self.bodies[robot.id] = Body(start, start.copy(), np.array(self.cfg.actuated_mask(robot)))
+        make = self.vehicle_factory or (lambda r: sim_vehicle(self.cfg, r))
+        self.bodies[robot.id] = Body(start, start.copy(), np.array(self.cfg.actuated_mask(robot)), make(robot))
 
     def add(self, robot: RobotCfg) -> int | None:
         """Bring a robot into the world at its start: its TDMA slot, or None
@@ -83,7 +108,11 @@ class World:
         if slot is None:
             self.waiting.append(robot)
             return None
-        self._place(robot)
+        try:
+            self._place(robot)
+        except ValueError:
+            self.roster.release(robot.id, self.t_s)
+            raise
         return slot
 
     def admit_waiting(self) -> list[tuple[RobotCfg, int]]:
@@ -94,7 +123,11 @@ class World:
             if slot is None:
                 break
             robot = self.waiting.pop(0)
-            self._place(robot)
+            try:
+                self._place(robot)
+            except ValueError:
+                self.roster.release(robot.id, self.t_s)
+                continue
             admitted.append((robot, slot))
         return admitted
 
@@ -117,25 +150,70 @@ class World:
         """Take a robot out of the world; its slot comes free after the
         staleness bound."""
         self.roster.release(robot, self.t_s)
-        return self.bodies.pop(robot, None) is not None
+        body = self.bodies.pop(robot, None)
+        if body is not None and body.vehicle is not None:
+            body.vehicle.land()
+            self.departed.append(body.vehicle)  # its link lands it; closed with the world
+        return body is not None
+
+    def vehicle_status(self) -> dict[str, VehicleStatus]:
+        """The MAVLink (or in-process SITL) vehicles flying robots now."""
+        out = {}
+        for rid, b in self.bodies.items():
+            if b.vehicle is not None:
+                st = b.vehicle.status()
+                if st is not None:
+                    out[rid] = st
+        return out
+
+    def close(self) -> None:
+        """Land what still flies and let the vehicle links go."""
+        for b in self.bodies.values():
+            if b.vehicle is not None:
+                b.vehicle.land()
+        for v in [b.vehicle for b in self.bodies.values() if b.vehicle is not None] + self.departed:
+            v.close()
 
     def step(self) -> None:
         """Advance truth by one world tick dt_s."""
         dt = self.cfg.world.dt_s
         v = self.cfg.vehicle
         for body in self.bodies.values():
+            if body.vehicle is not None:
+                self._fly(body, dt)
+                continue
             body.pos_m[:3] = integrator_step(body.pos_m[:3], body.waypoint_m[:3], max_speed_mps=v.max_speed_mps,
                                              dt_s=dt)
             if self.model.state_dim >= 4:
                 body.pos_m[3] = yaw_step(body.pos_m[3], body.waypoint_m[3], max_rate_rps=v.max_yaw_rate_rps,
                                          dt_s=dt)
-            if self.model.state_dim == 6:  # pan and tilt: rate limited, inside P
-                reach = v.max_yaw_rate_rps * dt
-                for k, limit in ((4, self.pan_tilt_limits[0]), (5, self.pan_tilt_limits[1])):
-                    target = min(max(body.waypoint_m[k], -limit), limit)
-                    body.pos_m[k] += min(max(target - body.pos_m[k], -reach), reach)
+            if self.model.state_dim == 6:
+                self._gimbal(body, dt)
         self.step_index += 1
         self.t_s = self.step_index * dt
+
+    def _gimbal(self, body: Body, dt: float) -> None:
+        """Pan and tilt: rate limited, inside P."""
+        reach = self.cfg.vehicle.max_yaw_rate_rps * dt
+        for k, limit in ((4, self.pan_tilt_limits[0]), (5, self.pan_tilt_limits[1])):
+            target = min(max(body.waypoint_m[k], -limit), limit)
+            body.pos_m[k] += min(max(target - body.pos_m[k], -reach), reach)
+
+    def _fly(self, body: Body, dt: float) -> None:
+        """A robot on a vehicle: the waypoint goes to it, its pose comes back
+        as the truth (held while the vehicle reports none)."""
+        assert body.vehicle is not None
+        dim = self.model.state_dim
+        yaw = float(body.waypoint_m[3]) if dim >= 4 and body.actuated[3] else None
+        body.vehicle.command(body.waypoint_m[:3], yaw)
+        body.vehicle.step(dt)
+        pose = body.vehicle.pose()
+        if pose is not None:
+            body.pos_m[:3] = pose[0]
+            if dim >= 4:
+                body.pos_m[3] = pose[1]
+        if dim == 6:
+            self._gimbal(body, dt)
 
     def _crossed(self, rate_hz: float) -> bool:
         """True on the tick where a rate_hz schedule (keyed to t = 0) fires."""

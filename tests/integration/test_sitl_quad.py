@@ -185,6 +185,9 @@ def test_foreign_and_malformed_traffic_is_ignored(endpoint):
     assert g.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, target=SYSID + 1) is None, "another system's command"
     g.c.write(bytes(range(256)) * 8 + b"\xfd\x09\x00\x00")  # noise, then half a MAVLink 2 frame
     g.c.write(os.urandom(4096))
+    # A frame the noise seemed to start may swallow what follows, up to the
+    # longest MAVLink 2 frame (280 bytes); zeros close it without starting another.
+    g.c.write(bytes(300))
     assert g.heartbeat() is not None
     assert g.command(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_HOME_POSITION).result == mav.MAV_RESULT_ACCEPTED
     assert g.command(mav.MAV_CMD_DO_SET_ROI).result == mav.MAV_RESULT_UNSUPPORTED

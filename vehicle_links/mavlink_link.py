@@ -1,0 +1,447 @@
+"""The MAVLink adapter: one vehicle, driven the way a careful ground station
+drives a real autopilot, on a thread of its own so a slow or silent vehicle
+never stalls the world clock.
+
+Sequence (each wait bounded):
+connect -> first HEARTBEAT of the vehicle (its system id, its autopilot:
+ArduPilot or PX4) -> request telemetry rates (SET_MESSAGE_INTERVAL) -> wait
+until the vehicle reports itself ready (HEARTBEAT system status STANDBY,
+EKF_STATUS_REPORT position flags where the autopilot sends them, a 3-D GPS
+fix where it reports GPS) -> guided mode (ArduPilot GUIDED; PX4 OFFBOARD,
+after a second of setpoints, as PX4 requires), confirmed in two successive
+HEARTBEATs and requested again when the vehicle reverted it -> arm, retried
+while a pre-arm check refuses it (its STATUSTEXT is the reason reported) ->
+takeoff at once (ArduPilot MAV_CMD_NAV_TAKEOFF; PX4 a setpoint above) -> when
+at altitude, `flying`: SET_POSITION_TARGET_LOCAL_NED streamed at
+`setpoint_hz` (>= 4 Hz, so PX4 stays in OFFBOARD) with the latest waypoint;
+LOCAL_POSITION_NED and ATTITUDE are the robot's state.
+
+A HEARTBEAT silence longer than `heartbeat_timeout_s` is `lost`. A step that
+fails after its retries is handled per `on_failure`: `land`, `hold`
+(ArduPilot LOITER, PX4 AUTO.LOITER), or `retry` the sequence. ENU <-> NED is
+`vehicle_links.frames.LocalFrame`.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+from vehicle_links.frames import LocalFrame  # noqa: E402
+from vehicle_links.status import VehicleStatus  # noqa: E402
+
+mav = mavutil.mavlink
+FloatArray = npt.NDArray[np.float64]
+
+POS_ONLY_MASK = 0xDF8  # SET_POSITION_TARGET_LOCAL_NED: position only (velocity, acceleration, yaw ignored)
+POS_YAW_MASK = 0x9F8  # position and yaw
+EKF_READY = 1 | 2 | 8 | 16 | 32  # attitude, horizontal velocity, horizontal position (rel, abs), vertical position
+ARDUPILOT_MODES = {"GUIDED": 4, "LOITER": 5, "LAND": 9, "RTL": 6, "STABILIZE": 0}
+PX4_MODES = {"OFFBOARD": 6 << 16, "LOITER": (4 << 16) | (3 << 24), "LAND": (4 << 16) | (6 << 24),
+             "POSCTL": 3 << 16}
+
+
+class LinkFailure(Exception):
+    """A step of the sequence failed after its retries; the message says why."""
+
+
+@dataclass(frozen=True)
+class LinkSettings:
+    url: str  # pymavlink: tcp:HOST:PORT, udpin:HOST:PORT, udpout:HOST:PORT, or a serial device
+    frame: LocalFrame
+    takeoff_alt_m: float  # above the local origin
+    sysid: int | None = None  # the vehicle's system id; None takes the first vehicle heard
+    flavor: str = "auto"  # auto | ardupilot | px4
+    setpoint_hz: float = 10.0
+    heartbeat_timeout_s: float = 3.0
+    ready_timeout_s: float = 60.0
+    command_timeout_s: float = 2.0
+    retries: int = 3
+    on_failure: str = "land"  # land | hold | retry
+    signing_key: bytes | None = None
+    use_yaw: bool = False
+
+
+@dataclass
+class MavlinkVehicle:
+    name: str
+    settings: LinkSettings
+    phase: str = "starting"
+    error: str = ""
+    _lock: threading.Lock = field(default_factory=threading.Lock)
+    _stop: threading.Event = field(default_factory=threading.Event)
+    _land: threading.Event = field(default_factory=threading.Event)
+    _thread: threading.Thread | None = None
+    _conn: Any = None
+    _target_sys: int = 0
+    _target_comp: int = 1
+    _flavor: str = ""
+    _hb_mono: float = 0.0
+    _hb: Any = None
+    _mode: str = "?"
+    _armed: bool = False
+    _system_status: int = 0
+    _ekf_flags: int | None = None
+    _gps_fix: int | None = None
+    _pos_ned: FloatArray | None = None
+    _yaw_ned: float | None = None
+    _setpoint_enu: FloatArray | None = None
+    _setpoint_yaw_enu: float | None = None
+    _acks: dict[int, int] = field(default_factory=dict)
+    _texts: deque[str] = field(default_factory=lambda: deque(maxlen=8))
+    _last_gcs_hb: float = 0.0
+    foreign: int = 0
+    bad: int = 0
+    _eof: bool = False
+
+    # --- the world's side (any thread) ---------------------------------------
+
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._run, name=f"mavlink-{self.name}", daemon=True)
+        self._thread.start()
+
+    def set_waypoint(self, p_enu: FloatArray, yaw_enu: float | None = None) -> None:
+        p = np.asarray(p_enu, float)[:3]
+        if np.all(np.isfinite(p)):
+            with self._lock:
+                self._setpoint_enu = p.copy()
+                self._setpoint_yaw_enu = yaw_enu
+
+    def land(self) -> None:
+        """Bring it down (the robot is removed); the link stays until it has landed."""
+        self._land.set()
+
+    def stop(self, timeout_s: float = 1.0) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+
+    def status(self) -> VehicleStatus:
+        with self._lock:
+            pos = None if self._pos_ned is None else self.settings.frame.to_enu(self._pos_ned)
+            yaw = None if self._yaw_ned is None else LocalFrame.yaw_to_enu(self._yaw_ned)
+            age = math.inf if not self._hb_mono else time.monotonic() - self._hb_mono
+            sp = None if self._setpoint_enu is None else self._setpoint_enu.copy()
+            return VehicleStatus(self.phase, self._mode, self._armed, age, pos, yaw, sp, self.error,
+                                 tuple(self._texts))
+
+    # --- the link thread -----------------------------------------------------
+
+    def _set_phase(self, phase: str, error: str = "") -> None:
+        with self._lock:
+            self.phase = phase
+            if error:
+                self.error = error
+
+    def _run(self) -> None:
+        s = self.settings
+        try:
+            while not self._stop.is_set():
+                try:
+                    self._connect()
+                    self._sequence()
+                    self._fly()
+                    return
+                except LinkFailure as err:
+                    self._set_phase("failed", str(err))
+                    if self._conn is None or self._stop.is_set():
+                        return
+                    if s.on_failure == "retry" and self.phase != "lost":
+                        self._sleep(2.0)
+                        continue
+                    self._handle_failure()
+                    return
+        except Exception as err:  # a bug or an OS error: reported, never silent
+            self._set_phase("failed", f"{type(err).__name__}: {err}")
+        finally:
+            if self._conn is not None:
+                try:
+                    self._conn.close()
+                except OSError:
+                    pass
+
+    def _connect(self) -> None:
+        if self._conn is not None:
+            return
+        self._set_phase("connecting")
+        deadline = time.monotonic() + self.settings.ready_timeout_s
+        while True:
+            try:
+                self._conn = mavutil.mavlink_connection(self.settings.url, source_system=255,
+                                                        source_component=mav.MAV_COMP_ID_MISSIONPLANNER)
+                break
+            except OSError as err:  # TCP refused: the vehicle is not up yet
+                if time.monotonic() > deadline or self._stop.is_set():
+                    raise LinkFailure(f"cannot connect to {self.settings.url}: {err}") from None
+                self._sleep(0.5)
+        if self.settings.signing_key is not None:
+            self._conn.setup_signing(self.settings.signing_key, sign_outgoing=True)
+        if hasattr(self._conn, "handle_eof"):  # TCP: a closed peer is a lost vehicle (pymavlink would print per read)
+            self._conn.handle_eof = self._conn.handle_disconnect = self._closed_by_peer
+
+    def _closed_by_peer(self) -> None:
+        self._eof = True
+
+    def _sleep(self, seconds: float) -> None:
+        """Wait while still reading the link (and sending GCS heartbeats)."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end and not self._stop.is_set():
+            self._pump(min(0.05, end - time.monotonic()))
+
+    def _pump(self, timeout_s: float) -> None:
+        """Read what has arrived (at most timeout_s of waiting) and keep our
+        own 1 Hz heartbeat going, as a ground station does."""
+        now = time.monotonic()
+        if now - self._last_gcs_hb >= 1.0:
+            self._last_gcs_hb = now
+            self._conn.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE)
+        deadline = now + max(timeout_s, 0.0)
+        while True:
+            try:
+                msg = self._conn.recv_msg()
+            except Exception:  # hostile bytes the parser chokes on
+                self.bad += 1
+                msg = None
+            if msg is None:
+                if time.monotonic() >= deadline:
+                    return
+                time.sleep(0.005)
+                continue
+            self._on_message(msg)
+
+    def _on_message(self, msg: Any) -> None:
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            self.bad += 1
+            return
+        src = msg.get_srcSystem()
+        if kind == "HEARTBEAT":
+            if msg.type == mav.MAV_TYPE_GCS or msg.autopilot == mav.MAV_AUTOPILOT_INVALID:
+                return
+            if not self._target_sys:
+                if self.settings.sysid is not None and src != self.settings.sysid:
+                    self.foreign += 1
+                    return
+                self._target_sys, self._target_comp = src, msg.get_srcComponent()
+                self._flavor = self._flavor_of(msg.autopilot)
+            if src != self._target_sys:
+                self.foreign += 1
+                return
+            with self._lock:
+                self._hb, self._hb_mono = msg, time.monotonic()
+                self._armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+                self._mode = self._mode_name(msg.custom_mode)
+                self._system_status = msg.system_status
+            return
+        if not self._target_sys or src != self._target_sys:
+            self.foreign += 1
+            return
+        if kind == "COMMAND_ACK":
+            self._acks[msg.command] = msg.result
+        elif kind == "LOCAL_POSITION_NED":
+            with self._lock:
+                self._pos_ned = np.array([msg.x, msg.y, msg.z], float)
+        elif kind == "ATTITUDE":
+            with self._lock:
+                self._yaw_ned = float(msg.yaw)
+        elif kind == "EKF_STATUS_REPORT":
+            self._ekf_flags = int(msg.flags)
+        elif kind == "GPS_RAW_INT":
+            self._gps_fix = int(msg.fix_type)
+        elif kind == "STATUSTEXT":
+            with self._lock:
+                self._texts.append(str(msg.text))
+
+    def _flavor_of(self, autopilot: int) -> str:
+        if self.settings.flavor != "auto":
+            return self.settings.flavor
+        return "px4" if autopilot == mav.MAV_AUTOPILOT_PX4 else "ardupilot"
+
+    def _mode_name(self, custom_mode: int) -> str:
+        table = PX4_MODES if self._flavor == "px4" else ARDUPILOT_MODES
+        return next((k for k, v in table.items() if v == custom_mode), str(custom_mode))
+
+    # --- commands --------------------------------------------------------------
+
+    def _command(self, cmd: int, *params: float) -> int:
+        """COMMAND_LONG until acknowledged (confirmation counting up); the
+        result, or LinkFailure when no answer comes."""
+        p = list(params) + [0.0] * (7 - len(params))
+        for confirmation in range(self.settings.retries):
+            self._acks.pop(cmd, None)
+            self._conn.mav.command_long_send(self._target_sys, self._target_comp, cmd, confirmation, *p)
+            deadline = time.monotonic() + self.settings.command_timeout_s
+            while time.monotonic() < deadline and cmd not in self._acks:
+                if self._stop.is_set():  # sent once; a stopping link does not wait for answers
+                    raise LinkFailure("stopped")
+                self._pump(0.05)
+            if cmd in self._acks:
+                return self._acks[cmd]
+        raise LinkFailure(f"no COMMAND_ACK for command {cmd} after {self.settings.retries} tries")
+
+    def _wait(self, what: str, cond, timeout_s: float) -> None:  # type: ignore[no-untyped-def]
+        deadline = time.monotonic() + timeout_s
+        while not cond():
+            if self._stop.is_set():
+                raise LinkFailure("stopped")
+            if self._eof or (self._hb_mono and time.monotonic() - self._hb_mono > self.settings.heartbeat_timeout_s):
+                self._set_phase("lost")
+                raise LinkFailure(f"{self._silence()} while waiting for {what}")
+            if time.monotonic() > deadline:
+                raise LinkFailure(f"{what}: not within {timeout_s:.0f} s" + self._last_text())
+            self._pump(0.05)
+
+    def _silence(self) -> str:
+        if self._eof:
+            return "the vehicle closed the connection"
+        return f"no HEARTBEAT for {self.settings.heartbeat_timeout_s:.0f} s"
+
+    def _last_text(self) -> str:
+        with self._lock:
+            return f" (vehicle says: {self._texts[-1]!r})" if self._texts else ""
+
+    def _set_mode(self, name: str) -> None:
+        """Request a mode, confirm it in two successive HEARTBEATs, request
+        again when the vehicle reverted it."""
+        table = PX4_MODES if self._flavor == "px4" else ARDUPILOT_MODES
+        for _ in range(self.settings.retries):
+            result = self._command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                   table[name] & 0xFFFF if self._flavor != "px4" else (table[name] >> 16) & 0xFF,
+                                   (table[name] >> 24) & 0xFF if self._flavor == "px4" else 0)
+            if result != mav.MAV_RESULT_ACCEPTED:
+                self._sleep(1.0)
+                continue
+            seen = 0
+            last = self._hb
+            deadline = time.monotonic() + 3.0 * self.settings.heartbeat_timeout_s
+            while time.monotonic() < deadline and seen < 2:
+                self._pump(0.05)
+                if self._hb is not last:
+                    last = self._hb
+                    seen = seen + 1 if self._mode == name else -1
+                    if seen < 0:
+                        break  # reverted
+            if seen >= 2:
+                return
+            self._sleep(1.0)
+        raise LinkFailure(f"mode {name} did not hold after {self.settings.retries} requests" + self._last_text())
+
+    def _ready(self) -> bool:
+        if self._system_status < mav.MAV_STATE_STANDBY:
+            return False
+        if self._flavor == "ardupilot" and (self._ekf_flags is None or self._ekf_flags & EKF_READY != EKF_READY):
+            return False
+        return self._gps_fix is None or self._gps_fix >= 3
+
+    def _sequence(self) -> None:
+        s = self.settings
+        self._set_phase("waiting for heartbeat")
+        self._wait("the vehicle's HEARTBEAT", lambda: self._target_sys != 0, s.ready_timeout_s)
+        for msg_id, hz in ((mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 10.0), (mav.MAVLINK_MSG_ID_ATTITUDE, 10.0),
+                           (mav.MAVLINK_MSG_ID_SYS_STATUS, 1.0), (mav.MAVLINK_MSG_ID_GPS_RAW_INT, 1.0),
+                           (mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT, 1.0)):
+            self._command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz)  # UNSUPPORTED is fine
+        self._set_phase("waiting until ready")
+        self._wait("the vehicle to report ready", self._ready, s.ready_timeout_s)
+        self._set_phase("setting mode")
+        if self._flavor == "px4":
+            self._hold_here()
+            self._stream_for(1.0)
+            self._set_mode("OFFBOARD")
+        else:
+            self._set_mode("GUIDED")
+        self._set_phase("arming")
+        for attempt in range(s.retries):
+            if self._command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED:
+                break
+            if attempt == s.retries - 1:
+                raise LinkFailure("arming refused" + self._last_text())
+            self._sleep(2.0)
+        self._wait("the armed flag", lambda: self._armed, s.command_timeout_s * 2)
+        self._set_phase("taking off")
+        if self._flavor == "px4":
+            self._hold_here(altitude=s.takeoff_alt_m)
+        elif self._command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, s.takeoff_alt_m) != mav.MAV_RESULT_ACCEPTED:
+            raise LinkFailure("takeoff refused" + self._last_text())
+        self._wait("takeoff altitude", lambda: self._pos_ned is not None and -self._pos_ned[2] >=
+                   0.95 * s.takeoff_alt_m - 0.05, s.ready_timeout_s)
+        self._set_phase("flying")
+
+    def _hold_here(self, altitude: float | None = None) -> None:
+        """Setpoint at the current position (or straight above it)."""
+        with self._lock:
+            if self._pos_ned is None:
+                return
+            p = self._pos_ned.copy()
+            if altitude is not None:
+                p[2] = -altitude
+            self._setpoint_enu = self.settings.frame.to_enu(p)
+
+    def _stream_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self._send_setpoint()
+            self._sleep(1.0 / self.settings.setpoint_hz)
+
+    def _send_setpoint(self) -> None:
+        with self._lock:
+            sp, yaw = self._setpoint_enu, self._setpoint_yaw_enu
+        if sp is None:
+            return
+        n, e, d = self.settings.frame.to_ned(sp)
+        use_yaw = self.settings.use_yaw and yaw is not None
+        self._conn.mav.set_position_target_local_ned_send(
+            0, self._target_sys, self._target_comp, mav.MAV_FRAME_LOCAL_NED,
+            POS_YAW_MASK if use_yaw else POS_ONLY_MASK, n, e, d, 0, 0, 0, 0, 0, 0,
+            LocalFrame.yaw_to_ned(yaw) if use_yaw else 0.0, 0)
+
+    def _fly(self) -> None:
+        s = self.settings
+        period = 1.0 / max(s.setpoint_hz, 4.0)
+        while True:
+            if self._land.is_set():  # before the stop: a world that ends lands what it flies
+                self._land_now()
+                return
+            if self._stop.is_set():
+                return
+            if self._eof or time.monotonic() - self._hb_mono > s.heartbeat_timeout_s:
+                self._set_phase("lost", self._silence())
+                return
+            self._send_setpoint()
+            self._pump(period)
+
+    def _land_now(self) -> None:
+        self._set_phase("landing")
+        try:
+            if self._flavor == "px4":
+                self._set_mode("LAND")
+            else:
+                self._command(mav.MAV_CMD_NAV_LAND)
+            self._wait("landing", lambda: not self._armed, 120.0)
+            self._set_phase("landed")
+        except LinkFailure as err:
+            if not self._stop.is_set():
+                self._set_phase("failed", str(err))
+
+    def _handle_failure(self) -> None:
+        """After a failed step: land or hold, per settings (retry is the loop)."""
+        try:
+            if not self._armed:
+                return
+            if self.settings.on_failure == "hold":
+                self._set_mode("LOITER")
+            else:
+                self._land_now()
+        except LinkFailure as err:
+            self.error += f"; then {err}"
