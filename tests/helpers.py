@@ -3,9 +3,15 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
+import psutil
 from rerun.chunk import RrdReader
 
 from camnet.runfolder import read_events, read_metrics
@@ -62,3 +68,71 @@ def central_differences(H, states, i: int, steps) -> np.ndarray:
         minus[i, k] -= step
         fd[k] = (H(plus) - H(minus)) / (2 * step)
     return fd
+
+
+class Run:
+    """`camnet up CONFIG ...` in a session of its own, and what it leaves."""
+
+    def __init__(self, runs_dir: Path, *args: str, config: str = "configs/indoor_coverage.toml") -> None:
+        self.runs_dir = runs_dir
+        cmd = [sys.executable, "-m", "camnet", "up", config, "--runs-dir", str(runs_dir), *args]
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     start_new_session=True, text=True)
+        self.output = ""
+
+    @property
+    def run_dir(self) -> Path:
+        dirs = [p for p in self.runs_dir.iterdir() if (p / "run.json").exists()]
+        assert len(dirs) == 1, dirs
+        return dirs[0]
+
+    def info(self) -> dict:
+        return json.loads((self.run_dir / "run.json").read_text())
+
+    def wait_for(self, predicate, timeout_s: float, what: str) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            try:
+                if predicate():
+                    return
+            except (OSError, AssertionError, json.JSONDecodeError):
+                pass
+            if self.proc.poll() is not None:
+                break
+            time.sleep(0.1)
+        raise AssertionError(f"timed out waiting for {what}")
+
+    def started(self) -> bool:
+        events = (self.run_dir / "events.jsonl").read_text()
+        return '"action": "start"' in events
+
+    def finish(self, timeout_s: float) -> int:
+        try:
+            self.output, _ = self.proc.communicate(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self.kill_all()
+            self.output, _ = self.proc.communicate()
+            raise
+        return self.proc.returncode
+
+    def survivors(self) -> list[psutil.Process]:
+        out = []
+        for p in psutil.process_iter(["cmdline"]):
+            try:
+                cmd = " ".join(p.info["cmdline"] or [])
+                if str(self.runs_dir) in cmd or any(
+                    f"--run-id {run_id}" in cmd for run_id in [d.name for d in self.runs_dir.iterdir()]
+                ):
+                    if p.status() != psutil.STATUS_ZOMBIE:
+                        out.append(p)
+            except (psutil.NoSuchProcess, psutil.AccessDenied):
+                continue
+        return out
+
+    def kill_all(self) -> None:
+        try:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        for p in self.survivors():
+            p.kill()

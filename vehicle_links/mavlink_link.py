@@ -104,6 +104,7 @@ class MavlinkVehicle:
     foreign: int = 0
     bad: int = 0
     _eof: bool = False
+    _warned_others: bool = False
 
     # --- the world's side (any thread) ---------------------------------------
 
@@ -237,6 +238,11 @@ class MavlinkVehicle:
                 self._flavor = self._flavor_of(msg.autopilot)
             if src != self._target_sys:
                 self.foreign += 1
+                if self.settings.sysid is None and not self._warned_others:
+                    self._warned_others = True
+                    with self._lock:
+                        self._texts.append(f"camnet: system {src} also on this link; following {self._target_sys} "
+                                           "(set vehicle.sysid to choose)")
                 return
             with self._lock:
                 self._hb, self._hb_mono = msg, time.monotonic()
@@ -432,7 +438,7 @@ class MavlinkVehicle:
             self._set_phase("landed")
         except LinkFailure as err:
             if not self._stop.is_set():
-                self._set_phase("failed", str(err))
+                self._set_phase("failed", (f"{self.error}; then landing: " if self.error else "") + str(err))
 
     def _handle_failure(self) -> None:
         """After a failed step: land or hold, per settings (retry is the loop)."""
@@ -444,4 +450,5 @@ class MavlinkVehicle:
             else:
                 self._land_now()
         except LinkFailure as err:
-            self.error += f"; then {err}"
+            with self._lock:
+                self.error += f"; then {err}"

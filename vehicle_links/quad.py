@@ -50,6 +50,7 @@ DEFAULT_PARAMS: dict[str, float] = {
     "DISARM_DELAY": 5.0,  # s armed on the ground without a takeoff
     "ARMING_CHECK": 1.0,  # 0 skips the pre-arm checks
     "ATC_SLEW_YAW": 6000.0,  # centi-degrees/s
+    "SIM_BATT_LOW": 0.0,  # 1: the battery reads below minimum, so pre-arm refuses (a SITL fault to inject)
 }
 
 
@@ -129,6 +130,8 @@ class QuadAutopilot:
             return None
         if not self.ready():
             return "PreArm: EKF3 still initialising" if self.t_s < self.startup_s / 2 else "PreArm: GPS: no 3D fix"
+        if self.params["SIM_BATT_LOW"]:
+            return "PreArm: Battery 1 below minimum arming voltage"
         return None
 
     def arm(self, *, force: bool = False) -> int:

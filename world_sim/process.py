@@ -140,14 +140,16 @@ def _run(cfg, session, keys, inbox, world, stop, start_timeout_s, vehicle_timeou
     def watch_vehicles(seen: dict[str, tuple[str, str, bool]]) -> None:
         """Events when a vehicle's phase, mode or armed state changes; a
         vehicle lost or failed takes its robot out of the world."""
-        for rid, st in world.vehicle_status().items():
+        present = world.vehicle_status()
+        for key, rid, st in [(r, r, s) for r, s in present.items()] + [
+                (f"{r} (left)", r, s) for r, s in world.departed_status().items()]:
             now = (st.phase, st.mode, st.armed)
-            if seen.get(rid) != now:
-                seen[rid] = now
+            if seen.get(key) != now:
+                seen[key] = now
                 detail = f"{st.phase}, {st.mode}, {'armed' if st.armed else 'disarmed'}"
                 event("vehicle", rid, detail + (f": {st.error}" if st.error else ""))
                 log(NAME, f"t={world.t_s:.2f}s {rid} vehicle {detail}" + (f": {st.error}" if st.error else ""))
-            if st.phase in ("lost", "failed"):
+            if st.phase in ("lost", "failed") and rid in present:
                 leave(rid, f"vehicle {st.phase}: {st.error}")
 
     guard = Guard(NAME, drops)

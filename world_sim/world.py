@@ -85,7 +85,7 @@ class World:
         self.bodies = {}
         self.roster = Roster.initial(self.cfg.roster, self.cfg.n_slots, hold_s=self.cfg.mesh.staleness_s)
         self.waiting: list[RobotCfg] = []  # adds waiting for a slot to come free
-        self.departed: list[Vehicle] = []  # vehicles of removed robots, landing
+        self.departed: dict[str, Vehicle] = {}  # vehicles of removed robots (landing), by robot
         for r in self.cfg.robots:
             self._place(r)
 
@@ -153,7 +153,7 @@ class World:
         body = self.bodies.pop(robot, None)
         if body is not None and body.vehicle is not None:
             body.vehicle.land()
-            self.departed.append(body.vehicle)  # its link lands it; closed with the world
+            self.departed[robot] = body.vehicle  # its link lands it; closed with the world
         return body is not None
 
     def vehicle_status(self) -> dict[str, VehicleStatus]:
@@ -166,12 +166,21 @@ class World:
                     out[rid] = st
         return out
 
+    def departed_status(self) -> dict[str, VehicleStatus]:
+        """Vehicles of robots that left the world (landing, or landed)."""
+        out = {}
+        for rid, v in self.departed.items():
+            st = v.status()
+            if st is not None:
+                out[rid] = st
+        return out
+
     def close(self) -> None:
         """Land what still flies and let the vehicle links go."""
         for b in self.bodies.values():
             if b.vehicle is not None:
                 b.vehicle.land()
-        for v in [b.vehicle for b in self.bodies.values() if b.vehicle is not None] + self.departed:
+        for v in [b.vehicle for b in self.bodies.values() if b.vehicle is not None] + list(self.departed.values()):
             v.close()
 
     def step(self) -> None:

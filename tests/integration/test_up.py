@@ -12,12 +12,12 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import psutil
 import pytest
 from helpers import (
     SHORT_EVENTS,
+    Run,
     check_stages,
     check_tables_drop,
     left_times,
@@ -28,95 +28,8 @@ from camnet.config import load_config
 from camnet.runfolder import read_events, read_metrics
 
 pytestmark = pytest.mark.integration
-CONFIG = "configs/indoor_coverage.toml"
 ENTITIES = {"/world/environment", "/world/robots/r1", "/world/robots/r1/fov", "/world/robots/r1/cone",
             "/world/links/r1", "/metrics/team/H", "/metrics/robots/grad_norm/r1", "/mesh/age_s/r1/r2", "/events"}
-
-
-class Run:
-    def __init__(self, runs_dir: Path, *args: str) -> None:
-        self.runs_dir = runs_dir
-        cmd = [sys.executable, "-m", "camnet", "up", CONFIG, "--runs-dir", str(runs_dir), *args]
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     start_new_session=True, text=True)
-        self.output = ""
-
-    @property
-    def run_dir(self) -> Path:
-        dirs = [p for p in self.runs_dir.iterdir() if (p / "run.json").exists()]
-        assert len(dirs) == 1, dirs
-        return dirs[0]
-
-    def info(self) -> dict:
-        return json.loads((self.run_dir / "run.json").read_text())
-
-    def wait_for(self, predicate, timeout_s: float, what: str) -> None:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            try:
-                if predicate():
-                    return
-            except (OSError, AssertionError, json.JSONDecodeError):
-                pass
-            if self.proc.poll() is not None:
-                break
-            time.sleep(0.1)
-        raise AssertionError(f"timed out waiting for {what}")
-
-    def started(self) -> bool:
-        events = (self.run_dir / "events.jsonl").read_text()
-        return '"action": "start"' in events
-
-    def finish(self, timeout_s: float) -> int:
-        try:
-            self.output, _ = self.proc.communicate(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            self.kill_all()
-            self.output, _ = self.proc.communicate()
-            raise
-        return self.proc.returncode
-
-    def survivors(self) -> list[psutil.Process]:
-        out = []
-        for p in psutil.process_iter(["cmdline"]):
-            try:
-                cmd = " ".join(p.info["cmdline"] or [])
-                if str(self.runs_dir) in cmd or any(
-                    f"--run-id {run_id}" in cmd for run_id in [d.name for d in self.runs_dir.iterdir()]
-                ):
-                    if p.status() != psutil.STATUS_ZOMBIE:
-                        out.append(p)
-            except (psutil.NoSuchProcess, psutil.AccessDenied):
-                continue
-        return out
-
-    def kill_all(self) -> None:
-        try:
-            os.killpg(self.proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        for p in self.survivors():
-            p.kill()
-
-
-@pytest.fixture
-def start(tmp_path):
-    runs: list[Run] = []
-
-    def _start(*args: str) -> Run:
-        run = Run(tmp_path / f"runs{len(runs)}", *args)
-        runs.append(run)
-        return run
-
-    yield _start
-    for run in runs:
-        if run.proc.poll() is None:
-            run.kill_all()
-            run.proc.wait()
-        left = run.survivors()
-        for p in left:
-            p.kill()
-        assert not left, f"processes left behind: {left}"
 
 
 def test_indoor_coverage_stages_over_separate_processes(start):
@@ -198,6 +111,10 @@ def test_garbage_injections_and_world_crash(start):
                 s.put(key, junk)
         time.sleep(0.5)
 
+    def r3_drops() -> float:
+        return max([v for _, src, name, v in read_metrics(run.run_dir) if name == "wire_drops" and src == "r3"] + [0])
+
+    run.wait_for(lambda: r3_drops() >= 4, 10, "junk on air/ and clock to reach r3 and be counted")
     t0 = inject(run, "freeze", "r2")
     run.wait_for(lambda: "r2" in left_times(run.run_dir), 10, "the world to notice the frozen agent")
     assert time.monotonic() - t0 < 3.5, "a frozen process is noticed within about a lease"
@@ -217,8 +134,6 @@ def test_garbage_injections_and_world_crash(start):
     assert "last log lines" in run.output
     logs = {p.stem: p.read_text() for p in (run.run_dir / "logs").glob("*.log")}
     assert "exiting (removed from the world)" in logs["agent-r3"]
-    drops = [v for _, src, name, v in read_metrics(run.run_dir) if name == "wire_drops" and src == "r3"]
-    assert drops and max(drops) >= 4, "junk on air/ and sense/ reached r3 and was counted"
 
 
 def test_robots_join_while_running(start):

@@ -1,0 +1,247 @@
+"""The MAVLink adapter against the SITL endpoint: the indoor experiment flown
+over MAVLink, and the fault paths (arming refused, heartbeat lost, endpoint
+killed, nothing listening, foreign and malformed traffic on the link).
+Everything listens on 127.0.0.1, port 0; every process is stopped.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from helpers import recorded_entities
+
+from camnet.config import load_config
+from camnet.runfolder import read_events, read_metrics
+from camnet.simrun import run_sim
+from vehicle_links.frames import LocalFrame
+from vehicle_links.mavlink_link import LinkSettings, MavlinkVehicle
+
+pytestmark = pytest.mark.integration
+SITL_CONFIG = "configs/indoor_coverage_sitl.toml"
+
+
+def test_indoor_coverage_flown_by_three_sitl_endpoints(start, tmp_path):
+    """Three SITL endpoints fly the indoor experiment: H within 10 % of the
+    same run on world_sim kinematics; a removal lands its vehicle, a killed
+    endpoint takes its robot out; the monitor has each vehicle's state."""
+    events = '[{t_s = 20.0, action = "remove", robot = "r3"}]'
+    run = start("--duration", "40", "--set", "run.time_scale=2", "--set", f"events={events}", config=SITL_CONFIG)
+    run.wait_for(lambda: run.started(), 60, "the vehicles to take off and the clock to start")
+    run.wait_for(lambda: any(e["action"] == "left" and e["robot"] == "r3" for e in read_events(run.run_dir)),
+                 40, "r3 to be removed")
+    victim = run.info()["pids"]["vehicle-r2"]
+    time.sleep(2.0)
+    os.kill(victim, signal.SIGKILL)
+    t_kill = time.monotonic()
+    run.wait_for(lambda: any(e["action"] == "left" and e["robot"] == "r2" for e in read_events(run.run_dir)),
+                 10, "r2 to leave when its endpoint dies")
+    assert time.monotonic() - t_kill < 5.0
+    rc = run.finish(timeout_s=60)
+    assert rc == 0, run.output
+
+    left = {e["robot"]: e["detail"] for e in read_events(run.run_dir) if e["action"] == "left"}
+    assert left["r3"] == "removed" and "vehicle lost" in left["r2"], left
+    vehicle_events = [e for e in read_events(run.run_dir) if e["action"] == "vehicle"]
+    assert any(e["robot"] == "r1" and e["detail"].startswith("flying, GUIDED, armed") for e in vehicle_events)
+    assert any(e["robot"] == "r3" and e["detail"].startswith("landing") for e in vehicle_events), \
+        "a removed robot's vehicle is landed"
+    rows = read_metrics(run.run_dir)
+    err = [v for _, src, name, v in rows if src == "r1" and name == "vehicle_setpoint_error_m"]
+    assert err and max(err[len(err) // 2:]) < 0.5, "r1 keeps close to its setpoints"
+    assert {"/vehicles/r1", "/metrics/vehicles/heartbeat_age_s/r1", "/world/robots/r1/setpoint"} <= \
+        recorded_entities(run.run_dir / "recording.rrd")
+
+    base = load_config("configs/indoor_coverage.toml", {"run.duration_s": 40.0, "events": [
+        {"t_s": 20.0, "action": "remove", "robot": "r3"}]})
+    kinematic = run_sim(base, runs_root=tmp_path / "kinematic", quiet=True)["stages"][0]["H_end"]
+    flown = json.loads((run.run_dir / "summary.json").read_text())["stages"][0]["H_end"]
+    assert abs(flown - kinematic) / kinematic < 0.10, (flown, kinematic)
+
+
+# --- the adapter alone, against one endpoint ---------------------------------
+
+
+@pytest.fixture
+def endpoint(tmp_path):
+    procs = []
+
+    def _start(*extra: str) -> tuple[str, subprocess.Popen]:
+        port_file = tmp_path / f"port{len(procs)}"
+        proc = subprocess.Popen([sys.executable, "-m", "vehicle_links.sitl_quad", "--listen", "tcp:127.0.0.1:0",
+                                 "--speedup", "4", "--startup-s", "2", "--port-file", str(port_file), *extra],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        procs.append(proc)
+        deadline = time.monotonic() + 10
+        while not port_file.exists():
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.02)
+        return port_file.read_text().strip(), proc
+
+    yield _start
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGCONT)
+            p.kill()
+        p.wait()
+
+
+def link(url: str, **kw) -> MavlinkVehicle:
+    settings = LinkSettings(url=url, frame=LocalFrame((1.0, 2.0, 0.0)), takeoff_alt_m=1.0,
+                            heartbeat_timeout_s=2.0, ready_timeout_s=20.0, command_timeout_s=1.0, **kw)
+    v = MavlinkVehicle("test", settings)
+    v.start()
+    return v
+
+
+def wait_phase(v: MavlinkVehicle, phases: tuple[str, ...], timeout_s: float) -> str:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if v.status().phase in phases:
+            return v.status().phase
+        time.sleep(0.05)
+    raise AssertionError(f"phase {v.status().phase!r} ({v.status().error}), wanted {phases}")
+
+
+def test_flies_then_reports_a_lost_heartbeat(endpoint):
+    url, proc = endpoint()
+    v = link(url)
+    try:
+        wait_phase(v, ("flying",), 30)
+        st = v.status()
+        assert st.mode == "GUIDED" and st.armed
+        assert st.position_enu[2] == pytest.approx(1.0, abs=0.1)  # took off to 1 m above its origin
+        v.set_waypoint([2.0, 2.5, 1.5])
+        time.sleep(3.0)
+        assert v.status().position_enu == pytest.approx([2.0, 2.5, 1.5], abs=0.1)
+        proc.send_signal(signal.SIGSTOP)  # frozen: no more heartbeats
+        t0 = time.monotonic()
+        wait_phase(v, ("lost",), 5)
+        assert 1.5 < time.monotonic() - t0 < 4.0 and "no HEARTBEAT" in v.status().error
+    finally:
+        v.stop()
+
+
+def test_a_killed_endpoint_is_lost_at_once(endpoint):
+    url, proc = endpoint()
+    v = link(url)
+    try:
+        wait_phase(v, ("flying",), 30)
+        proc.kill()
+        t0 = time.monotonic()
+        wait_phase(v, ("lost",), 5)
+        assert time.monotonic() - t0 < 1.5 and "closed the connection" in v.status().error
+    finally:
+        v.stop()
+
+
+def test_arming_refused_is_reported_with_the_vehicles_reason(endpoint):
+    url, _ = endpoint("--param", "SIM_BATT_LOW=1")
+    v = link(url, retries=2)
+    try:
+        wait_phase(v, ("failed",), 30)
+        err = v.status().error
+        assert "arming refused" in err and "Battery" in err, err
+        assert not v.status().armed
+    finally:
+        v.stop()
+
+
+def test_nothing_listening_fails_within_its_timeout():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]  # closed again: nothing listens there
+    settings = LinkSettings(url=f"tcp:127.0.0.1:{port}", frame=LocalFrame(), takeoff_alt_m=1.0, ready_timeout_s=2.0)
+    v = MavlinkVehicle("nobody", settings)
+    t0 = time.monotonic()
+    v.start()
+    try:
+        wait_phase(v, ("failed",), 10)
+        assert time.monotonic() - t0 < 8.0 and "cannot connect" in v.status().error
+    finally:
+        v.stop()
+
+
+class NoisyProxy:
+    """Between adapter and endpoint: forwards both ways, and toward the
+    adapter adds garbage bytes and another system's HEARTBEAT and position."""
+
+    def __init__(self, target: tuple[str, int]) -> None:
+        from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+        self.listen = socket.create_server(("127.0.0.1", 0))
+        self.port = self.listen.getsockname()[1]
+        self.target = target
+        self.foreign = mavlink.MAVLink(None, srcSystem=99, srcComponent=1)
+        self.stop = threading.Event()
+        threading.Thread(target=self._serve, daemon=True).start()
+
+    def _serve(self) -> None:
+        client, _ = self.listen.accept()
+        upstream = socket.create_connection(self.target)
+        for s in (client, upstream):
+            s.settimeout(0.1)
+
+        def pump(src: socket.socket, dst: socket.socket, noisy: bool) -> None:
+            last = 0.0
+            while not self.stop.is_set():
+                try:
+                    data = src.recv(4096)
+                    if not data:
+                        return
+                    dst.sendall(data)
+                except TimeoutError:
+                    pass
+                except OSError:
+                    return
+                if noisy and time.monotonic() - last > 0.2:
+                    last = time.monotonic()
+                    f = self.foreign
+                    junk = (os.urandom(64) + bytes(300)
+                            + f.heartbeat_encode(2, 3, 129, 4, 4).pack(f)
+                            + f.local_position_ned_encode(0, 100.0, 100.0, -50.0, 0, 0, 0).pack(f))
+                    try:
+                        dst.sendall(junk)
+                    except OSError:
+                        return
+
+        threading.Thread(target=pump, args=(upstream, client, True), daemon=True).start()
+        pump(client, upstream, False)
+
+    def close(self) -> None:
+        self.stop.set()
+        self.listen.close()
+
+
+def test_foreign_and_malformed_traffic_on_the_link(endpoint):
+    url, _ = endpoint()
+    host, port = url.split(":")[1], int(url.split(":")[2])
+    proxy = NoisyProxy((host, port))
+    v = link(f"tcp:127.0.0.1:{proxy.port}", sysid=1)  # two systems on the link: the config names ours
+    try:
+        wait_phase(v, ("flying",), 40)
+        time.sleep(1.0)
+        st = v.status()
+        assert st.position_enu[2] == pytest.approx(1.0, abs=0.15), "the position is the vehicle's, not system 99's"
+        assert v.foreign > 0 and v.bad >= 0
+    finally:
+        v.stop()
+        proxy.close()
+
+
+def test_sim_refuses_an_external_vehicle(tmp_path):
+    cfg_path = Path(tmp_path) / "ext.toml"
+    text = Path(SITL_CONFIG).read_text().replace('vehicle = { kind = "sitl" }',
+                                                 'vehicle = { kind = "mavlink", url = "tcp:127.0.0.1:5760" }', 1)
+    cfg_path.write_text(text)
+    out = subprocess.run([sys.executable, "-m", "camnet", "sim", str(cfg_path), "--runs-dir", str(tmp_path)],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "cannot fly it; use `camnet up`" in out.stderr
