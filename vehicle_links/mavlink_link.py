@@ -49,7 +49,7 @@ POS_YAW_MASK = 0x9F8  # position and yaw
 EKF_READY = 1 | 2 | 8 | 16 | 32  # attitude, horizontal velocity, horizontal position (rel, abs), vertical position
 ARDUPILOT_MODES = {"GUIDED": 4, "LOITER": 5, "LAND": 9, "RTL": 6, "STABILIZE": 0}
 PX4_MODES = {"OFFBOARD": 6 << 16, "LOITER": (4 << 16) | (3 << 24), "LAND": (4 << 16) | (6 << 24),
-             "POSCTL": 3 << 16}
+             "RTL": (4 << 16) | (5 << 24), "POSCTL": 3 << 16, "MANUAL": 1 << 16}
 
 
 class LinkFailure(Exception):
@@ -104,6 +104,8 @@ class MavlinkVehicle:
     foreign: int = 0
     bad: int = 0
     _eof: bool = False
+    _streaming: bool = False  # setpoints go out at setpoint_hz from every wait, once started
+    _last_setpoint: float = 0.0
     _warned_others: bool = False
 
     # --- the world's side (any thread) ---------------------------------------
@@ -209,6 +211,9 @@ class MavlinkVehicle:
             self._conn.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE)
         deadline = now + max(timeout_s, 0.0)
         while True:
+            if self._streaming and time.monotonic() - self._last_setpoint >= 1.0 / self.settings.setpoint_hz:
+                self._last_setpoint = time.monotonic()
+                self._send_setpoint()
             try:
                 msg = self._conn.recv_msg()
             except Exception:  # hostile bytes the parser chokes on
@@ -361,9 +366,10 @@ class MavlinkVehicle:
         self._set_phase("waiting until ready")
         self._wait("the vehicle to report ready", self._ready, s.ready_timeout_s)
         self._set_phase("setting mode")
-        if self._flavor == "px4":
+        if self._flavor == "px4":  # PX4 takes OFFBOARD only while setpoints already stream
             self._hold_here()
-            self._stream_for(1.0)
+            self._streaming = True
+            self._sleep(1.0)
             self._set_mode("OFFBOARD")
         else:
             self._set_mode("GUIDED")
@@ -383,6 +389,7 @@ class MavlinkVehicle:
         self._wait("takeoff altitude", lambda: self._pos_ned is not None and -self._pos_ned[2] >=
                    0.95 * s.takeoff_alt_m - 0.05, s.ready_timeout_s)
         self._set_phase("flying")
+        self._streaming = True
 
     def _hold_here(self, altitude: float | None = None) -> None:
         """Setpoint at the current position (or straight above it)."""
@@ -393,12 +400,6 @@ class MavlinkVehicle:
             if altitude is not None:
                 p[2] = -altitude
             self._setpoint_enu = self.settings.frame.to_enu(p)
-
-    def _stream_for(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self._send_setpoint()
-            self._sleep(1.0 / self.settings.setpoint_hz)
 
     def _send_setpoint(self) -> None:
         with self._lock:
@@ -424,11 +425,11 @@ class MavlinkVehicle:
             if self._eof or time.monotonic() - self._hb_mono > s.heartbeat_timeout_s:
                 self._set_phase("lost", self._silence())
                 return
-            self._send_setpoint()
-            self._pump(period)
+            self._pump(period)  # streams the setpoints
 
     def _land_now(self) -> None:
         self._set_phase("landing")
+        self._streaming = False
         try:
             if self._flavor == "px4":
                 self._set_mode("LAND")

@@ -36,7 +36,13 @@ GRAVITY = 9.80665
 # ArduPilot Copter custom modes (the subset simulated).
 MODES = {"STABILIZE": 0, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9}
 MODE_NAMES = {v: k for k, v in MODES.items()}
-ARMABLE_MODES = ("STABILIZE", "GUIDED", "LOITER")
+# PX4 (flavor "px4"): custom_mode = main << 16 | sub << 24; OFFBOARD instead of GUIDED.
+PX4_MODES = {"STABILIZE": 1 << 16, "LOITER": (4 << 16) | (3 << 24), "OFFBOARD": 6 << 16,
+             "LAND": (4 << 16) | (6 << 24), "RTL": (4 << 16) | (5 << 24)}
+PX4_MODE_NAMES = {v: k for k, v in PX4_MODES.items()}
+ARMABLE_MODES = ("STABILIZE", "GUIDED", "LOITER", "OFFBOARD")
+OFFBOARD_TIMEOUT_S = 0.5  # PX4 leaves OFFBOARD when setpoints stop this long (COM_OF_LOSS_T)
+FOLLOWS_SETPOINTS = ("GUIDED", "OFFBOARD")
 
 # The parameters a ground station can list and set (ArduPilot names and units).
 DEFAULT_PARAMS: dict[str, float] = {
@@ -67,6 +73,7 @@ class Result:
 @dataclass
 class QuadAutopilot:
     startup_s: float = 3.0  # until the EKF and GPS report ready
+    flavor: str = "ardupilot"  # or "px4": OFFBOARD, kept only while setpoints stream
     attitude_tau_s: float = 0.15
     pos_gain: float = 1.0  # 1/s
     vel_gain: float = 2.5  # 1/s
@@ -87,6 +94,7 @@ class QuadAutopilot:
     revert_at_s: float | None = None
     revert_to: str = "STABILIZE"
     texts: deque[tuple[int, str]] = field(default_factory=deque)  # (MAV_SEVERITY, text) to send
+    last_setpoint_s: float = -math.inf
 
     # --- what a ground station reads --------------------------------------
 
@@ -162,8 +170,12 @@ class QuadAutopilot:
         self.say(6, text)
 
     def set_mode(self, name: str) -> int:
-        if name not in MODES:
+        table = PX4_MODES if self.flavor == "px4" else MODES
+        if name not in table:
             return Result.UNSUPPORTED
+        if name == "OFFBOARD" and self.t_s - self.last_setpoint_s > OFFBOARD_TIMEOUT_S:
+            self.say(4, "Switching to Offboard rejected: no setpoints")
+            return Result.TEMPORARILY_REJECTED
         if name == "GUIDED" and not self.ready():
             # Accepted, but the position estimate is not good enough: the
             # autopilot falls back a moment later (a client must check).
@@ -176,7 +188,7 @@ class QuadAutopilot:
             return
         self.mode = name
         self.say(6, f"Mode {name}")
-        if name in ("LOITER", "STABILIZE", "GUIDED"):
+        if name in ("LOITER", "STABILIZE", "GUIDED", "OFFBOARD"):
             self.target = None if self.landed else self.pos.copy()
             self.target_yaw = None
         if name == "RTL":
@@ -201,9 +213,17 @@ class QuadAutopilot:
         return self.set_mode("RTL")
 
     def set_target(self, pos_ned: FloatArray, yaw_ned: float | None = None) -> bool:
-        """SET_POSITION_TARGET_LOCAL_NED: taken in GUIDED while armed in the air."""
+        """SET_POSITION_TARGET_LOCAL_NED: taken in GUIDED while armed in the
+        air; PX4 counts every setpoint as its offboard signal and, armed in
+        OFFBOARD on the ground, takes off toward one above it."""
         p = np.asarray(pos_ned, float)
-        if self.mode != "GUIDED" or not self.armed or self.landed or not np.all(np.isfinite(p)):
+        if not np.all(np.isfinite(p)):
+            return False
+        if self.flavor == "px4":
+            self.last_setpoint_s = self.t_s
+            if self.mode == "OFFBOARD" and self.armed and self.landed and p[2] < self.pos[2] - 0.1:
+                self.landed, self.took_off = False, True
+        if self.mode not in FOLLOWS_SETPOINTS or not self.armed or self.landed:
             return False
         self.target = p.copy()
         if yaw_ned is not None and math.isfinite(yaw_ned):
@@ -225,6 +245,9 @@ class QuadAutopilot:
             if not self.ready() and self.mode == "GUIDED":
                 self.say(4, "Mode change to GUIDED failed: requires position")
                 self._enter(self.revert_to)
+        if self.mode == "OFFBOARD" and self.t_s - self.last_setpoint_s > OFFBOARD_TIMEOUT_S:
+            self.say(4, "Failsafe: offboard signal lost, holding")
+            self._enter("LOITER")
         if self.armed and self.landed and not self.took_off and \
                 self.t_s - self.armed_at_s > self.params["DISARM_DELAY"]:
             self._disarm("Disarming: no takeoff")

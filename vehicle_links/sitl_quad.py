@@ -40,7 +40,7 @@ from typing import Any
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
-from vehicle_links.quad import MODE_NAMES, MODES, QuadAutopilot, Result  # noqa: E402
+from vehicle_links.quad import MODE_NAMES, MODES, PX4_MODE_NAMES, PX4_MODES, QuadAutopilot, Result  # noqa: E402
 
 mav = mavutil.mavlink
 PHYSICS_DT_S = 0.02  # 50 Hz: the position loop of a small copter
@@ -92,12 +92,14 @@ class Endpoint:
     def heartbeat(self) -> None:
         ap = self.ap
         base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mav.MAV_MODE_FLAG_STABILIZE_ENABLED
-        if ap.mode == "GUIDED":
-            base |= mav.MAV_MODE_FLAG_GUIDED_ENABLED
         if ap.armed:
             base |= mav.MAV_MODE_FLAG_SAFETY_ARMED
-        self.conn.mav.heartbeat_send(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_ARDUPILOTMEGA, base,
-                                     MODES[ap.mode], ap.system_status())
+        px4 = ap.flavor == "px4"
+        if ap.mode in ("GUIDED", "OFFBOARD"):
+            base |= mav.MAV_MODE_FLAG_GUIDED_ENABLED
+        self.conn.mav.heartbeat_send(mav.MAV_TYPE_QUADROTOR,
+                                     mav.MAV_AUTOPILOT_PX4 if px4 else mav.MAV_AUTOPILOT_ARDUPILOTMEGA, base,
+                                     (PX4_MODES if px4 else MODES)[ap.mode], ap.system_status())
 
     def send(self, msg_id: int) -> None:
         ap, m = self.ap, self.conn.mav
@@ -168,7 +170,8 @@ class Endpoint:
         if kind == "COMMAND_LONG":
             self.command(msg)
         elif kind == "SET_MODE":
-            self.ack(mav.MAV_CMD_DO_SET_MODE, ap.set_mode(MODE_NAMES.get(msg.custom_mode, "?")), msg)
+            names = PX4_MODE_NAMES if ap.flavor == "px4" else MODE_NAMES
+            self.ack(mav.MAV_CMD_DO_SET_MODE, ap.set_mode(names.get(msg.custom_mode, "?")), msg)
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
             if msg.coordinate_frame != mav.MAV_FRAME_LOCAL_NED or msg.type_mask & POSITION_IGNORED:
                 self.dropped["unsupported_target"] += 1
@@ -218,8 +221,12 @@ class Endpoint:
         elif c == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             self.ack(c, ap.rtl(), msg)
         elif c == mav.MAV_CMD_DO_SET_MODE:
-            name = MODE_NAMES.get(int(msg.param2), "?") if int(msg.param1) & \
-                mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED else "?"
+            custom = int(msg.param1) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            if ap.flavor == "px4":  # param2 the main mode, param3 the sub mode
+                name = PX4_MODE_NAMES.get((int(msg.param2) << 16) | (int(msg.param3) << 24), "?")
+            else:
+                name = MODE_NAMES.get(int(msg.param2), "?")
+            name = name if custom else "?"
             self.ack(c, ap.set_mode(name), msg)
         elif c == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
             msg_id, us = int(msg.param1), float(msg.param2)
@@ -285,6 +292,8 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m vehicle_links.sitl_quad", description=__doc__.split("\n")[0])
     p.add_argument("--listen", default="tcp:127.0.0.1:5760", help="tcp:HOST:PORT or udp:HOST:PORT (port 0: free)")
     p.add_argument("--sysid", type=int, default=1)
+    p.add_argument("--flavor", choices=["ardupilot", "px4"], default="ardupilot",
+                   help="whose conventions: ArduPilot Copter (GUIDED) or PX4 (OFFBOARD, no EKF_STATUS_REPORT)")
     p.add_argument("--port-file", type=Path, help="write the bound address here once listening")
     p.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per wall second")
     p.add_argument("--startup-s", type=float, default=3.0, help="simulated seconds before EKF and GPS are ready")
@@ -294,7 +303,7 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     if not 1 <= a.sysid <= 255 or a.speedup <= 0:
         p.error("--sysid must be 1..255 and --speedup > 0")
-    ap = QuadAutopilot(startup_s=a.startup_s)
+    ap = QuadAutopilot(startup_s=a.startup_s, flavor=a.flavor)
     ap.params["SYSID_THISMAV"] = float(a.sysid)
     for pair in a.param:
         name, _, value = pair.partition("=")
@@ -317,11 +326,13 @@ def main(argv: list[str] | None = None) -> int:
         tmp = a.port_file.with_suffix(".tmp")
         tmp.write_text(bound + "\n")
         tmp.replace(a.port_file)  # whoever waits for it never reads half a line
-    log(f"sysid {a.sysid} listening on {bound}, x{a.speedup} time, ready after {a.startup_s:.1f} s")
+    log(f"sysid {a.sysid} ({a.flavor}) listening on {bound}, x{a.speedup} time, ready after {a.startup_s:.1f} s")
     from camnet.proc import stop_event
 
     stop = stop_event(death_signal=signal.SIGKILL)  # SIGTERM/SIGINT, or the launcher gone
     ep = Endpoint(conn, a.sysid, ap)
+    if a.flavor == "px4":
+        ep.intervals.pop(mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT, None)  # PX4 reports ESTIMATOR_STATUS instead
     wall0 = time.monotonic()
     try:
         while not stop.is_set() and (a.duration is None or ap.t_s < a.duration):

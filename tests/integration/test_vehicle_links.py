@@ -74,11 +74,13 @@ def test_indoor_coverage_flown_by_three_sitl_endpoints(start, tmp_path):
 def endpoint(tmp_path):
     procs = []
 
-    def _start(*extra: str) -> tuple[str, subprocess.Popen]:
+    def _start(*extra: str, listen: str = "tcp:127.0.0.1:0") -> tuple[str, subprocess.Popen]:
         port_file = tmp_path / f"port{len(procs)}"
-        proc = subprocess.Popen([sys.executable, "-m", "vehicle_links.sitl_quad", "--listen", "tcp:127.0.0.1:0",
+        log = (tmp_path / f"endpoint{len(procs)}.log").open("w")
+        proc = subprocess.Popen([sys.executable, "-m", "vehicle_links.sitl_quad", "--listen", listen,
                                  "--speedup", "4", "--startup-s", "2", "--port-file", str(port_file), *extra],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                stdout=log, stderr=subprocess.STDOUT)
+        log.close()
         procs.append(proc)
         deadline = time.monotonic() + 10
         while not port_file.exists():
@@ -128,6 +130,25 @@ def test_flies_then_reports_a_lost_heartbeat(endpoint):
         assert 1.5 < time.monotonic() - t0 < 4.0 and "no HEARTBEAT" in v.status().error
     finally:
         v.stop()
+
+
+def test_px4_conventions_offboard_over_udp(endpoint, tmp_path):
+    """PX4 style: UDP, OFFBOARD entered only once setpoints stream, takeoff by
+    a setpoint above, waypoints followed; when the stream stops the vehicle
+    leaves OFFBOARD and holds."""
+    url, proc = endpoint("--flavor", "px4", listen="udp:127.0.0.1:0")
+    v = link(url.replace("udp:", "udpout:"))
+    try:
+        wait_phase(v, ("flying",), 30)
+        assert v.status().mode == "OFFBOARD" and v.status().armed
+        v.set_waypoint([1.5, 3.0, 1.2])
+        time.sleep(3.0)
+        assert v.status().position_enu == pytest.approx([1.5, 3.0, 1.2], abs=0.1)
+    finally:
+        v.stop()
+    time.sleep(1.0)  # no more setpoints
+    log = next(tmp_path.glob("endpoint*.log")).read_text()
+    assert "Mode OFFBOARD" in log and "offboard signal lost" in log
 
 
 def test_a_killed_endpoint_is_lost_at_once(endpoint):

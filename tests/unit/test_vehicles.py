@@ -105,3 +105,22 @@ def test_coverage_flown_by_the_quad_dynamics_matches_the_integrator(tmp_path):
     assert len(H["sitl"]) == len(H["integrator"]) == 2
     for a, b in zip(H["sitl"], H["integrator"]):
         assert abs(a - b) / b < 0.10, H
+
+
+def test_px4_offboard_needs_a_setpoint_stream():
+    """PX4's rule: OFFBOARD is refused until setpoints arrive, entered while
+    they stream (armed on the ground, one above takes it off), and left for
+    a hold when they stop for more than 0.5 s."""
+    ap = QuadAutopilot(startup_s=0.0, flavor="px4")
+    assert ap.set_mode("GUIDED") == Result.UNSUPPORTED, "no GUIDED on PX4"
+    assert ap.set_mode("OFFBOARD") == Result.TEMPORARILY_REJECTED
+    ap.set_target([0.0, 0.0, -1.5])
+    assert ap.set_mode("OFFBOARD") == Result.ACCEPTED and ap.arm() == Result.ACCEPTED
+    for _ in range(200):  # 4 s of a 10 Hz stream
+        if round(ap.t_s / 0.02) % 5 == 0:
+            ap.set_target([0.0, 0.0, -1.5])
+        ap.step(0.02)
+    assert ap.mode == "OFFBOARD" and ap.pos[2] == pytest.approx(-1.5, abs=0.05)
+    for _ in range(30):  # the stream stops
+        ap.step(0.02)
+    assert ap.mode == "LOITER" and any("offboard signal lost" in t for _, t in ap.texts)
