@@ -97,8 +97,8 @@ def endpoint(tmp_path):
 
 
 def link(url: str, **kw) -> MavlinkVehicle:
-    settings = LinkSettings(url=url, frame=LocalFrame((1.0, 2.0, 0.0)), takeoff_alt_m=1.0,
-                            heartbeat_timeout_s=2.0, ready_timeout_s=20.0, command_timeout_s=1.0, **kw)
+    kw = {"heartbeat_timeout_s": 2.0, "ready_timeout_s": 20.0, "command_timeout_s": 1.0, **kw}
+    settings = LinkSettings(url=url, frame=LocalFrame((1.0, 2.0, 0.0)), takeoff_alt_m=1.0, **kw)
     v = MavlinkVehicle("test", settings)
     v.start()
     return v
@@ -266,3 +266,50 @@ def test_sim_refuses_an_external_vehicle(tmp_path):
     out = subprocess.run([sys.executable, "-m", "camnet", "sim", str(cfg_path), "--runs-dir", str(tmp_path)],
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "cannot fly it; use `camnet up`" in out.stderr
+
+
+def test_on_failure_retry_waits_out_a_slow_start(endpoint):
+    """A vehicle that is not ready within the wait: `retry` goes round again
+    and flies once it is; the failure it recovered from was reported."""
+    url, _ = endpoint("--startup-s", "8")  # 2 s of wall time at x4
+    v = link(url, on_failure="retry", ready_timeout_s=0.8)
+    try:
+        wait_phase(v, ("failed",), 10)
+        assert "report ready" in v.status().error
+        wait_phase(v, ("flying",), 30)
+    finally:
+        v.stop()
+
+
+@pytest.mark.parametrize("policy, mode", [("hold", "LOITER"), ("land", "LAND")])
+def test_on_failure_holds_or_lands_an_airborne_vehicle(endpoint, policy, mode):
+    """Takeoff that never reaches its altitude in time (a climb limited to
+    2 cm/s): the vehicle is armed and in the air, so the policy holds it
+    (LOITER) or lands it."""
+    url, _ = endpoint("--param", "WPNAV_SPEED_UP=2")
+    v = link(url, on_failure=policy, ready_timeout_s=3.0)
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and v.status().mode != mode:
+            time.sleep(0.1)
+        st = v.status()
+        assert st.mode == mode and "takeoff altitude" in st.error, (st.phase, st.mode, st.error)
+    finally:
+        v.stop()
+
+
+def test_signing_key_from_config(endpoint):
+    key = bytes(range(1, 33))
+    url, _ = endpoint("--signing-key", key.hex())
+    signed = link(url, signing_key=key)
+    try:
+        wait_phase(signed, ("flying",), 30)
+    finally:
+        signed.stop()
+    url2, _ = endpoint("--signing-key", key.hex())
+    unsigned = link(url2, retries=1)
+    try:
+        wait_phase(unsigned, ("failed",), 20)
+        assert "no COMMAND_ACK" in unsigned.status().error, "an unsigned client is not obeyed"
+    finally:
+        unsigned.stop()
