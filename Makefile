@@ -11,8 +11,12 @@ $(BIN)/python:
 	$(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
+# MAVProxy, the ground station the SITL endpoint is also tested against, is
+# installed without its optional map/video dependencies (vtk, opencv: hundreds
+# of MB it does not need for a console session).
 $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e ".[test]"
+	$(BIN)/python -m pip install --quiet --no-deps "mavproxy==1.8.75" "pynmeagps==1.1.8" "defusedxml==0.7.1" "pyserial==3.5"
 	touch $(STAMP)
 
 demo: $(STAMP)

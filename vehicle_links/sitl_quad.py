@@ -16,7 +16,9 @@ LOCAL_POSITION_NED, GLOBAL_POSITION_INT, ATTITUDE and
 POSITION_TARGET_LOCAL_NED at default rates a client may change with
 SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM; COMMAND_LONG (arm/disarm,
 takeoff, land, RTL, set mode, set message interval, request message) each
-answered with COMMAND_ACK; SET_MODE; SET_POSITION_TARGET_LOCAL_NED;
+answered with COMMAND_ACK; SET_MODE; SET_POSITION_TARGET_LOCAL_NED; a
+fly-to point by latitude/longitude (COMMAND_INT DO_REPOSITION, or
+MISSION_ITEM(_INT) with current = 2, as MAVProxy's `guided` sends);
 PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET with PARAM_VALUE;
 STATUSTEXT for what the autopilot says. Messages addressed to another system
 are ignored, and bad bytes are skipped by the parser; both are counted.
@@ -179,6 +181,16 @@ class Endpoint:
             yaw = None if msg.type_mask & YAW_IGNORED else float(msg.yaw)
             if not ap.set_target([msg.x, msg.y, msg.z], yaw):
                 self.dropped["target_not_in_guided_flight"] += 1
+        elif kind == "COMMAND_INT":
+            if msg.command == mav.MAV_CMD_DO_REPOSITION:  # "fly to here" by latitude/longitude (MAVProxy's guided)
+                if int(msg.param2) & mav.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE and ap.mode != "GUIDED":
+                    ap.set_mode("GUIDED")
+                ok = self.global_target(msg.frame, msg.x * 1e-7, msg.y * 1e-7, msg.z)
+                self.ack(msg.command, Result.ACCEPTED if ok else Result.FAILED, msg)
+            else:
+                self.ack(msg.command, Result.UNSUPPORTED, msg)
+        elif kind in ("MISSION_ITEM", "MISSION_ITEM_INT") and msg.current == 2:
+            self.guided_item(msg)  # a ground station's "fly to here" (ArduPilot's guided waypoint)
         elif kind == "PARAM_REQUEST_LIST":
             for k, name in enumerate(ap.params):
                 self.param_value(name, k)
@@ -201,6 +213,27 @@ class Endpoint:
                                       msg.req_message_rate > 0 else -1.0)
         else:
             self.dropped[f"unhandled_{kind}"] += 1
+
+    def guided_item(self, msg: Any) -> None:
+        """MISSION_ITEM(_INT) with current = 2: a position target by latitude,
+        longitude and altitude above home (or local NED), answered with
+        MISSION_ACK as ArduPilot does."""
+        scale = 1e-7 if msg.get_type() == "MISSION_ITEM_INT" else 1.0
+        if msg.frame == mav.MAV_FRAME_LOCAL_NED:
+            ok = self.ap.set_target([float(msg.x), float(msg.y), float(msg.z)])
+        else:
+            ok = self.global_target(msg.frame, msg.x * scale, msg.y * scale, msg.z)
+        self.conn.mav.mission_ack_send(msg.get_srcSystem(), msg.get_srcComponent(),
+                                       mav.MAV_MISSION_ACCEPTED if ok else mav.MAV_MISSION_ERROR)
+
+    def global_target(self, frame: int, lat: float, lon: float, alt: float) -> bool:
+        """A target by latitude, longitude [deg] and altitude above home [m]."""
+        if frame not in (mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+            self.dropped["unsupported_frame"] += 1
+            return False
+        n = math.radians(lat - HOME[0]) * EARTH_RADIUS_M
+        e = math.radians(lon - HOME[1]) * EARTH_RADIUS_M * math.cos(math.radians(HOME[0]))
+        return self.ap.set_target([n, e, -float(alt)])
 
     def set_interval(self, msg_id: int, interval_s: float) -> None:
         if interval_s < 0:

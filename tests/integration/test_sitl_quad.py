@@ -222,3 +222,38 @@ def test_bad_arguments_are_refused(tmp_path):
                          capture_output=True, text=True, timeout=20)
     assert out.returncode == 2 and "unknown parameter" in out.stderr
     assert not list(Path(tmp_path).iterdir())
+
+
+def test_mavproxy_flies_it(endpoint, tmp_path):
+    """MAVProxy, a ground station of its own, typed at like a pilot would:
+    mode guided, arm, takeoff, a guided waypoint, land; it fetches the
+    parameter list by itself."""
+    mavproxy = Path(sys.executable).with_name("mavproxy.py")
+    if not mavproxy.exists():
+        pytest.skip("MAVProxy is not installed (make test installs it)")
+    from vehicle_links.sitl_quad import EARTH_RADIUS_M, HOME
+
+    url = endpoint("--startup-s", "2")
+    lat = HOME[0] + math.degrees(1.0 / EARTH_RADIUS_M)  # 1 m north and 1 m east of home
+    lon = HOME[1] + math.degrees(1.0 / (EARTH_RADIUS_M * math.cos(math.radians(HOME[0]))))
+    script = [(2.5, "mode guided"), (1.5, "arm throttle"), (1.0, "takeoff 2"), (4.0, f"guided {lat:.9f} {lon:.9f} 2"),
+              (3.0, "status LOCAL_POSITION_NED"), (0.5, "mode land"), (6.0, "status HEARTBEAT"), (0.5, "exit")]
+    proc = subprocess.Popen([sys.executable, str(mavproxy), f"--master={url}", f"--state-basedir={tmp_path}"],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        for pause, line in script:
+            time.sleep(pause)
+            proc.stdin.write(line + "\n")
+            proc.stdin.flush()
+        out, _ = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    for seen in ("Detected vehicle", "DO_SET_MODE: ACCEPTED", "COMPONENT_ARM_DISARM: ACCEPTED", "ARMED",
+                 "NAV_TAKEOFF: ACCEPTED", "Mode LAND", "Land complete", "DISARMED", "Received 11 parameters"):
+        assert seen in out, f"{seen!r} not in MAVProxy's output:\n{out[-3000:]}"
+    pos = [line for line in out.splitlines() if "LOCAL_POSITION_NED {" in line][-1]
+    x = float(pos.split("x : ")[1].split(",")[0])
+    y = float(pos.split("y : ")[1].split(",")[0])
+    assert math.hypot(x - 1.0, y - 1.0) < 0.05, pos  # reached the guided point over 3 s (x4)
