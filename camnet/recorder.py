@@ -68,7 +68,7 @@ class Recorder:
         self.model = cfg.camera.model_()
         self.positions: dict[str, np.ndarray] = {}
         self._styled: set[str] = set()
-        self._vehicle_state: dict[str, tuple[str, str, bool]] = {}
+        self._vehicle_state: dict[str, tuple[str, str, bool, bool]] = {}
         self._last_flush = time.monotonic()
         rec.send_blueprint(default_blueprint(env.bounds), make_active=True, make_default=True)
         rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
@@ -140,6 +140,9 @@ class Recorder:
                 self.rec.log(f"{VEHICLE_METRICS}/heartbeat_age_s/{rid}", rr.Scalars(age))
                 self.files.metric(msg.t_s, rid, "vehicle_heartbeat_age_s", age)
             self.files.metric(msg.t_s, rid, "vehicle_armed", float(v["armed"]))
+            if v["battery_pct"] >= 0:
+                self.rec.log(f"{VEHICLE_METRICS}/battery_pct/{rid}", rr.Scalars(v["battery_pct"]))
+                self.files.metric(msg.t_s, rid, "vehicle_battery_pct", v["battery_pct"])
             if len(v["position"]) == 3 and len(v["setpoint"]) == 3:
                 p, sp = np.asarray(v["position"]), np.asarray(v["setpoint"])
                 err = float(np.linalg.norm(sp - p))
@@ -148,10 +151,11 @@ class Recorder:
                 self.rec.log(f"{WORLD}/robots/{rid}/setpoint", rr.Points3D([sp], colors=[color], radii=0.025))
                 self.rec.log(f"{WORLD}/robots/{rid}/setpoint_line",
                              rr.LineStrips3D([np.array([p, sp])], colors=[color], radii=0.004))
-            state = (v["phase"], v["mode"], v["armed"])
+            state = (v["phase"], v["mode"], v["armed"], v["sensors_healthy"])
             if self._vehicle_state.get(rid) != state:
                 self._vehicle_state[rid] = state
-                text = f"{rid}: {v['phase']}, {v['mode']}, {'ARMED' if v['armed'] else 'disarmed'}"
+                text = (f"{rid}: {v['phase']}, {v['mode']}, {'ARMED' if v['armed'] else 'disarmed'}"
+                        + ("" if v["sensors_healthy"] else ", SENSORS UNHEALTHY"))
                 level = "WARN" if v["phase"] in ("lost", "failed") else "INFO"
                 self.rec.log(f"{VEHICLES}/{rid}", rr.TextLog(text + (f" ({v['error']})" if v["error"] else ""),
                                                               level=level))

@@ -164,7 +164,8 @@ def _vehicle(x: Any) -> dict[str, Any]:
         raise Invalid("type")
     return {"phase": _text(x["phase"]), "mode": _text(x["mode"]), "armed": armed,
             "hb_age_s": _finite(x["hb_age_s"]), "position": _vector(0, 3)(x["position"]),
-            "setpoint": _vector(0, 3)(x["setpoint"]), "error": _text(x["error"])}
+            "setpoint": _vector(0, 3)(x["setpoint"]), "error": _text(x["error"]),
+            "battery_pct": _finite(x["battery_pct"]), "sensors_healthy": bool(x["sensors_healthy"])}
 
 
 def _roster_consistent(body: dict[str, Any]) -> None:

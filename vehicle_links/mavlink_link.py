@@ -107,6 +107,8 @@ class MavlinkVehicle:
     _streaming: bool = False  # setpoints go out at setpoint_hz from every wait, once started
     _last_setpoint: float = 0.0
     _warned_others: bool = False
+    _battery_pct: float = -1.0
+    _sensors_healthy: bool = True
 
     # --- the world's side (any thread) ---------------------------------------
 
@@ -137,7 +139,7 @@ class MavlinkVehicle:
             age = math.inf if not self._hb_mono else time.monotonic() - self._hb_mono
             sp = None if self._setpoint_enu is None else self._setpoint_enu.copy()
             return VehicleStatus(self.phase, self._mode, self._armed, age, pos, yaw, sp, self.error,
-                                 tuple(self._texts))
+                                 tuple(self._texts), self._battery_pct, self._sensors_healthy)
 
     # --- the link thread -----------------------------------------------------
 
@@ -270,6 +272,11 @@ class MavlinkVehicle:
             self._ekf_flags = int(msg.flags)
         elif kind == "GPS_RAW_INT":
             self._gps_fix = int(msg.fix_type)
+        elif kind == "SYS_STATUS":
+            enabled = msg.onboard_control_sensors_enabled
+            with self._lock:
+                self._battery_pct = float(msg.battery_remaining)
+                self._sensors_healthy = enabled & ~msg.onboard_control_sensors_health == 0
         elif kind == "STATUSTEXT":
             with self._lock:
                 self._texts.append(str(msg.text))

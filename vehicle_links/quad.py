@@ -95,6 +95,8 @@ class QuadAutopilot:
     revert_to: str = "STABILIZE"
     texts: deque[tuple[int, str]] = field(default_factory=deque)  # (MAV_SEVERITY, text) to send
     last_setpoint_s: float = -math.inf
+    armed_time_s: float = 0.0  # drains the simulated battery
+    endurance_s: float = 1200.0  # a full battery's armed time
 
     # --- what a ground station reads --------------------------------------
 
@@ -127,6 +129,12 @@ class QuadAutopilot:
         fwd = c * self.acc[0] + s * self.acc[1]
         right = -s * self.acc[0] + c * self.acc[1]
         return math.atan2(right, GRAVITY), -math.atan2(fwd, GRAVITY), self.yaw
+
+    def battery_pct(self) -> float:
+        """SYS_STATUS battery_remaining: drains with armed time (SIM_BATT_LOW: 5 %)."""
+        if self.params["SIM_BATT_LOW"]:
+            return 5.0
+        return max(0.0, 100.0 * (1.0 - self.armed_time_s / self.endurance_s))
 
     def say(self, severity: int, text: str) -> None:
         self.texts.append((severity, text[:50]))
@@ -240,6 +248,8 @@ class QuadAutopilot:
 
     def step(self, dt_s: float) -> None:
         self.t_s += dt_s
+        if self.armed:
+            self.armed_time_s += dt_s
         if self.revert_at_s is not None and self.t_s >= self.revert_at_s:
             self.revert_at_s = None
             if not self.ready() and self.mode == "GUIDED":

@@ -112,7 +112,9 @@ class Endpoint:
                        | mav.MAV_SYS_STATUS_SENSOR_3D_MAG | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
                        | mav.MAV_SYS_STATUS_SENSOR_GPS)
             healthy = sensors if ap.ready() else sensors & ~mav.MAV_SYS_STATUS_SENSOR_GPS
-            m.sys_status_send(sensors, sensors, healthy, 150, 12600, -1, 100, 0, 0, 0, 0, 0, 0)
+            pct = ap.battery_pct()
+            m.sys_status_send(sensors, sensors, healthy, 150, int(10500 + 2100 * pct / 100), -1, int(pct),
+                              0, 0, 0, 0, 0, 0)
         elif msg_id == mav.MAVLINK_MSG_ID_GPS_RAW_INT:
             lat, lon, alt = self.global_position()
             m.gps_raw_int_send(int(ap.t_s * 1e6), ap.gps_fix_type(), int(lat * 1e7), int(lon * 1e7),

@@ -22,3 +22,5 @@ class VehicleStatus:
     setpoint_enu: FloatArray | None
     error: str
     texts: tuple[str, ...]
+    battery_pct: float = -1.0  # SYS_STATUS battery_remaining; -1 unknown
+    sensors_healthy: bool = True  # SYS_STATUS: every enabled sensor reports healthy

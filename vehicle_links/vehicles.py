@@ -79,7 +79,7 @@ class QuadVehicle:
         p, yaw = self.pose()  # type: ignore[misc]
         t = None if self.ap.target is None else self.frame.to_enu(self.ap.target)
         phase = "flying" if self.ap.armed and not self.ap.landed else "landed"
-        return VehicleStatus(phase, self.ap.mode, self.ap.armed, 0.0, p, yaw, t, "", ())
+        return VehicleStatus(phase, self.ap.mode, self.ap.armed, 0.0, p, yaw, t, "", (), self.ap.battery_pct())
 
     def land(self) -> None:
         self.ap.land()

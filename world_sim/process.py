@@ -70,7 +70,8 @@ def vehicle_body(st) -> dict:  # type: ignore[no-untyped-def, type-arg]
             "hb_age_s": st.heartbeat_age_s if np.isfinite(st.heartbeat_age_s) else -1.0,
             "position": [] if st.position_enu is None else [float(v) for v in st.position_enu],
             "setpoint": [] if st.setpoint_enu is None else [float(v) for v in st.setpoint_enu],
-            "error": st.error[:500]}
+            "error": st.error[:500], "battery_pct": float(st.battery_pct),
+            "sensors_healthy": bool(st.sensors_healthy)}
 
 
 def run(

@@ -118,8 +118,9 @@ def test_flies_then_reports_a_lost_heartbeat(endpoint):
     v = link(url)
     try:
         wait_phase(v, ("flying",), 30)
+        time.sleep(1.5)  # a SYS_STATUS (1 Hz of simulated time)
         st = v.status()
-        assert st.mode == "GUIDED" and st.armed
+        assert st.mode == "GUIDED" and st.armed and st.sensors_healthy and 90 < st.battery_pct <= 100
         assert st.position_enu[2] == pytest.approx(1.0, abs=0.1)  # took off to 1 m above its origin
         v.set_waypoint([2.0, 2.5, 1.5])
         time.sleep(3.0)
