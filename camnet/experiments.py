@@ -170,8 +170,12 @@ def run_experiment(
     runs_root: Path = Path("runs"),
     say: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
 ) -> dict[str, Any]:
+    from camnet.tracking_experiments import SWEEPS, run_sweep
+
+    if name in SWEEPS:  # Wei et al.'s tracking experiments
+        return run_sweep(name, mode=mode, quick=quick, trials=trials, runs_root=runs_root, say=say)
     if name not in EXPERIMENTS:
-        raise ValueError(f"unknown experiment {name!r}; one of: {', '.join(EXPERIMENTS)}")
+        raise ValueError(f"unknown experiment {name!r}; one of: {', '.join([*EXPERIMENTS, *SWEEPS])}")
     if mode not in ("sim", "up"):
         raise ValueError("--mode is sim or up")
     exp = EXPERIMENTS[name]

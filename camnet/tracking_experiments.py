@@ -1,0 +1,201 @@
+"""Wei et al. §V as commands: `camnet experiment visibility-single |
+visibility-aperture | visibility-radius`.
+
+Each runs `agents.tracking.sim.run_tracking` for both methods (optimized
+visibility, Alg. 1; the potential-field trailer, (38)-(40)) on the same
+target paths (one seed per run), and writes runs/<id>/summary.json (per
+method and setting: beta mean and std, target position RMSE, the first
+step without a detection), metrics.csv (one row per run) and a plot like
+the paper's figure, and prints the summary. `--mode up` (one process per
+tracker over the mesh) is not built yet: see docs/notes.md.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.tracking.sim import TrackingParams, TrackingRun, run_tracking
+from camnet.runfolder import new_run_id
+
+METHODS = ("visibility", "potential")
+COLORS = {"visibility": "tab:blue", "potential": "tab:red"}
+
+
+@dataclass(frozen=True)
+class Sweep:
+    name: str
+    figure: str
+    paper: str
+    setting: str  # the swept TrackingParams field ("" for one setting)
+    values: tuple[float, ...]
+    runs: int
+    quick_values: tuple[float, ...]
+    quick_runs: int
+    quick_steps: int
+
+
+SWEEPS = {
+    s.name: s
+    for s in [
+        Sweep("visibility-single", "Figs. 3-4",
+              "§V, Figs. 3-4: in one run with alpha = pi/6, gamma = 2.5 m the potential method loses the target "
+              "near k = 170 while optimized visibility keeps it in view.",
+              "", (0.0,), 1, (0.0,), 1, 300),
+        Sweep("visibility-aperture", "Fig. 5",
+              "§V, Fig. 5: detection percentage beta against the aperture alpha, 10 runs each: optimized "
+              "visibility above the potential method at every alpha.",
+              "alpha", (math.pi / 12, math.pi / 6, math.pi / 4, math.pi / 3, math.pi / 2), 10,
+              (math.pi / 6, math.pi / 3), 6, 150),
+        Sweep("visibility-radius", "Fig. 6",
+              "§V, Fig. 6: beta against the radius gamma, 10 runs each: optimized visibility above the potential "
+              "method at every gamma.",
+              "gamma", (1.5, 2.0, 2.5, 3.0, 4.0), 10, (2.5, 4.0), 6, 150),
+    ]
+}
+
+
+def mean_std(values: list[float]) -> dict[str, float]:
+    a = np.asarray(values, float)
+    return {"mean": float(a.mean()), "std": float(a.std(ddof=1)) if len(a) > 1 else 0.0}
+
+
+def run_sweep(
+    name: str,
+    *,
+    mode: str = "sim",
+    quick: bool = False,
+    trials: int | None = None,
+    runs_root: Path = Path("runs"),
+    say: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
+) -> dict[str, Any]:
+    if mode != "sim":
+        raise ValueError(f"{name} runs in --mode sim only so far (the distributed tracker is not built yet)")
+    sw = SWEEPS[name]
+    values = sw.quick_values if quick else sw.values
+    n_runs = trials or (sw.quick_runs if quick else sw.runs)
+    base = TrackingParams(steps=sw.quick_steps) if quick else TrackingParams()
+    exp_dir = runs_root / new_run_id(name + ("-quick" if quick else ""))
+    exp_dir.mkdir(parents=True)
+    say(f"experiment {name} ({sw.figure}): {len(values)} setting(s) x {n_runs} runs x 2 methods, "
+        f"{base.steps} steps each -> {exp_dir}")
+    wall0 = time.monotonic()
+    results: dict[str, dict[float, list[TrackingRun]]] = {m: {} for m in METHODS}
+    for value in values:
+        params = replace(base, **{sw.setting: value}) if sw.setting else base
+        for method in METHODS:
+            results[method][value] = [run_tracking(params, method, seed) for seed in range(n_runs)]
+        say(f"  {sw.setting or 'run'} = {value:.3g}: beta "
+            + ", ".join(f"{m} {np.mean([r.beta for r in results[m][value]]):.1f} %" for m in METHODS)
+            + f"   ({time.monotonic() - wall0:.0f} s)")
+    summary = summarize(sw, quick, n_runs, base, values, results)
+    summary["experiment_dir"] = str(exp_dir)
+    (exp_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    with (exp_dir / "metrics.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["method", sw.setting or "setting", "run", "beta_pct", "target_rmse_m", "first_loss_step"])
+        for method in METHODS:
+            for value in values:
+                for k, r in enumerate(results[method][value]):
+                    w.writerow([method, f"{value:.6g}", k, f"{r.beta:.2f}", f"{r.target_rmse():.4f}",
+                                "" if r.first_loss is None else r.first_loss])
+    summary["plot"] = str(plot_sweep(sw, values, results, exp_dir))
+    print(format_sweep(summary))
+    return summary
+
+
+def summarize(sw: Sweep, quick: bool, n_runs: int, base: TrackingParams, values: tuple[float, ...],
+              results: dict[str, dict[float, list[TrackingRun]]]) -> dict[str, Any]:
+    settings = []
+    for value in values:
+        row: dict[str, Any] = {sw.setting or "setting": value}
+        for m in METHODS:
+            runs = results[m][value]
+            row[m] = {"beta_pct": mean_std([r.beta for r in runs]),
+                      "target_rmse_m": mean_std([r.target_rmse() for r in runs]),
+                      "first_loss_step": [r.first_loss for r in runs]}
+        settings.append(row)
+    better = [s["visibility"]["beta_pct"]["mean"] > s["potential"]["beta_pct"]["mean"] for s in settings]
+    return {
+        "experiment": sw.name, "figure": sw.figure, "mode": "sim", "quick": quick, "runs_per_setting": n_runs,
+        "steps": base.steps, "paper": sw.paper, "swept": sw.setting or None, "settings": settings,
+        "visibility_beats_potential_everywhere": all(better),
+        "params": {k: (list(v) if isinstance(v, tuple) else v) for k, v in base.__dict__.items()},
+    }
+
+
+def format_sweep(s: dict[str, Any]) -> str:
+    key = s["swept"] or "setting"
+    lines = [f"{s['experiment']} ({s['figure']}), {s['runs_per_setting']} run(s) per setting, {s['steps']} steps"
+             + (" (quick)" if s["quick"] else "")]
+    lines.append(f"  {key:>8}   method        beta [%] (mean ± std)   target RMSE [m]   first loss (steps)")
+    for row in s["settings"]:
+        for m in METHODS:
+            r = row[m]
+            losses = ", ".join("-" if x is None else str(x) for x in r["first_loss_step"][:5])
+            lines.append(f"  {row[key]:8.3f}   {m:<12}  {r['beta_pct']['mean']:6.1f} ± {r['beta_pct']['std']:4.1f}"
+                         f"          {r['target_rmse_m']['mean']:8.2f}        {losses}")
+    lines.append(f"  optimized visibility above the potential method at every setting: "
+                 f"{s['visibility_beats_potential_everywhere']}")
+    lines.append(f"  paper: {s['paper']}")
+    lines.append(f"  summary: {s['experiment_dir']}/summary.json   plot: {s.get('plot', '')}")
+    return "\n".join(lines)
+
+
+def plot_sweep(sw: Sweep, values: tuple[float, ...], results: dict[str, dict[float, list[TrackingRun]]],
+               out_dir: Path) -> Path:
+    """One run's trajectories (Figs. 3-4), or beta against the setting with
+    one-std error bars (Figs. 5-6)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not sw.setting:
+        fig, axes = plt.subplots(1, 2, figsize=(11, 5), constrained_layout=True)
+        for ax, m in zip(axes, METHODS):
+            r = results[m][values[0]][0]
+            robot, target, est = np.array(r.robot), np.array(r.target), np.array(r.estimate)
+            ax.plot(target[:, 0], target[:, 1], color="black", lw=1.2, label="target (truth)")
+            ax.plot(est[:, 3], est[:, 4], color="tab:green", lw=1, ls="--", label="target (EKF)")
+            ax.plot(robot[:, 0], robot[:, 1], color=COLORS[m], lw=1.2, label="robot")
+            lost = [k for k, d in enumerate(r.detected) if not d]
+            if lost:
+                ax.plot(target[lost, 0], target[lost, 1], "x", color="grey", ms=3, label="target not detected")
+            first = r.first_loss
+            ax.set_title(f"{m}: beta = {r.beta:.1f} %, first loss at k = {first if first is not None else '-'}")
+            ax.set_aspect("equal")
+            ax.set_xlabel("x [m]")
+            ax.set_ylabel("y [m]")
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8)
+        fig.suptitle(f"{sw.name}: cf. {sw.figure} of Wei et al.")
+    else:
+        fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
+        xs = np.array(values)
+        for k, m in enumerate(METHODS):
+            betas = [[r.beta for r in results[m][v]] for v in values]
+            mean = [np.mean(b) for b in betas]
+            std = [np.std(b, ddof=1) if len(b) > 1 else 0.0 for b in betas]
+            off = (k - 0.5) * 0.01 * (xs.max() - xs.min() if len(xs) > 1 else 1.0)
+            ax.errorbar(xs + off, mean, yerr=std, fmt="o-", capsize=4, color=COLORS[m],
+                        label="optimized visibility" if m == "visibility" else "potential (trailer)")
+        ax.set_xlabel("aperture alpha [rad]" if sw.setting == "alpha" else "radius gamma [m]")
+        ax.set_ylabel("detection percentage beta [%]")
+        ax.set_ylim(0, 105)
+        ax.set_title(f"{sw.name}: cf. {sw.figure} of Wei et al.")
+        ax.grid(alpha=0.3)
+        ax.legend()
+    out = out_dir / f"{sw.name}.png"
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
