@@ -230,7 +230,7 @@ class Launcher:
         for child in self.children.values():
             if child.frozen and child.proc.poll() is None:
                 child.proc.send_signal(signal.SIGCONT)
-        for group in (("world", "agent", "vehicle"), ("monitor", "viewer"), ("router",)):
+        for group in (("world", "agent"), ("vehicle",), ("monitor", "viewer"), ("router",)):
             members = [c for c in self.children.values() if c.role in group and c.proc.poll() is None]
             for c in members:
                 c.expected_exit = True

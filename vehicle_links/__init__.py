@@ -1,8 +1,10 @@
 """camnet vehicle links: where an agent's waypoints go.
 
-`integrator` (world_sim's speed-limited single integrator) is the only vehicle
-so far; the MAVLink adapter and the SITL-style quadrotor endpoint land here
-(see the MAVLink vehicle-links issue). Vehicles are chosen per config by name.
+Per robot (`[[robots]] vehicle.kind`): world_sim's speed-limited integrator,
+a SITL-style quadrotor endpoint camnet starts (`sitl_quad`, around the
+autopilot of `quad`), or an external MAVLink autopilot, both driven by the
+adapter of `mavlink_link`; `vehicles` is the interface world_sim flies
+through and `frames` the one place ENU meets NED.
 """
 
-VEHICLE_KINDS = ("integrator",)
+VEHICLE_KINDS = ("integrator", "sitl", "mavlink")

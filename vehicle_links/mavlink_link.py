@@ -71,6 +71,7 @@ class LinkSettings:
     on_failure: str = "land"  # land | hold | retry
     signing_key: bytes | None = None
     use_yaw: bool = False
+    start_enu: tuple[float, float, float] | None = None  # flown to after the takeoff, before `flying`
 
 
 @dataclass
@@ -109,6 +110,8 @@ class MavlinkVehicle:
     _warned_others: bool = False
     _battery_pct: float = -1.0
     _sensors_healthy: bool = True
+    _failed: bool = False  # sticky: a step failed for good (whatever was done after)
+    _land_acked: threading.Event = field(default_factory=threading.Event)
 
     # --- the world's side (any thread) ---------------------------------------
 
@@ -127,6 +130,11 @@ class MavlinkVehicle:
         """Bring it down (the robot is removed); the link stays until it has landed."""
         self._land.set()
 
+    def landing_confirmed(self) -> bool:
+        """The vehicle acknowledged the landing (or is down, or gone)."""
+        return self._land_acked.is_set() or self.phase in ("landed", "lost") or self._thread is None \
+            or not self._thread.is_alive()
+
     def stop(self, timeout_s: float = 1.0) -> None:
         self._stop.set()
         if self._thread is not None:
@@ -139,7 +147,7 @@ class MavlinkVehicle:
             age = math.inf if not self._hb_mono else time.monotonic() - self._hb_mono
             sp = None if self._setpoint_enu is None else self._setpoint_enu.copy()
             return VehicleStatus(self.phase, self._mode, self._armed, age, pos, yaw, sp, self.error,
-                                 tuple(self._texts), self._battery_pct, self._sensors_healthy)
+                                 tuple(self._texts), self._battery_pct, self._sensors_healthy, self._failed)
 
     # --- the link thread -----------------------------------------------------
 
@@ -151,6 +159,7 @@ class MavlinkVehicle:
 
     def _run(self) -> None:
         s = self.settings
+        rounds = 0
         try:
             while not self._stop.is_set():
                 try:
@@ -159,12 +168,20 @@ class MavlinkVehicle:
                     self._fly()
                     return
                 except LinkFailure as err:
-                    self._set_phase("failed", str(err))
-                    if self._conn is None or self._stop.is_set():
+                    lost = self.phase == "lost"
+                    self._set_phase("lost" if lost else "failed", str(err))
+                    if self._conn is None or self._stop.is_set() or lost:
+                        with self._lock:
+                            self._failed = True
+                        if self._stop.is_set() and self._armed and not lost:
+                            self._land_now()  # stopped mid-sequence: do not leave it in the air
                         return
-                    if s.on_failure == "retry" and self.phase != "lost":
+                    rounds += 1
+                    if s.on_failure == "retry" and rounds < s.retries and not self._land.is_set():
                         self._sleep(2.0)
                         continue
+                    with self._lock:
+                        self._failed = True
                     self._handle_failure()
                     return
         except Exception as err:  # a bug or an OS error: reported, never silent
@@ -183,13 +200,13 @@ class MavlinkVehicle:
         deadline = time.monotonic() + self.settings.ready_timeout_s
         while True:
             try:
-                self._conn = mavutil.mavlink_connection(self.settings.url, source_system=255,
+                self._conn = mavutil.mavlink_connection(self.settings.url, source_system=255, retries=0,
                                                         source_component=mav.MAV_COMP_ID_MISSIONPLANNER)
                 break
             except OSError as err:  # TCP refused: the vehicle is not up yet
                 if time.monotonic() > deadline or self._stop.is_set():
                     raise LinkFailure(f"cannot connect to {self.settings.url}: {err}") from None
-                self._sleep(0.5)
+                self._stop.wait(0.5)  # nothing to read yet: no link
         if self.settings.signing_key is not None:
             self._conn.setup_signing(self.settings.signing_key, sign_outgoing=True)
         if hasattr(self._conn, "handle_eof"):  # TCP: a closed peer is a lost vehicle (pymavlink would print per read)
@@ -227,6 +244,8 @@ class MavlinkVehicle:
                 time.sleep(0.005)
                 continue
             self._on_message(msg)
+            if time.monotonic() >= deadline:  # a busy link must not keep us from our own deadlines
+                return
 
     def _on_message(self, msg: Any) -> None:
         kind = msg.get_type()
@@ -313,6 +332,8 @@ class MavlinkVehicle:
         while not cond():
             if self._stop.is_set():
                 raise LinkFailure("stopped")
+            if self._land.is_set() and self.phase != "landing":
+                raise LinkFailure("landing requested before the vehicle was flying")
             if self._eof or (self._hb_mono and time.monotonic() - self._hb_mono > self.settings.heartbeat_timeout_s):
                 self._set_phase("lost")
                 raise LinkFailure(f"{self._silence()} while waiting for {what}")
@@ -356,11 +377,11 @@ class MavlinkVehicle:
         raise LinkFailure(f"mode {name} did not hold after {self.settings.retries} requests" + self._last_text())
 
     def _ready(self) -> bool:
-        if self._system_status < mav.MAV_STATE_STANDBY:
+        if self._system_status not in (mav.MAV_STATE_STANDBY, mav.MAV_STATE_ACTIVE):
             return False
         if self._flavor == "ardupilot" and (self._ekf_flags is None or self._ekf_flags & EKF_READY != EKF_READY):
             return False
-        return self._gps_fix is None or self._gps_fix >= 3
+        return self._gps_fix in (None, 0) or self._gps_fix >= 3  # 0: no GPS at all (e.g. motion capture)
 
     def _sequence(self) -> None:
         s = self.settings
@@ -389,12 +410,26 @@ class MavlinkVehicle:
             self._sleep(2.0)
         self._wait("the armed flag", lambda: self._armed, s.command_timeout_s * 2)
         self._set_phase("taking off")
-        if self._flavor == "px4":
+
+        def at_altitude() -> bool:
+            return self._pos_ned is not None and -self._pos_ned[2] >= 0.95 * s.takeoff_alt_m - 0.05
+
+        if at_altitude():
+            pass  # already up (a retry after a later step failed)
+        elif self._flavor == "px4":
             self._hold_here(altitude=s.takeoff_alt_m)
         elif self._command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, s.takeoff_alt_m) != mav.MAV_RESULT_ACCEPTED:
             raise LinkFailure("takeoff refused" + self._last_text())
-        self._wait("takeoff altitude", lambda: self._pos_ned is not None and -self._pos_ned[2] >=
-                   0.95 * s.takeoff_alt_m - 0.05, s.ready_timeout_s)
+        self._wait("takeoff altitude", at_altitude, s.ready_timeout_s)
+        if s.start_enu is not None:  # then to the robot's start, before the clock may run
+            self._set_phase("flying to start")
+            start = np.asarray(s.start_enu, float)
+            with self._lock:
+                self._setpoint_enu = start.copy()
+            self._streaming = True
+            self._wait("the robot's start", lambda: self._pos_ned is not None and
+                       float(np.linalg.norm(self.settings.frame.to_enu(self._pos_ned) - start)) < 0.3,
+                       s.ready_timeout_s)
         self._set_phase("flying")
         self._streaming = True
 
@@ -440,8 +475,9 @@ class MavlinkVehicle:
         try:
             if self._flavor == "px4":
                 self._set_mode("LAND")
-            else:
-                self._command(mav.MAV_CMD_NAV_LAND)
+            elif self._command(mav.MAV_CMD_NAV_LAND) != mav.MAV_RESULT_ACCEPTED:
+                raise LinkFailure("landing refused" + self._last_text())
+            self._land_acked.set()
             self._wait("landing", lambda: not self._armed, 120.0)
             self._set_phase("landed")
         except LinkFailure as err:

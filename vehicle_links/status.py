@@ -24,3 +24,4 @@ class VehicleStatus:
     texts: tuple[str, ...]
     battery_pct: float = -1.0  # SYS_STATUS battery_remaining; -1 unknown
     sensors_healthy: bool = True  # SYS_STATUS: every enabled sensor reports healthy
+    failed: bool = False  # a step failed for good (the vehicle may since have landed or be holding)

@@ -41,6 +41,10 @@ class Vehicle(Protocol):
 
     def land(self) -> None: ...
 
+    def landing_confirmed(self) -> bool:
+        """The vehicle acknowledged a landing (or needs none)."""
+        ...
+
     def close(self) -> None: ...
 
 
@@ -84,6 +88,9 @@ class QuadVehicle:
     def land(self) -> None:
         self.ap.land()
 
+    def landing_confirmed(self) -> bool:
+        return True
+
     def close(self) -> None:
         pass
 
@@ -95,7 +102,8 @@ class LinkedVehicle:
     link: MavlinkVehicle
 
     def command(self, waypoint_enu: FloatArray, yaw_enu: float | None) -> None:
-        self.link.set_waypoint(waypoint_enu, yaw_enu)
+        if self.link.phase == "flying":  # before that the adapter's own setpoints (takeoff, start) hold
+            self.link.set_waypoint(waypoint_enu, yaw_enu)
 
     def step(self, dt_s: float) -> None:
         pass  # the vehicle flies itself
@@ -111,6 +119,9 @@ class LinkedVehicle:
 
     def land(self) -> None:
         self.link.land()
+
+    def landing_confirmed(self) -> bool:
+        return self.link.landing_confirmed()
 
     def close(self) -> None:
         self.link.stop()

@@ -54,7 +54,8 @@ def linked_vehicle_factory(cfg: Config, urls: dict[str, str]):  # type: ignore[n
             sysid=v.sysid, flavor=v.flavor, setpoint_hz=v.setpoint_hz, heartbeat_timeout_s=v.heartbeat_timeout_s,
             ready_timeout_s=v.ready_timeout_s, on_failure=v.on_failure,
             signing_key=bytes.fromhex(v.signing_key) if v.signing_key else None,
-            use_yaw=dim >= 4 and cfg.actuated_mask(robot)[3])
+            use_yaw=dim >= 4 and cfg.actuated_mask(robot)[3],
+            start_enu=tuple(float(v) for v in cfg.start_state(robot)[:3]))
         link = MavlinkVehicle(robot.id, settings)
         link.start()
         log(NAME, f"{robot.id}: MAVLink vehicle at {url} (origin {origin} ENU, takeoff to "
@@ -150,7 +151,7 @@ def _run(cfg, session, keys, inbox, world, stop, start_timeout_s, vehicle_timeou
                 detail = f"{st.phase}, {st.mode}, {'armed' if st.armed else 'disarmed'}"
                 event("vehicle", rid, detail + (f": {st.error}" if st.error else ""))
                 log(NAME, f"t={world.t_s:.2f}s {rid} vehicle {detail}" + (f": {st.error}" if st.error else ""))
-            if st.phase in ("lost", "failed") and rid in present:
+            if (st.phase in ("lost", "failed") or st.failed) and rid in present:
                 leave(rid, f"vehicle {st.phase}: {st.error}")
 
     guard = Guard(NAME, drops)
@@ -206,7 +207,8 @@ def _run(cfg, session, keys, inbox, world, stop, start_timeout_s, vehicle_timeou
         drain()
         phases = {rid: st.phase for rid, st in world.vehicle_status().items()}
         watch_vehicles(seen)
-        if all(p in ("flying", "failed", "lost") for p in phases.values()):
+        if all(p in ("flying", "failed", "lost", "landing", "landed") or world.vehicle_status()[r].failed
+               for r, p in phases.items()):
             break
         if time.monotonic() - last_note > 5.0:
             last_note = time.monotonic()

@@ -6,6 +6,7 @@ step this same object.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -151,8 +152,12 @@ class World:
         staleness bound."""
         self.roster.release(robot, self.t_s)
         body = self.bodies.pop(robot, None)
+        self.waiting = [w for w in self.waiting if w.id != robot]
         if body is not None and body.vehicle is not None:
             body.vehicle.land()
+            old = self.departed.pop(robot, None)
+            if old is not None:
+                old.close()
             self.departed[robot] = body.vehicle  # its link lands it; closed with the world
         return body is not None
 
@@ -175,12 +180,16 @@ class World:
                 out[rid] = st
         return out
 
-    def close(self) -> None:
-        """Land what still flies and let the vehicle links go."""
-        for b in self.bodies.values():
-            if b.vehicle is not None:
-                b.vehicle.land()
-        for v in [b.vehicle for b in self.bodies.values() if b.vehicle is not None] + list(self.departed.values()):
+    def close(self, land_wait_s: float = 1.0) -> None:
+        """Land what still flies (waiting at most `land_wait_s` for the
+        vehicles to acknowledge) and let the vehicle links go."""
+        vehicles = [b.vehicle for b in self.bodies.values() if b.vehicle is not None] + list(self.departed.values())
+        for v in vehicles:
+            v.land()
+        deadline = time.monotonic() + land_wait_s
+        while time.monotonic() < deadline and not all(v.landing_confirmed() for v in vehicles):
+            time.sleep(0.02)
+        for v in vehicles:
             v.close()
 
     def step(self) -> None:

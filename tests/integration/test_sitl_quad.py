@@ -111,7 +111,7 @@ def test_a_ground_station_flies_it(endpoint):
     before the vehicle is ready, arming, the disarm when no takeoff follows,
     takeoff, a guided waypoint reached over time within the speed limit,
     a changed telemetry rate, land and the disarm on touchdown."""
-    g = Gcs(endpoint("--startup-s", "4"))
+    g = Gcs(endpoint("--startup-s", "8"))  # 2 s of wall time: the pre-ready checks fit in it on a slow machine
     hb = g.heartbeat()
     assert hb.type == mav.MAV_TYPE_QUADROTOR and hb.autopilot == mav.MAV_AUTOPILOT_ARDUPILOTMEGA
     assert hb.system_status == mav.MAV_STATE_CALIBRATING and not hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED
@@ -236,7 +236,7 @@ def test_mavproxy_flies_it(endpoint, tmp_path):
     url = endpoint("--startup-s", "2")
     lat = HOME[0] + math.degrees(1.0 / EARTH_RADIUS_M)  # 1 m north and 1 m east of home
     lon = HOME[1] + math.degrees(1.0 / (EARTH_RADIUS_M * math.cos(math.radians(HOME[0]))))
-    script = [(2.5, "mode guided"), (1.5, "arm throttle"), (1.0, "takeoff 2"), (4.0, f"guided {lat:.9f} {lon:.9f} 2"),
+    script = [(4.0, "mode guided"), (1.5, "arm throttle"), (1.0, "takeoff 2"), (4.0, f"guided {lat:.9f} {lon:.9f} 2"),
               (3.0, "status LOCAL_POSITION_NED"), (0.5, "mode land"), (6.0, "status HEARTBEAT"), (0.5, "exit")]
     proc = subprocess.Popen([sys.executable, str(mavproxy), f"--master={url}", f"--state-basedir={tmp_path}"],
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

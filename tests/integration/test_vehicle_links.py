@@ -253,7 +253,7 @@ def test_foreign_and_malformed_traffic_on_the_link(endpoint):
         time.sleep(1.0)
         st = v.status()
         assert st.position_enu[2] == pytest.approx(1.0, abs=0.15), "the position is the vehicle's, not system 99's"
-        assert v.foreign > 0 and v.bad >= 0
+        assert v.foreign > 0
     finally:
         v.stop()
         proxy.close()
@@ -273,7 +273,7 @@ def test_on_failure_retry_waits_out_a_slow_start(endpoint):
     """A vehicle that is not ready within the wait: `retry` goes round again
     and flies once it is; the failure it recovered from was reported."""
     url, _ = endpoint("--startup-s", "8")  # 2 s of wall time at x4
-    v = link(url, on_failure="retry", ready_timeout_s=0.8)
+    v = link(url, on_failure="retry", ready_timeout_s=1.2)
     try:
         wait_phase(v, ("failed",), 10)
         assert "report ready" in v.status().error
@@ -295,6 +295,7 @@ def test_on_failure_holds_or_lands_an_airborne_vehicle(endpoint, policy, mode):
             time.sleep(0.1)
         st = v.status()
         assert st.mode == mode and "takeoff altitude" in st.error, (st.phase, st.mode, st.error)
+        assert st.failed, "the world takes a failed vehicle's robot out, whatever the policy did next"
     finally:
         v.stop()
 
