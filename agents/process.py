@@ -29,11 +29,17 @@ from world_sim.world import environment_from_config
 
 
 def run(
-    cfg: Config, session: zenoh.Session, robot_id: str, run_id: str, stop: threading.Event, *, controls: str = ""
+    cfg: Config, session: zenoh.Session, robot_id: str, run_id: str, stop: threading.Event, *, controls: str = "",
+    joined: int = 0,
 ) -> int:
+    """`joined` > 0: the robot joined the run at that roster version; its
+    agent starts without a slot and takes the one a roster of that version
+    or later gives it (a re-added robot's old slot may belong to another)."""
     keys = Keys(run_id)
     name = f"agent {robot_id}"
-    agent = CoverageAgent.create(cfg.joined_robot(robot_id, controls), cfg, environment_from_config(cfg))
+    agent = CoverageAgent.create(cfg.joined_robot(robot_id, controls, joined), cfg, environment_from_config(cfg))
+    if joined > 0:
+        agent.node.leave_slot(min_version=joined)
     drops = agent.node.stats.wire_drops
     inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
     air_pub = session.declare_publisher(keys.air(robot_id), congestion_control=zenoh.CongestionControl.DROP)
@@ -47,7 +53,7 @@ def run(
         subscribe_into(session, keys.ctl, inbox, "ctl"),
         subscribe_into(session, keys.roster, inbox, "roster"),
     ]
-    token = session.liveliness().declare_token(keys.alive("agent", robot_id))
+    token = session.liveliness().declare_token(keys.alive("agent", f"{robot_id}/{joined}"))  # one per incarnation
     slot = agent.node.slot
     log(name, f"up, slot {slot} of {cfg.n_slots}" if slot >= 0 else "up, waiting for the world's roster to give a slot")
 
@@ -73,6 +79,9 @@ def run(
         if tag == "sense":
             agent.on_pose(msg.t_s, np.asarray(msg.body["pose"]))
         elif tag == "roster":
+            if msg.src != "world":
+                drops.count("roster_not_from_world")
+                return None
             before = agent.node.slot
             agent.on_roster(msg.body["version"], slots_from_body(msg.body))
             if agent.node.slot != before:
@@ -134,11 +143,12 @@ def main(argv: list[str] | None = None) -> int:
     p = process_parser("python -m agents.process")
     p.add_argument("--robot", required=True)
     p.add_argument("--controls", default="", help="a robot added at run time: the components it moves")
+    p.add_argument("--joined", type=int, default=0, help="a robot added at run time: the roster version it joined at")
     a = p.parse_args(argv)
     cfg = load_config(a.config)
     stop = stop_event(death_signal=signal.SIGKILL)  # holds no data; may be frozen
     with open_client(a.endpoint, cfg.zenoh.lease_ms) as session:
-        return run(cfg, session, a.robot, a.run_id, stop, controls=a.controls)
+        return run(cfg, session, a.robot, a.run_id, stop, controls=a.controls, joined=a.joined)
 
 
 if __name__ == "__main__":

@@ -310,6 +310,8 @@ class Config(_Strict):
         """Raise ValueError if robot r cannot fly this config's camera."""
         dim = self.camera.state_dim
         names = STATE_COMPONENTS[:dim]
+        if r.start[2] <= self.camera.b_m and not any(t.component == "z" for t in r.ties):
+            raise ValueError(f"robot {r.id}: start z = {r.start[2]} m must exceed camera.b_m = {self.camera.b_m} m")
         if dim == 3 and len(r.start) != 3:
             raise ValueError(f"robot {r.id}: start is [x, y, z] for a circular camera")
         if len(r.start) > dim:
@@ -384,15 +386,15 @@ class Config(_Strict):
         self.check_robot(robot)
         return robot
 
-    def joined_robot(self, robot_id: str, controls: str) -> RobotCfg:
-        """The config of a robot the world's roster names: from the config
-        when it is there, else built from the roster's `controls` (its start
-        is not needed by its agent: the world holds the truth)."""
-        try:
+    def joined_robot(self, robot_id: str, controls: str, joined: int = 0) -> RobotCfg:
+        """The config of a robot the world's roster names: a start-roster
+        robot's own (joined = 0), else the one its add request made, which
+        the world built from the same `controls` (its start is not needed by
+        its agent: the world holds the truth)."""
+        if joined == 0:
             return self.robot(robot_id)
-        except KeyError:
-            return self.added_robot(robot_id, ["at=" + ",".join(["0"] * 3)]
-                                    + ([f"controls={controls}"] if controls else []))
+        at = [f"at={self.camera.b_m + 1.0},0,{self.camera.b_m + 1.0}"]
+        return self.added_robot(robot_id, at + ([f"controls={controls}"] if controls else []))
 
     def origin_enu(self, robot: RobotCfg) -> tuple[float, float, float]:
         """The robot's vehicle's local NED origin in the world: configured, or

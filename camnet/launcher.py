@@ -178,9 +178,13 @@ class Launcher:
             self.joined.add((robot, joined))
             old = self.children.get(f"agent-{robot}")
             if old is not None and old.proc.poll() is None:
-                continue  # still running (its own roster will give it the slot)
+                # the robot's previous process, leaving or frozen: it must not act for the new one
+                old.expected_exit = True
+                old.proc.send_signal(signal.SIGCONT)
+                old.proc.kill()
+                old.proc.wait()
             self.check_children(publish_event)  # report the old process before its entry is replaced
-            args = ["--config", str(self.run_dir / "config.toml"), "--robot", robot]
+            args = ["--config", str(self.run_dir / "config.toml"), "--robot", robot, "--joined", str(joined)]
             child = self.spawn(f"agent-{robot}", "agent", "agents.process", *args, *(
                 ["--controls", controls] if controls else []))
             say(f"{robot} joined: agent process pid {child.proc.pid}")
@@ -332,7 +336,7 @@ def supervise(launcher: Launcher, stop) -> int:  # type: ignore[no-untyped-def]
                         H, n = msg.body["metrics"].get("H"), msg.body["metrics"].get("n_robots")
                         if isinstance(H, float) and isinstance(n, float):
                             say(f"t = {now_s:6.1f} / {cfg.run.duration_s:.0f} s   robots {n:.0f}   H = {H:.4e}")
-                elif tag == "roster":
+                elif tag == "roster" and msg.src == "world":
                     launcher.spawn_joined(msg.body["members"], publish_event)
                 elif tag == "ctl" and msg.body["action"] in ("kill", "freeze"):
                     what = launcher.signal_robot(msg.body["robot"], msg.body["action"])

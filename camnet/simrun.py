@@ -48,7 +48,9 @@ class SimRun:
                 agent.on_roster(r.version, r.slots())
 
     def _join(self, robot: RobotCfg, slot: int) -> None:
-        self.agents[robot.id] = CoverageAgent.create(robot, self.cfg, self.world.env)
+        agent = CoverageAgent.create(robot, self.cfg, self.world.env)
+        agent.node.leave_slot(min_version=self.world.roster.joined_of(robot.id) or 0)  # as `camnet up` starts it
+        self.agents[robot.id] = agent
         at = ", ".join(f"{v:.2f}" for v in self.world.bodies[robot.id].pos_m[:3])
         self._event("world", "added", robot.id, f"slot {slot} at ({at})")
 
@@ -73,6 +75,8 @@ class SimRun:
         self._record(wire.encode("event", source, self.world.t_s, action=action, robot=robot, detail=detail))
 
     def _leave(self, robot: str, why: str) -> None:
+        if any(w.id == robot for w in self.world.waiting):
+            self._event("world", "refused", robot, f"{why} while waiting for a TDMA slot")
         if self.world.remove(robot):
             self._event("world", "left", robot, why)
         self._roster_changed()

@@ -92,6 +92,14 @@ class MeshNode:
         rng = np.random.default_rng([seed, 1, max(own, 0)])
         return make_selector(selection, n=n, own=max(own, 0), slot_len=slot_len, rng=rng)
 
+    def leave_slot(self, min_version: int) -> None:
+        """Start over without a slot, adopting only rosters of version
+        `min_version` or later (a robot that joined at that version)."""
+        self.roster = [""] * self.schedule.n_slots
+        self.slot = -1
+        self.roster_version = min_version - 1
+        self.last_frame_sent = -1
+
     def set_roster(self, version: int, roster: list[str]) -> bool:
         """Adopt the world's slot table (idempotent; older versions are
         ignored). A robot that left is forgotten at once; a slot that changed

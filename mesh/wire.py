@@ -9,6 +9,7 @@ reason in a `DropCounter`, so a bad peer cannot reach a control loop.
 from __future__ import annotations
 
 import math
+import re
 from collections import Counter
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -148,11 +149,17 @@ def _count(x: Any) -> int:
     return n
 
 
+ROBOT_ID = re.compile(r"[A-Za-z0-9_-]{1,32}")  # as the config allows
+
+
 def _member(x: Any) -> tuple[int, str, int, str]:
     """[slot, robot, joined, controls] of a roster message."""
     if not isinstance(x, list) or len(x) != 4:
         raise Invalid("type")
-    return _count(x[0]), _ident(x[1]), _count(x[2]), _text(x[3])
+    robot = _ident(x[1])
+    if not ROBOT_ID.fullmatch(robot):
+        raise Invalid("robot_id")
+    return _count(x[0]), robot, _count(x[2]), _text(x[3])
 
 
 def _vehicle(x: Any) -> dict[str, Any]:

@@ -148,7 +148,8 @@ class Environment:
     def arc_samples(self, center: FloatArray, radius_m: float, spacing_m: float) -> BoundarySamples:
         """Algorithm 1's points on Q ∩ (circle of `radius_m` about `center`):
         the circle clipped against Q by shapely (on a polygon whose chords
-        stray less than 0.1 % of the radius from the arc), each part's angle
+        stray less than 0.03 % of the radius from the arc, so a part that
+        only grazes Q's edge can be off by that much of the radius), each part's angle
         interval split into equal arcs of at most `spacing_m`, a point at each
         arc's middle, on the true circle, with the arc's length."""
         c = np.asarray(center, float)

@@ -115,6 +115,8 @@ def _run(cfg, session, keys, inbox, world, stop, start_timeout_s, vehicle_timeou
         pub["event"].put(wire.encode("event", NAME, world.t_s, action=action, robot=robot, detail=detail))
 
     def leave(robot: str, why: str) -> None:
+        if any(w.id == robot for w in world.waiting):
+            event("refused", robot, f"{why} while waiting for a TDMA slot")
         if world.remove(robot):
             event("left", robot, why)
             log(NAME, f"t={world.t_s:.2f}s {robot} left the world ({why})")
@@ -163,13 +165,16 @@ def _run(cfg, session, keys, inbox, world, stop, start_timeout_s, vehicle_timeou
         if tag == "alive":
             parts = key.split("/")
             role, name = parts[3], (parts[4] if len(parts) > 4 else "")
+            incarnation = int(parts[5]) if len(parts) > 5 and parts[5].isdigit() else 0
             if role == "agent":
                 if data == b"+":
                     alive_agents.add(name)
                     publish_roster(force=True)  # a joining agent learns its slot at once
                 else:
                     alive_agents.discard(name)
-                    leave(name, "lost")
+                    # only the process of the robot's current incarnation can take it out
+                    if world.roster.joined_of(name) in (None, incarnation):
+                        leave(name, "lost")
             elif role == "monitor":
                 monitor_up = data == b"+"
             return
@@ -178,8 +183,8 @@ def _run(cfg, session, keys, inbox, world, stop, start_timeout_s, vehicle_timeou
             return
         if tag == "cmd" and msg.src in world.bodies and key.rsplit("/", 1)[-1] == msg.src:
             world.set_waypoint(msg.src, np.asarray(msg.body["waypoint"]))
-        elif tag == "ctl" and msg.body["action"] == "remove":
-            leave(msg.body["robot"], "removed")
+        elif tag == "ctl" and msg.body["action"] == "remove" and msg.src != "scenario":
+            leave(msg.body["robot"], "removed")  # the world's own [[events]] remove is done in `execute`
         elif tag == "ctl" and msg.body["action"] == "add" and msg.src != "scenario":
             add(msg.body["robot"], msg.body["args"])  # the world's own [[events]] add is done in `execute`
 

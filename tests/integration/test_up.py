@@ -142,7 +142,9 @@ def test_robots_join_while_running(start):
     and is heard by the team; a full frame refuses the next; a robot removed
     and added again gets a new process; nothing is left behind."""
     events = ('[{t_s = 8.0, action = "remove", robot = "r3"}, '
-              '{t_s = 12.0, action = "add", robot = "r4", at = [3.0, 1.8, 0.6]}]')
+              '{t_s = 12.0, action = "add", robot = "r4", at = [3.0, 1.8, 0.6]}, '
+              '{t_s = 16.0, action = "remove", robot = "r4"}, '  # and at once back, in another slot
+              '{t_s = 16.0, action = "add", robot = "r4", at = [2.8, 1.6, 0.7]}]')
     run = start("--duration", "60", "--set", "run.time_scale=4", "--set", "mesh.slots=4", "--set", f"events={events}")
     run.wait_for(lambda: run.started(), 30, "the world clock to start")
 
@@ -150,7 +152,7 @@ def test_robots_join_while_running(start):
         return sum(e["source"] == "world" and e["action"] == action and e["robot"] == robot
                    for e in read_events(run.run_dir)) >= n
 
-    run.wait_for(lambda: world_event("added", "r4"), 20, "r4 to join from [[events]]")
+    run.wait_for(lambda: world_event("added", "r4", 2), 20, "r4 to join from [[events]], twice")
     inject(run, "add", "r5", "--at", "0.5,1.9,0.7")
     run.wait_for(lambda: world_event("added", "r5"), 10, "r5 to join from camnet inject")
     bad = subprocess.run([sys.executable, "-m", "camnet", "inject", run.run_dir.name, "add", "r7", "--at", "1,2",
@@ -169,7 +171,10 @@ def test_robots_join_while_running(start):
     assert rc == 0, run.output
     assert "r6 refused (no free TDMA slot" in run.output
     logs = {p.stem: p.read_text() for p in (run.run_dir / "logs").glob("*.log")}
-    assert "slot 2 of 4" in logs["agent-r4"] and logs["agent-r5"].count("exiting") == 2
+    assert "slot 2 of 4" in logs["agent-r4"] and "slot 3 of 4" in logs["agent-r4"]
+    assert logs["agent-r5"].count("waiting for the world's roster") == 2, "two processes for r5"
+    left = [e for e in read_events(run.run_dir) if e["source"] == "world" and e["action"] == "left"]
+    assert [e["robot"] for e in left].count("r4") == 1, "r4 back at once is not taken out by its own removal"
     rows = read_metrics(run.run_dir)
     for newcomer in ("r4", "r5"):
         sent = [v for _, src, name, v in rows if src == newcomer and name == "frames_sent"]

@@ -82,3 +82,28 @@ def test_newcomer_transmits_only_in_the_slot_it_is_given():
     for t in sent:  # each inside slot 2 of its frame
         assert 2 * slot_s - 1e-9 <= t % 0.3 < 3 * slot_s
     assert c.stats.missed_slots == 0
+
+
+def test_roster_robot_ids_are_config_ids():
+    drops = wire.DropCounter()
+    bad = wire.encode("roster", "world", 1.0, version=1, n_slots=2, members=[[0, "../../etc", 1, ""]])
+    assert wire.decode(bad, drops) is None and drops.by_reason["robot_id"] == 1
+
+
+def test_a_robot_removed_while_waiting_for_a_slot_never_joins():
+    from camnet.config import load_config
+    from world_sim.world import World
+
+    cfg = load_config("configs/indoor_coverage.toml", {"events": [], "mesh.slots": 3})
+    world = World(cfg, np.random.default_rng(0))
+    world.remove("r3")
+    r9 = cfg.added_robot("r9", ["at=1,1,0.6"])
+    assert world.add(r9) is None and [w.id for w in world.waiting] == ["r9"]  # r3's slot is held back
+    world.remove("r9")
+    world.t_s = 10.0
+    assert world.admit_waiting() == [] and "r9" not in world.bodies
+    with pytest.raises(ValueError, match="already in the world"):
+        world.add(cfg.added_robot("r1", ["at=1,1,0.6"]))
+    assert world.add(cfg.added_robot("r3", ["at=1,1,0.6"])) == 2  # its old slot, free again after the hold
+    with pytest.raises(ValueError, match="no free TDMA slot"):
+        world.add(cfg.added_robot("r8", ["at=1,1,0.6"]))
