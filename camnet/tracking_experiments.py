@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from agents.tracking.sim import TrackingParams, TrackingRun, run_tracking
+from camnet.experiments import mean_std
 from camnet.runfolder import new_run_id
 
 METHODS = ("visibility", "potential")
@@ -62,11 +63,6 @@ SWEEPS = {
               "gamma", (1.5, 2.0, 2.5, 3.0, 4.0), 10, (2.5, 4.0), 6, 150),
     ]
 }
-
-
-def mean_std(values: list[float]) -> dict[str, float]:
-    a = np.asarray(values, float)
-    return {"mean": float(a.mean()), "std": float(a.std(ddof=1)) if len(a) > 1 else 0.0}
 
 
 def run_sweep(
