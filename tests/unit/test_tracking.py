@@ -170,3 +170,41 @@ def test_tracking_experiments_quick(tmp_path, name):
     assert saved["visibility_beats_potential_everywhere"]
     with pytest.raises(ValueError, match="sim only"):
         run_experiment(name, mode="up", quick=True, runs_root=tmp_path)
+
+
+def test_covariance_intersection_counts_the_same_information_once_and_stays_consistent():
+    """Fusing an estimate with itself changes nothing (a relayed or echoed
+    estimate is not counted twice). With two estimates whose errors are
+    correlated (they share half their error), naive fusion that assumes
+    independence is overconfident (mean NEES well above the dimension)
+    while CI is not (Monte Carlo, 4,000 draws)."""
+    from agents.tracking.fusion import covariance_intersection, fuse_target
+
+    A = np.array([[0.5, 0.1], [0.1, 0.3]])
+    a = np.array([1.0, -2.0])
+    x, P, _ = covariance_intersection(a, A, a, A)
+    np.testing.assert_allclose(x, a, atol=1e-12)
+    np.testing.assert_allclose(P, A, atol=1e-12)
+    rng = np.random.default_rng(9)
+    truth = np.zeros(2)
+    ci, naive = [], []
+    for _ in range(4000):
+        shared = rng.multivariate_normal(np.zeros(2), A / 2)
+        ea = shared + rng.multivariate_normal(np.zeros(2), A / 2)
+        eb = shared + rng.multivariate_normal(np.zeros(2), A / 2)
+        x, P, _ = covariance_intersection(truth + ea, A, truth + eb, A)
+        ci.append(x @ np.linalg.solve(P, x))
+        Pn = np.linalg.inv(2 * np.linalg.inv(A))
+        xn = Pn @ (np.linalg.solve(A, truth + ea) + np.linalg.solve(A, truth + eb))
+        naive.append(xn @ np.linalg.solve(Pn, xn))
+    assert np.mean(ci) <= 2.0 * 1.05 and np.mean(naive) > 2.0 * 1.3, (np.mean(ci), np.mean(naive))
+    # on a joint state: only the target block moves toward the other estimate, and never more than CI allows
+    q = np.array([0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0])
+    Pj = np.diag([0.01, 0.01, 0.001, 1.0, 1.0, 0.5, 0.5])
+    b, B = np.array([0.0, 0.0, 0.0, 0.0]), np.diag([0.2, 0.2, 0.1, 0.1])
+    q2, P2 = fuse_target(q, Pj, b, B, slice(3, 7))
+    assert np.allclose(q2[:3], q[:3]) and 0.0 < q2[3] < 1.0
+    assert np.trace(P2[3:, 3:]) < np.trace(Pj[3:, 3:]) and np.all(np.linalg.eigvalsh(P2) > 0)
+    x_ci, P_ci, _ = covariance_intersection(q[3:], Pj[3:, 3:], b, B)
+    np.testing.assert_allclose(q2[3:], x_ci, atol=1e-9)
+    np.testing.assert_allclose(P2[3:, 3:], P_ci, atol=1e-9)
