@@ -10,9 +10,13 @@ estimates (a, A) and (b, B) of the same quantity as
 with w in [0, 1] chosen to minimize tr P. The result is consistent whatever
 the correlation, and fusing an estimate with itself returns it unchanged,
 so the same information arriving twice (relayed, or echoed back) is not
-counted twice. On the joint robot + target EKF state it is a Kalman update
-of the target block with the prior covariance scaled by 1/w and the other
-estimate's by 1/(1 - w) (the standard CI form of a partial update).
+counted twice.
+
+Not solved yet: how to fuse into the joint robot + target EKF. The textbook
+partial CI update (the whole prior scaled by 1/w, the other estimate by
+1/(1 - w)) inflates the robot block by 1/w at every fusion, which a tracker
+fusing every step cannot afford (tried: the covariance blows up within a
+few hundred steps). See docs/notes.md.
 """
 
 from __future__ import annotations
@@ -38,23 +42,3 @@ def covariance_intersection(
     _, w, P = best
     x = P @ (w * Ai @ a + (1.0 - w) * Bi @ b)
     return x, 0.5 * (P + P.T), float(w)
-
-
-def fuse_target(
-    q: FloatArray, P: FloatArray, b: FloatArray, B: FloatArray, block: slice
-) -> tuple[FloatArray, FloatArray]:
-    """CI of another estimate (b, B) of the state block `block` into a joint
-    estimate (q, P): a Kalman update with H selecting the block, the prior
-    covariance scaled by 1/w and R = B/(1 - w), w minimizing the fused
-    block's trace (the same w as `covariance_intersection` on the block)."""
-    _, _, w = covariance_intersection(q[block], P[block, block], b, B)
-    n = len(q)
-    H = np.zeros((len(b), n))
-    H[:, block] = np.eye(len(b))
-    Pw = P / w
-    S = H @ Pw @ H.T + B / (1.0 - w)
-    K = np.linalg.solve(S, H @ Pw).T
-    q_new = q + K @ (b - q[block])
-    I_KH = np.eye(n) - K @ H
-    P_new = I_KH @ Pw @ I_KH.T + K @ (B / (1.0 - w)) @ K.T
-    return q_new, 0.5 * (P_new + P_new.T)

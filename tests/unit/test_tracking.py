@@ -178,7 +178,7 @@ def test_covariance_intersection_counts_the_same_information_once_and_stays_cons
     correlated (they share half their error), naive fusion that assumes
     independence is overconfident (mean NEES well above the dimension)
     while CI is not (Monte Carlo, 4,000 draws)."""
-    from agents.tracking.fusion import covariance_intersection, fuse_target
+    from agents.tracking.fusion import covariance_intersection
 
     A = np.array([[0.5, 0.1], [0.1, 0.3]])
     a = np.array([1.0, -2.0])
@@ -198,13 +198,3 @@ def test_covariance_intersection_counts_the_same_information_once_and_stays_cons
         xn = Pn @ (np.linalg.solve(A, truth + ea) + np.linalg.solve(A, truth + eb))
         naive.append(xn @ np.linalg.solve(Pn, xn))
     assert np.mean(ci) <= 2.0 * 1.05 and np.mean(naive) > 2.0 * 1.3, (np.mean(ci), np.mean(naive))
-    # on a joint state: only the target block moves toward the other estimate, and never more than CI allows
-    q = np.array([0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0])
-    Pj = np.diag([0.01, 0.01, 0.001, 1.0, 1.0, 0.5, 0.5])
-    b, B = np.array([0.0, 0.0, 0.0, 0.0]), np.diag([0.2, 0.2, 0.1, 0.1])
-    q2, P2 = fuse_target(q, Pj, b, B, slice(3, 7))
-    assert np.allclose(q2[:3], q[:3]) and 0.0 < q2[3] < 1.0
-    assert np.trace(P2[3:, 3:]) < np.trace(Pj[3:, 3:]) and np.all(np.linalg.eigvalsh(P2) > 0)
-    x_ci, P_ci, _ = covariance_intersection(q[3:], Pj[3:, 3:], b, B)
-    np.testing.assert_allclose(q2[3:], x_ci, atol=1e-9)
-    np.testing.assert_allclose(P2[3:, 3:], P_ci, atol=1e-9)
