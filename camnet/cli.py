@@ -67,6 +67,8 @@ def main(argv: list[str] | None = None) -> int:
     ex.add_argument("--mode", choices=["sim", "up"], default="sim")
     ex.add_argument("--quick", action="store_true", help="a short form (fewer trials, shorter stages)")
     ex.add_argument("--trials", type=int, default=None)
+    ex.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
+                    help="visibility-*: set a tracking parameter, e.g. --param target_sigma=0.2 (repeatable)")
     ex.add_argument("--runs-dir", type=Path, default=Path("runs"))
 
     vw = sub.add_parser("view", help="open a run's recording in Rerun (native viewer, or web on 127.0.0.1)")
@@ -107,7 +109,8 @@ def main(argv: list[str] | None = None) -> int:
         if a.cmd == "experiment":
             from camnet.experiments import run_experiment
 
-            run_experiment(a.name, mode=a.mode, quick=a.quick, trials=a.trials, runs_root=a.runs_dir)
+            run_experiment(a.name, mode=a.mode, quick=a.quick, trials=a.trials, runs_root=a.runs_dir,
+                           params=_overrides(a.param))
             return 0
         if a.cmd == "view":
             from camnet.view import view

@@ -169,11 +169,14 @@ def run_experiment(
     trials: int | None = None,
     runs_root: Path = Path("runs"),
     say: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
+    params: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     from camnet.tracking_experiments import SWEEPS, run_sweep
 
     if name in SWEEPS:  # Wei et al.'s tracking experiments
-        return run_sweep(name, mode=mode, quick=quick, trials=trials, runs_root=runs_root, say=say)
+        return run_sweep(name, mode=mode, quick=quick, trials=trials, runs_root=runs_root, say=say, params=params)
+    if params:
+        raise ValueError("--param is for the visibility-* experiments; coverage experiments take their configs")
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r}; one of: {', '.join([*EXPERIMENTS, *SWEEPS])}")
     if mode not in ("sim", "up"):

@@ -73,13 +73,23 @@ def run_sweep(
     trials: int | None = None,
     runs_root: Path = Path("runs"),
     say: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
+    params: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
+    """`params` set TrackingParams fields (e.g. target_sigma) for every run."""
     if mode != "sim":
         raise ValueError(f"{name} runs in --mode sim only so far (the distributed tracker is not built yet)")
     sw = SWEEPS[name]
     values = sw.quick_values if quick else sw.values
     n_runs = trials or (sw.quick_runs if quick else sw.runs)
     base = TrackingParams(steps=sw.quick_steps) if quick else TrackingParams()
+    known = set(TrackingParams.__dataclass_fields__)
+    for key, value in (params or {}).items():
+        if key not in known:
+            raise ValueError(f"--param {key}: not a tracking parameter; one of {', '.join(sorted(known))}")
+        if not isinstance(value, (int, float, bool)) or isinstance(value, bool) != isinstance(
+                getattr(base, key), bool):
+            raise ValueError(f"--param {key}={value!r}: expected a {type(getattr(base, key)).__name__}")
+        base = replace(base, **{key: type(getattr(base, key))(value)})
     exp_dir = runs_root / new_run_id(name + ("-quick" if quick else ""))
     exp_dir.mkdir(parents=True)
     say(f"experiment {name} ({sw.figure}): {len(values)} setting(s) x {n_runs} runs x 2 methods, "

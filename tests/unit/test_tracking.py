@@ -198,3 +198,14 @@ def test_covariance_intersection_counts_the_same_information_once_and_stays_cons
         xn = Pn @ (np.linalg.solve(A, truth + ea) + np.linalg.solve(A, truth + eb))
         naive.append(xn @ np.linalg.solve(Pn, xn))
     assert np.mean(ci) <= 2.0 * 1.05 and np.mean(naive) > 2.0 * 1.3, (np.mean(ci), np.mean(naive))
+
+
+def test_tracking_experiment_parameters_are_checked(tmp_path):
+    from camnet.experiments import run_experiment
+
+    with pytest.raises(ValueError, match="not a tracking parameter"):
+        run_experiment("visibility-single", quick=True, runs_root=tmp_path, params={"sigma": 0.2})
+    with pytest.raises(ValueError, match="expected a float"):
+        run_experiment("visibility-single", quick=True, runs_root=tmp_path, params={"target_sigma": "fast"})
+    with pytest.raises(ValueError, match="for the visibility"):
+        run_experiment("coverage-corner-cameras", quick=True, runs_root=tmp_path, params={"gain": 1.0})
