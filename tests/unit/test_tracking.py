@@ -209,3 +209,23 @@ def test_tracking_experiment_parameters_are_checked(tmp_path):
         run_experiment("visibility-single", quick=True, runs_root=tmp_path, params={"target_sigma": "fast"})
     with pytest.raises(ValueError, match="for the visibility"):
         run_experiment("coverage-corner-cameras", quick=True, runs_root=tmp_path, params={"gain": 1.0})
+
+
+def test_world_target_path_depends_only_on_the_seed_and_sensing_follows_the_fov():
+    """Both methods face the same target: its path does not depend on what
+    the robots do; a robot senses the target only when it is in its true
+    sector, and the odometry reads the control plus noise of the stated size."""
+    from agents.tracking.params import TrackingParams
+    from world_sim.tracking import TrackingWorld
+
+    p = TrackingParams()
+    a = TrackingWorld(p, 4, {"r1": np.array([-1.5, 0.0, 0.0])})
+    b = TrackingWorld(p, 4, {"r1": np.array([-1.5, 0.0, 0.0]), "r2": np.array([3.0, 3.0, 1.0])})
+    odo = []
+    for _ in range(200):
+        sa = a.step({"r1": np.array([1.0, 0.2])})["r1"]
+        b.step({"r1": np.array([-2.0, -0.5]), "r2": np.array([0.5, 0.0])})
+        np.testing.assert_array_equal(a.target, b.target)
+        assert (sa.target is not None) == in_sector(a.robots["r1"], a.target[:2], p.alpha, p.gamma)
+        odo.append(sa.odometry - [1.0, 0.2])
+    np.testing.assert_allclose(np.std(odo, axis=0), p.odo_sigma, rtol=0.25)
