@@ -115,6 +115,8 @@ def run_sweep(
                     w.writerow([method, f"{value:.6g}", k, f"{r.beta:.2f}", f"{r.target_rmse():.4f}",
                                 "" if r.first_loss is None else r.first_loss])
     summary["plot"] = str(plot_sweep(sw, values, results, exp_dir))
+    if not sw.setting:  # one run: also a Rerun recording of it, for `camnet view`
+        summary["recording"] = str(record_runs(exp_dir, base, {m: results[m][values[0]][0] for m in METHODS}))
     print(format_sweep(summary))
     return summary
 
@@ -155,6 +157,73 @@ def format_sweep(s: dict[str, Any]) -> str:
     lines.append(f"  paper: {s['paper']}")
     lines.append(f"  summary: {s['experiment_dir']}/summary.json   plot: {s.get('plot', '')}")
     return "\n".join(lines)
+
+
+def _sector(q: Any, alpha: float, gamma: float, n: int = 24) -> np.ndarray:
+    """The FoV's outline on the ground (z = 0) at pose q."""
+    a = np.linspace(q[2] - alpha / 2, q[2] + alpha / 2, n)
+    arc = np.column_stack([q[0] + gamma * np.cos(a), q[1] + gamma * np.sin(a), np.zeros(n)])
+    apex = np.array([[q[0], q[1], 0.0]])
+    return np.vstack([apex, arc, apex])
+
+
+def record_runs(exp_dir: Path, p: TrackingParams, runs: dict[str, TrackingRun]) -> Path:
+    """recording.rrd and run.json in the experiment folder, so `camnet view
+    ID` shows the run: the target (truth), each method's robot with its FoV,
+    its estimate of the target with a 2-sigma ellipse, detections and errors.
+
+    Entities: world/landmarks, world/targets/t1, world/robots/<method>
+    (+ /fov), world/estimates/<method>/t1, metrics/tracking/{detected,
+    error_m}/<method> [m]; ENU, z = 0 the ground."""
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+    from camnet.blueprint import _series
+
+    rgb = {"visibility": (31, 119, 180), "potential": (214, 39, 40)}
+    rec = rr.RecordingStream("camnet", recording_id=exp_dir.name)
+    rec.save(str(exp_dir / "recording.rrd"))
+    path = np.array(next(iter(runs.values())).target)[:, :2]
+    lo, hi = path.min(axis=0) - p.gamma, path.max(axis=0) + p.gamma
+    (cx, cy), size = (lo + hi) / 2, float(max(hi - lo))
+    eye = rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=[cx, cy - 0.8 * size, 0.9 * size],
+                            look_target=[cx, cy, 0.0], eye_up=[0.0, 0.0, 1.0])
+    rec.send_blueprint(rrb.Blueprint(rrb.Horizontal(
+        rrb.Spatial3DView(name="World (ENU, m): target, robots with their FoV, 2-sigma estimates", origin="world",
+                          eye_controls=eye),
+        rrb.Vertical(_series("Target measured (1) or not (0)", "metrics/tracking/detected"),
+                     _series("Target position error [m]", "metrics/tracking/error_m")),
+        column_shares=[3, 2])), make_active=True, make_default=True)
+    for m in runs:
+        for name in ("detected", "error_m"):
+            rec.log(f"metrics/tracking/{name}/{m}", rr.SeriesLines(colors=[rgb[m]], names=[m]), static=True)
+    lm = p.landmarks()
+    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    rec.log("world/landmarks", rr.Points3D(np.column_stack([lm, np.zeros(len(lm))]), radii=0.08,
+                                           colors=[(150, 150, 150)]), static=True)
+    any_run = next(iter(runs.values()))
+    for k in range(len(any_run.target)):
+        rec.set_time("sim_time", duration=(k + 1) * p.dt)
+        t = any_run.target[k]
+        rec.log("world/targets/t1", rr.Points3D([[t[0], t[1], 0.0]], radii=0.15, colors=[(0, 0, 0)], labels=["target"]))
+        for m, r in runs.items():
+            q, est, cov = r.robot[k], r.estimate[k], r.target_cov[k]
+            rec.log(f"world/robots/{m}", rr.Points3D([[q[0], q[1], 0.0]], radii=0.12, colors=[rgb[m]], labels=[m]))
+            rec.log(f"world/robots/{m}/fov", rr.LineStrips3D([_sector(q, p.alpha, p.gamma)], colors=[rgb[m]],
+                                                              radii=0.02))
+            w, v = np.linalg.eigh(cov)
+            angle = float(np.arctan2(v[1, 1], v[0, 1]))
+            rec.log(f"world/estimates/{m}/t1", rr.Ellipsoids3D(
+                centers=[[est[3], est[4], 0.0]], half_sizes=[[2 * np.sqrt(max(w[0], 0)), 2 * np.sqrt(max(w[1], 0)),
+                                                              0.01]],
+                rotation_axis_angles=[rr.RotationAxisAngle(axis=[0, 0, 1], radians=angle - np.pi / 2)],
+                colors=[rgb[m]], fill_mode=rr.components.FillMode.MajorWireframe))
+            rec.log(f"metrics/tracking/detected/{m}", rr.Scalars(float(r.detected[k])))
+            rec.log(f"metrics/tracking/error_m/{m}", rr.Scalars(float(np.hypot(*(est[3:5] - t[:2])))))
+    rec.flush()
+    rec.disconnect()
+    (exp_dir / "run.json").write_text(json.dumps({"run_id": exp_dir.name, "mode": "sim"}) + "\n")
+    return exp_dir / "recording.rrd"
 
 
 def plot_sweep(sw: Sweep, values: tuple[float, ...], results: dict[str, dict[float, list[TrackingRun]]],

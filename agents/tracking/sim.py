@@ -33,6 +33,7 @@ class TrackingRun:
     detected: list[bool] = field(default_factory=list)
     rules: list[str] = field(default_factory=list)
     nees: list[float] = field(default_factory=list)
+    target_cov: list[FloatArray] = field(default_factory=list)  # the estimate's target position covariance
 
     @property
     def beta(self) -> float:
@@ -67,4 +68,5 @@ def run_tracking(p: TrackingParams, method: str, seed: int) -> TrackingRun:
         run.detected.append(detected)
         run.rules.append(agent.rule)
         run.nees.append(agent.ekf.nees(np.concatenate([q_r, world.target])))
+        run.target_cov.append(agent.ekf.P[3:5, 3:5].copy())
     return run

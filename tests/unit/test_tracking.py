@@ -168,6 +168,12 @@ def test_tracking_experiments_quick(tmp_path, name):
     if saved["swept"]:
         assert np.mean(gains) >= 5.0, gains
     assert saved["visibility_beats_potential_everywhere"]
+    if not saved["swept"]:  # the single run is also a recording `camnet view` opens
+        from helpers import recorded_entities
+
+        assert (out / "run.json").exists()
+        assert {"/world/targets/t1", "/world/robots/visibility/fov", "/world/estimates/potential/t1",
+                "/metrics/tracking/detected/visibility"} <= recorded_entities(out / "recording.rrd")
     with pytest.raises(ValueError, match="sim only"):
         run_experiment(name, mode="up", quick=True, runs_root=tmp_path)
 
