@@ -22,7 +22,7 @@ VEHICLE_METRICS = "metrics/vehicles"  # metrics/vehicles/<name>/<id>: MAVLink li
 VEHICLES = "vehicles"  # vehicles/<id>: a MAVLink vehicle's mode, armed state, phase (text)
 
 
-def _series(name: str, origin: str) -> rrb.TimeSeriesView:
+def series(name: str, origin: str) -> rrb.TimeSeriesView:
     """A time series showing the whole run, not a window around the cursor."""
     whole = rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite())
     return rrb.TimeSeriesView(name=name, origin=origin, axis_x=rrb.TimeAxis(view_range=whole))
@@ -43,15 +43,15 @@ def default_blueprint(bounds_m: tuple[float, float, float, float]) -> rrb.Bluepr
         rrb.Horizontal(
             rrb.Spatial3DView(name="World (ENU, m)", origin=WORLD, eye_controls=eye),
             rrb.Vertical(
-                _series("Coverage cost H (6)", TEAM_COST),
+                series("Coverage cost H (6)", TEAM_COST),
                 rrb.Tabs(
-                    _series("Local cost over own FoV", f"{ROBOT_METRICS}/local_cost"),
-                    _series("|dH/dp| per robot", f"{ROBOT_METRICS}/grad_norm"),
-                    _series("Vehicle: setpoint - position [m]", f"{VEHICLE_METRICS}/setpoint_error_m"),
-                    _series("Vehicle: heartbeat age [s]", f"{VEHICLE_METRICS}/heartbeat_age_s"),
+                    series("Local cost over own FoV", f"{ROBOT_METRICS}/local_cost"),
+                    series("|dH/dp| per robot", f"{ROBOT_METRICS}/grad_norm"),
+                    series("Vehicle: setpoint - position [m]", f"{VEHICLE_METRICS}/setpoint_error_m"),
+                    series("Vehicle: heartbeat age [s]", f"{VEHICLE_METRICS}/heartbeat_age_s"),
                     rrb.TextLogView(name="Vehicles: mode, armed, phase", origin=VEHICLES),
                 ),
-                _series("Mesh entry age [s]", MESH_AGE),
+                series("Mesh entry age [s]", MESH_AGE),
                 rrb.TextLogView(name="Events", origin=EVENTS),
                 row_shares=[2, 2, 2, 2],
             ),

@@ -178,7 +178,7 @@ def record_runs(exp_dir: Path, p: TrackingParams, runs: dict[str, TrackingRun]) 
     import rerun as rr
     import rerun.blueprint as rrb
 
-    from camnet.blueprint import _series
+    from camnet.blueprint import series
 
     rgb = {"visibility": (31, 119, 180), "potential": (214, 39, 40)}
     rec = rr.RecordingStream("camnet", recording_id=exp_dir.name)
@@ -191,8 +191,8 @@ def record_runs(exp_dir: Path, p: TrackingParams, runs: dict[str, TrackingRun]) 
     rec.send_blueprint(rrb.Blueprint(rrb.Horizontal(
         rrb.Spatial3DView(name="World (ENU, m): target, robots with their FoV, 2-sigma estimates", origin="world",
                           eye_controls=eye),
-        rrb.Vertical(_series("Target measured (1) or not (0)", "metrics/tracking/detected"),
-                     _series("Target position error [m]", "metrics/tracking/error_m")),
+        rrb.Vertical(series("Target measured (1) or not (0)", "metrics/tracking/detected"),
+                     series("Target position error [m]", "metrics/tracking/error_m")),
         column_shares=[3, 2])), make_active=True, make_default=True)
     for m in runs:
         for name in ("detected", "error_m"):

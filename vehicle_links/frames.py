@@ -17,12 +17,9 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from world_sim.kinematics import wrap_pi
+
 FloatArray = npt.NDArray[np.float64]
-
-
-def wrap_pi(a: float) -> float:
-    """An angle in (-pi, pi]."""
-    return math.pi - (math.pi - a) % (2.0 * math.pi)
 
 
 @dataclass(frozen=True)

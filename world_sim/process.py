@@ -210,10 +210,10 @@ def _run(cfg, session, keys, inbox, world, stop, start_timeout_s, vehicle_timeou
     last_note, seen = 0.0, {}
     while not stop.is_set() and time.monotonic() < deadline:
         drain()
-        phases = {rid: st.phase for rid, st in world.vehicle_status().items()}
+        status = world.vehicle_status()
+        phases = {rid: st.phase for rid, st in status.items()}
         watch_vehicles(seen)
-        if all(p in ("flying", "failed", "lost", "landing", "landed") or world.vehicle_status()[r].failed
-               for r, p in phases.items()):
+        if all(st.phase in ("flying", "failed", "lost", "landing", "landed") or st.failed for st in status.values()):
             break
         if time.monotonic() - last_note > 5.0:
             last_note = time.monotonic()

@@ -15,13 +15,10 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+from world_sim.kinematics import wrap_pi
+
 FloatArray = npt.NDArray[np.float64]
-
-
-def wrap(a: float | FloatArray) -> float | FloatArray:
-    """Angle(s) in (-pi, pi]."""
-    return np.pi - np.mod(np.pi - np.asarray(a, float), 2.0 * np.pi) if np.ndim(a) else \
-        math.pi - (math.pi - float(a)) % (2.0 * math.pi)
+wrap = wrap_pi  # angles in (-pi, pi]
 
 
 def B_r(theta: float, dt: float) -> FloatArray:
