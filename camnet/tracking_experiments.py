@@ -5,7 +5,10 @@ Each runs `agents.tracking.sim.run_tracking` for both methods (optimized
 visibility, Alg. 1; the potential-field trailer, (38)-(40)) on the same
 target paths (one seed per run), and writes runs/<id>/summary.json (per
 method and setting: beta mean and std, target position RMSE, the first
-step without a detection), metrics.csv (one row per run) and a plot like
+step k without a detection, counted from 1 as the paper's k; per setting
+whether optimized visibility's mean beta is above the potential method's,
+and whether by more than twice the standard error of the difference),
+metrics.csv (one row per run) and a plot like
 the paper's figure, and prints the summary. `--mode up` (one process per
 tracker over the mesh) is not built yet: see docs/notes.md.
 """
@@ -132,11 +135,21 @@ def summarize(sw: Sweep, quick: bool, n_runs: int, base: TrackingParams, values:
                       "target_rmse_m": mean_std([r.target_rmse() for r in runs]),
                       "first_loss_step": [r.first_loss for r in runs]}
         settings.append(row)
-    better = [s["visibility"]["beta_pct"]["mean"] > s["potential"]["beta_pct"]["mean"] for s in settings]
+    better = []
+    for s in settings:
+        v, p = s["visibility"]["beta_pct"], s["potential"]["beta_pct"]
+        diff = v["mean"] - p["mean"]
+        better.append(diff > 0.0)
+        # the difference of means against twice its standard error (std with ddof = 1); undefined for one run
+        se = math.sqrt((v["std"] ** 2 + p["std"] ** 2) / n_runs) if n_runs > 1 else None
+        s["beta_diff_pct"] = {"mean": diff, "se": se}
+        s["visibility_beats_potential_significantly"] = None if se is None else bool(diff > 2.0 * se)
+    significant = [s["visibility_beats_potential_significantly"] for s in settings]
     return {
         "experiment": sw.name, "figure": sw.figure, "mode": "sim", "quick": quick, "runs_per_setting": n_runs,
         "steps": base.steps, "paper": sw.paper, "swept": sw.setting or None, "settings": settings,
         "visibility_beats_potential_everywhere": all(better),
+        "visibility_beats_potential_significant_everywhere": None if None in significant else all(significant),
         "params": {k: (list(v) if isinstance(v, tuple) else v) for k, v in base.__dict__.items()},
     }
 
@@ -145,15 +158,22 @@ def format_sweep(s: dict[str, Any]) -> str:
     key = s["swept"] or "setting"
     lines = [f"{s['experiment']} ({s['figure']}), {s['runs_per_setting']} run(s) per setting, {s['steps']} steps"
              + (" (quick)" if s["quick"] else "")]
-    lines.append(f"  {key:>8}   method        beta [%] (mean ± std)   target RMSE [m]   first loss (steps)")
+    lines.append(f"  {key:>8}   method        beta [%] (mean ± std)   target RMSE [m]   first loss (k, from 1)")
     for row in s["settings"]:
         for m in METHODS:
             r = row[m]
             losses = ", ".join("-" if x is None else str(x) for x in r["first_loss_step"][:5])
             lines.append(f"  {row[key]:8.3f}   {m:<12}  {r['beta_pct']['mean']:6.1f} ± {r['beta_pct']['std']:4.1f}"
                          f"          {r['target_rmse_m']['mean']:8.2f}        {losses}")
+        d = row["beta_diff_pct"]
+        lines.append(f"  {'':8}   difference {d['mean']:+6.1f} pp"
+                     + ("" if d["se"] is None else f", standard error {d['se']:.1f} pp, above 2 SE: "
+                        f"{row['visibility_beats_potential_significantly']}"))
     lines.append(f"  optimized visibility above the potential method at every setting: "
                  f"{s['visibility_beats_potential_everywhere']}")
+    sig = s["visibility_beats_potential_significant_everywhere"]
+    lines.append("  ... by more than 2 standard errors at every setting: "
+                 + ("n/a (one run per setting)" if sig is None else str(sig)))
     lines.append(f"  paper: {s['paper']}")
     lines.append(f"  summary: {s['experiment_dir']}/summary.json   plot: {s.get('plot', '')}")
     return "\n".join(lines)

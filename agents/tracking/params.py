@@ -25,7 +25,11 @@ class TrackingParams:
     v_max: float = 3.0  # backward allowed: v in [-v_max, v_max]
     w_max: float = 0.5
     odo_sigma: tuple[float, float] = (0.02 * 3.0, math.pi / 180)  # 2 % of v_max; pi/180 rad/s
-    range_sigma_frac: float = 0.03  # of gamma
+    # §V prints both "3% of the maximum detection radius of the FoV for the range measurement" and
+    # "R_t ~ diag([81 76]) x 10^-4": 81e-4 m^2 is sigma = 0.09 m (3 % of 3 m), not 3 % of gamma = 2.5 m
+    # (0.075 m, 56e-4 m^2); the bearing's 76e-4 is (pi/36)^2. The printed covariance is used, a fixed
+    # value [m] that does not scale with gamma in the radius sweep.
+    range_sigma: float = 0.09
     bearing_sigma: float = math.pi / 36
     target_sigma: float = 0.5  # (42) [m/s]
     half_width: float = 50.0  # W = [-50, 50]^2

@@ -42,8 +42,10 @@ class TrackingRun:
 
     @property
     def first_loss(self) -> int | None:
-        """The first step without a target measurement."""
-        return next((k for k, d in enumerate(self.detected) if not d), None)
+        """The step number k at which the target is first not measured,
+        counted from 1 as the paper's k (detected[k - 1] is step k's); None
+        if it is measured at every step."""
+        return next((k for k, d in enumerate(self.detected, start=1) if not d), None)
 
     def target_rmse(self) -> float:
         t, e = np.array(self.target), np.array(self.estimate)
