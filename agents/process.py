@@ -19,25 +19,33 @@ import numpy as np
 import zenoh
 
 from agents.coverage.agent import CoverageAgent
+from agents.tracking.tracker import TrackerAgent
 from camnet.config import Config, load_config
 from camnet.proc import Guard, log, open_client, process_parser, stop_event, subscribe_into
+from camnet.tracking_config import TrackingConfig
 from camnet.zenoh_conf import Keys
 from mesh import wire
 from mesh.clock import ClockSync
 from mesh.roster import slots_from_body
+from world_sim.tracking_process import sensed_from
 from world_sim.world import environment_from_config
 
 
 def run(
-    cfg: Config, session: zenoh.Session, robot_id: str, run_id: str, stop: threading.Event, *, controls: str = "",
-    joined: int = 0,
+    cfg: Config | TrackingConfig, session: zenoh.Session, robot_id: str, run_id: str, stop: threading.Event, *,
+    controls: str = "", joined: int = 0,
 ) -> int:
     """`joined` > 0: the robot joined the run at that roster version; its
     agent starts without a slot and takes the one a roster of that version
     or later gives it (a re-added robot's old slot may belong to another)."""
     keys = Keys(run_id)
     name = f"agent {robot_id}"
-    agent = CoverageAgent.create(cfg.joined_robot(robot_id, controls, joined), cfg, environment_from_config(cfg))
+    agent: CoverageAgent | TrackerAgent
+    if isinstance(cfg, TrackingConfig):
+        agent, sense_kind, world_dt = TrackerAgent.create(robot_id, cfg), "track_sense", cfg.tracking.dt
+    else:
+        agent = CoverageAgent.create(cfg.joined_robot(robot_id, controls, joined), cfg, environment_from_config(cfg))
+        sense_kind, world_dt = "sense", cfg.world.dt_s
     if joined > 0:
         agent.node.leave_slot(min_version=joined)
     drops = agent.node.stats.wire_drops
@@ -48,7 +56,7 @@ def run(
     event_pub = session.declare_publisher(keys.event)
     subs = [
         subscribe_into(session, keys.clock, inbox, "clock"),
-        subscribe_into(session, keys.sense(robot_id), inbox, "sense"),
+        subscribe_into(session, keys.sense(robot_id), inbox, sense_kind),
         subscribe_into(session, keys.air_all, inbox, "air"),
         subscribe_into(session, keys.ctl, inbox, "ctl"),
         subscribe_into(session, keys.roster, inbox, "roster"),
@@ -60,7 +68,7 @@ def run(
     # Clock messages are sync beacons; between them the loop extrapolates the
     # world clock (at most two world ticks past the last beacon, then it waits
     # for the world) and wakes at the agent's next slot, delivery or control step.
-    clock = ClockSync(time_scale=cfg.run.time_scale, max_ahead_s=2 * cfg.world.dt_s)
+    clock = ClockSync(time_scale=cfg.run.time_scale, max_ahead_s=2 * world_dt)
     guard = Guard(name, drops)
     now_s = 0.0  # world time of the last tick; never goes back
 
@@ -76,8 +84,14 @@ def run(
         msg = wire.decode(data, drops, expect=tag)
         if msg is None:
             return None
-        if tag == "sense":
+        if tag == "sense" and isinstance(agent, CoverageAgent):
             agent.on_pose(msg.t_s, np.asarray(msg.body["pose"]))
+        elif tag == "track_sense" and isinstance(agent, TrackerAgent):
+            # the world applies this control at its next step: answer at once
+            step, odometry, target, landmarks = sensed_from(msg.body)
+            u = agent.on_sense(msg.t_s, step, odometry, target, landmarks)
+            cmd_pub.put(wire.encode("drive", robot_id, msg.t_s, step=step, u=[float(v) for v in u],
+                                    estimate=agent.estimate()))
         elif tag == "roster":
             if msg.src != "world":
                 drops.count("roster_not_from_world")

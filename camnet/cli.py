@@ -89,8 +89,14 @@ def main(argv: list[str] | None = None) -> int:
             return run_up(_load(a), runs_root=a.runs_dir, viewer=a.viewer, web_port=a.web_port if a.web else None)
         if a.cmd == "sim":
             from camnet.simrun import run_sim
+            from camnet.tracking_config import TrackingConfig
+            from camnet.tracking_sim import run_tracking_sim
 
-            run_sim(_load(a), runs_root=a.runs_dir)
+            cfg = _load(a)
+            if isinstance(cfg, TrackingConfig):
+                run_tracking_sim(cfg, runs_root=a.runs_dir)
+            else:
+                run_sim(cfg, runs_root=a.runs_dir)
             return 0
         if a.cmd == "inject":
             from camnet.inject import inject

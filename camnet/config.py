@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 import tomllib
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
@@ -19,6 +19,9 @@ from agents.coverage.rectangular import RectCamera
 from agents.coverage.sixdof import PanTiltCamera
 from mesh.links import LinkParams
 from mesh.roster import FREE
+
+if TYPE_CHECKING:
+    from camnet.tracking_config import TrackingConfig
 
 
 class ConfigError(ValueError):
@@ -277,7 +280,43 @@ class ZenohCfg(_Strict):
     lease_ms: int = Field(1000, ge=100)
 
 
-class Config(_Strict):
+class TeamMixin:
+    """What the runtime (launcher, mesh, monitor) needs of any scenario's
+    team: `robots` (each with an `id`), `events` and `mesh`."""
+
+    robots: list[Any]
+    events: list[EventCfg]
+    mesh: MeshCfg
+
+    @property
+    def roster(self) -> list[str]:
+        """The robots at the start, in slot order."""
+        return [r.id for r in self.robots]
+
+    @property
+    def all_robot_ids(self) -> list[str]:
+        """The start roster, then robots [[events]] add, each once."""
+        out = self.roster
+        for ev in self.events:
+            if ev.action == "add" and ev.robot not in out:
+                out.append(ev.robot)
+        return out
+
+    @property
+    def n_slots(self) -> int:
+        """TDMA slots per frame (fixed for the run: the frame does not change
+        length when the team does)."""
+        if self.mesh.slots is not None:
+            return self.mesh.slots
+        return len(self.robots) + sum(ev.action == "add" for ev in self.events)
+
+    def initial_slots(self) -> list[str]:
+        """Owner per TDMA slot at the start: the roster in order, then free slots."""
+        return self.roster + [FREE] * (self.n_slots - len(self.robots))
+
+
+class Config(TeamMixin, _Strict):
+    scenario: Literal["coverage"] = "coverage"
     run: RunCfg = RunCfg()
     world: WorldCfg
     camera: CameraCfg
@@ -335,28 +374,6 @@ class Config(_Strict):
                 raise ValueError(f"robot {r.id}: tie {t.component} = g({t.follows}) needs {t.follows} in "
                                  f"controls and {t.component} not")
 
-    @property
-    def roster(self) -> list[str]:
-        """The robots at the start, in slot order."""
-        return [r.id for r in self.robots]
-
-    @property
-    def all_robot_ids(self) -> list[str]:
-        """The start roster, then robots [[events]] add, each once."""
-        out = self.roster
-        for ev in self.events:
-            if ev.action == "add" and ev.robot not in out:
-                out.append(ev.robot)
-        return out
-
-    @property
-    def n_slots(self) -> int:
-        """TDMA slots per frame (fixed for the run: the frame does not change
-        length when the team does)."""
-        if self.mesh.slots is not None:
-            return self.mesh.slots
-        return len(self.robots) + sum(ev.action == "add" for ev in self.events)
-
     def added_robot(self, robot_id: str, args: list[str]) -> RobotCfg:
         """The robot of an `add` request (`camnet inject RUN add ID --at ...`),
         from its args ["at=x,y,z[,...]", "controls=x,y,..."]. Raises
@@ -402,10 +419,6 @@ class Config(_Strict):
         if robot.vehicle.origin_enu is not None:
             return robot.vehicle.origin_enu
         return (robot.start[0], robot.start[1], 0.0)
-
-    def initial_slots(self) -> list[str]:
-        """Owner per TDMA slot at the start: the roster in order, then free slots."""
-        return self.roster + [FREE] * (self.n_slots - len(self.robots))
 
     def robot(self, robot_id: str) -> RobotCfg:
         """A start-roster robot by id, else the last [[events]] add of it."""
@@ -469,14 +482,23 @@ def set_key(data: dict[str, Any], dotted: str, value: Any) -> None:
     node[leaf] = value
 
 
-def parse_config(data: dict[str, Any], source: str = "<config>") -> Config:
+def parse_config(data: dict[str, Any], source: str = "<config>") -> Config | TrackingConfig:
+    """A coverage scenario (`Config`), or with `scenario = "tracking"` a
+    tracking one (`camnet.tracking_config.TrackingConfig`)."""
+    from camnet.tracking_config import TrackingConfig
+
+    kind = data.get("scenario", "coverage")
+    if kind not in ("coverage", "tracking"):
+        raise ConfigError(f"{source}: invalid config\n  scenario: expected 'coverage' or 'tracking', got {kind!r}")
     try:
+        if kind == "tracking":
+            return TrackingConfig.model_validate(data)
         return Config.model_validate(data)
     except ValidationError as err:
         raise ConfigError(_format(err, source)) from None
 
 
-def load_config(path: str | Path, overrides: dict[str, Any] | None = None) -> Config:
+def load_config(path: str | Path, overrides: dict[str, Any] | None = None) -> Config | TrackingConfig:
     """Read a TOML scenario, apply dotted-key overrides, validate."""
     path = Path(path)
     try:

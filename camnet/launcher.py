@@ -27,6 +27,7 @@ from camnet.config import Config
 from camnet.proc import LAUNCHER_PID_ENV, stop_event, subscribe_into
 from camnet.report import report
 from camnet.runfolder import create_run_dir, new_run_id
+from camnet.tracking_config import TrackingConfig
 from camnet.zenoh_conf import (
     Keys,
     endpoint_host_port,
@@ -62,7 +63,7 @@ class Child:
 
 @dataclass
 class Launcher:
-    cfg: Config
+    cfg: Config | TrackingConfig
     run_id: str
     run_dir: Path
     endpoint: str
@@ -133,7 +134,7 @@ class Launcher:
             self.spawn_native_viewer(grpc_port)
         for rid in self.cfg.roster:
             self.spawn(f"agent-{rid}", "agent", "agents.process", "--config", cfgp, "--robot", rid)
-        urls = self.spawn_vehicles()
+        urls = {} if isinstance(self.cfg, TrackingConfig) else self.spawn_vehicles()
         self.spawn("world", "world", "world_sim.process", "--config", cfgp,
                    *[arg for rid, url in urls.items() for arg in ("--vehicle-url", f"{rid}={url}")])
         self.write_info()
@@ -269,7 +270,8 @@ def wait_for_port(endpoint: str, *, timeout_s: float, proc: subprocess.Popen[byt
     raise RuntimeError(f"the Zenoh router did not listen on {endpoint} within {timeout_s:.0f} s")
 
 
-def up(cfg: Config, *, runs_root: Path = Path("runs"), viewer: bool = False, web_port: int | None = None) -> int:
+def up(cfg: Config | TrackingConfig, *, runs_root: Path = Path("runs"), viewer: bool = False,
+       web_port: int | None = None) -> int:
     """Run the scenario distributed, in real time scaled by run.time_scale."""
     stop = stop_event()
     run_id = new_run_id(cfg.run.name)
@@ -334,8 +336,12 @@ def supervise(launcher: Launcher, stop) -> int:  # type: ignore[no-untyped-def]
                     if time.monotonic() - last_progress > 10.0:
                         last_progress = time.monotonic()
                         H, n = msg.body["metrics"].get("H"), msg.body["metrics"].get("n_robots")
+                        beta = msg.body["metrics"].get("team_beta_pct")
                         if isinstance(H, float) and isinstance(n, float):
                             say(f"t = {now_s:6.1f} / {cfg.run.duration_s:.0f} s   robots {n:.0f}   H = {H:.4e}")
+                        elif isinstance(beta, float) and isinstance(n, float):
+                            say(f"t = {now_s:6.1f} / {cfg.run.duration_s:.0f} s   trackers {n:.0f}   "
+                                f"team beta = {beta:.1f} %")
                 elif tag == "roster" and msg.src == "world":
                     launcher.spawn_joined(msg.body["members"], publish_event)
                 elif tag == "ctl" and msg.body["action"] in ("kill", "freeze"):

@@ -27,6 +27,8 @@ from camnet.proc import (
     watch_liveliness,
 )
 from camnet.recorder import Recorder
+from camnet.tracking_config import TrackingConfig
+from camnet.tracking_recorder import TrackingRecorder
 from camnet.zenoh_conf import Keys
 from mesh import wire
 from world_sim.world import environment_from_config
@@ -48,7 +50,7 @@ def open_recording(run_id: str, run_dir: Path, *, grpc_port: int | None) -> rr.R
 
 
 def run(
-    cfg: Config,
+    cfg: Config | TrackingConfig,
     session: zenoh.Session,
     run_id: str,
     run_dir: Path,
@@ -58,7 +60,8 @@ def run(
 ) -> int:
     keys = Keys(run_id)
     rec = open_recording(run_id, run_dir, grpc_port=grpc_port)
-    recorder = Recorder(cfg, environment_from_config(cfg), run_dir, rec)
+    recorder = TrackingRecorder(cfg, run_dir, rec) if isinstance(cfg, TrackingConfig) else \
+        Recorder(cfg, environment_from_config(cfg), run_dir, rec)
     drops = wire.DropCounter()
     inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
     subs = [

@@ -61,15 +61,9 @@ def robot_color(roster: list[str], robot: str) -> tuple[int, int, int]:
 
 class Recorder:
     def __init__(self, cfg: Config, env: Environment, run_dir: Path, rec: rr.RecordingStream) -> None:
+        self._open(cfg.all_robot_ids, run_dir, rec)
         self.cfg = cfg
-        self.roster = cfg.all_robot_ids  # grows as robots join: colours stay put
-        self.rec = rec
-        self.files = RunFiles.open(run_dir)
         self.model = cfg.camera.model_()
-        self.positions: dict[str, np.ndarray] = {}
-        self._styled: set[str] = set()
-        self._vehicle_state: dict[str, tuple[str, str, bool, bool]] = {}
-        self._last_flush = time.monotonic()
         rec.send_blueprint(default_blueprint(env.bounds), make_active=True, make_default=True)
         rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         rec.log(
@@ -81,6 +75,17 @@ class Recorder:
         rec.log(TEAM_COST, rr.SeriesLines(colors=[H_LINE], names=["H"], widths=[2.5]), static=True)
         for rid in self.roster:
             self._style_robot(rid)
+
+    def _open(self, roster: list[str], run_dir: Path, rec: rr.RecordingStream) -> None:
+        """What every recorder keeps: the robots' colours (the roster grows as
+        robots join, so colours stay put), the run files, the stream."""
+        self.roster = roster
+        self.rec = rec
+        self.files = RunFiles.open(run_dir)
+        self.positions: dict[str, np.ndarray] = {}
+        self._styled: set[str] = set()
+        self._vehicle_state: dict[str, tuple[str, str, bool, bool]] = {}
+        self._last_flush = time.monotonic()
 
     def _style_robot(self, rid: str) -> None:
         color = [robot_color(self.roster, rid)]

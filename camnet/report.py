@@ -7,16 +7,25 @@ from pathlib import Path
 
 from camnet.config import Config
 from camnet.runfolder import format_summary, stage_summary
+from camnet.tracking_config import TrackingConfig
 
 
-def report(cfg: Config, run_dir: Path) -> dict:  # type: ignore[type-arg]
+def report(cfg: Config | TrackingConfig, run_dir: Path) -> dict:  # type: ignore[type-arg]
     """The end-of-run summary, plot and pointers, for either run mode."""
-    from camnet.plots import plot_coverage
+    if isinstance(cfg, TrackingConfig):
+        from camnet.tracking_report import format_tracking_summary, plot_tracking, tracking_summary
 
-    summary = stage_summary(run_dir)
-    print(format_summary(summary))
+        summary = tracking_summary(run_dir, cfg)
+        print(format_tracking_summary(summary))
+        draw = plot_tracking
+    else:
+        from camnet.plots import plot_coverage
+
+        summary = stage_summary(run_dir)
+        print(format_summary(summary))
+        draw = plot_coverage  # type: ignore[assignment]
     try:
-        plot = plot_coverage(run_dir, cfg, summary)
+        plot = draw(run_dir, cfg, summary)  # type: ignore[arg-type]
         print(f"plot:      {plot}")
     except (OSError, ValueError) as err:
         print(f"plot:      not drawn ({err})")

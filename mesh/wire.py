@@ -21,7 +21,7 @@ SCHEMA_VERSION = 1
 MAX_MESSAGE_BYTES = 64 * 1024
 MAX_ID_CHARS = 64
 MAX_ENTRIES = 256
-MAX_STATE_DIM = 16
+MAX_STATE_DIM = 24  # a tracker's: pose + the target's mean and covariance (18)
 MAX_TEXT_CHARS = 4096
 MAX_TIME_S = 1e7  # world clock bound (about 115 days): later times are not real
 MAX_FRAME = 10**9
@@ -183,7 +183,15 @@ def _roster_consistent(body: dict[str, Any]) -> None:
     if any(k >= body["n_slots"] for k in slots) or len(set(slots)) != len(slots) or len(set(robots)) != len(robots):
         raise Invalid("roster")
 
-# required fields per kind; optional fields in _OPTIONAL
+def _landmark_reading(x: Any) -> list[float]:
+    """[landmark index, range, bearing] of a `track_sense` message."""
+    v = _vector(3, 3)(x)
+    if v[0] < 0 or v[0] != int(v[0]):
+        raise Invalid("range")
+    return v
+
+
+# required fields per kind; optional ones (with their default) in OPTIONAL
 SCHEMAS: dict[str, dict[str, Callable[[Any], Any]]] = {
     "air": {"frame": _frame, "entries": _list_of(_entry, MAX_ENTRIES)},
     "sense": {"pose": _pose},
@@ -198,6 +206,13 @@ SCHEMAS: dict[str, dict[str, Callable[[Any], Any]]] = {
     "ctl": {"action": _ident, "robot": _text, "args": _list_of(_text, MAX_ENTRIES)},
     "vehicle": {"vehicles": _map_of(_vehicle)},
     "roster": {"version": _count, "n_slots": _count, "members": _list_of(_member, MAX_ENTRIES)},
+    # tracking (Wei et al.): a robot's readings of step k, and its control for step k + 1
+    "track_sense": {"step": _count, "odometry": _vector(2, 2), "target": _vector(0, 2),
+                    "landmarks": _list_of(_landmark_reading, MAX_ENTRIES)},
+    "drive": {"step": _count, "u": _vector(2, 2), "estimate": _vector(0, 5)},
+}
+OPTIONAL: dict[str, dict[str, tuple[Callable[[Any], Any], Any]]] = {
+    "world": {"targets": (_map_of(_vector(2, 4)), {})},  # tracking: each target's (x, y, vx, vy)
 }
 # checks across the fields of a kind, after each field passed its own
 CONSISTENT: dict[str, Callable[[dict[str, Any]], None]] = {"roster": _roster_consistent}
@@ -238,6 +253,8 @@ def decode(data: bytes, drops: DropCounter, *, expect: str | None = None) -> Mes
         src = _ident(raw.get("src"))
         t_s = _time(raw.get("t"))
         body = {name: check(raw[name]) for name, check in schema.items()}
+        for name, (check, default) in OPTIONAL.get(kind, {}).items():
+            body[name] = check(raw[name]) if name in raw else default
         if kind in CONSISTENT:
             CONSISTENT[kind](body)
     except KeyError:

@@ -26,8 +26,10 @@ from camnet.proc import (
     subscribe_into,
     watch_liveliness,
 )
+from camnet.tracking_config import TrackingConfig
 from camnet.zenoh_conf import Keys
 from mesh import wire
+from world_sim import tracking_process
 from world_sim.world import World
 
 NAME = "world"
@@ -292,6 +294,8 @@ def main(argv: list[str] | None = None) -> int:
     urls = dict(pair.split("=", 1) for pair in a.vehicle_url)
     stop = stop_event(death_signal=signal.SIGKILL)  # holds no data; may be frozen
     with open_client(a.endpoint, cfg.zenoh.lease_ms) as session:
+        if isinstance(cfg, TrackingConfig):
+            return tracking_process.run(cfg, session, a.run_id, stop)
         return run(cfg, session, a.run_id, stop, vehicle_urls=urls)
 
 

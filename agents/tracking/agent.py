@@ -8,6 +8,7 @@ object serves an in-process run and, later, an agent process.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -36,7 +37,7 @@ class TrackingAgent:
                target_prior: FloatArray | None = None) -> TrackingAgent:
         if method not in ("visibility", "potential"):
             raise ValueError(f"unknown tracking method {method!r}: visibility or potential")
-        R = np.diag([(p.range_sigma_frac * p.gamma) ** 2, p.bearing_sigma**2])
+        R = np.diag([p.range_sigma**2, p.bearing_sigma**2])
         q_t = np.zeros(4) if target_prior is None else np.asarray(target_prior, float)
         ekf = JointEKF(q=np.concatenate([np.asarray(start, float), q_t]), P=P0.copy(),
                        Q_r=np.diag(np.square(p.odo_sigma)), R_t=R, R_l=R, sigma=p.target_sigma,
@@ -45,14 +46,20 @@ class TrackingAgent:
             else PotentialController(p.fov(), p.box())
         return cls(p, method, ekf, ctrl)
 
-    def target_prediction(self) -> tuple[FloatArray, FloatArray]:
-        """(mu, Sigma) of (25): the target position one step ahead, from the estimate."""
+    def target_prediction(self, target: tuple[FloatArray, FloatArray] | None = None) -> tuple[FloatArray, FloatArray]:
+        """(mu, Sigma) of (25): the target position one step ahead, from the
+        own estimate or from `target`, a (mean, covariance) of (x, y, vx, vy)."""
+        mean, cov = (self.ekf.q[3:], self.ekf.P[3:, 3:]) if target is None else target
         F, Qt = Phi_t(self.p.dt), Q_t(self.p.dt, self.p.target_sigma)
-        return (F @ self.ekf.q[3:])[:2], (F @ self.ekf.P[3:, 3:] @ F.T + Qt)[:2, :2]
+        return (F @ mean)[:2], (F @ cov @ F.T + Qt)[:2, :2]
 
-    def control(self) -> FloatArray:
-        mu, Sigma = self.target_prediction()
-        self.u, self.rule = self.ctrl.control(self.ekf.q[:3], mu, Sigma, self.u)
+    def control(self, target: tuple[FloatArray, FloatArray] | None = None,
+                teammates: Sequence[FloatArray] = ()) -> FloatArray:
+        """The next control from the own target estimate, or from `target`
+        (the team's); `teammates`' poses: their FoVs already cover part of
+        the target's Gaussian, so Alg. 1 works on the team's P_d."""
+        mu, Sigma = self.target_prediction(target)
+        self.u, self.rule = self.ctrl.control(self.ekf.q[:3], mu, Sigma, self.u, covering=teammates)
         return self.u
 
     def on_sense(self, odometry: FloatArray, target: FloatArray | None, landmarks: dict[int, FloatArray]) -> bool:

@@ -2,16 +2,26 @@
 
 Optimized visibility, Alg. 1 (FindOptimalControl): gradient ascent in u on
 P_d at the next pose, q_r(k+1) = q_r(k) + B_r u with B_r of (3) (one dt:
-(29) and (37) print a second), the step eta dP_d/du, stopping when the next
-iterate would leave the box U or moves less than epsilon. The printed loop
-has no iteration bound; `max_iter` gives it one.
+(29) and (37) print a second), the step eta dP_d/du, from the previous
+control (clipped into U).
+
+Deviation from the printed loop: Alg. 1 stops as soon as the next iterate
+would leave the box U. Warm-started from the previous control, which often
+lies on U's edge (a saturated turn or speed), that rule returns the previous
+control unchanged whenever the gradient still points out of U, so the
+control freezes for several steps. Here each step is projected onto U,
+u' = clip_U(u + eta dP_d/du) (projected gradient ascent), and the loop stops
+when ||u' - u|| <= epsilon or after `max_iter` iterations (the printed loop
+has no bound). Over seeds 0-9 of §V's setting (300 steps) projection alone
+raised the mean beta from 17.7 % to 29.8 %.
 
 What the paper leaves open (Alg. 1 "does handle" a target out of view for
 several steps only in name): when P_d at the best control found is below
 `lost_p` the gradient carries no information (the Gaussian is far from the
-FoV), so the robot pursues the predicted target mean instead: it turns
-toward it at full rate and drives toward it, slowing as the heading error
-grows; as it closes in, P_d rises and the gradient takes over again.
+FoV), so the robot pursues the predicted target mean instead (`pursue`):
+it steers the centre of the FoV's inscribed circle, where the FoV is
+widest, onto the mean; as it closes in, P_d rises and the gradient takes
+over again.
 
 Potential field (trailer) baseline, (38)-(40): a force c_p |x_p - mu| from
 the centre x_p of the FoV's inscribed circle toward the target mean, split
@@ -22,6 +32,7 @@ clipped to U. The constants are not printed; a_p = b_p = c_p = 1 by default.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -59,35 +70,59 @@ class VisibilityController:
     max_iter: int = 200
     lost_p: float = 1e-3
 
-    def dPd_du(self, q_r: FloatArray, u: FloatArray, mu: FloatArray, Sigma: FloatArray) -> FloatArray:
-        """(30): dP_d[q_r(k+1)]/du = dP_d/dq_r at q_r + B_r u, times B_r."""
+    def dPd_du(self, q_r: FloatArray, u: FloatArray, mu: FloatArray, Sigma: FloatArray,
+               covering: Sequence[FloatArray] = ()) -> FloatArray:
+        """(30): dP_d[q_r(k+1)]/du = dP_d/dq_r at q_r + B_r u, times B_r
+        (of the team's P_d with teammates' FoVs `covering`)."""
         B = B_r(float(q_r[2]), self.dt)
         nxt = np.asarray(q_r, float) + B @ u
-        return p_detect_gradient(nxt, mu, Sigma, self.fov) @ B
+        return p_detect_gradient(nxt, mu, Sigma, self.fov, covering) @ B
 
-    def control(self, q_r: FloatArray, mu: FloatArray, Sigma: FloatArray, u0: FloatArray) -> tuple[FloatArray, str]:
-        """Alg. 1 from u0 (clipped into U); the control and which rule gave it."""
+    def control(self, q_r: FloatArray, mu: FloatArray, Sigma: FloatArray, u0: FloatArray, *,
+                covering: Sequence[FloatArray] = ()) -> tuple[FloatArray, str]:
+        """Alg. 1 from u0 (clipped into U), each step projected onto U (see
+        the module text); the control and which rule gave it.
+
+        `covering`: teammates' poses, whose FoVs already cover part of the
+        Gaussian; the ascent is then on the team's P_d (the union of the
+        FoVs), and the robot moves to cover what they do not. Whether the
+        target is lost is judged on the robot's own P_d."""
         u = self.box.clip(np.asarray(u0, float))
         for _ in range(self.max_iter):
-            step = self.eta * self.dPd_du(q_r, u, mu, Sigma)
-            nxt = u + step
-            if not self.box.contains(nxt) or np.linalg.norm(nxt - u) <= self.epsilon:
-                break
+            nxt = self.box.clip(u + self.eta * self.dPd_du(q_r, u, mu, Sigma, covering))
+            moved = float(np.linalg.norm(nxt - u))
             u = nxt
+            if moved <= self.epsilon:
+                break
         B = B_r(float(q_r[2]), self.dt)
         if p_detect(np.asarray(q_r, float) + B @ u, mu, Sigma, self.fov) < self.lost_p:
-            return pursue(q_r, mu, self.box), "pursue"
+            return pursue(q_r, mu, self.box, self.fov, self.dt), "pursue"
         return u, "gradient"
 
 
-def pursue(q_r: FloatArray, mu: FloatArray, box: ControlBox) -> FloatArray:
-    """Turn toward the target mean at full rate and drive toward it."""
-    d = np.asarray(mu, float)[:2] - np.asarray(q_r, float)[:2]
-    err = float(wrap(math.atan2(d[1], d[0]) - float(q_r[2])))
-    w = box.w_max if err > 0 else box.w_min
-    if abs(err) < abs(w) * 0.2:  # close to aligned: a proportional turn
-        w = err / 0.2
-    v = box.v_max * max(0.0, math.cos(err)) * min(1.0, math.hypot(d[0], d[1]) / 1.0)
+def pursue(q_r: FloatArray, mu: FloatArray, box: ControlBox, fov: Fov, dt: float) -> FloatArray:
+    """A control in U that steers the FoV's incircle centre onto the target
+    mean mu [m, world frame] within one step of dt [s] as far as U allows.
+
+    The robot turns toward mu (omega = heading error / dt, clipped) and moves
+    along its heading so that mu ends the incircle-centre distance
+    d_c = gamma / (1 + sin(alpha / 2)) ahead: v = (rho cos(e) - d_c) / dt,
+    rho and e mu's range and bearing; v < 0 backs up when mu is closer than
+    d_c or behind. |v| is capped at omega_max rho / (2 |sin e|), the speed at
+    which the full turn rate still follows the circle through mu tangent to
+    the heading (pure pursuit), so the robot does not circle a target beside it.
+    """
+    q = np.asarray(q_r, float)
+    d = np.asarray(mu, float)[:2] - q[:2]
+    rho = math.hypot(d[0], d[1])
+    err = float(wrap(math.atan2(d[1], d[0]) - float(q[2]))) if rho > 0.0 else 0.0
+    d_c = fov.gamma / (1.0 + math.sin(fov.alpha / 2.0))
+    w = err / dt
+    v = (rho * math.cos(err) - d_c) / dt
+    s = abs(math.sin(err))
+    if s > 0.0:
+        v_turn = max(abs(box.w_min), abs(box.w_max)) * rho / (2.0 * s)
+        v = math.copysign(min(abs(v), v_turn), v)
     return box.clip(np.array([v, w]))
 
 
@@ -106,7 +141,9 @@ class PotentialController:
     b_p: float = 1.0
     c_p: float = 1.0
 
-    def control(self, q_r: FloatArray, mu: FloatArray, Sigma: FloatArray, u0: FloatArray) -> tuple[FloatArray, str]:
+    def control(self, q_r: FloatArray, mu: FloatArray, Sigma: FloatArray, u0: FloatArray, *,
+                covering: Sequence[FloatArray] = ()) -> tuple[FloatArray, str]:
+        """(38)-(40); the trailer law has no P_d, so teammates' FoVs (`covering`) do not enter it."""
         xp = incircle_center(q_r, self.fov)
         d = np.asarray(mu, float)[:2] - xp
         f = self.c_p * float(np.hypot(d[0], d[1]))  # (38)

@@ -17,21 +17,44 @@ Both are line integrals over the FoV's boundary, so one quadrature serves:
   tangent, so the arc adds nothing to dP_d/dtheta; on the triangle's far
   edge BC it does not vanish (the printed (36) drops it).
 
-Gauss-Legendre on each edge (and on the arc, by angle).
+Composite Gauss-Legendre on each edge (and on the arc, by angle): each
+piece is split into panels no longer than PANEL_SIGMAS of the Gaussian's
+smallest standard deviation (at least MIN_PANELS, at most MAX_PANELS), so
+the quadrature resolves a narrow Gaussian: against a 16-point, 0.1-sigma
+reference, P_d and its gradient agree to 1e-12 for sigma from 0.01 to 1 m,
+where a fixed 48 points per edge was off by 1e-2 in P_d and 40 % in the
+gradient at sigma = 0.02 m.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
-NODES = 48  # Gauss-Legendre points per edge
-_X, _W = np.polynomial.legendre.leggauss(NODES)
-_T, _WT = (_X + 1.0) / 2.0, _W / 2.0  # on [0, 1]
+NODES = 8  # Gauss-Legendre points per panel
+PANEL_SIGMAS = 2.0  # a panel spans at most this many of the smallest standard deviations
+MIN_PANELS, MAX_PANELS = 6, 1024  # per piece; the cap bounds the cost (resolves sigma >= length / 2048)
+
+
+@lru_cache(maxsize=256)
+def _rule(panels: int) -> tuple[FloatArray, FloatArray]:
+    """Composite Gauss-Legendre on [0, 1]: `panels` panels of NODES points."""
+    x, w = np.polynomial.legendre.leggauss(NODES)
+    t = ((np.arange(panels)[:, None] + (x[None, :] + 1.0) / 2.0) / panels).ravel()
+    wt = np.tile(w / (2.0 * panels), panels)
+    t.flags.writeable = wt.flags.writeable = False  # shared by the cache
+    return t, wt
+
+
+def _panels(length: float, sigma_min: float) -> int:
+    """Panels for a piece of `length` [m] and a Gaussian of smallest std dev `sigma_min` [m]."""
+    return int(min(max(math.ceil(length / (PANEL_SIGMAS * sigma_min)), MIN_PANELS), MAX_PANELS))
 
 
 @dataclass(frozen=True)
@@ -44,31 +67,96 @@ class Fov:
     triangle: bool = False
 
 
-def _edges(q_r: FloatArray, fov: Fov) -> list[tuple[FloatArray, FloatArray, FloatArray]]:
-    """The boundary, counter-clockwise, as (points (m, 2), outward normals
-    (m, 2), line-element weights (m,)) per piece."""
+Piece = tuple[float, Callable[[FloatArray], FloatArray], Callable[[FloatArray], FloatArray]]
+
+
+def _boundary(q_r: FloatArray, fov: Fov) -> list[Piece]:
+    """The boundary, counter-clockwise, as pieces (length [m], point(t),
+    outward normal(t)) over t in [0, 1]."""
     xr, th = np.asarray(q_r, float)[:2], float(q_r[2])
     a, g = fov.alpha / 2.0, fov.gamma
     right = xr + g * np.array([math.cos(th - a), math.sin(th - a)])  # C
     left = xr + g * np.array([math.cos(th + a), math.sin(th + a)])  # B
-    pieces = []
 
-    def segment(p0: FloatArray, p1: FloatArray) -> None:
+    def segment(p0: FloatArray, p1: FloatArray) -> Piece:
         d = p1 - p0
         length = float(np.hypot(d[0], d[1]))
         n = np.array([d[1], -d[0]]) / length  # outward for a counter-clockwise boundary
-        pts = p0[None, :] + _T[:, None] * d[None, :]
-        pieces.append((pts, np.repeat(n[None, :], NODES, axis=0), _WT * length))
+        return (length, lambda t: p0[None, :] + np.asarray(t)[:, None] * d[None, :],
+                lambda t: np.repeat(n[None, :], len(t), axis=0))
 
-    segment(xr, right)  # A -> C: the right edge (normal n3)
+    def arc_dir(t: FloatArray) -> FloatArray:
+        phi = th - a + np.asarray(t) * (2.0 * a)
+        return np.column_stack([np.cos(phi), np.sin(phi)])
+
+    pieces = [segment(xr, right)]  # A -> C: the right edge (normal n3)
     if fov.triangle:
-        segment(right, left)  # C -> B: the far edge (normal n2)
+        pieces.append(segment(right, left))  # C -> B: the far edge (normal n2)
     else:
-        phi = th - a + _T * (2.0 * a)
-        u = np.column_stack([np.cos(phi), np.sin(phi)])
-        pieces.append((xr[None, :] + g * u, u, _WT * (2.0 * a) * g))
-    segment(left, xr)  # B -> A: the left edge (normal n1)
+        pieces.append((2.0 * a * g, lambda t: xr[None, :] + g * arc_dir(t), arc_dir))
+    pieces.append(segment(left, xr))  # B -> A: the left edge (normal n1)
     return pieces
+
+
+def _edges(q_r: FloatArray, fov: Fov, sigma_min: float) -> list[tuple[FloatArray, FloatArray, FloatArray]]:
+    """The boundary as (points (m, 2), outward normals (m, 2), line-element
+    weights (m,)) per piece, resolved for a Gaussian whose smallest standard
+    deviation is `sigma_min` [m]."""
+    out = []
+    for length, point, normal in _boundary(q_r, fov):
+        t, wt = _rule(_panels(length, sigma_min))
+        out.append((point(t), normal(t), wt * length))
+    return out
+
+
+def in_fov(points: FloatArray, q_r: FloatArray, fov: Fov) -> npt.NDArray[np.bool_]:
+    """Which of `points` (m, 2) lie in the FoV at pose q_r."""
+    d = np.asarray(points, float) - np.asarray(q_r, float)[None, :2]
+    th, a = float(q_r[2]), fov.alpha / 2.0
+    along = d[:, 0] * math.cos(th) + d[:, 1] * math.sin(th)
+    across = -d[:, 0] * math.sin(th) + d[:, 1] * math.cos(th)
+    if fov.triangle:  # ABC: inside both edges from the apex, and short of BC
+        return (np.abs(np.arctan2(across, along)) <= a) & (along <= fov.gamma * math.cos(a))
+    return (np.hypot(along, across) <= fov.gamma) & (np.abs(np.arctan2(across, along)) <= a)
+
+
+SWITCH_SAMPLES = 32  # mask samples per panel: a covered stretch shorter than 1/32 panel can be missed
+SWITCH_BISECTIONS = 40
+
+
+def _uncovered_edges(q_r: FloatArray, fov: Fov, sigma_min: float,
+                     covered: Callable[[FloatArray], npt.NDArray[np.bool_]]) -> list[tuple[FloatArray, FloatArray,
+                                                                                         FloatArray]]:
+    """As `_edges`, but only the parts of the boundary outside the covered
+    set: where coverage switches along a piece the switch is found by
+    bisection and the quadrature split there, so the rule integrates a
+    smooth integrand on each side."""
+    x, w = np.polynomial.legendre.leggauss(NODES)
+    out = []
+    for length, point, normal in _boundary(q_r, fov):
+        panels = _panels(length, sigma_min)
+        fine = np.linspace(0.0, 1.0, panels * SWITCH_SAMPLES + 1)
+        mask = covered(point(fine))
+        k = np.flatnonzero(mask[1:] != mask[:-1])
+        lo, hi = fine[k], fine[k + 1]
+        lo_mask = mask[k]
+        for _ in range(SWITCH_BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            same = covered(point(mid)) == lo_mask
+            lo, hi = np.where(same, mid, lo), np.where(same, hi, mid)
+        breaks = np.unique(np.concatenate([np.linspace(0.0, 1.0, panels + 1), 0.5 * (lo + hi)]))
+        a, b = breaks[:-1], breaks[1:]
+        keep = ~covered(point(0.5 * (a + b)))
+        a, b = a[keep], b[keep]
+        t = (a[:, None] + (b - a)[:, None] * (x[None, :] + 1.0) / 2.0).ravel()
+        wt = ((b - a)[:, None] * w[None, :] / 2.0).ravel()
+        out.append((point(t), normal(t), wt * length))
+    return out
+
+
+def _sigma_min(Sigma: FloatArray) -> float:
+    """The Gaussian's smallest standard deviation [m]."""
+    return math.sqrt(max(float(np.linalg.eigvalsh(np.asarray(Sigma, float))[0]), 1e-300))
 
 
 def gaussian(x: FloatArray, mu: FloatArray, Sigma: FloatArray) -> FloatArray:
@@ -84,7 +172,7 @@ def p_detect(q_r: FloatArray, mu: FloatArray, Sigma: FloatArray, fov: Fov) -> fl
     L = np.linalg.cholesky(np.asarray(Sigma, float))
     Li = np.linalg.inv(L)
     total = 0.0
-    for pts, n, w in _edges(q_r, fov):
+    for pts, n, w in _edges(q_r, fov, _sigma_min(Sigma)):
         y = (pts - np.asarray(mu, float)) @ Li.T
         r2 = np.sum(y * y, axis=1)
         scale = np.where(r2 > 1e-12, -np.expm1(-0.5 * r2) / np.maximum(r2, 1e-300), 0.5) / (2.0 * math.pi)
@@ -94,11 +182,25 @@ def p_detect(q_r: FloatArray, mu: FloatArray, Sigma: FloatArray, fov: Fov) -> fl
     return min(max(total, 0.0), 1.0)
 
 
-def p_detect_gradient(q_r: FloatArray, mu: FloatArray, Sigma: FloatArray, fov: Fov) -> FloatArray:
-    """dP_d/d(x_r, y_r, theta_r) by the transport theorem (see the module text)."""
+def p_detect_gradient(q_r: FloatArray, mu: FloatArray, Sigma: FloatArray, fov: Fov,
+                      covering: Sequence[FloatArray] = ()) -> FloatArray:
+    """dP_d/d(x_r, y_r, theta_r) by the transport theorem (see the module text).
+
+    With `covering` (teammates' poses, the same FoV), the gradient of the
+    team's P_d, the mass over the union of this FoV and theirs: the parts of
+    this FoV's boundary inside a teammate's FoV do not move the union's
+    boundary, so they drop out of the integral."""
     xr = np.asarray(q_r, float)[:2]
     grad = np.zeros(3)
-    for pts, n, w in _edges(q_r, fov):
+    poses = [np.asarray(c, float) for c in covering]
+    if poses:
+        def covered(pts: FloatArray) -> npt.NDArray[np.bool_]:
+            return np.logical_or.reduce([in_fov(pts, c, fov) for c in poses])
+
+        pieces = _uncovered_edges(q_r, fov, _sigma_min(Sigma), covered)
+    else:
+        pieces = _edges(q_r, fov, _sigma_min(Sigma))
+    for pts, n, w in pieces:
         fw = gaussian(pts, mu, Sigma) * w
         grad[0] += float(np.sum(fw * n[:, 0]))
         grad[1] += float(np.sum(fw * n[:, 1]))

@@ -1,0 +1,105 @@
+"""Several trackers: what each shares over the mesh, and how it uses what the
+others share (the paper has one robot; this is camnet's extension).
+
+What a tracker broadcasts (its mesh state, 18 numbers): its pose estimate
+(x, y, 0, theta: the mesh's states start with a 3-D position) and its own
+EKF's marginal of the target, mean (x, y, vx, vy) and covariance (the 10
+entries of the upper triangle), stamped with the time of the estimate.
+
+The team estimate. A tracker predicts each teammate's marginal to the
+present with the target model (41)-(42) and fuses it with its own by
+covariance intersection (`fusion.covariance_intersection`), one teammate at a
+time. The fusion is recomputed every step from the own filter and the
+current mesh table and never fed back as a measurement, so an estimate that
+arrives twice (relayed over several hops, or the same frame heard again)
+changes nothing, and CI stays consistent whatever the unknown correlation of
+the trackers' errors (they watch the same target, and a tracker that took a
+teammate's estimate, below, passes it on).
+
+Taking a teammate's estimate. When the own marginal is much worse than the
+team's (trace of the position block above `ADOPT_RATIO` times the team's,
+e.g. a tracker that has not seen the target for a while), the tracker
+replaces the target block of its joint EKF with the team estimate and zeroes
+the robot-target cross-covariance: the adopted estimate came from the
+others' sensing, not from this robot's pose. Replacing, not adding, keeps
+information from being counted twice; it keeps the joint filter's
+linearization near the target when the tracker sees it again.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from agents.tracking.ekf import JointEKF
+from agents.tracking.fusion import covariance_intersection
+from agents.tracking.models import Phi_t, Q_t
+
+FloatArray = npt.NDArray[np.float64]
+SHARED_DIM = 18
+ADOPT_RATIO = 4.0
+_IU = np.triu_indices(4)
+
+
+@dataclass(frozen=True)
+class Shared:
+    """A tracker's broadcast: pose estimate and its target marginal."""
+
+    pose: FloatArray  # (x, y, theta)
+    mean: FloatArray  # (x, y, vx, vy)
+    cov: FloatArray  # 4 x 4
+
+    def pack(self) -> list[float]:
+        return [float(self.pose[0]), float(self.pose[1]), 0.0, float(self.pose[2]),
+                *map(float, self.mean), *map(float, self.cov[_IU])]
+
+    @classmethod
+    def unpack(cls, state: FloatArray) -> Shared | None:
+        """None for a state that is not a tracker's or not a valid covariance."""
+        s = np.asarray(state, float)
+        if len(s) != SHARED_DIM or not np.all(np.isfinite(s)):
+            return None
+        cov = np.zeros((4, 4))
+        cov[_IU] = s[8:]
+        cov = cov + np.triu(cov, 1).T
+        try:
+            np.linalg.cholesky(cov)
+        except np.linalg.LinAlgError:
+            return None
+        return cls(np.array([s[0], s[1], s[3]]), s[4:8].copy(), cov)
+
+    @classmethod
+    def of(cls, ekf: JointEKF) -> Shared:
+        return cls(ekf.q[:3].copy(), ekf.q[3:].copy(), 0.5 * (ekf.P[3:, 3:] + ekf.P[3:, 3:].T))
+
+
+def predict(mean: FloatArray, cov: FloatArray, age_s: float, sigma: float) -> tuple[FloatArray, FloatArray]:
+    """The target marginal `age_s` later, by (41)-(42)."""
+    if age_s <= 0:
+        return mean, cov
+    F = Phi_t(age_s)
+    return F @ mean, F @ cov @ F.T + Q_t(age_s, sigma)
+
+
+def team_estimate(own: Shared, others: list[tuple[Shared, float]], sigma: float) -> tuple[FloatArray, FloatArray]:
+    """The own target marginal fused with each teammate's (predicted over
+    its age [s]) by covariance intersection."""
+    mean, cov = own.mean, own.cov
+    for other, age_s in others:
+        b, B = predict(other.mean, other.cov, age_s, sigma)
+        mean, cov, _ = covariance_intersection(mean, cov, b, B)
+    return mean, cov
+
+
+def adopt_if_better(ekf: JointEKF, mean: FloatArray, cov: FloatArray) -> bool:
+    """Take the team's target estimate into the joint EKF when the own is
+    much worse (see the module text). True if it did."""
+    if np.trace(ekf.P[3:5, 3:5]) <= ADOPT_RATIO * np.trace(cov[:2, :2]):
+        return False
+    ekf.q[3:] = mean
+    ekf.P[3:, 3:] = cov
+    ekf.P[:3, 3:] = 0.0
+    ekf.P[3:, :3] = 0.0
+    return True

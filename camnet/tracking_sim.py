@@ -1,0 +1,141 @@
+"""`camnet sim` of a tracking scenario: the world (`Referee`), the trackers
+(`TrackerAgent`, each with its mesh node) and the air stepped in one process
+in virtual time, through the same messages as `camnet up`. Deterministic for
+a seed; writes the same run folder.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import rerun as rr
+
+from agents.tracking.tracker import TrackerAgent
+from camnet.runfolder import create_run_dir, new_run_id
+from camnet.tracking_config import TrackingConfig
+from camnet.tracking_recorder import TrackingRecorder
+from mesh import wire
+from world_sim.tracking_process import Referee, sensed_from
+
+
+@dataclass
+class TrackingSim:
+    cfg: TrackingConfig
+    recorder: TrackingRecorder | None = None
+    ref: Referee = field(init=False)
+    agents: dict[str, TrackerAgent] = field(init=False)
+    pending_leave: list[tuple[float, str, str]] = field(default_factory=list)
+    drops: wire.DropCounter = field(default_factory=wire.DropCounter)
+
+    def __post_init__(self) -> None:
+        self.ref = Referee(self.cfg)
+        self.agents = {rid: TrackerAgent.create(rid, self.cfg) for rid in self.cfg.roster}
+
+    def _record(self, data: bytes) -> None:
+        if self.recorder is not None:
+            msg = wire.decode(data, self.drops)
+            if msg is not None:
+                self.recorder.on_message(msg)
+
+    def event(self, source: str, action: str, robot: str = "", detail: str = "") -> None:
+        self._record(wire.encode("event", source, self.ref.t_s, action=action, robot=robot, detail=detail))
+
+    def _leave(self, robot: str, why: str) -> None:
+        if self.ref.remove(robot):
+            self.event("world", "left", robot, why)
+
+    def _drive(self, rid: str, t_s: float, data: bytes) -> None:
+        """A robot's readings (a `track_sense` message) in, its control out."""
+        msg = wire.decode(data, self.drops, expect="track_sense")
+        agent = self.agents.get(rid)
+        if msg is None or agent is None:
+            return
+        step, odometry, target, landmarks = sensed_from(msg.body)
+        u = agent.on_sense(t_s, step, odometry, target, landmarks)
+        self.ref.on_drive(rid, {"step": step, "u": [float(v) for v in u], "estimate": agent.estimate()})
+
+    def _air(self, t_s: float) -> None:
+        sent = []
+        for rid, agent in self.agents.items():
+            out = agent.tick(t_s)
+            if out.air is not None:
+                sent.append((rid, out.air))
+            if out.telemetry is not None:
+                self._record(wire.encode("telemetry", rid, t_s, values=out.telemetry, heard=out.heard))
+        for src, data in sent:
+            for rid, agent in self.agents.items():
+                if rid != src:
+                    agent.on_air(t_s, data)
+
+    def apply(self, ev: Any) -> None:
+        t = self.ref.t_s
+        self.event("scenario", ev.action, ev.robot, " ".join(ev.ctl_args()))
+        if ev.action == "remove":
+            self.agents.pop(ev.robot, None)
+            self._leave(ev.robot, "removed")
+        elif ev.action in ("kill", "freeze"):  # the world notices when the liveliness lease runs out
+            self.agents.pop(ev.robot, None)
+            self.pending_leave.append((t + self.cfg.zenoh.lease_ms / 1000.0, ev.robot, f"lost ({ev.action})"))
+        else:
+            for agent in self.agents.values():
+                agent.node.apply_ctl(ev.action, ev.robot, ev.args)
+
+    def start(self) -> None:
+        """Step 0: every robot's first control, from its prior."""
+        for rid in self.agents:
+            self._drive(rid, 0.0, wire.encode("track_sense", "world", 0.0, step=0, odometry=[0.0, 0.0], target=[],
+                                              landmarks=[]))
+
+    def step(self) -> None:
+        """The mesh between two steps, then one world step and the replies."""
+        t0 = self.ref.t_s
+        t1 = t0 + self.cfg.tracking.dt
+        for due, robot, why in [p for p in self.pending_leave if p[0] <= t0]:
+            self.pending_leave.remove((due, robot, why))
+            self._leave(robot, why)
+        tau = t0
+        while tau < t1 - 1e-12:
+            self._air(tau)
+            tau = min((a.next_wake_s(tau + 1e-9) for a in self.agents.values()), default=t1)
+        senses, world_msg = self.ref.step()
+        self._record(world_msg)
+        for rid, data in senses.items():
+            self._drive(rid, self.ref.t_s, data)
+
+
+def run_tracking_sim(cfg: TrackingConfig, *, runs_root: Path = Path("runs"), quiet: bool = False) -> dict[str, Any]:
+    """The scenario to the end in virtual time; the run folder's summary."""
+    from camnet.report import report
+    from camnet.tracking_report import tracking_summary
+
+    run_id = new_run_id(cfg.run.name)
+    run_dir = create_run_dir(cfg, run_id, runs_root)
+    (run_dir / "run.json").write_text(f'{{"run_id": "{run_id}", "mode": "sim"}}\n')
+    rec = rr.RecordingStream("camnet", recording_id=run_id)
+    rec.save(str(run_dir / "recording.rrd"))
+    recorder = TrackingRecorder(cfg, run_dir, rec)
+    sim = TrackingSim(cfg, recorder)
+    events = sorted(cfg.events, key=lambda e: e.t_s)
+    wall0 = last_print = time.monotonic()
+    try:
+        sim.event("sim", "start", "", f"seed {cfg.run.seed}, {len(cfg.roster)} trackers, {cfg.steps} steps")
+        sim.start()
+        for _ in range(cfg.steps):
+            while events and events[0].t_s <= sim.ref.t_s + 1e-9:
+                sim.apply(events.pop(0))
+            sim.step()
+            if not quiet and time.monotonic() - last_print > 5.0:
+                last_print = time.monotonic()
+                print(f"  sim step {sim.ref.world.k} / {cfg.steps}", file=sys.stderr)
+        sim.event("sim", "end", "", f"{time.monotonic() - wall0:.1f} s wall")
+    finally:
+        recorder.close()
+        rec.flush()
+        rec.disconnect()
+    summary = tracking_summary(run_dir, cfg) if quiet else report(cfg, run_dir)
+    summary["run_dir"] = str(run_dir)
+    return summary

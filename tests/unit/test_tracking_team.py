@@ -1,0 +1,187 @@
+"""Several trackers (camnet's extension of Wei et al.): the tracking
+scenario's config and messages, what a tracker shares and how the team's
+estimate is fused, and the team in `camnet sim`."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from agents.tracking.models import Phi_t, Q_t
+from agents.tracking.team import Shared, adopt_if_better, predict, team_estimate
+from camnet.config import ConfigError, load_config
+from camnet.tracking_config import TrackingConfig
+from camnet.tracking_sim import TrackingSim, run_tracking_sim
+from mesh import wire
+
+TEAM = "configs/tracking_team.toml"
+
+
+def team_cfg(**overrides) -> TrackingConfig:
+    cfg = load_config(TEAM, overrides)
+    assert isinstance(cfg, TrackingConfig)
+    return cfg
+
+
+def test_tracking_config_is_checked_key_by_key():
+    cfg = team_cfg()
+    assert cfg.steps == 300 and cfg.roster == ["r1", "r2", "r3"] and cfg.params("r2").robot_start[2] == 1.5708
+    for key, value, words in [("tracking.gama", 2.0, "unknown key"), ("tracking.gamma", -1.0, "> 0"),
+                              ("tracking.method", "greedy", "visibility"), ("scenario", "tracking2", "scenario"),
+                              ("events", [{"t_s": 1.0, "action": "add", "robot": "r9"}], "not available"),
+                              ("events", [{"t_s": 1.0, "action": "remove", "robot": "r9"}], "unknown robot"),
+                              ("robots", [{"id": "r1", "start": [60.0, 0.0, 0.0]}], "inside W")]:
+        with pytest.raises(ConfigError, match=words):
+            load_config(TEAM, {key: value})
+
+
+def test_tracking_messages_are_validated():
+    drops = wire.DropCounter()
+    ok = wire.encode("track_sense", "world", 1.0, step=5, odometry=[1.0, 0.1], target=[2.0, 0.3],
+                     landmarks=[[3.0, 2.2, -0.1]])
+    assert wire.decode(ok, drops).body["landmarks"] == [[3.0, 2.2, -0.1]]
+    bad = [wire.encode("track_sense", "world", 1.0, step=5, odometry=[1.0], target=[], landmarks=[]),
+           wire.encode("track_sense", "world", 1.0, step=5, odometry=[1.0, 0.0], target=[], landmarks=[[-1.0, 1, 1]]),
+           wire.encode("drive", "r1", 1.0, step=-1, u=[0.0, 0.0], estimate=[]),
+           wire.encode("drive", "r1", 1.0, step=1, u=[float("nan"), 0.0], estimate=[])]
+    for data in bad:
+        assert wire.decode(data, drops) is None
+    assert drops.total == len(bad)
+    world = wire.decode(wire.encode("world", "world", 0.0, robots={}, metrics={}), drops)
+    assert world.body["targets"] == {}  # optional field, defaulted
+
+
+def test_shared_state_round_trip_and_rejects():
+    rng = np.random.default_rng(0)
+    A = rng.standard_normal((4, 4))
+    cov = A @ A.T + 0.1 * np.eye(4)
+    s = Shared(np.array([1.0, 2.0, 0.5]), rng.standard_normal(4), cov)
+    back = Shared.unpack(np.array(s.pack()))
+    assert back is not None and np.allclose(back.cov, cov) and np.allclose(back.pose, s.pose)
+    assert len(s.pack()) <= wire.MAX_STATE_DIM
+    assert Shared.unpack(np.zeros(18)) is None  # not positive definite
+    assert Shared.unpack(np.ones(7)) is None
+
+
+def test_prediction_over_an_age_composes_the_per_step_model():
+    """(41)-(42) over 3 dt at once equals three steps of dt."""
+    dt, sigma = 0.2, 0.5
+    m, P = np.array([1.0, -1.0, 0.3, 0.2]), np.diag([0.1, 0.2, 0.05, 0.05])
+    m3, P3 = predict(m, P, 3 * dt, sigma)
+    for _ in range(3):
+        m, P = Phi_t(dt) @ m, Phi_t(dt) @ P @ Phi_t(dt).T + Q_t(dt, sigma)
+    assert np.allclose(m3, m) and np.allclose(P3, P)
+
+
+def test_the_same_estimate_arriving_twice_changes_nothing():
+    """Fusing an estimate with itself returns it (CI with any w); and a
+    tracker that hears a teammate's frame twice (relayed, or heard again)
+    holds one table entry, so its team estimate and control are those of
+    hearing it once."""
+    rng = np.random.default_rng(1)
+    A = rng.standard_normal((4, 4))
+    own = Shared(np.zeros(3), rng.standard_normal(4), A @ A.T + np.eye(4))
+    m, P = team_estimate(own, [(own, 0.0)], 0.5)
+    assert np.allclose(m, own.mean) and np.allclose(P, own.cov)
+
+    from agents.tracking.tracker import TrackerAgent
+
+    cfg = team_cfg(**{"mesh.link.loss": 0.0})
+    results = []
+    for copies in (1, 2):
+        a, b = TrackerAgent.create("r1", cfg), TrackerAgent.create("r2", cfg)
+        b.on_sense(0.0, 0, np.zeros(2), None, {})
+        b.core.ekf.q[3:5] += 0.7  # b holds a different estimate
+        b.node.table.set_own(0.0, np.array(Shared.of(b.core.ekf).pack()))
+        frame = b.node.maybe_transmit(b.next_wake_s(0.0))
+        assert frame is not None
+        for _ in range(copies):
+            a.on_air(0.1, frame)
+            a.tick(0.2)
+        u = a.on_sense(0.2, 1, np.zeros(2), None, {})
+        results.append((u, a.core.ekf.q.copy(), a.team_trace, a.node.stats.frames_heard))
+    (u1, q1, t1, n1), (u2, q2, t2, n2) = results
+    assert (n1, n2) == (1, 2)
+    assert np.array_equal(u1, u2) and np.array_equal(q1, q2) and t1 == t2
+
+
+def test_team_estimate_is_consistent_for_correlated_trackers():
+    """Monte Carlo: two trackers whose errors share a common part (the same
+    target's process noise); the fused covariance bounds the actual error
+    covariance (NEES mean at most the dimension), where naive fusion that
+    assumes independence does not."""
+    rng = np.random.default_rng(2)
+    C = np.diag([0.8, 0.8, 0.2, 0.2])  # common error
+    Pa, Pb = C + np.diag([0.1, 0.5, 0.05, 0.1]), C + np.diag([0.5, 0.1, 0.1, 0.05])
+    La, Lb, Lc = (np.linalg.cholesky(M) for M in (Pa - C, Pb - C, C))
+    truth = np.zeros(4)
+    nees_ci, nees_naive = [], []
+    for _ in range(2000):
+        common = Lc @ rng.standard_normal(4)
+        a = truth + common + La @ rng.standard_normal(4)
+        b = truth + common + Lb @ rng.standard_normal(4)
+        m, P = team_estimate(Shared(np.zeros(3), a, Pa), [(Shared(np.zeros(3), b, Pb), 0.0)], 0.5)
+        nees_ci.append(m @ np.linalg.solve(P, m))
+        Pn = np.linalg.inv(np.linalg.inv(Pa) + np.linalg.inv(Pb))
+        mn = Pn @ (np.linalg.solve(Pa, a) + np.linalg.solve(Pb, b))
+        nees_naive.append(mn @ np.linalg.solve(Pn, mn))
+    assert np.mean(nees_ci) <= 4.0 * 1.05
+    assert np.mean(nees_naive) > 4.0 * 1.3  # the check can tell the two apart
+
+
+def test_a_much_worse_tracker_adopts_the_team_estimate():
+    from agents.tracking.agent import TrackingAgent
+    from agents.tracking.params import TrackingParams
+
+    agent = TrackingAgent.create(TrackingParams(), "visibility", np.zeros(3))
+    ekf = agent.ekf
+    ekf.P[3:, 3:] = np.eye(4) * 100.0
+    ekf.P[:3, 3:] = 0.01
+    ekf.P[3:, :3] = 0.01
+    good = (np.array([3.0, 4.0, 0.0, 0.0]), np.eye(4) * 0.1)
+    assert adopt_if_better(ekf, *good)
+    assert np.allclose(ekf.q[3:], good[0]) and np.allclose(ekf.P[3:, 3:], good[1]) and not ekf.P[:3, 3:].any()
+    np.linalg.cholesky(ekf.P)
+    assert not adopt_if_better(ekf, good[0], good[1] * 2)  # not much better: keep the own
+
+
+def test_a_tracker_far_from_the_target_follows_it_through_the_mesh():
+    """r3 starts 45 m from the target and does not see it in the run; with
+    the mesh its estimate follows the teammates' (it adopts theirs), without
+    the mesh (every frame lost) its estimate stays at the prior while the
+    target moves."""
+    robots = [{"id": "r1", "start": [-1.5, 0.0, 0.0]}, {"id": "r2", "start": [0.0, -1.5, 1.5708]},
+              {"id": "r3", "start": [-45.0, 0.0, 0.0]}]
+    errs = {}
+    for loss in (0.0, 1.0):
+        cfg = team_cfg(**{"run.duration_s": 16.0, "robots": robots, "mesh.link.loss": loss,
+                          "tracking.objective": "own"})
+        sim = TrackingSim(cfg)
+        sim.start()
+        e = []
+        for _ in range(cfg.steps):
+            sim.step()
+            est = sim.agents["r3"].estimate()
+            e.append(np.hypot(est[0] - sim.ref.world.target[0], est[1] - sim.ref.world.target[1]))
+        errs[loss] = (e, sim.agents["r3"].adopted, sim.agents["r3"].node.stats.frames_heard)
+    shared, alone = errs[0.0], errs[1.0]
+    assert shared[2] > 0 and alone[2] == 0 and shared[1] > 0 and alone[1] == 0
+    assert np.mean(shared[0][-20:]) < 1.0 and np.mean(alone[0][-20:]) > 2.0
+
+
+def test_team_run_writes_its_folder(tmp_path):
+    cfg = team_cfg(**{"run.duration_s": 10.0})
+    summary = run_tracking_sim(cfg, runs_root=tmp_path, quiet=True)
+    run_dir = tmp_path / summary["run_id"]
+    on_disk = json.loads((run_dir / "summary.json").read_text())
+    assert on_disk["steps"] == 50 and set(on_disk["robots"]) == {"r1", "r2", "r3"}
+    assert on_disk["late_controls"] == 0
+    best = max(r["beta_pct"] for r in on_disk["robots"].values())
+    assert on_disk["team_beta_pct"] >= best
+    from helpers import recorded_entities
+
+    entities = recorded_entities(run_dir / "recording.rrd")
+    assert {"/world/targets/t1", "/world/robots/r1/fov", "/world/estimates/r2/t1", "/metrics/tracking/beta_pct/r3",
+            "/mesh/age_s/r1/r2"} <= entities

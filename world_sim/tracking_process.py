@@ -1,0 +1,235 @@
+"""The world of a tracking run (`scenario = "tracking"`): `TrackingWorld`'s
+truth and sensing stepped on the world clock, in the world process of
+`camnet up` and in `camnet sim` alike (`Referee` is the part both share:
+messages in, messages out).
+
+Step k (world time k dt): every robot moves by the control it last sent
+(held when its control for this step is late: counted as `late_controls`),
+the target moves, and each robot gets a `track_sense` message with step k's
+odometry (of the control actually applied), target and landmark readings. It
+replies with a `drive` message: its control for step k + 1 and its target
+estimate after step k's update, which the world scores against the truth.
+The `world` message of step k carries the truth and the scores: detected per
+robot and for the team (any robot measured the target), the running
+detection percentages beta, and each robot's target position error at its
+last estimate.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+import zenoh
+
+from camnet.proc import Guard, log, subscribe_into, watch_liveliness
+from camnet.tracking_config import TrackingConfig
+from camnet.zenoh_conf import Keys
+from mesh import wire
+from world_sim.tracking import Sensed, TrackingWorld
+
+FloatArray = npt.NDArray[np.float64]
+NAME = "world"
+TARGET = "t1"
+
+
+def sense_body(step: int, s: Sensed) -> dict[str, object]:
+    """A robot's readings as the `track_sense` message carries them."""
+    return {"step": step, "odometry": [float(v) for v in s.odometry],
+            "target": [] if s.target is None else [float(v) for v in s.target],
+            "landmarks": [[float(i), float(z[0]), float(z[1])] for i, z in sorted(s.landmarks.items())]}
+
+
+def sensed_from(body: dict[str, object]) -> tuple[int, FloatArray, FloatArray | None, dict[int, FloatArray]]:
+    """(step, odometry, target reading or None, landmark index -> reading) of a `track_sense` body."""
+    target = body["target"]
+    return (int(body["step"]), np.asarray(body["odometry"], float),  # type: ignore[call-overload]
+            np.asarray(target, float) if target else None,  # type: ignore[arg-type]
+            {int(r[0]): np.array(r[1:], float) for r in body["landmarks"]})  # type: ignore[attr-defined]
+
+
+@dataclass
+class Referee:
+    cfg: TrackingConfig
+    world: TrackingWorld = field(init=False)
+    controls: dict[str, FloatArray] = field(init=False)
+    last_drive: dict[str, int] = field(default_factory=dict)  # robot -> step of its last control
+    errors: dict[str, float] = field(default_factory=dict)  # robot -> error of its last estimate [m]
+    detections: dict[str, int] = field(default_factory=dict)
+    team_detections: int = 0
+    late_controls: int = 0
+    truth: dict[int, FloatArray] = field(default_factory=dict)  # step -> target truth
+
+    def __post_init__(self) -> None:
+        p = self.cfg.params()
+        self.world = TrackingWorld(p, self.cfg.run.seed, {r.id: np.array(r.start, float) for r in self.cfg.robots},
+                                   target=np.array(self.cfg.tracking.target_start, float))
+        self.controls = {rid: np.zeros(2) for rid in self.world.robots}
+        self.detections = {rid: 0 for rid in self.world.robots}
+        self.truth[0] = self.world.target.copy()
+
+    @property
+    def t_s(self) -> float:
+        return self.world.k * self.cfg.tracking.dt
+
+    def on_drive(self, robot: str, body: dict[str, object]) -> None:
+        """A robot's control for the step after `step`, and its estimate at `step`."""
+        if robot not in self.world.robots:
+            return
+        step = int(body["step"])  # type: ignore[call-overload]
+        if step < self.last_drive.get(robot, -1) or step > self.world.k:
+            return  # an old control, or one from the future: not this run's
+        self.last_drive[robot] = step
+        self.controls[robot] = self.world.p.box().clip(np.asarray(body["u"], float))
+        est = body["estimate"]
+        if len(est) >= 2 and step in self.truth:  # type: ignore[arg-type]
+            self.errors[robot] = float(np.hypot(est[0] - self.truth[step][0], est[1] - self.truth[step][1]))  # type: ignore[index]
+
+    def remove(self, robot: str) -> bool:
+        if robot not in self.world.robots:
+            return False
+        for table in (self.world.robots, self.controls, self.last_drive, self.errors):
+            table.pop(robot, None)  # type: ignore[attr-defined]
+        return True
+
+    def step(self) -> tuple[dict[str, bytes], bytes]:
+        """One step: each robot's `track_sense` message and the `world` message."""
+        k = self.world.k
+        self.late_controls += sum(self.last_drive.get(rid, -1) != k for rid in self.world.robots)
+        sensed = self.world.step(self.controls)
+        k = self.world.k
+        self.truth[k] = self.world.target.copy()
+        self.truth.pop(k - 50, None)
+        t = self.t_s
+        detected = {rid: float(s.target is not None) for rid, s in sensed.items()}
+        for rid, d in detected.items():
+            self.detections[rid] += int(d)
+        team = float(any(detected.values()))
+        self.team_detections += int(team)
+        metrics: dict[str, object] = {
+            "detected": detected,
+            "beta_pct": {rid: 100.0 * self.detections[rid] / k for rid in self.world.robots},
+            "error_m": dict(self.errors),
+            "team_detected": team,
+            "team_beta_pct": 100.0 * self.team_detections / k,
+            "n_robots": float(len(self.world.robots)),
+            "late_controls": float(self.late_controls),
+        }
+        robots = {rid: [float(q[0]), float(q[1]), 0.0, float(q[2])] for rid, q in self.world.robots.items()}
+        world = wire.encode("world", NAME, t, robots=robots, metrics=metrics,
+                            targets={TARGET: [float(v) for v in self.world.target]})
+        return {rid: wire.encode("track_sense", NAME, t, **sense_body(k, s)) for rid, s in sensed.items()}, world
+
+
+def run(cfg: TrackingConfig, session: zenoh.Session, run_id: str, stop: threading.Event, *,
+        start_timeout_s: float = 30.0) -> int:
+    keys = Keys(run_id)
+    inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
+    ref = Referee(cfg)
+    drops = wire.DropCounter()
+    pub = {name: session.declare_publisher(k) for name, k in
+           [("clock", keys.clock), ("world", keys.world), ("event", keys.event), ("ctl", keys.ctl)]}
+    sense = {rid: session.declare_publisher(keys.sense(rid)) for rid in ref.world.robots}
+    token = session.liveliness().declare_token(keys.alive("world"))
+    subs = [subscribe_into(session, keys.cmd_all, inbox, "drive"),
+            subscribe_into(session, keys.ctl, inbox, "ctl"),
+            watch_liveliness(session, keys.alive_all, inbox)]
+    alive: set[str] = set()
+    monitor_up = False
+
+    def event(action: str, robot: str = "", detail: str = "") -> None:
+        pub["event"].put(wire.encode("event", NAME, ref.t_s, action=action, robot=robot, detail=detail))
+
+    def leave(robot: str, why: str) -> None:
+        if ref.remove(robot):
+            sense.pop(robot, None)
+            event("left", robot, why)
+            log(NAME, f"t={ref.t_s:.2f}s {robot} left the world ({why})")
+
+    def handle(tag: str, key: str, data: bytes) -> None:
+        nonlocal monitor_up
+        if tag == "alive":
+            parts = key.split("/")
+            role, name = parts[3], (parts[4] if len(parts) > 4 else "")
+            if role == "agent":
+                if data == b"+":
+                    alive.add(name)
+                else:
+                    alive.discard(name)
+                    leave(name, "lost")
+            elif role == "monitor":
+                monitor_up = data == b"+"
+            return
+        msg = wire.decode(data, drops, expect=tag)
+        if msg is None:
+            return
+        if tag == "drive" and key.rsplit("/", 1)[-1] == msg.src:
+            ref.on_drive(msg.src, dict(msg.body))
+        elif tag == "ctl" and msg.body["action"] == "remove" and msg.src != "scenario":
+            leave(msg.body["robot"], "removed")
+
+    guard = Guard(NAME, drops)
+
+    def drain() -> None:
+        while True:
+            try:
+                guard(handle, *inbox.get_nowait())
+            except queue.Empty:
+                return
+
+    deadline = time.monotonic() + start_timeout_s
+    while not stop.is_set() and time.monotonic() < deadline:
+        drain()
+        if alive >= set(cfg.roster) and monitor_up:
+            break
+        time.sleep(0.02)
+    missing = set(cfg.roster) - alive
+    if missing:
+        log(NAME, f"starting without {sorted(missing)} (not alive after {start_timeout_s:.0f} s)")
+    dt, scale = cfg.tracking.dt, cfg.run.time_scale
+    event("start", "", f"seed {cfg.run.seed}, {len(cfg.roster)} trackers, {cfg.steps} steps, time x{scale}")
+    log(NAME, f"clock started: {cfg.steps} steps of {dt} s at x{scale}")
+    pending = sorted(cfg.events, key=lambda e: e.t_s)
+    # Step 0: the robots' first control, from their priors, before anything moves.
+    pub["clock"].put(wire.encode("clock", NAME, 0.0, running=True))
+    for rid in list(sense):
+        sense[rid].put(wire.encode("track_sense", NAME, 0.0, step=0, odometry=[0.0, 0.0], target=[], landmarks=[]))
+    wall0 = time.monotonic()
+    overruns = 0
+    for k in range(1, cfg.steps + 1):
+        if stop.is_set():
+            break
+        lag = wall0 + k * dt / scale - time.monotonic()
+        if lag > 0:
+            stop.wait(lag)
+        elif lag < -dt / scale:
+            overruns += 1
+            wall0 -= lag
+        drain()
+        while pending and pending[0].t_s <= ref.t_s + 1e-9:
+            ev = pending.pop(0)
+            pub["ctl"].put(wire.encode("ctl", "scenario", ref.t_s, action=ev.action, robot=ev.robot,
+                                       args=ev.ctl_args()))
+            if ev.action == "remove":
+                leave(ev.robot, "removed")
+        senses, world_msg = ref.step()
+        for rid, data in senses.items():
+            sense[rid].put(data)
+        pub["clock"].put(wire.encode("clock", NAME, ref.t_s, running=True))
+        pub["world"].put(world_msg)
+    time.sleep(min(0.5, 2 * dt / scale))  # the last controls and estimates
+    drain()
+    pub["clock"].put(wire.encode("clock", NAME, ref.t_s, running=False))
+    event("end", "", f"{time.monotonic() - wall0:.1f} s wall, {overruns} overruns, {ref.late_controls} late "
+                     f"controls, {drops.total} bad messages")
+    log(NAME, f"clock stopped at step {ref.world.k} ({overruns} steps late, {ref.late_controls} late controls, "
+              f"{dict(drops.by_reason)} dropped)")
+    time.sleep(0.2)
+    for s in subs:
+        s.undeclare()
+    token.undeclare()
+    return 0
