@@ -87,7 +87,11 @@ def run(
         if tag == "sense" and isinstance(agent, CoverageAgent):
             agent.on_pose(msg.t_s, np.asarray(msg.body["pose"]))
         elif tag == "track_sense" and isinstance(agent, TrackerAgent):
-            # the world applies this control at its next step: answer at once
+            # the world applies this control at its next step: answer at once.
+            # The readings are stamped with world time as they leave the world,
+            # so they are a clock beacon too (the own estimate is stamped with
+            # it, and a frame must not be older than what it carries).
+            clock.beacon(msg.t_s, time.monotonic())
             step, odometry, target, landmarks = sensed_from(msg.body)
             u = agent.on_sense(msg.t_s, step, odometry, target, landmarks)
             cmd_pub.put(wire.encode("drive", robot_id, msg.t_s, step=step, u=[float(v) for v in u],

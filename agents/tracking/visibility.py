@@ -120,8 +120,8 @@ def in_fov(points: FloatArray, q_r: FloatArray, fov: Fov) -> npt.NDArray[np.bool
     return (np.hypot(along, across) <= fov.gamma) & (np.abs(np.arctan2(across, along)) <= a)
 
 
-SWITCH_SAMPLES = 32  # mask samples per panel: a covered stretch shorter than 1/32 panel can be missed
-SWITCH_BISECTIONS = 40
+SWITCH_SAMPLES = 8  # mask samples per panel: a covered stretch shorter than 1/8 panel can be missed
+SWITCH_BISECTIONS = 10  # locates a switch to 1/1024 of a sample interval (1/8192 panel)
 
 
 def _uncovered_edges(q_r: FloatArray, fov: Fov, sigma_min: float,
@@ -130,26 +130,37 @@ def _uncovered_edges(q_r: FloatArray, fov: Fov, sigma_min: float,
     """As `_edges`, but only the parts of the boundary outside the covered
     set: where coverage switches along a piece the switch is found by
     bisection and the quadrature split there, so the rule integrates a
-    smooth integrand on each side."""
+    smooth integrand on each side. All pieces are bisected together."""
     x, w = np.polynomial.legendre.leggauss(NODES)
-    out = []
-    for length, point, normal in _boundary(q_r, fov):
-        panels = _panels(length, sigma_min)
-        fine = np.linspace(0.0, 1.0, panels * SWITCH_SAMPLES + 1)
-        mask = covered(point(fine))
-        k = np.flatnonzero(mask[1:] != mask[:-1])
-        lo, hi = fine[k], fine[k + 1]
-        lo_mask = mask[k]
+    pieces = _boundary(q_r, fov)
+    panels = [_panels(length, sigma_min) for length, _, _ in pieces]
+
+    def covered_at(ts: list[FloatArray]) -> list[npt.NDArray[np.bool_]]:
+        """The mask at parameters ts[i] of piece i, in one call of `covered`."""
+        pts = np.concatenate([point(t) for (_, point, _), t in zip(pieces, ts)])
+        flat = covered(pts)
+        return np.split(flat, np.cumsum([len(t) for t in ts])[:-1])
+
+    fine = [np.linspace(0.0, 1.0, n * SWITCH_SAMPLES + 1) for n in panels]
+    masks = covered_at(fine)
+    ks = [np.flatnonzero(m[1:] != m[:-1]) for m in masks]
+    lo = [f[k] for f, k in zip(fine, ks)]
+    hi = [f[k + 1] for f, k in zip(fine, ks)]
+    lo_mask = [m[k] for m, k in zip(masks, ks)]
+    if any(len(k) for k in ks):
         for _ in range(SWITCH_BISECTIONS):
-            mid = 0.5 * (lo + hi)
-            same = covered(point(mid)) == lo_mask
-            lo, hi = np.where(same, mid, lo), np.where(same, hi, mid)
-        breaks = np.unique(np.concatenate([np.linspace(0.0, 1.0, panels + 1), 0.5 * (lo + hi)]))
-        a, b = breaks[:-1], breaks[1:]
-        keep = ~covered(point(0.5 * (a + b)))
-        a, b = a[keep], b[keep]
-        t = (a[:, None] + (b - a)[:, None] * (x[None, :] + 1.0) / 2.0).ravel()
-        wt = ((b - a)[:, None] * w[None, :] / 2.0).ravel()
+            mid = [0.5 * (a + b) for a, b in zip(lo, hi)]
+            same = [m == lm for m, lm in zip(covered_at(mid), lo_mask)]
+            lo = [np.where(sm, md, a) for sm, md, a in zip(same, mid, lo)]
+            hi = [np.where(sm, b, md) for sm, md, b in zip(same, mid, hi)]
+    bounds = [np.unique(np.concatenate([np.linspace(0.0, 1.0, n + 1), 0.5 * (a + b)]))
+              for n, a, b in zip(panels, lo, hi)]
+    keep = covered_at([0.5 * (b[:-1] + b[1:]) for b in bounds])
+    out = []
+    for (length, point, normal), b, kept in zip(pieces, bounds, keep):
+        a0, a1 = b[:-1][~kept], b[1:][~kept]
+        t = (a0[:, None] + (a1 - a0)[:, None] * (x[None, :] + 1.0) / 2.0).ravel()
+        wt = ((a1 - a0)[:, None] * w[None, :] / 2.0).ravel()
         out.append((point(t), normal(t), wt * length))
     return out
 
@@ -192,7 +203,8 @@ def p_detect_gradient(q_r: FloatArray, mu: FloatArray, Sigma: FloatArray, fov: F
     boundary, so they drop out of the integral."""
     xr = np.asarray(q_r, float)[:2]
     grad = np.zeros(3)
-    poses = [np.asarray(c, float) for c in covering]
+    reach = 2.0 * fov.gamma  # farther apart, two FoVs cannot overlap
+    poses = [c for c in map(lambda c: np.asarray(c, float), covering) if np.hypot(*(c[:2] - xr)) <= reach]
     if poses:
         def covered(pts: FloatArray) -> npt.NDArray[np.bool_]:
             return np.logical_or.reduce([in_fov(pts, c, fov) for c in poses])

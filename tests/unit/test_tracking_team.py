@@ -185,3 +185,71 @@ def test_team_run_writes_its_folder(tmp_path):
     entities = recorded_entities(run_dir / "recording.rrd")
     assert {"/world/targets/t1", "/world/robots/r1/fov", "/world/estimates/r2/t1", "/metrics/tracking/beta_pct/r3",
             "/mesh/age_s/r1/r2"} <= entities
+
+
+def _polygon(q: np.ndarray, fov, n_arc: int = 2000):
+    """The FoV as a shapely polygon (the arc as n_arc segments)."""
+    from shapely.geometry import Polygon
+
+    a = fov.alpha / 2
+    if fov.triangle:
+        phis = np.array([q[2] - a, q[2] + a])
+    else:
+        phis = np.linspace(q[2] - a, q[2] + a, n_arc)
+    return Polygon([(q[0], q[1])] + [(q[0] + fov.gamma * np.cos(p), q[1] + fov.gamma * np.sin(p)) for p in phis])
+
+
+def _mass(poly, mu: np.ndarray, Sigma: np.ndarray, n: int = 40) -> float:
+    """Gaussian mass over a convex polygon: a fan of triangles, each by a
+    Duffy-collapsed tensor Gauss-Legendre rule (independent of the boundary
+    quadrature under test)."""
+    if poly.is_empty:
+        return 0.0
+    x, w = np.polynomial.legendre.leggauss(n)
+    s, ws = (x + 1) / 2, w / 2
+    S, T = np.meshgrid(s, s, indexing="ij")
+    W = np.outer(ws, ws) * S  # Jacobian of (s, t) -> (s, s t)
+    pts = np.asarray(poly.exterior.coords)[:-1]
+    Si, det = np.linalg.inv(Sigma), np.linalg.det(Sigma)
+    total = 0.0
+    for k in range(1, len(pts) - 1):
+        p0, p1, p2 = pts[0], pts[k], pts[k + 1]
+        area2 = abs((p1[0] - p0[0]) * (p2[1] - p0[1]) - (p2[0] - p0[0]) * (p1[1] - p0[1]))
+        X = p0 + S[..., None] * ((p1 - p0) + T[..., None] * (p2 - p1))
+        d = X - mu
+        f = np.exp(-0.5 * np.einsum("...i,ij,...j", d, Si, d)) / (2 * np.pi * np.sqrt(det))
+        total += area2 * float(np.sum(W * f))
+    return total
+
+
+@pytest.mark.parametrize("triangle", [False, True])
+@pytest.mark.parametrize("case", range(3))
+def test_team_gradient_against_finite_differences_of_the_union(triangle, case):
+    """dP(S(q) u C)/dq with C a teammate's FoV: the boundary integral with the
+    covered parts dropped, against central differences of P(S) + P(C) -
+    P(S n C) computed over shapely polygons by area quadrature."""
+    from agents.tracking.visibility import Fov, p_detect_gradient
+
+    fov = Fov(np.pi / 4, 2.5, triangle)
+    a = np.array
+    q, mate, mu, Sigma = [
+        (a([0.0, 0.0, 0.1]), a([1.0, -1.2, 1.2]), a([1.6, 0.1]), a([[0.3, 0.1], [0.1, 0.2]])),
+        (a([0.2, 0.3, -0.4]), a([2.8, -0.5, 2.9]), a([1.8, -0.4]), a([[0.5, -0.2], [-0.2, 0.4]])),
+        (a([-1.0, 0.5, 0.0]), a([-0.5, 0.6, 0.05]), a([0.6, 0.8]), a([[0.2, 0.0], [0.0, 0.6]])),
+    ][case]
+    C = _polygon(mate, fov)
+
+    def union_mass(pose: np.ndarray) -> float:
+        S = _polygon(pose, fov)
+        return _mass(S, mu, Sigma) + _mass(C, mu, Sigma) - _mass(S.intersection(C), mu, Sigma)
+
+    assert _polygon(q, fov).intersection(C).area > 0.05  # the case has an overlap to drop
+    grad = p_detect_gradient(q, mu, Sigma, fov, covering=[mate])
+    own = p_detect_gradient(q, mu, Sigma, fov)
+    fd = np.zeros(3)
+    for k, h in enumerate((1e-4, 1e-4, 1e-4)):
+        e = np.zeros(3)
+        e[k] = h
+        fd[k] = (union_mass(q + e) - union_mass(q - e)) / (2 * h)
+    assert np.allclose(grad, fd, atol=5e-4 * np.linalg.norm(fd) + 1e-6), (grad, fd)
+    assert np.linalg.norm(own - fd) > 0.1 * np.linalg.norm(fd)  # dropping the covered parts matters here
