@@ -61,7 +61,7 @@ class Referee:
     errors: dict[str, float] = field(default_factory=dict)  # robot -> error of its last estimate [m]
     detections: dict[str, int] = field(default_factory=dict)
     team_detections: int = 0
-    late_controls: int = 0
+    late: dict[str, list[int]] = field(default_factory=dict)  # robot -> steps whose control was late
     truth: dict[int, FloatArray] = field(default_factory=dict)  # step -> target truth
 
     def __post_init__(self) -> None:
@@ -89,6 +89,11 @@ class Referee:
         if len(est) >= 2 and step in self.truth:  # type: ignore[arg-type]
             self.errors[robot] = float(np.hypot(est[0] - self.truth[step][0], est[1] - self.truth[step][1]))  # type: ignore[index]
 
+    @property
+    def late_controls(self) -> int:
+        """Steps, over all robots, that moved on a held control (its new one was late)."""
+        return sum(map(len, self.late.values()))
+
     def remove(self, robot: str) -> bool:
         if robot not in self.world.robots:
             return False
@@ -99,7 +104,9 @@ class Referee:
     def step(self) -> tuple[dict[str, bytes], bytes]:
         """One step: each robot's `track_sense` message and the `world` message."""
         k = self.world.k
-        self.late_controls += sum(self.last_drive.get(rid, -1) != k for rid in self.world.robots)
+        for rid in self.world.robots:
+            if self.last_drive.get(rid, -1) != k:
+                self.late.setdefault(rid, []).append(k + 1)
         sensed = self.world.step(self.controls)
         k = self.world.k
         self.truth[k] = self.world.target.copy()
@@ -118,6 +125,7 @@ class Referee:
             "team_beta_pct": 100.0 * self.team_detections / k,
             "n_robots": float(len(self.world.robots)),
             "late_controls": float(self.late_controls),
+            "late": {rid: float(len(self.late.get(rid, []))) for rid in self.world.robots},
         }
         robots = {rid: [float(q[0]), float(q[1]), 0.0, float(q[2])] for rid, q in self.world.robots.items()}
         world = wire.encode("world", NAME, t, robots=robots, metrics=metrics,
@@ -226,8 +234,9 @@ def run(cfg: TrackingConfig, session: zenoh.Session, run_id: str, stop: threadin
     pub["clock"].put(wire.encode("clock", NAME, ref.t_s, running=False))
     event("end", "", f"{time.monotonic() - wall0:.1f} s wall, {overruns} overruns, {ref.late_controls} late "
                      f"controls, {drops.total} bad messages")
-    log(NAME, f"clock stopped at step {ref.world.k} ({overruns} steps late, {ref.late_controls} late controls, "
-              f"{dict(drops.by_reason)} dropped)")
+    log(NAME, f"clock stopped at step {ref.world.k} ({overruns} steps late, {dict(drops.by_reason)} dropped)")
+    for rid, steps in sorted(ref.late.items()):
+        log(NAME, f"{rid}: {len(steps)} late controls, at steps {steps[:20]}{' ...' if len(steps) > 20 else ''}")
     time.sleep(0.2)
     for s in subs:
         s.undeclare()

@@ -15,6 +15,12 @@ when ||u' - u|| <= epsilon or after `max_iter` iterations (the printed loop
 has no bound). Over seeds 0-9 of §V's setting (300 steps) projection alone
 raised the mean beta from 17.7 % to 29.8 %.
 
+The bound matters for a robot in real time: with eta = 1 and epsilon = 1e-3
+as printed, the projected iterate can slide along U's edge by a few 1e-3 per
+iteration while P_d creeps up by 1e-5 (about one control in seven did in a
+three-tracker run). 50 iterations bound a control to about 10 ms for one
+robot and 60 ms on the team's P_d.
+
 What the paper leaves open (Alg. 1 "does handle" a target out of view for
 several steps only in name): when P_d at the best control found is below
 `lost_p` the gradient carries no information (the Gaussian is far from the
@@ -67,7 +73,7 @@ class VisibilityController:
     dt: float
     eta: float = 1.0
     epsilon: float = 1e-3
-    max_iter: int = 200
+    max_iter: int = 50
     lost_p: float = 1e-3
 
     def dPd_du(self, q_r: FloatArray, u: FloatArray, mu: FloatArray, Sigma: FloatArray,

@@ -1,0 +1,56 @@
+"""The tracking scenario over real processes: world, three tracker agents,
+monitor and router on loopback; one tracker removed and one killed while
+the run goes on."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from helpers import check_tables_drop, left_times, recorded_entities
+
+from camnet.config import load_config
+from camnet.runfolder import read_metrics
+from camnet.tracking_sim import TrackingSim
+
+pytestmark = pytest.mark.integration
+CONFIG = "configs/tracking_team.toml"
+ENTITIES = {"/world/targets/t1", "/world/robots/r1", "/world/robots/r1/fov", "/world/estimates/r1/t1",
+            "/world/landmarks", "/metrics/tracking/beta_pct/r1", "/metrics/tracking/p_detect/r2",
+            "/mesh/age_s/r1/r2", "/events"}
+
+
+def test_trackers_over_processes_share_estimates_and_survive_a_removal_and_a_kill(start):
+    events = '[{t_s = 4.0, action = "remove", robot = "r3"}, {t_s = 7.0, action = "kill", robot = "r2"}]'
+    run = start("--duration", "10", "--set", "run.time_scale=1", "--set", f"events={events}", config=CONFIG)
+    rc = run.finish(timeout_s=60)
+    assert rc == 0, run.output
+    assert "tracking, 50 steps" in run.output
+    cfg = load_config(run.run_dir / "config.toml")
+    summary = json.loads((run.run_dir / "summary.json").read_text())
+    assert summary["steps"] == 50 and set(summary["robots"]) == {"r1", "r2", "r3"}
+    # the trackers answer nearly every step before the next (a late control
+    # is held and counted: Alg. 1 on the team's P_d can take up to ~0.2 s)
+    robot_steps = sum(r["steps"] for r in summary["robots"].values())
+    assert summary["late_controls"] <= 0.25 * robot_steps, summary
+    assert all(r["target_rmse_m"] < 1.0 for r in summary["robots"].values()), summary
+    left = left_times(run.run_dir)
+    assert set(left) == {"r2", "r3"} and 3.9 <= left["r3"] <= 4.3 and 7.0 <= left["r2"] <= 9.0, left
+    check_tables_drop(run.run_dir, cfg.mesh.staleness_s, cfg.mesh.frame_s(cfg.n_slots))
+    assert ENTITIES <= recorded_entities(run.run_dir / "recording.rrd")
+
+    # The truth does not depend on the robots: the target's path is the one
+    # camnet sim draws for the seed.
+    rows = read_metrics(run.run_dir)
+    up_x = [v for _, src, name, v in sorted(rows) if src == "world" and name == "target_x_m/t1"]
+    sim = TrackingSim(cfg)
+    sim.start()
+    sim_x = []
+    for _ in range(cfg.steps):
+        sim.step()
+        sim_x.append(sim.ref.world.target[0])
+    assert len(up_x) == 50 and np.allclose(up_x, sim_x, atol=1e-9)
+    # the trackers heard each other: r1 held r2's and r3's estimates while they were there
+    ages = {name for _, src, name, _ in rows if src == "r1" and name.startswith("age/")}
+    assert {"age/r2", "age/r3"} <= ages
