@@ -306,6 +306,9 @@ def test_alg1_projects_onto_U_instead_of_freezing_at_its_edge():
     u, rule = ctrl.control(q, mu, Sigma, u0)
     assert rule == "gradient" and p.box().contains(u)
     assert pd(u) > pd(u0) + 0.4, (pd(u0), pd(u))
+    # without the iteration bound the loop ends at a fixed point of the projected step
+    unbounded = VisibilityController(p.fov(), p.box(), p.dt, max_iter=5000)
+    u, _ = unbounded.control(q, mu, Sigma, u0)
     step = p.box().clip(u + ctrl.eta * ctrl.dPd_du(q, u, mu, Sigma)) - u
     assert np.linalg.norm(step) <= ctrl.epsilon
 
