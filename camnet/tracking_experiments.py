@@ -9,8 +9,18 @@ step k without a detection, counted from 1 as the paper's k; per setting
 whether optimized visibility's mean beta is above the potential method's,
 and whether by more than twice the standard error of the difference),
 metrics.csv (one row per run) and a plot like
-the paper's figure, and prints the summary. `--mode up` (one process per
-tracker over the mesh) is not built yet: see docs/notes.md.
+the paper's figure, and prints the summary.
+
+`--mode up` runs every run as a `camnet up` of a one-tracker scenario
+(world, tracker agent, monitor and router as processes, at `UP_TIME_SCALE`)
+under runs/<id>/runs/, on the same seeds, so the target paths are the same
+as in `--mode sim`; beta, the first loss and the RMSE come from each run
+folder's summary (the RMSE there scores the estimates of steps 0 to N - 1,
+as they arrive with the controls, where `--mode sim` scores steps 1 to N).
+
+`camnet experiment visibility-team` (camnet's, not the paper's): one
+tracker against three, with each tracker's own P_d or the team's as
+Alg. 1's objective, scored by the team's detection percentage.
 """
 
 from __future__ import annotations
@@ -23,13 +33,16 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from agents.tracking.sim import TrackingParams, TrackingRun, run_tracking
 from camnet.experiments import mean_std
 from camnet.runfolder import new_run_id
+
+if TYPE_CHECKING:
+    from camnet.tracking_config import TrackingConfig
 
 METHODS = ("visibility", "potential")
 COLORS = {"visibility": "tab:blue", "potential": "tab:red"}
@@ -79,34 +92,32 @@ def run_sweep(
     params: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """`params` set TrackingParams fields (e.g. target_sigma) for every run."""
-    if mode != "sim":
-        raise ValueError(f"{name} runs in --mode sim only so far (the distributed tracker is not built yet)")
+    if mode not in ("sim", "up"):
+        raise ValueError("--mode is sim or up")
     sw = SWEEPS[name]
     values = sw.quick_values if quick else sw.values
     n_runs = trials or (sw.quick_runs if quick else sw.runs)
-    base = TrackingParams(steps=sw.quick_steps) if quick else TrackingParams()
-    known = set(TrackingParams.__dataclass_fields__)
-    for key, value in (params or {}).items():
-        if key not in known:
-            raise ValueError(f"--param {key}: not a tracking parameter; one of {', '.join(sorted(known))}")
-        if not isinstance(value, (int, float, bool)) or isinstance(value, bool) != isinstance(
-                getattr(base, key), bool):
-            raise ValueError(f"--param {key}={value!r}: expected a {type(getattr(base, key)).__name__}")
-        base = replace(base, **{key: type(getattr(base, key))(value)})
+    base = with_params(TrackingParams(steps=sw.quick_steps) if quick else TrackingParams(), params)
     exp_dir = runs_root / new_run_id(name + ("-quick" if quick else ""))
     exp_dir.mkdir(parents=True)
     say(f"experiment {name} ({sw.figure}): {len(values)} setting(s) x {n_runs} runs x 2 methods, "
-        f"{base.steps} steps each -> {exp_dir}")
+        f"{base.steps} steps each, {mode} mode -> {exp_dir}")
     wall0 = time.monotonic()
-    results: dict[str, dict[float, list[TrackingRun]]] = {m: {} for m in METHODS}
+    results: dict[str, dict[float, list[Any]]] = {m: {} for m in METHODS}
     for value in values:
         params = replace(base, **{sw.setting: value}) if sw.setting else base
         for method in METHODS:
-            results[method][value] = [run_tracking(params, method, seed) for seed in range(n_runs)]
+            if mode == "sim":
+                results[method][value] = [run_tracking(params, method, seed) for seed in range(n_runs)]
+            else:
+                results[method][value] = [
+                    run_up(single_config(params, method, seed, f"{name}-{method}-{value:.3g}-s{seed}"),
+                           exp_dir / "runs") for seed in range(n_runs)]
         say(f"  {sw.setting or 'run'} = {value:.3g}: beta "
             + ", ".join(f"{m} {np.mean([r.beta for r in results[m][value]]):.1f} %" for m in METHODS)
             + f"   ({time.monotonic() - wall0:.0f} s)")
     summary = summarize(sw, quick, n_runs, base, values, results)
+    summary["mode"] = mode
     summary["experiment_dir"] = str(exp_dir)
     (exp_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     with (exp_dir / "metrics.csv").open("w", newline="") as fh:
@@ -118,10 +129,92 @@ def run_sweep(
                     w.writerow([method, f"{value:.6g}", k, f"{r.beta:.2f}", f"{r.target_rmse():.4f}",
                                 "" if r.first_loss is None else r.first_loss])
     summary["plot"] = str(plot_sweep(sw, values, results, exp_dir))
-    if not sw.setting:  # one run: also a Rerun recording of it, for `camnet view`
+    if not sw.setting and mode == "sim":  # one run: also a Rerun recording of it, for `camnet view`
         summary["recording"] = str(record_runs(exp_dir, base, {m: results[m][values[0]][0] for m in METHODS}))
+    elif not sw.setting:  # each `camnet up` run has its own recording
+        summary["recording"] = [str(r.run_dir / "recording.rrd") for m in METHODS for r in results[m][values[0]]]
     print(format_sweep(summary))
     return summary
+
+
+def with_params(base: TrackingParams, params: dict[str, Any] | None) -> TrackingParams:
+    """`base` with --param KEY=VALUE overrides, each checked by name and type."""
+    known = set(TrackingParams.__dataclass_fields__)
+    for key, value in (params or {}).items():
+        if key not in known:
+            raise ValueError(f"--param {key}: not a tracking parameter; one of {', '.join(sorted(known))}")
+        if not isinstance(value, (int, float, bool)) or isinstance(value, bool) != isinstance(
+                getattr(base, key), bool):
+            raise ValueError(f"--param {key}={value!r}: expected a {type(getattr(base, key)).__name__}")
+        base = replace(base, **{key: type(getattr(base, key))(value)})
+    return base
+
+
+UP_TIME_SCALE = 10.0  # world seconds per wall second for --mode up runs (a 300-step run takes 6 s)
+
+
+def scenario(p: TrackingParams, robots: list[dict[str, Any]], seed: int, name: str, *,
+             objective: str = "team", time_scale: float = UP_TIME_SCALE) -> TrackingConfig:
+    """A tracking scenario from paper parameters: robots [{id, start, method}]."""
+    from camnet.tracking_config import NOT_CONFIGURED, TrackingConfig
+
+    tracking = {k: (list(v) if isinstance(v, tuple) else v) for k, v in p.__dict__.items() if k not in NOT_CONFIGURED}
+    return TrackingConfig.model_validate({
+        "scenario": "tracking",
+        "run": {"name": name, "seed": seed, "duration_s": p.steps * p.dt, "time_scale": time_scale},
+        "tracking": {**tracking, "objective": objective},
+        "robots": robots,
+    })
+
+
+def single_config(p: TrackingParams, method: str, seed: int, name: str) -> TrackingConfig:
+    """One tracker at the paper's start, as in `run_tracking`."""
+    return scenario(p, [{"id": "r1", "start": list(p.robot_start), "method": method}], seed, name)
+
+
+@dataclass
+class FolderRun:
+    """A run's results read back from its run folder (`--mode up`), with what
+    the summaries and plots use of a `TrackingRun`."""
+
+    run_dir: Path
+    beta: float
+    first_loss: int | None
+    rmse: float
+    robot: list[Any]
+    target: list[Any]
+    estimate: list[Any]
+    detected: list[bool]
+
+    def target_rmse(self) -> float:
+        return self.rmse
+
+
+def run_up(cfg: TrackingConfig, root: Path, robot: str = "r1") -> FolderRun:
+    """`camnet up` of cfg under root; its results for `robot`."""
+    from camnet.launcher import up
+    from camnet.runfolder import read_metrics
+
+    root.mkdir(parents=True, exist_ok=True)
+    before = set(root.iterdir())
+    rc = up(cfg, runs_root=root)
+    (run_dir,) = set(root.iterdir()) - before
+    if rc != 0:
+        raise RuntimeError(f"camnet up of {cfg.run.name} exited with {rc}: see {run_dir}/logs")
+    r = json.loads((run_dir / "summary.json").read_text())["robots"][robot]
+    rows = sorted(read_metrics(run_dir))
+
+    def series(name: str) -> np.ndarray:
+        return np.array([v for _, src, n, v in rows if src == "world" and n == name])
+
+    x, y, yaw = series(f"x_m/{robot}"), series(f"y_m/{robot}"), series(f"yaw_rad/{robot}")
+    tx, ty = series("target_x_m/t1"), series("target_y_m/t1")
+    ex, ey = series(f"estimate_x_m/{robot}"), series(f"estimate_y_m/{robot}")
+    est = np.full((len(ex), 7), np.nan)
+    est[:, 3], est[:, 4] = ex, ey
+    return FolderRun(run_dir, r["beta_pct"], r["first_loss_step"], r["target_rmse_m"],
+                     list(np.column_stack([x, y, yaw])), list(np.column_stack([tx, ty])), list(est),
+                     [bool(d > 0.5) for d in series(f"detected/{robot}")])
 
 
 def summarize(sw: Sweep, quick: bool, n_runs: int, base: TrackingParams, values: tuple[float, ...],
@@ -146,7 +239,7 @@ def summarize(sw: Sweep, quick: bool, n_runs: int, base: TrackingParams, values:
         s["visibility_beats_potential_significantly"] = None if se is None else bool(diff > 2.0 * se)
     significant = [s["visibility_beats_potential_significantly"] for s in settings]
     return {
-        "experiment": sw.name, "figure": sw.figure, "mode": "sim", "quick": quick, "runs_per_setting": n_runs,
+        "experiment": sw.name, "figure": sw.figure, "quick": quick, "runs_per_setting": n_runs,
         "steps": base.steps, "paper": sw.paper, "swept": sw.setting or None, "settings": settings,
         "visibility_beats_potential_everywhere": all(better),
         "visibility_beats_potential_significant_everywhere": None if None in significant else all(significant),
@@ -156,7 +249,8 @@ def summarize(sw: Sweep, quick: bool, n_runs: int, base: TrackingParams, values:
 
 def format_sweep(s: dict[str, Any]) -> str:
     key = s["swept"] or "setting"
-    lines = [f"{s['experiment']} ({s['figure']}), {s['runs_per_setting']} run(s) per setting, {s['steps']} steps"
+    lines = [f"{s['experiment']} ({s['figure']}), {s['runs_per_setting']} run(s) per setting, {s['steps']} steps, "
+             f"{s.get('mode', 'sim')} mode"
              + (" (quick)" if s["quick"] else "")]
     lines.append(f"  {key:>8}   method        beta [%] (mean ± std)   target RMSE [m]   first loss (k, from 1)")
     for row in s["settings"]:
@@ -179,14 +273,6 @@ def format_sweep(s: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _sector(q: Any, alpha: float, gamma: float, n: int = 24) -> np.ndarray:
-    """The FoV's outline on the ground (z = 0) at pose q."""
-    a = np.linspace(q[2] - alpha / 2, q[2] + alpha / 2, n)
-    arc = np.column_stack([q[0] + gamma * np.cos(a), q[1] + gamma * np.sin(a), np.zeros(n)])
-    apex = np.array([[q[0], q[1], 0.0]])
-    return np.vstack([apex, arc, apex])
-
-
 def record_runs(exp_dir: Path, p: TrackingParams, runs: dict[str, TrackingRun]) -> Path:
     """recording.rrd and run.json in the experiment folder, so `camnet view
     ID` shows the run: the target (truth), each method's robot with its FoV,
@@ -199,6 +285,7 @@ def record_runs(exp_dir: Path, p: TrackingParams, runs: dict[str, TrackingRun]) 
     import rerun.blueprint as rrb
 
     from camnet.blueprint import series
+    from camnet.tracking_recorder import sector_outline
 
     rgb = {"visibility": (31, 119, 180), "potential": (214, 39, 40)}
     rec = rr.RecordingStream("camnet", recording_id=exp_dir.name)
@@ -229,7 +316,7 @@ def record_runs(exp_dir: Path, p: TrackingParams, runs: dict[str, TrackingRun]) 
         for m, r in runs.items():
             q, est, cov = r.robot[k], r.estimate[k], r.target_cov[k]
             rec.log(f"world/robots/{m}", rr.Points3D([[q[0], q[1], 0.0]], radii=0.12, colors=[rgb[m]], labels=[m]))
-            rec.log(f"world/robots/{m}/fov", rr.LineStrips3D([_sector(q, p.alpha, p.gamma)], colors=[rgb[m]],
+            rec.log(f"world/robots/{m}/fov", rr.LineStrips3D([sector_outline(q, p.alpha, p.gamma)], colors=[rgb[m]],
                                                               radii=0.02))
             w, v = np.linalg.eigh(cov)
             angle = float(np.arctan2(v[1, 1], v[0, 1]))

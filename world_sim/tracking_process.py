@@ -11,8 +11,9 @@ replies with a `drive` message: its control for step k + 1 and its target
 estimate after step k's update, which the world scores against the truth.
 The `world` message of step k carries the truth and the scores: detected per
 robot and for the team (any robot measured the target), the running
-detection percentages beta, and each robot's target position error at its
-last estimate.
+detection percentages beta, and each robot's last target estimate and its
+position error (both of the step before: the estimate of step k arrives
+with the control for step k + 1).
 """
 
 from __future__ import annotations
@@ -59,6 +60,7 @@ class Referee:
     controls: dict[str, FloatArray] = field(init=False)
     last_drive: dict[str, int] = field(default_factory=dict)  # robot -> step of its last control
     errors: dict[str, float] = field(default_factory=dict)  # robot -> error of its last estimate [m]
+    estimates: dict[str, tuple[float, float]] = field(default_factory=dict)  # robot -> its last estimate [m]
     detections: dict[str, int] = field(default_factory=dict)
     team_detections: int = 0
     late: dict[str, list[int]] = field(default_factory=dict)  # robot -> steps whose control was late
@@ -86,6 +88,8 @@ class Referee:
         self.last_drive[robot] = step
         self.controls[robot] = self.world.p.box().clip(np.asarray(body["u"], float))
         est = body["estimate"]
+        if len(est) >= 2:  # type: ignore[arg-type]
+            self.estimates[robot] = (float(est[0]), float(est[1]))  # type: ignore[index]
         if len(est) >= 2 and step in self.truth:  # type: ignore[arg-type]
             self.errors[robot] = float(np.hypot(est[0] - self.truth[step][0], est[1] - self.truth[step][1]))  # type: ignore[index]
 
@@ -97,7 +101,7 @@ class Referee:
     def remove(self, robot: str) -> bool:
         if robot not in self.world.robots:
             return False
-        for table in (self.world.robots, self.controls, self.last_drive, self.errors):
+        for table in (self.world.robots, self.controls, self.last_drive, self.errors, self.estimates):
             table.pop(robot, None)  # type: ignore[attr-defined]
         return True
 
@@ -121,6 +125,8 @@ class Referee:
             "detected": detected,
             "beta_pct": {rid: 100.0 * self.detections[rid] / k for rid in self.world.robots},
             "error_m": dict(self.errors),
+            "estimate_x_m": {rid: e[0] for rid, e in self.estimates.items()},
+            "estimate_y_m": {rid: e[1] for rid, e in self.estimates.items()},
             "team_detected": team,
             "team_beta_pct": 100.0 * self.team_detections / k,
             "n_robots": float(len(self.world.robots)),

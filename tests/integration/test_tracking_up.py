@@ -54,3 +54,22 @@ def test_trackers_over_processes_share_estimates_and_survive_a_removal_and_a_kil
     # the trackers heard each other: r1 held r2's and r3's estimates while they were there
     ages = {name for _, src, name, _ in rows if src == "r1" and name.startswith("age/")}
     assert {"age/r2", "age/r3"} <= ages
+
+
+def test_visibility_experiment_in_up_mode_matches_sim_mode(tmp_path):
+    """`camnet experiment visibility-aperture --mode up --quick --trials 1`
+    (each run a `camnet up` of one tracker) against the same in sim mode:
+    same seeds, so the same target paths; beta and the first loss agree
+    within what a late control (held for one step) can change."""
+    from camnet.tracking_experiments import run_sweep
+
+    up = run_sweep("visibility-aperture", mode="up", quick=True, trials=1, runs_root=tmp_path, say=lambda s: None)
+    sim = run_sweep("visibility-aperture", mode="sim", quick=True, trials=1, runs_root=tmp_path, say=lambda s: None)
+    assert up["mode"] == "up" and len(up["settings"]) == 2
+    for a, b in zip(up["settings"], sim["settings"]):
+        for m in ("visibility", "potential"):
+            assert abs(a[m]["beta_pct"]["mean"] - b[m]["beta_pct"]["mean"]) <= 5.0, (a, b)
+            la, lb = a[m]["first_loss_step"][0], b[m]["first_loss_step"][0]
+            assert (la is None) == (lb is None) and (la is None or abs(la - lb) <= 5), (la, lb)
+    runs = list((tmp_path / up["experiment_dir"].split("/")[-1] / "runs").iterdir())
+    assert len(runs) == 4 and all((r / "summary.json").exists() for r in runs)

@@ -253,3 +253,24 @@ def test_team_gradient_against_finite_differences_of_the_union(triangle, case):
         fd[k] = (union_mass(q + e) - union_mass(q - e)) / (2 * h)
     assert np.allclose(grad, fd, atol=5e-4 * np.linalg.norm(fd) + 1e-6), (grad, fd)
     assert np.linalg.norm(own - fd) > 0.1 * np.linalg.norm(fd)  # dropping the covered parts matters here
+
+
+def test_one_tracker_on_the_mesh_runs_exactly_as_the_pure_loop():
+    """camnet sim of a one-tracker scenario (Referee, TrackerAgent with its
+    mesh node, messages) against `run_tracking` (world and agent called
+    directly): the same seed gives the same target path, estimates and
+    detections, step for step."""
+    from agents.tracking.params import TrackingParams
+    from agents.tracking.sim import run_tracking
+    from camnet.tracking_experiments import single_config
+
+    p = TrackingParams(steps=120, target_sigma=0.3)
+    for method in ("visibility", "potential"):
+        pure = run_tracking(p, method, seed=4)
+        sim = TrackingSim(single_config(p, method, 4, "x"))
+        sim.start()
+        for k in range(p.steps):
+            sim.step()
+            assert np.allclose(sim.ref.world.target, pure.target[k], atol=1e-12)
+            assert np.allclose(sim.agents["r1"].core.ekf.q, pure.estimate[k], atol=1e-9)
+        assert sim.ref.detections["r1"] == sum(pure.detected)
