@@ -171,14 +171,16 @@ def run_experiment(
     say: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
     params: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    from camnet.tracking_experiments import SWEEPS, run_sweep
+    from camnet.tracking_experiments import SWEEPS, TEAM_EXPERIMENT, run_sweep, run_team
 
     if name in SWEEPS:  # Wei et al.'s tracking experiments
         return run_sweep(name, mode=mode, quick=quick, trials=trials, runs_root=runs_root, say=say, params=params)
+    if name == TEAM_EXPERIMENT:  # several trackers (camnet's extension)
+        return run_team(mode=mode, quick=quick, trials=trials, runs_root=runs_root, say=say, params=params)
     if params:
         raise ValueError("--param is for the visibility-* experiments; coverage experiments take their configs")
     if name not in EXPERIMENTS:
-        raise ValueError(f"unknown experiment {name!r}; one of: {', '.join([*EXPERIMENTS, *SWEEPS])}")
+        raise ValueError(f"unknown experiment {name!r}; one of: {', '.join([*EXPERIMENTS, *SWEEPS, TEAM_EXPERIMENT])}")
     if mode not in ("sim", "up"):
         raise ValueError("--mode is sim or up")
     exp = EXPERIMENTS[name]

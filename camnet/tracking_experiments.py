@@ -217,6 +217,127 @@ def run_up(cfg: TrackingConfig, root: Path, robot: str = "r1") -> FolderRun:
                      [bool(d > 0.5) for d in series(f"detected/{robot}")])
 
 
+TEAM_EXPERIMENT = "visibility-team"
+TEAM_ARMS = {  # arm -> (robots, objective)
+    "1 tracker": (["r1"], "own"),
+    "3 trackers, own P_d": (["r1", "r2", "r3"], "own"),
+    "3 trackers, team P_d": (["r1", "r2", "r3"], "team"),
+}
+TEAM_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "tracking_team.toml"
+
+
+def team_scenario(arm: str, seed: int, p: TrackingParams) -> TrackingConfig:
+    """An arm of visibility-team on configs/tracking_team.toml's mesh and starts."""
+    from camnet.config import load_config
+
+    ids, objective = TEAM_ARMS[arm]
+    base = load_config(TEAM_CONFIG)
+    robots = [r.model_dump() for r in base.robots if r.id in ids]
+    cfg = scenario(p, robots, seed, f"team-{len(ids)}-{objective}-s{seed}", objective=objective,
+                   time_scale=base.run.time_scale)
+    return cfg.model_copy(update={"mesh": base.mesh})
+
+
+def run_team_sim(cfg: TrackingConfig) -> dict[str, float]:
+    """One arm's run in process: the team's beta, the trackers' mean beta
+    and the RMSE of their target estimates."""
+    from camnet.tracking_sim import TrackingSim
+
+    sim = TrackingSim(cfg)
+    sim.start()
+    sq: list[float] = []
+    for _ in range(cfg.steps):
+        sim.step()
+        t = sim.ref.world.target
+        sq += [(a.core.ekf.q[3] - t[0]) ** 2 + (a.core.ekf.q[4] - t[1]) ** 2 for a in sim.agents.values()]
+    return {"team_beta_pct": 100.0 * sim.ref.team_detections / cfg.steps,
+            "mean_beta_pct": float(np.mean([100.0 * d / cfg.steps for d in sim.ref.detections.values()])),
+            "target_rmse_m": float(np.sqrt(np.mean(sq)))}
+
+
+def run_team_up(cfg: TrackingConfig, root: Path) -> dict[str, float]:
+    """One arm's run as `camnet up`, scored from its run folder."""
+    from camnet.launcher import up
+
+    root.mkdir(parents=True, exist_ok=True)
+    before = set(root.iterdir())
+    rc = up(cfg, runs_root=root)
+    (run_dir,) = set(root.iterdir()) - before
+    if rc != 0:
+        raise RuntimeError(f"camnet up of {cfg.run.name} exited with {rc}: see {run_dir}/logs")
+    s = json.loads((run_dir / "summary.json").read_text())
+    robots = s["robots"].values()
+    return {"team_beta_pct": s["team_beta_pct"], "mean_beta_pct": float(np.mean([r["beta_pct"] for r in robots])),
+            "target_rmse_m": float(np.sqrt(np.mean([r["target_rmse_m"] ** 2 for r in robots])))}
+
+
+def run_team(*, mode: str = "sim", quick: bool = False, trials: int | None = None, runs_root: Path = Path("runs"),
+             say: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
+             params: dict[str, Any] | None = None) -> dict[str, Any]:
+    """visibility-team: each arm on the same seeds (the same target paths)."""
+    if mode not in ("sim", "up"):
+        raise ValueError("--mode is sim or up")
+    p = with_params(TrackingParams(steps=100 if quick else 300), params)
+    n_runs = trials or (3 if quick else 10)
+    exp_dir = runs_root / new_run_id(TEAM_EXPERIMENT + ("-quick" if quick else ""))
+    exp_dir.mkdir(parents=True)
+    say(f"experiment {TEAM_EXPERIMENT}: {len(TEAM_ARMS)} arms x {n_runs} runs, {p.steps} steps, "
+        f"target_sigma {p.target_sigma}, {mode} mode -> {exp_dir}")
+    wall0 = time.monotonic()
+    results: dict[str, list[dict[str, float]]] = {}
+    for arm in TEAM_ARMS:
+        cfgs = [team_scenario(arm, seed, p) for seed in range(n_runs)]
+        results[arm] = [run_team_sim(c) if mode == "sim" else run_team_up(c, exp_dir / "runs") for c in cfgs]
+        say(f"  {arm}: team beta {np.mean([r['team_beta_pct'] for r in results[arm]]):.1f} %   "
+            f"({time.monotonic() - wall0:.0f} s)")
+    arms = {arm: {k: mean_std([r[k] for r in rs]) for k in rs[0]} for arm, rs in results.items()}
+    summary = {"experiment": TEAM_EXPERIMENT, "mode": mode, "quick": quick, "runs_per_arm": n_runs,
+               "steps": p.steps, "target_sigma": p.target_sigma, "arms": arms,
+               "per_run": {arm: rs for arm, rs in results.items()}, "experiment_dir": str(exp_dir)}
+    (exp_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    with (exp_dir / "metrics.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["arm", "run", "team_beta_pct", "mean_beta_pct", "target_rmse_m"])
+        for arm, rs in results.items():
+            for k, r in enumerate(rs):
+                w.writerow([arm, k, f"{r['team_beta_pct']:.2f}", f"{r['mean_beta_pct']:.2f}",
+                            f"{r['target_rmse_m']:.4f}"])
+    summary["plot"] = str(plot_team(results, p, exp_dir))
+    lines = [f"{TEAM_EXPERIMENT}: {n_runs} runs per arm, {p.steps} steps, target_sigma {p.target_sigma}, {mode} mode",
+             "  arm                     team beta [%]     mean tracker beta [%]   target RMSE [m]"]
+    for arm, a in arms.items():
+        lines.append(f"  {arm:<22} {a['team_beta_pct']['mean']:6.1f} ± {a['team_beta_pct']['std']:4.1f}"
+                     f"      {a['mean_beta_pct']['mean']:6.1f} ± {a['mean_beta_pct']['std']:4.1f}"
+                     f"          {a['target_rmse_m']['mean']:8.2f}")
+    lines.append(f"  summary: {exp_dir}/summary.json   plot: {summary['plot']}")
+    print("\n".join(lines))
+    return summary
+
+
+def plot_team(results: dict[str, list[dict[str, float]]], p: TrackingParams, out_dir: Path) -> Path:
+    """Team beta per arm: each run a dot, the mean a bar with one std."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
+    for k, rs in enumerate(results.values()):
+        betas = [r["team_beta_pct"] for r in rs]
+        ax.bar(k, np.mean(betas), yerr=np.std(betas, ddof=1) if len(betas) > 1 else 0.0, capsize=5,
+               color=["tab:grey", "tab:orange", "tab:blue"][k], alpha=0.6)
+        ax.plot(np.full(len(betas), k) + np.linspace(-0.15, 0.15, len(betas)), betas, "o", color="black", ms=3)
+    ax.set_xticks(range(len(results)), list(results))
+    ax.set_ylabel("team detection percentage beta [%]")
+    ax.set_ylim(0, 105)
+    ax.set_title(f"{TEAM_EXPERIMENT}: one tracker against three (target_sigma = {p.target_sigma})")
+    ax.grid(alpha=0.3, axis="y")
+    out = out_dir / f"{TEAM_EXPERIMENT}.png"
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
 def summarize(sw: Sweep, quick: bool, n_runs: int, base: TrackingParams, values: tuple[float, ...],
               results: dict[str, dict[float, list[TrackingRun]]]) -> dict[str, Any]:
     settings = []
