@@ -222,8 +222,8 @@ def test_tracking_experiments_quick(tmp_path, name):
         assert (out / "run.json").exists()
         assert {"/world/targets/t1", "/world/robots/visibility/fov", "/world/estimates/potential/t1",
                 "/metrics/tracking/detected/visibility"} <= recorded_entities(out / "recording.rrd")
-    with pytest.raises(ValueError, match="sim only"):
-        run_experiment(name, mode="up", quick=True, runs_root=tmp_path)
+    with pytest.raises(ValueError, match="sim or up"):
+        run_experiment(name, mode="cloud", quick=True, runs_root=tmp_path)
 
 
 def test_covariance_intersection_counts_the_same_information_once_and_stays_consistent():

@@ -274,3 +274,20 @@ def test_one_tracker_on_the_mesh_runs_exactly_as_the_pure_loop():
             assert np.allclose(sim.ref.world.target, pure.target[k], atol=1e-12)
             assert np.allclose(sim.agents["r1"].core.ekf.q, pure.estimate[k], atol=1e-9)
         assert sim.ref.detections["r1"] == sum(pure.detected)
+
+
+def test_team_experiment_quick(tmp_path):
+    """visibility-team's quick form, one run per arm: its files, and the
+    team's beta at least each arm's mean tracker beta (the team measures the
+    target whenever any of its trackers does)."""
+    from camnet.experiments import run_experiment
+
+    s = run_experiment("visibility-team", quick=True, trials=1, runs_root=tmp_path, say=lambda _: None)
+    out = tmp_path / s["experiment_dir"].split("/")[-1]
+    assert {"summary.json", "metrics.csv", "visibility-team.png"} <= {p.name for p in out.iterdir()}
+    arms = json.loads((out / "summary.json").read_text())["arms"]
+    assert list(arms) == ["1 tracker", "3 trackers, own P_d", "3 trackers, team P_d"]
+    for a in arms.values():
+        assert 0.0 <= a["mean_beta_pct"]["mean"] <= a["team_beta_pct"]["mean"] <= 100.0
+    single = arms["1 tracker"]
+    assert single["team_beta_pct"]["mean"] == single["mean_beta_pct"]["mean"]
