@@ -15,8 +15,9 @@ from pathlib import Path
 
 import zenoh
 
-from camnet.config import load_config
+from camnet.config import Config, load_config
 from camnet.runfolder import find_run_dir
+from camnet.tracking_config import TRACKING_EVENTS, TrackingConfig
 from camnet.zenoh_conf import Keys, session_config
 from mesh import wire
 
@@ -30,8 +31,11 @@ def inject(run_id: str, action: str, robot: str, args: list[str], *, runs_root: 
     info = json.loads((run_dir / "run.json").read_text())
     if info.get("mode") != "up":
         raise ValueError(f"run {run_id} was a `camnet sim` run; inject works on a running `camnet up`")
-    if action == "add":  # the world decides, but a malformed request is refused here, at once
-        load_config(run_dir / "config.toml").added_robot(robot, args)
+    cfg = load_config(run_dir / "config.toml")
+    if isinstance(cfg, TrackingConfig) and action not in TRACKING_EVENTS:
+        raise ValueError(f"{action} is not available in a tracking run (one of {', '.join(TRACKING_EVENTS)})")
+    if action == "add" and isinstance(cfg, Config):  # the world decides, but a malformed request is refused here
+        cfg.added_robot(robot, args)
     keys = Keys(run_id)
     with zenoh.open(session_config(mode="client", endpoint=info["endpoint"])) as s:
         s.put(keys.ctl, wire.encode("ctl", "inject", 0.0, action=action, robot=robot, args=args))
