@@ -55,7 +55,7 @@ def ellipse(mean: np.ndarray, cov: np.ndarray, color: tuple[int, int, int]) -> r
 
 def tracking_blueprint(center: tuple[float, float], size_m: float) -> rrb.Blueprint:
     cx, cy = center
-    eye = rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=[cx, cy - 0.9 * size_m, 0.9 * size_m],
+    eye = rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=[cx - 0.2 * size_m, cy - 1.2 * size_m, 1.0 * size_m],
                             look_target=[cx, cy, 0.0], eye_up=[0.0, 0.0, 1.0])
     return rrb.Blueprint(
         rrb.Horizontal(
@@ -87,7 +87,7 @@ class TrackingRecorder(Recorder):
         self.alpha, self.gamma = cfg.tracking.alpha, cfg.tracking.gamma
         self.trails: dict[str, deque[tuple[float, float]]] = {}
         starts = np.array([r.start[:2] for r in cfg.robots] + [cfg.tracking.target_start[:2]])
-        size = max(20.0, 4 * cfg.tracking.gamma + float(np.ptp(starts, axis=0).max()))
+        size = max(8.0, 2 * cfg.tracking.gamma + float(np.ptp(starts, axis=0).max()))
         rec.send_blueprint(tracking_blueprint(tuple(starts.mean(axis=0)), size), make_active=True,
                            make_default=True)
         rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)

@@ -1,6 +1,9 @@
 """Makes docs/viewer.png, the README's picture of a run in the Rerun viewer:
 the indoor scenario in `camnet sim`, served by `camnet view --web`, shot in
-headless Chromium. Run: .venv/bin/python docs/screenshot.py"""
+headless Chromium. Run: .venv/bin/python docs/screenshot.py
+
+With `tracking`: docs/experiments/tracking-team-rerun.png, the three
+trackers of configs/tracking_team.toml (30 s of it) in the same way."""
 
 import sys
 import tempfile
@@ -17,18 +20,27 @@ from camnet.recorder import Q_OUTLINE  # noqa: E402
 from camnet.simrun import run_sim  # noqa: E402
 
 
-def main() -> None:
+def main(which: str = "coverage") -> None:
     with tempfile.TemporaryDirectory() as tmp:
-        cfg = load_config(ROOT / "configs" / "indoor_coverage.toml")
-        run_dir = Path(run_sim(cfg, runs_root=Path(tmp), quiet=True)["run_dir"])
+        if which == "tracking":
+            from camnet.recorder import PALETTE
+            from camnet.tracking_sim import run_tracking_sim
+
+            cfg = load_config(ROOT / "configs" / "tracking_team.toml", {"run.duration_s": 30.0})
+            run_dir = Path(run_tracking_sim(cfg, runs_root=Path(tmp), quiet=True)["run_dir"])
+            out, color = ROOT / "docs" / "experiments" / "tracking-team-rerun.png", PALETTE[0]
+        else:
+            cfg = load_config(ROOT / "configs" / "indoor_coverage.toml")
+            run_dir = Path(run_sim(cfg, runs_root=Path(tmp), quiet=True)["run_dir"])
+            out, color = ROOT / "docs" / "viewer.png", Q_OUTLINE
         with served(run_dir) as url, sync_playwright() as p:
             browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
             page = browser.new_page(viewport=VIEWPORT)
             page.goto(url)
-            settle(page, ROOT / "docs" / "viewer.png", lambda img: colour_pixels(img, Q_OUTLINE) > 150)
+            settle(page, out, lambda img: colour_pixels(img, color) > 150)
             browser.close()
-    print(ROOT / "docs" / "viewer.png")
+    print(out)
 
 
 if __name__ == "__main__":
-    main()
+    main(*sys.argv[1:2])
