@@ -91,11 +91,15 @@ def run(
             # The readings are stamped with world time as they leave the world,
             # so they are a clock beacon too (the own estimate is stamped with
             # it, and a frame must not be older than what it carries).
+            if msg.src != "world":
+                drops.count("sense_not_from_world")
+                return None
             clock.beacon(msg.t_s, time.monotonic())
             step, odometry, target, landmarks = sensed_from(msg.body)
             u = agent.on_sense(msg.t_s, step, odometry, target, landmarks)
-            cmd_pub.put(wire.encode("drive", robot_id, msg.t_s, step=step, u=[float(v) for v in u],
-                                    estimate=agent.estimate()))
+            if u is not None:
+                cmd_pub.put(wire.encode("drive", robot_id, msg.t_s, step=step, u=[float(v) for v in u],
+                                        estimate=agent.estimate()))
         elif tag == "roster":
             if msg.src != "world":
                 drops.count("roster_not_from_world")

@@ -51,8 +51,11 @@ class TrackingCfg(_ParamsCfg):  # type: ignore[misc, valid-type]
                 raise ValueError(f"tracking.{name} must be finite and > 0, got {value!r}")
         if not self.alpha < 2 * math.pi:
             raise ValueError("tracking.alpha must be below 2 pi")
-        if any(abs(v) >= self.half_width for v in self.target_start[:2]):
-            raise ValueError("tracking.target_start must lie inside W = [-half_width, half_width]^2")
+        if self.triangle and not self.alpha < math.pi:
+            raise ValueError("tracking.triangle needs alpha below pi (the triangle ABC turns over past it)")
+        if not all(math.isfinite(v) for v in self.target_start) or any(
+                abs(v) >= self.half_width for v in self.target_start[:2]):
+            raise ValueError("tracking.target_start must be finite and inside W = [-half_width, half_width]^2")
         return self
 
     def params(self, steps: int, robot_start: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> TrackingParams:

@@ -56,7 +56,13 @@ class TrackingSim:
             return
         step, odometry, target, landmarks = sensed_from(msg.body)
         u = agent.on_sense(t_s, step, odometry, target, landmarks)
-        self.ref.on_drive(rid, {"step": step, "u": [float(v) for v in u], "estimate": agent.estimate()})
+        if u is None:
+            return
+        # through the wire, as in `camnet up`: a drive that would not decode is dropped and counted
+        drive = wire.decode(wire.encode("drive", rid, t_s, step=step, u=[float(v) for v in u],
+                                        estimate=agent.estimate()), self.drops, expect="drive")
+        if drive is not None:
+            self.ref.on_drive(rid, drive.body)
 
     def _air(self, t_s: float) -> None:
         sent = []

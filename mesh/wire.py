@@ -183,6 +183,14 @@ def _roster_consistent(body: dict[str, Any]) -> None:
     if any(k >= body["n_slots"] for k in slots) or len(set(slots)) != len(slots) or len(set(robots)) != len(robots):
         raise Invalid("roster")
 
+def _reading(x: Any) -> list[float]:
+    """A target reading: [] (not in view) or [range >= 0, bearing]."""
+    v = _list_of(_finite, 2)(x)
+    if len(v) not in (0, 2) or (v and v[0] < 0):
+        raise Invalid("size")
+    return v
+
+
 def _landmark_reading(x: Any) -> list[float]:
     """[landmark index, range, bearing] of a `track_sense` message."""
     v = _vector(3, 3)(x)
@@ -207,7 +215,7 @@ SCHEMAS: dict[str, dict[str, Callable[[Any], Any]]] = {
     "vehicle": {"vehicles": _map_of(_vehicle)},
     "roster": {"version": _count, "n_slots": _count, "members": _list_of(_member, MAX_ENTRIES)},
     # tracking (Wei et al.): a robot's readings of step k, and its control for step k + 1
-    "track_sense": {"step": _count, "odometry": _vector(2, 2), "target": _vector(0, 2),
+    "track_sense": {"step": _count, "odometry": _vector(2, 2), "target": _reading,
                     "landmarks": _list_of(_landmark_reading, MAX_ENTRIES)},
     "drive": {"step": _count, "u": _vector(2, 2), "estimate": _vector(0, 5)},
 }
@@ -219,8 +227,8 @@ CONSISTENT: dict[str, Callable[[dict[str, Any]], None]] = {"roster": _roster_con
 
 
 def encode(kind: str, src: str, t_s: float, **body: Any) -> bytes:
-    """Pack a message. Raises ValueError on an unknown kind or a body that
-    would not pass `decode` (a sender's bug, caught at the sender)."""
+    """Pack a message. Raises ValueError on an unknown kind; the body is not
+    validated here (`decode` does that at every receiver)."""
     if kind not in SCHEMAS:
         raise ValueError(f"unknown message kind {kind!r}")
     msg = {"v": SCHEMA_VERSION, "k": kind, "src": src, "t": float(t_s), **body}

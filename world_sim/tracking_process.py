@@ -21,7 +21,9 @@ from __future__ import annotations
 import queue
 import threading
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -36,21 +38,21 @@ from world_sim.tracking import Sensed, TrackingWorld
 FloatArray = npt.NDArray[np.float64]
 NAME = "world"
 TARGET = "t1"
+MAX_ESTIMATE_M = 1e6
 
 
-def sense_body(step: int, s: Sensed) -> dict[str, object]:
+def sense_body(step: int, s: Sensed) -> dict[str, Any]:
     """A robot's readings as the `track_sense` message carries them."""
     return {"step": step, "odometry": [float(v) for v in s.odometry],
             "target": [] if s.target is None else [float(v) for v in s.target],
             "landmarks": [[float(i), float(z[0]), float(z[1])] for i, z in sorted(s.landmarks.items())]}
 
 
-def sensed_from(body: dict[str, object]) -> tuple[int, FloatArray, FloatArray | None, dict[int, FloatArray]]:
+def sensed_from(body: Mapping[str, Any]) -> tuple[int, FloatArray, FloatArray | None, dict[int, FloatArray]]:
     """(step, odometry, target reading or None, landmark index -> reading) of a `track_sense` body."""
     target = body["target"]
-    return (int(body["step"]), np.asarray(body["odometry"], float),  # type: ignore[call-overload]
-            np.asarray(target, float) if target else None,  # type: ignore[arg-type]
-            {int(r[0]): np.array(r[1:], float) for r in body["landmarks"]})  # type: ignore[attr-defined]
+    return (int(body["step"]), np.asarray(body["odometry"], float), np.asarray(target, float) if target else None,
+            {int(r[0]): np.array(r[1:], float) for r in body["landmarks"]})
 
 
 @dataclass
@@ -78,20 +80,20 @@ class Referee:
     def t_s(self) -> float:
         return self.world.k * self.cfg.tracking.dt
 
-    def on_drive(self, robot: str, body: dict[str, object]) -> None:
+    def on_drive(self, robot: str, body: Mapping[str, Any]) -> None:
         """A robot's control for the step after `step`, and its estimate at `step`."""
         if robot not in self.world.robots:
             return
-        step = int(body["step"])  # type: ignore[call-overload]
+        step = int(body["step"])
         if step < self.last_drive.get(robot, -1) or step > self.world.k:
             return  # an old control, or one from the future: not this run's
         self.last_drive[robot] = step
         self.controls[robot] = self.world.p.box().clip(np.asarray(body["u"], float))
         est = body["estimate"]
-        if len(est) >= 2:  # type: ignore[arg-type]
-            self.estimates[robot] = (float(est[0]), float(est[1]))  # type: ignore[index]
-        if len(est) >= 2 and step in self.truth:  # type: ignore[arg-type]
-            self.errors[robot] = float(np.hypot(est[0] - self.truth[step][0], est[1] - self.truth[step][1]))  # type: ignore[index]
+        if len(est) >= 2 and max(abs(est[0]), abs(est[1])) <= MAX_ESTIMATE_M:  # else not scored: not a position
+            self.estimates[robot] = (float(est[0]), float(est[1]))
+            if step in self.truth:
+                self.errors[robot] = float(np.hypot(est[0] - self.truth[step][0], est[1] - self.truth[step][1]))
 
     @property
     def late_controls(self) -> int:
@@ -102,7 +104,7 @@ class Referee:
         if robot not in self.world.robots:
             return False
         for table in (self.world.robots, self.controls, self.last_drive, self.errors, self.estimates):
-            table.pop(robot, None)  # type: ignore[attr-defined]
+            table.pop(robot, None)
         return True
 
     def step(self) -> tuple[dict[str, bytes], bytes]:
@@ -121,7 +123,7 @@ class Referee:
             self.detections[rid] += int(d)
         team = float(any(detected.values()))
         self.team_detections += int(team)
-        metrics: dict[str, object] = {
+        metrics: dict[str, Any] = {
             "detected": detected,
             "beta_pct": {rid: 100.0 * self.detections[rid] / k for rid in self.world.robots},
             "error_m": dict(self.errors),

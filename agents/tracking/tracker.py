@@ -7,8 +7,13 @@ updates, the own estimate goes into the mesh table, the team estimate is
 fused from it and the teammates' entries, and the controller picks the next
 control from the team estimate (Alg. 1 on the team's P_d when
 `tracking.objective = "team"`: the FoVs of the teammates, at their shared
-pose estimates, already cover part of the target's Gaussian). Between
-readings `tick` runs the node's TDMA slot and deliveries.
+pose estimates predicted to the next step with their controls, already
+cover part of the target's Gaussian; a teammate heard last more than
+`COVER_MAX_AGE_STEPS` steps ago, perhaps gone, does not). Between readings
+`tick` runs the node's TDMA slot and deliveries. Readings that cannot be
+this run's (an old step, odometry or ranges beyond what the robot can do, a
+landmark that does not exist) are dropped and counted, and an update that
+would leave the filter non-finite is undone.
 """
 
 from __future__ import annotations
@@ -20,12 +25,14 @@ import numpy.typing as npt
 
 from agents.coverage.agent import TickOutput
 from agents.tracking.agent import TrackingAgent
-from agents.tracking.team import Shared, adopt_if_better, team_estimate
+from agents.tracking.models import B_r
+from agents.tracking.team import Shared, adopt_if_better, team_estimate, teammate_pose
 from agents.tracking.visibility import p_detect
 from camnet.tracking_config import TrackingConfig
 from mesh.node import MeshNode
 
 FloatArray = npt.NDArray[np.float64]
+COVER_MAX_AGE_STEPS = 5  # a teammate's FoV counts as covering only while its estimate is this fresh
 
 
 @dataclass
@@ -37,6 +44,7 @@ class TrackerAgent:
     step: int = 0
     detections: int = 0
     adopted: int = 0
+    gated: int = 0
     p_detect: float = 0.0
     team_trace: float = 0.0
 
@@ -55,32 +63,64 @@ class TrackerAgent:
         """Each teammate's shared estimate in the mesh table, and its age [s]."""
         out = []
         for e in self.node.table.neighbours(t_s).values():
-            shared = Shared.unpack(e.state)
+            shared = Shared.unpack(e.state, self.cfg.tracking.half_width)
             if shared is None:
                 self.node.stats.wire_drops.count("not_a_tracker_state")
             else:
                 out.append((shared, t_s - e.stamp_s))
         return out
 
+    def readings_fault(self, step: int, odometry: FloatArray, target: FloatArray | None,
+                       landmarks: dict[int, FloatArray]) -> str | None:
+        """Why a step's readings cannot be this run's, or None. (The wire
+        checked types, sizes and finiteness; this checks them against the
+        scenario.)"""
+        p = self.core.p
+        if step <= self.step and not (step == 0 == self.step):
+            return "sense_step_not_new"
+        if abs(odometry[0]) > 2 * p.v_max + 1.0 or abs(odometry[1]) > 2 * p.w_max + 1.0:
+            return "sense_odometry_range"
+        if any(not 0 <= i < len(self.core.ekf.landmarks) for i in landmarks):
+            return "sense_landmark_index"
+        if any(not 0.0 <= z[0] <= 2 * p.gamma + 1.0 for z in [*landmarks.values(), *([] if target is None else
+                                                                                        [target])]):
+            return "sense_range"
+        return None
+
     def on_sense(self, t_s: float, step: int, odometry: FloatArray, target: FloatArray | None,
-                 landmarks: dict[int, FloatArray]) -> FloatArray:
-        """Step `step`'s readings; returns the control for the next step.
-        Step 0 has none: the world asks for the first control before
-        anything moves."""
-        self.step = step
+                 landmarks: dict[int, FloatArray]) -> FloatArray | None:
+        """Step `step`'s readings; returns the control for the next step, or
+        None for readings that are dropped (counted in the node's wire
+        drops; the world then holds the last control). Step 0 has none: the
+        world asks for the first control before anything moves."""
+        fault = self.readings_fault(step, odometry, target, landmarks)
+        if fault is not None:
+            self.node.stats.wire_drops.count(fault)
+            return None
         ekf = self.core.ekf
         if step > 0:
-            self.detections += self.core.on_sense(odometry, target, landmarks)
+            q, P = ekf.q.copy(), ekf.P.copy()
+            seen = self.core.on_sense(odometry, target, landmarks)
+            if not (np.all(np.isfinite(ekf.q)) and np.all(np.isfinite(ekf.P))):
+                ekf.q, ekf.P = q, P  # an update that broke the filter is not kept
+                self.node.stats.wire_drops.count("sense_broke_filter")
+                return None
+            self.detections += seen
+        self.step = step
         others = self.teammates(t_s)
-        mean, cov = team_estimate(Shared.of(ekf), others, self.cfg.tracking.target_sigma)
+        mean, cov, gated = team_estimate(Shared.of(ekf, self.core.u), others, self.cfg.tracking.target_sigma)
+        self.gated += gated
         if others and adopt_if_better(ekf, mean, cov):
             self.adopted += 1
-        self.node.table.set_own(t_s, np.array(Shared.of(ekf).pack()))
-        covering = [s.pose for s, _ in others] if self.cfg.tracking.objective == "team" else []
+        dt = self.cfg.tracking.dt
+        covering = [teammate_pose(s, age + dt) for s, age in others if age <= COVER_MAX_AGE_STEPS * dt] \
+            if self.cfg.tracking.objective == "team" else []
         u = self.core.control(target=(mean, cov), teammates=covering)
+        self.node.table.set_own(t_s, np.array(Shared.of(ekf, u).pack()))
         self.team_trace = float(np.trace(cov[:2, :2]))
         mu, Sigma = self.core.target_prediction((mean, cov))
-        self.p_detect = p_detect(self.core.ekf.q[:3], mu, Sigma, self.core.p.fov())
+        q = self.core.ekf.q[:3]
+        self.p_detect = p_detect(q + B_r(float(q[2]), dt) @ u, mu, Sigma, self.core.p.fov())
         return u
 
     def estimate(self) -> list[float]:
@@ -111,6 +151,7 @@ class TrackerAgent:
             "team_trace_m2": self.team_trace,
             "own_trace_m2": pxx + pyy,
             "adopted": float(self.adopted),
+            "gated": float(self.gated),
             "neighbours": float(len(self.node.table.neighbours(t_s))),
             "frames_sent": float(s.frames_sent),
             "frames_heard": float(s.frames_heard),

@@ -109,17 +109,20 @@ def _edges(q_r: FloatArray, fov: Fov, sigma_min: float) -> list[tuple[FloatArray
     return out
 
 
-def in_fov(points: FloatArray, q_r: FloatArray, fov: Fov) -> npt.NDArray[np.bool_]:
-    """Which of `points` (m, 2) lie in the FoV at pose q_r."""
+def in_fov(points: FloatArray, q_r: FloatArray, fov: Fov, margin: float = 0.0) -> npt.NDArray[np.bool_]:
+    """Which of `points` (m, 2) lie in the FoV at pose q_r, deeper than
+    `margin` (a fraction of gamma, and of alpha / 2 for the angle)."""
     d = np.asarray(points, float) - np.asarray(q_r, float)[None, :2]
     th, a = float(q_r[2]), fov.alpha / 2.0
     along = d[:, 0] * math.cos(th) + d[:, 1] * math.sin(th)
     across = -d[:, 0] * math.sin(th) + d[:, 1] * math.cos(th)
+    a_in, g_in = a * (1.0 - margin), fov.gamma * (1.0 - margin)
     if fov.triangle:  # ABC: inside both edges from the apex, and short of BC
-        return (np.abs(np.arctan2(across, along)) <= a) & (along <= fov.gamma * math.cos(a))
-    return (np.hypot(along, across) <= fov.gamma) & (np.abs(np.arctan2(across, along)) <= a)
+        return (np.abs(np.arctan2(across, along)) <= a_in) & (along <= g_in * math.cos(a))
+    return (np.hypot(along, across) <= g_in) & (np.abs(np.arctan2(across, along)) <= a_in)
 
 
+COVER_MARGIN = 1e-9
 SWITCH_SAMPLES = 8  # mask samples per panel: a covered stretch shorter than 1/8 panel can be missed
 SWITCH_BISECTIONS = 10  # locates a switch to 1/1024 of a sample interval (1/8192 panel)
 
@@ -207,7 +210,9 @@ def p_detect_gradient(q_r: FloatArray, mu: FloatArray, Sigma: FloatArray, fov: F
     poses = [c for c in map(lambda c: np.asarray(c, float), covering) if np.hypot(*(c[:2] - xr)) <= reach]
     if poses:
         def covered(pts: FloatArray) -> npt.NDArray[np.bool_]:
-            return np.logical_or.reduce([in_fov(pts, c, fov) for c in poses])
+            # strictly inside: where the boundaries coincide (a teammate at the
+            # same pose) the own boundary still moves the union's
+            return np.logical_or.reduce([in_fov(pts, c, fov, COVER_MARGIN) for c in poses])
 
         pieces = _uncovered_edges(q_r, fov, _sigma_min(Sigma), covered)
     else:

@@ -49,6 +49,9 @@ def test_trackers_over_processes_share_estimates_and_survive_a_removal_and_a_kil
     assert all(np.isfinite(r["target_rmse_m"]) for r in summary["robots"].values()), summary
     left = left_times(run.run_dir)
     assert set(left) == {"r2", "r3"} and 3.9 <= left["r3"] <= 4.3 and 7.0 <= left["r2"] <= 9.0, left
+    # a robot that left is no longer sensed or scored
+    steps = {rid: r["steps"] for rid, r in summary["robots"].items()}
+    assert steps["r1"] == 50 and steps["r3"] <= 21 and steps["r2"] <= 46, steps
     check_tables_drop(run.run_dir, cfg.mesh.staleness_s, cfg.mesh.frame_s(cfg.n_slots))
     assert ENTITIES <= recorded_entities(run.run_dir / "recording.rrd")
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from agents.tracking.models import Phi_t, Q_t
-from agents.tracking.team import Shared, adopt_if_better, predict, team_estimate
+from agents.tracking.team import Shared, adopt_if_better, predict, team_estimate, teammate_pose
 from camnet.config import ConfigError, load_config
 from camnet.tracking_config import TrackingConfig
 from camnet.tracking_sim import TrackingSim, run_tracking_sim
@@ -27,6 +27,10 @@ def team_cfg(**overrides) -> TrackingConfig:
 
 def test_tracking_config_is_checked_key_by_key():
     cfg = team_cfg()
+    with pytest.raises(ConfigError, match="finite"):
+        load_config(TEAM, {"tracking.target_start": [float("nan"), 0.0, 0.0, 0.0]})
+    with pytest.raises(ConfigError, match="below pi"):
+        load_config(TEAM, {"tracking.triangle": True, "tracking.alpha": 3.5})
     assert cfg.steps == 300 and cfg.roster == ["r1", "r2", "r3"] and cfg.params("r2").robot_start[2] == 1.5708
     for key, value, words in [("tracking.gama", 2.0, "unknown key"), ("tracking.gamma", -1.0, "> 0"),
                               ("tracking.method", "greedy", "visibility"), ("scenario", "tracking2", "scenario"),
@@ -49,6 +53,9 @@ def test_tracking_messages_are_validated():
     for data in bad:
         assert wire.decode(data, drops) is None
     assert drops.total == len(bad)
+    for target in ([1.0], [-1.0, 0.2], [1.0, 2.0, 3.0]):  # one number, a negative range, three
+        assert wire.decode(wire.encode("track_sense", "world", 1.0, step=5, odometry=[1.0, 0.0], target=target,
+                                       landmarks=[]), wire.DropCounter()) is None
     world = wire.decode(wire.encode("world", "world", 0.0, robots={}, metrics={}), drops)
     assert world.body["targets"] == {}  # optional field, defaulted
 
@@ -57,12 +64,17 @@ def test_shared_state_round_trip_and_rejects():
     rng = np.random.default_rng(0)
     A = rng.standard_normal((4, 4))
     cov = A @ A.T + 0.1 * np.eye(4)
-    s = Shared(np.array([1.0, 2.0, 0.5]), rng.standard_normal(4), cov)
-    back = Shared.unpack(np.array(s.pack()))
+    s = Shared(np.array([1.0, 2.0, 0.5]), rng.standard_normal(4), cov, np.array([1.5, -0.2]))
+    back = Shared.unpack(np.array(s.pack()), 50.0)
     assert back is not None and np.allclose(back.cov, cov) and np.allclose(back.pose, s.pose)
-    assert len(s.pack()) <= wire.MAX_STATE_DIM
-    assert Shared.unpack(np.zeros(18)) is None  # not positive definite
-    assert Shared.unpack(np.ones(7)) is None
+    assert np.allclose(back.u, s.u) and len(s.pack()) <= wire.MAX_STATE_DIM
+    assert Shared.unpack(np.zeros(20), 50.0) is None  # not positive definite
+    assert Shared.unpack(np.ones(7), 50.0) is None
+    for bad in (dict(mean=np.array([1e10, 0.0, 0.0, 0.0])), dict(pose=np.array([0.0, 99.0, 0.0])),
+                dict(mean=np.array([0.0, 0.0, 80.0, 0.0])), dict(cov=np.eye(4) * 1e-300),
+                dict(cov=np.eye(4) * 1e12)):
+        fields = {"pose": s.pose, "mean": s.mean, "cov": s.cov, "u": s.u, **bad}
+        assert Shared.unpack(np.array(Shared(**fields).pack()), 50.0) is None, bad
 
 
 def test_prediction_over_an_age_composes_the_per_step_model():
@@ -82,8 +94,8 @@ def test_the_same_estimate_arriving_twice_changes_nothing():
     hearing it once."""
     rng = np.random.default_rng(1)
     A = rng.standard_normal((4, 4))
-    own = Shared(np.zeros(3), rng.standard_normal(4), A @ A.T + np.eye(4))
-    m, P = team_estimate(own, [(own, 0.0)], 0.5)
+    own = Shared(np.zeros(3), rng.standard_normal(4), A @ A.T + np.eye(4), np.zeros(2))
+    m, P, _ = team_estimate(own, [(own, 0.0)], 0.5)
     assert np.allclose(m, own.mean) and np.allclose(P, own.cov)
 
     from agents.tracking.tracker import TrackerAgent
@@ -94,7 +106,7 @@ def test_the_same_estimate_arriving_twice_changes_nothing():
         a, b = TrackerAgent.create("r1", cfg), TrackerAgent.create("r2", cfg)
         b.on_sense(0.0, 0, np.zeros(2), None, {})
         b.core.ekf.q[3:5] += 0.7  # b holds a different estimate
-        b.node.table.set_own(0.0, np.array(Shared.of(b.core.ekf).pack()))
+        b.node.table.set_own(0.0, np.array(Shared.of(b.core.ekf, np.zeros(2)).pack()))
         frame = b.node.maybe_transmit(b.next_wake_s(0.0))
         assert frame is not None
         for _ in range(copies):
@@ -122,7 +134,9 @@ def test_team_estimate_is_consistent_for_correlated_trackers():
         common = Lc @ rng.standard_normal(4)
         a = truth + common + La @ rng.standard_normal(4)
         b = truth + common + Lb @ rng.standard_normal(4)
-        m, P = team_estimate(Shared(np.zeros(3), a, Pa), [(Shared(np.zeros(3), b, Pb), 0.0)], 0.5)
+        m, P, gated = team_estimate(Shared(np.zeros(3), a, Pa, np.zeros(2)),
+                                    [(Shared(np.zeros(3), b, Pb, np.zeros(2)), 0.0)], 0.5)
+        assert gated == 0
         nees_ci.append(m @ np.linalg.solve(P, m))
         Pn = np.linalg.inv(np.linalg.inv(Pa) + np.linalg.inv(Pb))
         mn = Pn @ (np.linalg.solve(Pa, a) + np.linalg.solve(Pb, b))
@@ -172,14 +186,24 @@ def test_a_tracker_far_from_the_target_follows_it_through_the_mesh():
 
 
 def test_team_run_writes_its_folder(tmp_path):
+    """The run folder of camnet sim on the team config; the team's
+    detections recomputed from the per-robot rows (any robot measured the
+    target) agree with the world's."""
+    from camnet.runfolder import read_metrics
+
     cfg = team_cfg(**{"run.duration_s": 10.0})
     summary = run_tracking_sim(cfg, runs_root=tmp_path, quiet=True)
     run_dir = tmp_path / summary["run_id"]
     on_disk = json.loads((run_dir / "summary.json").read_text())
     assert on_disk["steps"] == 50 and set(on_disk["robots"]) == {"r1", "r2", "r3"}
     assert on_disk["late_controls"] == 0
-    best = max(r["beta_pct"] for r in on_disk["robots"].values())
-    assert on_disk["team_beta_pct"] >= best
+    rows = read_metrics(run_dir)
+    by_step: dict[float, bool] = {}
+    for t, src, name, v in rows:
+        if src == "world" and name.startswith("detected/"):
+            by_step[t] = by_step.get(t, False) or v > 0.5
+    assert len(by_step) == 50
+    assert on_disk["team_beta_pct"] == pytest.approx(100.0 * sum(by_step.values()) / 50)
     from helpers import recorded_entities
 
     entities = recorded_entities(run_dir / "recording.rrd")
@@ -291,3 +315,55 @@ def test_team_experiment_quick(tmp_path):
         assert 0.0 <= a["mean_beta_pct"]["mean"] <= a["team_beta_pct"]["mean"] <= 100.0
     single = arms["1 tracker"]
     assert single["team_beta_pct"]["mean"] == single["mean_beta_pct"]["mean"]
+
+
+def test_readings_that_cannot_be_this_runs_are_dropped_and_leave_the_filter_alone():
+    from agents.tracking.tracker import TrackerAgent
+
+    cfg = team_cfg()
+    a = TrackerAgent.create("r1", cfg)
+    assert a.on_sense(0.0, 0, np.zeros(2), None, {}) is not None
+    assert a.on_sense(0.2, 1, np.array([1.0, 0.1]), None, {}) is not None
+    q, P = a.core.ekf.q.copy(), a.core.ekf.P.copy()
+    for step, odo, target, lms, reason in [
+            (1, np.array([1.0, 0.1]), None, {}, "sense_step_not_new"),
+            (2, np.array([1e300, 0.0]), None, {}, "sense_odometry_range"),
+            (2, np.array([1.0, 0.1]), None, {10_000: np.array([1.0, 0.0])}, "sense_landmark_index"),
+            (2, np.array([1.0, 0.1]), np.array([40.0, 0.0]), {}, "sense_range")]:
+        assert a.on_sense(0.4, step, odo, target, lms) is None
+        assert a.node.stats.wire_drops.by_reason[reason] == 1
+        assert np.array_equal(a.core.ekf.q, q) and np.array_equal(a.core.ekf.P, P)
+    assert a.on_sense(0.4, 2, np.array([1.0, 0.1]), None, {}) is not None  # the next good step goes on
+
+
+def test_a_contradicting_teammate_is_gated_out_of_the_team_estimate():
+    own = Shared(np.zeros(3), np.array([1.0, 1.0, 0.0, 0.0]), np.eye(4) * 0.01, np.zeros(2))
+    wrong = Shared(np.zeros(3), np.array([6.0, 1.0, 0.0, 0.0]), np.eye(4) * 0.01, np.zeros(2))
+    near = Shared(np.zeros(3), np.array([1.05, 1.0, 0.0, 0.0]), np.eye(4) * 0.02, np.zeros(2))
+    m, P, gated = team_estimate(own, [(wrong, 0.0), (near, 0.0)], 0.5)
+    assert gated == 1 and abs(m[0] - 1.0) < 0.05
+    lost = Shared(np.zeros(3), np.zeros(4), np.eye(4) * 400.0, np.zeros(2))  # a tracker that knows nothing
+    m, _, gated = team_estimate(lost, [(wrong, 0.0)], 0.5)
+    assert gated == 0 and abs(m[0] - 6.0) < 0.1
+
+
+def test_a_teammate_at_the_same_pose_leaves_the_own_gradient():
+    """Coincident boundaries do not count as covered: the union's boundary
+    moves with the own one."""
+    from agents.tracking.visibility import Fov, p_detect_gradient
+
+    fov = Fov(np.pi / 6, 2.5)
+    q, mu, Sigma = np.array([0.0, 0.0, 0.1]), np.array([1.4, 0.3]), np.diag([0.3, 0.2])
+    assert np.allclose(p_detect_gradient(q, mu, Sigma, fov, covering=[q.copy()]),
+                       p_detect_gradient(q, mu, Sigma, fov), rtol=1e-6, atol=1e-9)
+
+
+def test_teammate_pose_follows_its_control():
+    from agents.tracking.models import propagate_robot
+
+    s = Shared(np.array([1.0, 2.0, 0.3]), np.zeros(4), np.eye(4), np.array([2.0, 0.4]))
+    q = s.pose.copy()
+    for _ in range(4):
+        q = propagate_robot(q, s.u, 0.1)
+    assert np.allclose(teammate_pose(s, 0.4), q)
+    assert np.allclose(teammate_pose(s, 0.0), s.pose)
