@@ -1,0 +1,136 @@
+"""Realizing the next best view in SE(3), Freundlich et al. §IV and §V-A:
+the goal (21)-(23), the potential psi (22) with its gradients (25)-(26),
+the FoV barriers (29)-(35), and the gradient flow (24) integrated on SO(3)
+by the exponential map, so R stays a rotation (Lemma IV.1) to round-off.
+
+Erratum (derived, and checked by `tests/unit/test_stereo.py`): p = R^T (x - r)
+(30), so a change dp of the relative position at fixed R needs dr = -R dp;
+(21) and (26) print +. The goal here is r* = r(t_{k-1}) - R(t_{k-1})
+(p_k - p_{k-1}).
+
+SO(3) gradients are the skew-symmetric matrices G with
+d/de f(R expm(e Omega)) = tr(G^T Omega) for every skew Omega.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from agents.stereo.rig import StereoRig
+
+FloatArray = npt.NDArray[np.float64]
+E = np.eye(3)
+
+
+def skew(a: FloatArray) -> FloatArray:
+    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+
+
+def expm_so3(Om: FloatArray) -> FloatArray:
+    """exp of a skew-symmetric 3 x 3 (Rodrigues)."""
+    w = np.array([Om[2, 1], Om[0, 2], Om[1, 0]])
+    th = float(np.linalg.norm(w))
+    if th < 1e-12:
+        return E + Om + 0.5 * Om @ Om
+    return E + (np.sin(th) / th) * Om + ((1.0 - np.cos(th)) / th**2) * Om @ Om
+
+
+def goal(r_prev: FloatArray, R_prev: FloatArray, dp: FloatArray, x_o: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """(21) corrected, and (23): the goal position r* and the unit vector
+    z_hat from it to the target estimate x_o."""
+    r_star = np.asarray(r_prev, float) - np.asarray(R_prev, float) @ np.asarray(dp, float)
+    d = np.asarray(x_o, float) - r_star
+    return r_star, d / np.linalg.norm(d)
+
+
+def psi(r: FloatArray, R: FloatArray, r_star: FloatArray, z_hat: FloatArray) -> float:
+    """(22): ||r - r*||^2 + ||R^T z_hat - e3||^2."""
+    return float(np.sum((r - r_star) ** 2) + np.sum((R.T @ z_hat - E[2]) ** 2))
+
+
+def psi_gradients(r: FloatArray, R: FloatArray, r_star: FloatArray, z_hat: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """(26) (corrected goal) and (25): grad_r psi = 2 (r - r*), and
+    grad_R psi = R^T z (R^T z - e3)^T - (R^T z - e3) z^T R."""
+    v = R.T @ z_hat - E[2]
+    return 2.0 * (r - r_star), np.outer(R.T @ z_hat, v) - np.outer(v, z_hat @ R)
+
+
+@dataclass(frozen=True)
+class Barriers:
+    """(29)-(35): phi_i1 = ((w z - b f) / (2 f))^2 - x^2, phi_i2 = (w z / (2 f))^2 - y^2,
+    phi_i3 = z^2 - (b f / w)^2 for each target estimate x_i at p_i = R^T (x_i - r),
+    the penalty (rho / n) sum g(phi) with g(a) = 1 / a."""
+
+    rig: StereoRig
+    rho: float
+
+    def phis(self, p: FloatArray) -> FloatArray:
+        x, y, z = p
+        b, f, w = self.rig.b, self.rig.f, self.rig.w
+        return np.array([((w * z - b * f) / (2 * f)) ** 2 - x**2, (w * z / (2 * f)) ** 2 - y**2,
+                         z**2 - (b * f / w) ** 2])
+
+    def dphi_dp(self, p: FloatArray) -> FloatArray:
+        """(33): rows d phi_ij / d(x, y, z)."""
+        x, y, z = p
+        b, f, w = self.rig.b, self.rig.f, self.rig.w
+        a = (w * z - b * f) / (2 * f)
+        return np.array([[-2 * x, 0.0, a * w / f], [0.0, -2 * y, w**2 * z / (2 * f**2)], [0.0, 0.0, 2 * z]])
+
+    def value(self, r: FloatArray, R: FloatArray, xs: FloatArray) -> float:
+        n = max(len(xs), 1)
+        return float(self.rho / n * sum(np.sum(1.0 / self.phis(R.T @ (x - r))) for x in xs))
+
+    def gradients(self, r: FloatArray, R: FloatArray, xs: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(32)-(35): the penalty's gradients in r and on SO(3)."""
+        n = max(len(xs), 1)
+        g_r, g_R = np.zeros(3), np.zeros((3, 3))
+        for x in xs:
+            d = x - r
+            p = R.T @ d
+            gp = -1.0 / self.phis(p) ** 2  # g'(phi)
+            dp = gp @ self.dphi_dp(p)  # d penalty_i / d p
+            for k in range(3):
+                g_r += (self.rho / n) * dp[k] * (-R @ E[k])  # (35)
+                g_R += (self.rho / n) * dp[k] * 0.5 * (np.outer(p, E[k]) - np.outer(E[k], d @ R))  # (34)
+        return g_r, g_R
+
+    def feasible(self, r: FloatArray, R: FloatArray, xs: FloatArray) -> bool:
+        """Every target strictly in S (all phi > 0 and in front: the squared
+        (29c) also admits points behind the camera)."""
+        return all(np.all(self.phis(R.T @ (x - r)) > 0) and self.rig.in_view(R.T @ (x - r)) for x in xs)
+
+
+def realize(r: FloatArray, R: FloatArray, r_star: FloatArray, z_hat: FloatArray, barriers: Barriers,
+            xs: FloatArray, max_travel: float, *, dt: float = 0.01, max_steps: int = 2000,
+            tol: float = 1e-10) -> tuple[FloatArray, FloatArray]:
+    """(24) on psi_hat = psi + barriers (31): r' = -grad_r, R' = -R grad_R,
+    by steps R <- R expm(-dt grad_R) (each exactly a rotation), until psi
+    falls below `tol` or the camera has travelled `max_travel`. A step that
+    would leave D (28) is halved until it does not."""
+    r, R = np.asarray(r, float).copy(), np.asarray(R, float).copy()
+    travelled = 0.0
+    for _ in range(max_steps):
+        if psi(r, R, r_star, z_hat) < tol or travelled >= max_travel - 1e-12:
+            break
+        g_r, g_R = psi_gradients(r, R, r_star, z_hat)
+        b_r, b_R = barriers.gradients(r, R, xs)
+        g_r, g_R = g_r + b_r, g_R + b_R
+        h = dt
+        while True:
+            step_r = -h * g_r
+            n = float(np.linalg.norm(step_r))
+            if travelled + n > max_travel:
+                step_r *= (max_travel - travelled) / n
+            r1, R1 = r + step_r, R @ expm_so3(-h * g_R)
+            if barriers.feasible(r1, R1, xs):
+                break
+            h /= 2.0
+            if h < 1e-12:
+                return r, R  # no step keeps every target in view: stay
+        travelled += float(np.linalg.norm(r1 - r))
+        r, R = r1, R1
+    return r, R

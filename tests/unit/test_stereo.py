@@ -1,0 +1,201 @@
+"""Freundlich et al.'s stereo next-best-view core against the paper's
+equations: finite differences, invariants, and the Kalman filter's own
+recursion."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from agents.stereo.flow import Barriers, expm_so3, goal, psi, psi_gradients, realize, skew
+from agents.stereo.kf import H, TargetKF, fused_covariance, motion
+from agents.stereo.nbv import NbvPotential, nbv_step
+from agents.stereo.rig import StereoRig, quantize
+
+RIG = StereoRig.from_fov(1.0, 1024.0, 70.0)  # §V: b = 1, 1024 px, 70 deg
+LEARNED_Q = np.array([[0.1297, 0.1267, -0.0882], [0.1267, 0.1355, -0.0819], [-0.0882, -0.0819, 0.6988]])  # §VI-A
+
+
+def random_rotation(rng) -> np.ndarray:
+    return expm(skew(rng.normal(size=3)))
+
+
+def spd(rng, scale: float = 1.0) -> np.ndarray:
+    A = rng.normal(size=(3, 3))
+    return scale * (A @ A.T + 0.5 * np.eye(3))
+
+
+def test_focal_length_projection_and_triangulation():
+    assert RIG.f == pytest.approx(731.21, abs=0.01)  # w / (2 tan 35 deg)
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        p = np.array([rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(3, 60)])
+        px = RIG.project(p)
+        assert np.allclose(RIG.triangulate(px), p, rtol=1e-12)
+        assert px[0] - px[1] == pytest.approx(RIG.f * RIG.b / p[2])  # disparity f b / z
+        assert np.allclose(RIG.jacobian_at(p), RIG.jacobian(px), rtol=1e-10, atol=1e-14)
+
+
+def test_jacobian_11_against_finite_differences_of_triangulation():
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        px = quantize(RIG.project(np.array([rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(2, 30)])))
+        h = 1e-6
+        fd = np.column_stack([(RIG.triangulate(px + h * e) - RIG.triangulate(px - h * e)) / (2 * h)
+                              for e in np.eye(3)])
+        assert np.allclose(RIG.jacobian(px), fd, rtol=1e-6, atol=1e-9)
+
+
+def test_jacobian_derivatives_against_finite_differences():
+    p, h = np.array([0.3, -0.4, 7.0]), 1e-6
+    for j, dJ in enumerate(RIG.jacobian_at_derivatives(p)):
+        e = np.eye(3)[j] * h
+        assert np.allclose(dJ, (RIG.jacobian_at(p + e) - RIG.jacobian_at(p - e)) / (2 * h), atol=1e-10)
+
+
+@pytest.mark.parametrize("Q", [np.eye(3), LEARNED_Q], ids=["Q=I", "learned Q"])
+def test_nbv_gradient_16_to_19_against_finite_differences(Q):
+    rng = np.random.default_rng(2)
+    for _ in range(10):
+        pot = NbvPotential(RIG, random_rotation(rng), Q, spd(rng, rng.uniform(0.01, 5.0)))
+        p = np.array([rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(3, 40)])
+        h = 1e-5 * p[2]
+        fd = np.array([(pot.h(p + h * e) - pot.h(p - h * e)) / (2 * h) for e in np.eye(3)])
+        assert np.allclose(pot.gradient(p), fd, rtol=1e-5, atol=1e-12 * np.abs(fd).max())
+
+
+def test_nbv_step_moves_the_bounded_distance_and_lowers_the_potential():
+    rng = np.random.default_rng(3)
+    pot = NbvPotential(RIG, np.eye(3), np.eye(3), spd(rng, 2.0))
+    p0 = np.array([0.2, 0.1, 20.0])
+    p1 = nbv_step(pot, p0, np.diag([1.0, 1.0, 7.0]), 0.1)
+    assert np.linalg.norm(p1 - p0) <= 0.1 + 1e-12 and np.linalg.norm(p1 - p0) > 0.09
+    assert pot.h(p1) < pot.h(p0)
+    assert p1[2] < p0[2]  # closer: the range term dominates at 20 baselines
+
+
+def test_goal_21_with_the_sign_corrected():
+    """Moving the camera to r* at fixed R changes the target's relative
+    position by exactly dp (the printed + sign gives -dp)."""
+    rng = np.random.default_rng(4)
+    R, r, x = random_rotation(rng), rng.normal(size=3), rng.normal(size=3) * 5
+    p_prev = R.T @ (x - r)
+    dp = np.array([0.03, -0.02, -0.1])
+    r_star, z_hat = goal(r, R, dp, x)
+    assert np.allclose(R.T @ (x - r_star) - p_prev, dp, atol=1e-12)
+    assert np.linalg.norm(z_hat) == pytest.approx(1.0)
+
+
+def _skew_fd(fun, R, Om, h=1e-6):
+    return (fun(R @ expm(h * Om)) - fun(R @ expm(-h * Om))) / (2 * h)
+
+
+def test_so3_gradients_25_and_34_along_skew_directions():
+    rng = np.random.default_rng(5)
+    for _ in range(10):
+        R, r = random_rotation(rng), rng.normal(size=3)
+        r_star, z_hat = goal(r, R, rng.normal(size=3) * 0.1, rng.normal(size=3) * 4 + 6)
+        g_r, g_R = psi_gradients(r, R, r_star, z_hat)
+        assert np.allclose(g_R, -g_R.T)
+        Om = skew(rng.normal(size=3))
+        def psi_of(Q, r=r, r_star=r_star, z_hat=z_hat):
+            return psi(r, Q, r_star, z_hat)
+
+        assert _skew_fd(psi_of, R, Om) == pytest.approx(np.trace(g_R.T @ Om), rel=1e-6)
+        fd_r = np.array([(psi(r + 1e-6 * e, R, r_star, z_hat) - psi(r - 1e-6 * e, R, r_star, z_hat)) / 2e-6
+                         for e in np.eye(3)])
+        assert np.allclose(g_r, fd_r, atol=1e-6)
+
+
+def test_barrier_gradients_32_to_35_against_finite_differences():
+    rng = np.random.default_rng(6)
+    bar = Barriers(RIG, rho=100.0)
+    R = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # camera z along world +x
+    r = np.array([-20.0, 0.0, 0.0])
+    xs = rng.uniform(-0.5, 0.5, size=(4, 3))
+    assert bar.feasible(r, R, xs)
+    g_r, g_R = bar.gradients(r, R, xs)
+    assert np.allclose(g_R, -g_R.T)
+    for _ in range(5):
+        Om = skew(rng.normal(size=3))
+        assert _skew_fd(lambda Q: bar.value(r, Q, xs), R, Om) == pytest.approx(np.trace(g_R.T @ Om), rel=1e-5)
+    fd_r = np.array([(bar.value(r + 1e-5 * e, R, xs) - bar.value(r - 1e-5 * e, R, xs)) / 2e-5 for e in np.eye(3)])
+    assert np.allclose(g_r, fd_r, rtol=1e-5, atol=1e-9)
+
+
+def test_rotation_stays_a_rotation_over_long_flows():
+    rng = np.random.default_rng(7)
+    R = random_rotation(rng)
+    for _ in range(100_000):
+        R = R @ expm_so3(skew(rng.normal(size=3) * 0.05))
+    assert np.linalg.norm(R.T @ R - np.eye(3)) < 1e-12 and abs(np.linalg.det(R) - 1.0) < 1e-12
+
+
+def test_flow_24_lowers_psi_reaches_the_goal_and_keeps_targets_in_view():
+    """Theorem IV.4: psi does not increase along the flow; with a small
+    barrier weight the camera reaches r* looking at the target, and every
+    target stays in S (D of (28)) on the way."""
+    R = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    r = np.array([-20.0, 0.0, 0.0])
+    xs = np.array([[0.2, 0.1, -0.1], [-0.3, 0.2, 0.3], [0.1, -0.4, 0.0]])
+    r_star, z_hat = goal(r, R, np.array([0.5, -0.3, -1.0]), xs.mean(axis=0))
+    bar = Barriers(RIG, rho=1e-6)
+    values, pos, rot = [], r, R
+    for _ in range(60):
+        pos, rot = realize(pos, rot, r_star, z_hat, bar, xs, max_travel=10.0, dt=0.02, max_steps=20)
+        values.append(psi(pos, rot, r_star, z_hat))
+        assert bar.feasible(pos, rot, xs)
+    assert all(b <= a + 1e-12 for a, b in zip(values, values[1:]))
+    assert values[-1] < 1e-6
+
+
+def test_fused_covariance_8_equals_the_kalman_update():
+    rng = np.random.default_rng(8)
+    for model in ("static", "accel"):
+        kf = TargetKF.start(rng.normal(size=3), spd(rng, 0.5), model, 0.1)
+        for _ in range(3):
+            kf.predict()
+            prior = kf.position_cov.copy()
+            Sigma = spd(rng, 0.2)
+            kf.update(rng.normal(size=3), Sigma)
+            assert np.allclose(kf.position_cov, fused_covariance(prior, Sigma), rtol=1e-9, atol=1e-12)
+
+
+def test_kf_converges_with_noise_free_pixels_from_many_views():
+    """A static target seen from 30 poses around it, pixels not quantized:
+    the estimate reaches the truth and the trace shrinks toward 0."""
+    rng = np.random.default_rng(9)
+    x_true = np.array([0.3, -0.2, 0.1])
+    kf = None
+    for k in range(30):
+        a = 2 * np.pi * k / 30
+        r = x_true + 10.0 * np.array([np.cos(a), np.sin(a), 0.2])
+        zc = (x_true - r) / np.linalg.norm(x_true - r)
+        xc = np.cross([0.0, 0.0, 1.0], zc)
+        xc /= np.linalg.norm(xc)
+        R = np.column_stack([xc, np.cross(zc, xc), zc])
+        p = R.T @ (x_true - r)
+        px = RIG.project(p)
+        x_meas = R @ RIG.triangulate(px) + r
+        Sigma = RIG.covariance(R, RIG.jacobian(px), np.eye(3))
+        if kf is None:
+            kf = TargetKF.start(x_meas + rng.normal(size=3) * 0.3, Sigma * 100, "static", 0.1)
+            first = np.trace(kf.position_cov)
+            continue
+        kf.predict()
+        kf.update(x_meas, Sigma)
+    assert np.linalg.norm(H @ kf.z - x_true) < 1e-3
+    assert np.trace(kf.position_cov) < 0.1 * first
+
+
+def test_motion_models_5_and_7():
+    Phi, W = motion("accel", 0.1)
+    z = np.concatenate([[1.0, 2.0, 3.0], [0.5, 0.0, -1.0], [0.2, 0.0, 0.0]])
+    nxt = Phi @ z
+    assert np.allclose(nxt[:3], z[:3] + 0.1 * z[3:6] + 0.005 * z[6:])
+    np.linalg.cholesky(W + 1e-18 * np.eye(9))  # positive semidefinite
+    Phi, W = motion("static", 0.1)
+    assert np.allclose(Phi @ z, np.concatenate([z[:3], np.zeros(6)])) and not W.any()
+    with pytest.raises(ValueError):
+        motion("jerk", 0.1)
