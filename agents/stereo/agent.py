@@ -1,0 +1,155 @@
+"""The stereo camera of Freundlich et al. without I/O: one Kalman filter per
+target and Algorithm 1 (§V-B) for the next pose, or one of the baselines of
+§V-C (straight, circle).
+
+Each iteration (`next_pose`): every filter predicts (6a)-(6b); the objective
+picks the target o (the supremum (9), or the centroid (10) as a virtual
+target); the NBV step (15) moves o's relative position p by at most the
+travel per frame; the flow (24) on psi plus the FoV barriers (31) realizes
+it, with (21)'s sign corrected. Then the world images the targets in view
+(`observe`): pixels are triangulated (1), their covariance is (13) at the
+quantized pixels, and the filters update (6c)-(6e).
+
+The frames: world z up; the camera's z is its viewing direction, its y
+points down the image (`look_at`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from agents.stereo.flow import Barriers, goal, realize
+from agents.stereo.kf import H, TargetKF
+from agents.stereo.nbv import NbvPotential, centroid, nbv_step, supremum_target
+from agents.stereo.rig import StereoRig
+
+FloatArray = npt.NDArray[np.float64]
+METHODS = ("supremum", "centroid", "straight", "circle")
+
+
+def look_at(r: FloatArray, c: FloatArray) -> FloatArray:
+    """The rotation whose z axis points from r to c, with the image's y as
+    close to world down as it goes (columns: the camera's axes in the world)."""
+    z = np.asarray(c, float) - np.asarray(r, float)
+    z /= np.linalg.norm(z)
+    down = np.array([0.0, 0.0, -1.0])
+    y = down - (down @ z) * z
+    if np.linalg.norm(y) < 1e-9:  # looking straight up or down
+        y = np.array([1.0, 0.0, 0.0]) - z[0] * z
+    y /= np.linalg.norm(y)
+    return np.column_stack([np.cross(y, z), y, z])
+
+
+@dataclass(frozen=True)
+class StereoParams:
+    """§V's parameters (lengths in baselines); what is not printed is marked."""
+
+    width_px: float = 1024.0
+    fov_deg: float = 70.0
+    Q: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)  # Q = I, row-major
+    K: tuple[float, float, float] = (1.0, 1.0, 7.0)
+    rho: float = 100.0
+    travel: float = 0.1  # per frame [b]
+    dt: float = 0.1  # between frames (the filters' Dt)
+    model: str = "static"  # or "accel" (5b)
+    start: tuple[float, float, float] = (-50.0, 0.0, 0.0)  # 50 b "west" of the cluster
+    flow_dt: float = 0.1  # not printed: the exponential-map step of (24)
+    flow_steps: int = 150  # not printed: at most this many steps per frame
+    sigma_v: float = 1.0  # not printed: the accel model's initial velocity std [b / time]
+    sigma_a: float = 1.0
+
+    def rig(self) -> StereoRig:
+        return StereoRig.from_fov(1.0, self.width_px, self.fov_deg)
+
+    def q(self) -> FloatArray:
+        return np.array(self.Q, float).reshape(3, 3)
+
+
+@dataclass
+class StereoAgent:
+    p: StereoParams
+    method: str
+    r: FloatArray
+    R: FloatArray
+    kfs: dict[int, TargetKF] = field(default_factory=dict)
+    stopped: bool = False  # the straight baseline, once the FoV would be violated
+
+    @classmethod
+    def create(cls, p: StereoParams, method: str, look: FloatArray = np.zeros(3)) -> StereoAgent:
+        if method not in METHODS:
+            raise ValueError(f"unknown method {method!r}: one of {', '.join(METHODS)}")
+        r = np.array(p.start, float)
+        return cls(p, method, r, look_at(r, look))
+
+    def observe(self, pixels: dict[int, FloatArray]) -> None:
+        """An image pair: each target's quantized pixels triangulated and fused."""
+        rig = self.p.rig()
+        for i, px in pixels.items():
+            if px[0] - px[1] <= 0:
+                continue  # no disparity left after rounding: no range
+            x = self.R @ rig.triangulate(px) + self.r
+            Sigma = rig.covariance(self.R, rig.jacobian(px), self.p.q())
+            kf = self.kfs.get(i)
+            if kf is None:
+                self.kfs[i] = TargetKF.start(x, Sigma, self.p.model, self.p.dt, self.p.sigma_v, self.p.sigma_a)
+            else:
+                kf.update(x, Sigma)
+
+    def estimates(self) -> FloatArray:
+        return np.array([H @ kf.z for kf in self.kfs.values()]).reshape(-1, 3)
+
+    def next_pose(self) -> tuple[FloatArray, FloatArray]:
+        """Predict every filter and move by the method: the pose of the next image."""
+        for kf in self.kfs.values():
+            kf.predict()
+        if not self.kfs:
+            return self.r, self.R
+        xs = self.estimates()
+        covs = [kf.position_cov for kf in self.kfs.values()]
+        if self.method in ("supremum", "centroid"):
+            if self.method == "supremum":
+                o = supremum_target(covs)
+                x_o, prior = xs[o], covs[o]
+            else:
+                x_o, prior = centroid(list(xs), covs)
+            rig = self.p.rig()
+            pot = NbvPotential(rig, self.R, self.p.q(), prior)
+            p0 = self.R.T @ (x_o - self.r)
+            p1 = nbv_step(pot, p0, np.diag(self.p.K), self.p.travel)
+            r_star, z_hat = goal(self.r, self.R, p1 - p0, x_o)
+            self.r, self.R = realize(self.r, self.R, r_star, z_hat, Barriers(rig, self.p.rho), xs, self.p.travel,
+                                     dt=self.p.flow_dt, max_steps=self.p.flow_steps)
+        elif self.method == "straight":
+            self._straight(xs)
+        else:
+            self._circle(xs)
+        return self.r, self.R
+
+    def _straight(self, xs: FloatArray) -> None:
+        """Toward the estimated centroid, looking at it, until a step would
+        put an estimated target out of the image (then it stays: §V-C)."""
+        if self.stopped:
+            return
+        c = xs.mean(axis=0)
+        d = c - self.r
+        r1 = self.r + self.p.travel * d / np.linalg.norm(d)
+        R1 = look_at(r1, c)
+        rig = self.p.rig()
+        if all(rig.in_view(R1.T @ (x - r1)) for x in xs):
+            self.r, self.R = r1, R1
+        else:
+            self.stopped = True
+
+    def _circle(self, xs: FloatArray) -> None:
+        """Round the estimated centroid in the horizontal plane at the
+        current distance, `travel` per frame, looking at it (radius and
+        direction not printed: the current distance, counter-clockwise)."""
+        c = xs.mean(axis=0)
+        d = self.r - c
+        rad = float(np.hypot(d[0], d[1]))
+        a = np.arctan2(d[1], d[0]) + self.p.travel / rad
+        self.r = np.array([c[0] + rad * np.cos(a), c[1] + rad * np.sin(a), self.r[2]])
+        self.R = look_at(self.r, c)

@@ -1,0 +1,51 @@
+"""One run of Freundlich et al. §V in process: world_sim's targets and
+sensing (`world_sim.stereo`) and the camera (`agents.stereo.agent`).
+Deterministic for a seed: the targets depend only on the seed, so the
+methods face the same ones."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from agents.stereo.agent import StereoAgent, StereoParams
+from agents.stereo.kf import H
+from world_sim.stereo import StereoWorld
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass
+class NbvRun:
+    method: str
+    error: list[float] = field(default_factory=list)  # mean over targets of |x_hat - x| per iteration [b]
+    trace: list[float] = field(default_factory=list)  # mean over targets of tr(H U H^T) [b^2]
+    poses: list[FloatArray] = field(default_factory=list)
+    seen: list[int] = field(default_factory=list)  # targets in view per image
+    all_in_view: list[bool] = field(default_factory=list)  # every target in S at each image
+
+
+def run_nbv(p: StereoParams, method: str, world: StereoWorld, iterations: int) -> NbvRun:
+    """Image at the start, then `iterations` of (move, targets move, image)."""
+    agent = StereoAgent.create(p, method, world.targets.mean(axis=0))
+    run = NbvRun(method)
+
+    def image() -> None:
+        seen = world.sense(agent.r, agent.R)
+        agent.observe(seen)
+        run.seen.append(len(seen))
+        run.all_in_view.append(len(seen) == len(world.targets))
+        run.poses.append(agent.r.copy())
+        errs = [np.linalg.norm(H @ kf.z - world.targets[i]) for i, kf in agent.kfs.items()]
+        run.error.append(float(np.mean(errs)) if errs else float("nan"))
+        run.trace.append(float(np.mean([np.trace(kf.position_cov) for kf in agent.kfs.values()])) if errs
+                         else float("nan"))
+
+    image()
+    for _ in range(iterations):
+        agent.next_pose()
+        world.step()
+        image()
+    return run
