@@ -78,11 +78,12 @@ class StereoAgent:
     stopped: bool = False  # the straight baseline, once the FoV would be violated
 
     @classmethod
-    def create(cls, p: StereoParams, method: str, look: FloatArray = np.zeros(3)) -> StereoAgent:
+    def create(cls, p: StereoParams, method: str, look: FloatArray | None = None) -> StereoAgent:
+        """At the start pose, looking at `look` (default the origin)."""
         if method not in METHODS:
             raise ValueError(f"unknown method {method!r}: one of {', '.join(METHODS)}")
         r = np.array(p.start, float)
-        return cls(p, method, r, look_at(r, look))
+        return cls(p, method, r, look_at(r, np.zeros(3) if look is None else look))
 
     def observe(self, pixels: dict[int, FloatArray]) -> None:
         """An image pair: each target's quantized pixels triangulated and fused."""
