@@ -171,6 +171,8 @@ def run_experiment(
     say: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
     params: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
+    from camnet.stereo_experiments import SETUPS
+    from camnet.stereo_experiments import run_experiment as run_stereo
     from camnet.tracking_experiments import SWEEPS, TEAM_EXPERIMENT, run_sweep, run_team
 
     if name in SWEEPS:  # Wei et al.'s tracking experiments
@@ -179,8 +181,11 @@ def run_experiment(
         return run_team(mode=mode, quick=quick, trials=trials, runs_root=runs_root, say=say, params=params)
     if params:
         raise ValueError("--param is for the visibility-* experiments; coverage experiments take their configs")
+    if name in SETUPS:  # Freundlich et al.'s stereo experiments
+        return run_stereo(name, mode=mode, quick=quick, trials=trials, runs_root=runs_root, say=say)
     if name not in EXPERIMENTS:
-        raise ValueError(f"unknown experiment {name!r}; one of: {', '.join([*EXPERIMENTS, *SWEEPS, TEAM_EXPERIMENT])}")
+        known = [*EXPERIMENTS, *SWEEPS, TEAM_EXPERIMENT, *SETUPS]
+        raise ValueError(f"unknown experiment {name!r}; one of: {', '.join(known)}")
     if mode not in ("sim", "up"):
         raise ValueError("--mode is sim or up")
     exp = EXPERIMENTS[name]

@@ -68,40 +68,47 @@ class Barriers:
     rho: float
 
     def phis(self, p: FloatArray) -> FloatArray:
-        x, y, z = p
+        """(29) at relative positions p (3,) or (n, 3): the last axis is phi_1..3."""
+        p = np.asarray(p, float)
+        x, y, z = p[..., 0], p[..., 1], p[..., 2]
         b, f, w = self.rig.b, self.rig.f, self.rig.w
-        return np.array([((w * z - b * f) / (2 * f)) ** 2 - x**2, (w * z / (2 * f)) ** 2 - y**2,
-                         z**2 - (b * f / w) ** 2])
+        return np.stack([((w * z - b * f) / (2 * f)) ** 2 - x**2, (w * z / (2 * f)) ** 2 - y**2,
+                         z**2 - (b * f / w) ** 2], axis=-1)
 
     def dphi_dp(self, p: FloatArray) -> FloatArray:
-        """(33): rows d phi_ij / d(x, y, z)."""
-        x, y, z = p
+        """(33): d phi_ij / d(x, y, z), shape (..., 3 phis, 3 coordinates)."""
+        p = np.asarray(p, float)
+        x, y, z = p[..., 0], p[..., 1], p[..., 2]
         b, f, w = self.rig.b, self.rig.f, self.rig.w
         a = (w * z - b * f) / (2 * f)
-        return np.array([[-2 * x, 0.0, a * w / f], [0.0, -2 * y, w**2 * z / (2 * f**2)], [0.0, 0.0, 2 * z]])
+        out = np.zeros(p.shape[:-1] + (3, 3))
+        out[..., 0, 0], out[..., 0, 2] = -2 * x, a * w / f
+        out[..., 1, 1], out[..., 1, 2] = -2 * y, w**2 * z / (2 * f**2)
+        out[..., 2, 2] = 2 * z
+        return out
 
     def value(self, r: FloatArray, R: FloatArray, xs: FloatArray) -> float:
         n = max(len(xs), 1)
-        return float(self.rho / n * sum(np.sum(1.0 / self.phis(R.T @ (x - r))) for x in xs))
+        return float(self.rho / n * np.sum(1.0 / self.phis((np.asarray(xs) - r) @ R)))
 
     def gradients(self, r: FloatArray, R: FloatArray, xs: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """(32)-(35): the penalty's gradients in r and on SO(3)."""
+        """(32)-(35): the penalty's gradients in r and on SO(3). With p_i =
+        R^T (x_i - r) and c_i = d penalty_i / d p_i: grad_r = -(rho / n) R
+        sum c_i (35), grad_R = (rho / n) sum (p_i c_i^T - c_i p_i^T) / 2 (34)."""
         n = max(len(xs), 1)
-        g_r, g_R = np.zeros(3), np.zeros((3, 3))
-        for x in xs:
-            d = x - r
-            p = R.T @ d
-            gp = -1.0 / self.phis(p) ** 2  # g'(phi)
-            dp = gp @ self.dphi_dp(p)  # d penalty_i / d p
-            for k in range(3):
-                g_r += (self.rho / n) * dp[k] * (-R @ E[k])  # (35)
-                g_R += (self.rho / n) * dp[k] * 0.5 * (np.outer(p, E[k]) - np.outer(E[k], d @ R))  # (34)
-        return g_r, g_R
+        if len(xs) == 0:
+            return np.zeros(3), np.zeros((3, 3))
+        P = (np.asarray(xs, float) - r) @ R  # rows p_i
+        gp = -1.0 / self.phis(P) ** 2  # g'(phi) = -1 / phi^2
+        C = np.einsum("ij,ijk->ik", gp, self.dphi_dp(P))  # rows c_i
+        k = self.rho / n
+        return -k * R @ C.sum(axis=0), 0.5 * k * (P.T @ C - C.T @ P)
 
     def feasible(self, r: FloatArray, R: FloatArray, xs: FloatArray) -> bool:
-        """Every target strictly in S (all phi > 0 and in front: the squared
+        """Every target strictly in S: all phi > 0 and in front (the squared
         (29c) also admits points behind the camera)."""
-        return all(np.all(self.phis(R.T @ (x - r)) > 0) and self.rig.in_view(R.T @ (x - r)) for x in xs)
+        P = (np.asarray(xs, float) - r) @ R
+        return bool(np.all(self.phis(P) > 0) and np.all(P[:, 2] > self.rig.b * self.rig.f / self.rig.w))
 
 
 def realize(r: FloatArray, R: FloatArray, r_star: FloatArray, z_hat: FloatArray, barriers: Barriers,

@@ -199,3 +199,37 @@ def test_motion_models_5_and_7():
     assert np.allclose(Phi @ z, np.concatenate([z[:3], np.zeros(6)])) and not W.any()
     with pytest.raises(ValueError):
         motion("jerk", 0.1)
+
+
+def test_nbv_static_quick_reproduces_the_papers_claims(tmp_path):
+    """Fig. 5's claims in a short form (start 15 b away, 220 images, 3
+    simulations): straight stops at the FoV's edge, and from then on its
+    error improves no more while its trace keeps shrinking (the filter
+    trusts the same biased, quantized view); the barrier keeps every target
+    in view at every image for supremum and centroid. (That supremum and
+    centroid keep reducing their error meanwhile does not hold in this
+    short form: near the targets all methods reach the quantization floor;
+    see docs/notes.md.)"""
+    import json
+
+    from camnet.experiments import run_experiment
+
+    s = run_experiment("nbv-static", quick=True, runs_root=tmp_path, say=lambda _: None)
+    out = tmp_path / s["experiment_dir"].split("/")[-1]
+    assert {"summary.json", "metrics.csv", "nbv-static.png"} <= {p.name for p in out.iterdir()}
+    m = json.loads((out / "summary.json").read_text())["methods"]
+    for nbv in ("supremum", "centroid"):
+        assert m[nbv]["all_targets_in_view_every_image"] == s["simulations"]
+    rows = np.genfromtxt(out / "metrics.csv", delimiter=",", names=True, dtype=None, encoding=None)
+
+    def series(method, sim, name):
+        return rows[(rows["method"] == method) & (rows["simulation"] == sim)][name]
+
+    for sim in range(s["simulations"]):
+        err, tr = series("straight", sim, "mean_error_b"), series("straight", sim, "mean_trace_b2")
+        pos = np.column_stack([series("straight", sim, f"camera_{a}_b") for a in "xyz"])
+        moving = np.flatnonzero(np.any(np.diff(pos, axis=0) != 0, axis=1))
+        stop = int(moving[-1]) + 1  # the image from which straight stays put
+        assert stop < len(err) - 40, "straight should stop well before the end"
+        assert tr[-1] < 0.5 * tr[stop], (sim, tr[stop], tr[-1])
+        assert err[stop:].min() > 0.8 * err[stop], (sim, err[stop], err[stop:].min())

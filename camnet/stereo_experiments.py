@@ -1,0 +1,180 @@
+"""Freundlich et al. §V as commands: `camnet experiment nbv-static | nbv-mobile`.
+
+Each runs the four methods (the supremum and centroid objectives of
+Algorithm 1, and the straight and circle baselines of §V-C) on the same
+targets (one seed per simulation), and writes runs/<id>/summary.json (per
+method: the final mean localization error and covariance trace, and whether
+its filter diverged: the error growing over the last part of the run while
+the trace shrinks), metrics.csv (one row per method, simulation and image)
+and a plot like the paper's figure (mean error and trace per iteration), and
+prints the summary. Only `--mode sim` so far: the stereo camera is not yet a
+camnet agent process (docs/notes.md).
+
+Not printed, and chosen here (`Setup`): five targets; the number of
+images; the Olympic rings' geometry (`world_sim.stereo`). The baselines
+travel the NBV methods' bound per image (the paper: the larger of the two
+NBV runs' distances, which is that bound at nearly every image).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.stereo.agent import METHODS, StereoParams
+from agents.stereo.sim import NbvRun, run_nbv
+from camnet.experiments import mean_std
+from camnet.runfolder import new_run_id
+from world_sim.stereo import StereoWorld
+
+COLORS = {"supremum": "tab:red", "centroid": "tab:blue", "straight": "tab:green", "circle": "tab:purple"}
+DIVERGE_TAIL = 0.25  # the last quarter of a run: error up while trace down is a diverged filter
+
+
+@dataclass(frozen=True)
+class Setup:
+    name: str
+    figure: str
+    paper: str
+    kind: str  # static | rings
+    sims: int
+    images: int
+    quick_sims: int
+    quick_images: int
+    quick_start: tuple[float, float, float]
+    n_targets: int = 5
+
+
+SETUPS = {
+    s.name: s for s in [
+        Setup("nbv-static", "Fig. 5",
+              "§V-C, Fig. 5 (50 simulations, 3-D, targets in the unit cube, start 50 b away): straight has the "
+              "lower trace until it stops at the FoV's edge, but supremum and centroid end with the lower "
+              "error; once straight stops its filter diverges (error stalls or grows while the trace shrinks); "
+              "circle, supremum and centroid do not diverge.",
+              "static", 50, 600, 3, 220, (-15.0, 0.0, 0.0)),
+        Setup("nbv-mobile", "Figs. 6-8",
+              "§V-D, Fig. 8 (50 simulations, targets on the Olympic rings, constant-acceleration filters): "
+              "error and trace fall, the trace flattening (process noise (7)); centroid slightly ahead of "
+              "supremum; error-trace correlation 0.84 (centroid) and 0.87 (supremum).",
+              "rings", 50, 400, 3, 150, (-15.0, 0.0, 0.0)),
+    ]
+}
+
+
+def make_world(setup: Setup, p: StereoParams, seed: int) -> StereoWorld:
+    if setup.kind == "rings":
+        return StereoWorld.rings(p.rig(), seed, radius=1.0, period=40.0, dt=p.dt)
+    return StereoWorld.static_cube(p.rig(), setup.n_targets, seed, dt=p.dt)
+
+
+def diverged(run: NbvRun) -> bool:
+    """Error up over the run's last quarter while the trace went down."""
+    k = max(2, int(len(run.error) * DIVERGE_TAIL))
+    e, t = run.error[-k:], run.trace[-k:]
+    return bool(e[-1] > e[0] and t[-1] < t[0])
+
+
+def run_experiment(name: str, *, mode: str = "sim", quick: bool = False, trials: int | None = None,
+                   runs_root: Path = Path("runs"),
+                   say: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True)) -> dict[str, Any]:
+    if mode != "sim":
+        raise ValueError(f"{name} runs in --mode sim only so far (the stereo camera is not a camnet agent yet)")
+    setup = SETUPS[name]
+    p = StereoParams(model="accel" if setup.kind == "rings" else "static")
+    if quick:
+        p = replace(p, start=setup.quick_start)
+    sims = trials or (setup.quick_sims if quick else setup.sims)
+    images = setup.quick_images if quick else setup.images
+    exp_dir = runs_root / new_run_id(name + ("-quick" if quick else ""))
+    exp_dir.mkdir(parents=True)
+    say(f"experiment {name} ({setup.figure}): {sims} simulations x {len(METHODS)} methods, {images} images "
+        f"each, start {p.start} -> {exp_dir}")
+    wall0 = time.monotonic()
+    runs: dict[str, list[NbvRun]] = {m: [] for m in METHODS}
+    for seed in range(sims):
+        for m in METHODS:
+            runs[m].append(run_nbv(p, m, make_world(setup, p, seed), images))
+        say(f"  simulation {seed + 1}/{sims}: final error " + ", ".join(
+            f"{m} {runs[m][-1].error[-1]:.3f}" for m in METHODS) + f"   ({time.monotonic() - wall0:.0f} s)")
+    summary = summarize(setup, quick, sims, images, p, runs)
+    summary["experiment_dir"] = str(exp_dir)
+    (exp_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    with (exp_dir / "metrics.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["method", "simulation", "image", "mean_error_b", "mean_trace_b2", "targets_in_view",
+                    "camera_x_b", "camera_y_b", "camera_z_b"])
+        for m in METHODS:
+            for k, r in enumerate(runs[m]):
+                for i, (e, t, n, pose) in enumerate(zip(r.error, r.trace, r.seen, r.poses)):
+                    w.writerow([m, k, i, f"{e:.6g}", f"{t:.6g}", n, *(f"{v:.9g}" for v in pose)])
+    summary["plot"] = str(plot(setup, runs, exp_dir))
+    print(format_summary(summary))
+    return summary
+
+
+def summarize(setup: Setup, quick: bool, sims: int, images: int, p: StereoParams,
+              runs: dict[str, list[NbvRun]]) -> dict[str, Any]:
+    methods = {}
+    for m in METHODS:
+        rs = runs[m]
+        methods[m] = {
+            "final_error_b": mean_std([r.error[-1] for r in rs]),
+            "final_trace_b2": mean_std([r.trace[-1] for r in rs]),
+            "min_error_b": mean_std([float(np.nanmin(r.error)) for r in rs]),
+            "diverged": sum(diverged(r) for r in rs),
+            "all_targets_in_view_every_image": sum(all(r.all_in_view) for r in rs),
+            "error_trace_correlation": mean_std([float(np.corrcoef(r.error, r.trace)[0, 1]) for r in rs]),
+        }
+    return {"experiment": setup.name, "figure": setup.figure, "mode": "sim", "quick": quick, "simulations": sims,
+            "images": images, "paper": setup.paper, "methods": methods,
+            "params": {k: (list(v) if isinstance(v, tuple) else v) for k, v in p.__dict__.items()}}
+
+
+def format_summary(s: dict[str, Any]) -> str:
+    lines = [f"{s['experiment']} ({s['figure']}), {s['simulations']} simulations x {s['images']} images"
+             + (" (quick)" if s["quick"] else ""),
+             "  method      final error [b]     final trace [b^2]    diverged   all in view   corr(error, trace)"]
+    for m, r in s["methods"].items():
+        lines.append(f"  {m:<10} {r['final_error_b']['mean']:8.4f} ± {r['final_error_b']['std']:6.4f}"
+                     f"   {r['final_trace_b2']['mean']:9.2e}        {r['diverged']:>3}/{s['simulations']:<3}"
+                     f"   {r['all_targets_in_view_every_image']:>3}/{s['simulations']:<3}"
+                     f"        {r['error_trace_correlation']['mean']:5.2f}")
+    lines.append(f"  paper: {s['paper']}")
+    lines.append(f"  summary: {s['experiment_dir']}/summary.json   plot: {s.get('plot', '')}")
+    return "\n".join(lines)
+
+
+def plot(setup: Setup, runs: dict[str, list[NbvRun]], out_dir: Path) -> Path:
+    """Mean localization error (top) and mean covariance trace (bottom) per
+    image over the simulations, log scale, as in the paper's figure."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True, constrained_layout=True)
+    for m, rs in runs.items():
+        e = np.nanmean([r.error for r in rs], axis=0)
+        t = np.nanmean([r.trace for r in rs], axis=0)
+        a1.semilogy(e, color=COLORS[m], label=m)
+        a2.semilogy(t, color=COLORS[m], label=m)
+    a1.set_ylabel("mean localization error [b]")
+    a2.set_ylabel("mean trace of the position covariance [b^2]")
+    a2.set_xlabel("image")
+    a1.set_title(f"{setup.name}: cf. {setup.figure} of Freundlich et al. ({len(next(iter(runs.values())))} sims)")
+    for a in (a1, a2):
+        a.grid(alpha=0.3, which="both")
+        a.legend()
+    out = out_dir / f"{setup.name}.png"
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
