@@ -76,6 +76,34 @@ def watch_liveliness(session: Any, key: str, inbox: Any) -> Any:
     return session.liveliness().declare_subscriber(key, on_sample, history=True)
 
 
+def drain(inbox: Any, guard: Any, handle: Any) -> None:
+    """Handle every message queued in `inbox` now, each through `guard`."""
+    import queue
+
+    while True:
+        try:
+            guard(handle, *inbox.get_nowait())
+        except queue.Empty:
+            return
+
+
+def wait_for_team(name: str, roster: list[str], alive: set[str], monitor_up: Any, drain_now: Any,
+                  stop: threading.Event, timeout_s: float) -> None:
+    """The world's start: drain messages until every robot's agent and the
+    monitor are alive (`alive` filled and `monitor_up()` made true by the
+    handler), so the clock starts with everyone listening; log who is
+    missing after `timeout_s`."""
+    deadline = time.monotonic() + timeout_s
+    while not stop.is_set() and time.monotonic() < deadline:
+        drain_now()
+        if alive >= set(roster) and monitor_up():
+            break
+        time.sleep(0.02)
+    missing = set(roster) - alive
+    if missing:
+        log(name, f"starting without {sorted(missing)} (not alive after {timeout_s:.0f} s)")
+
+
 def process_parser(prog: str) -> Any:
     """The arguments every run process takes from the launcher."""
     import argparse

@@ -165,17 +165,22 @@ class Recorder:
                 self.rec.log(f"{VEHICLES}/{rid}", rr.TextLog(text + (f" ({v['error']})" if v["error"] else ""),
                                                               level=level))
 
+    def _telemetry_values(self, msg: Message) -> None:
+        """A robot's telemetry into metrics.csv (nested maps as name/about),
+        its mesh ages into the recording."""
+        for name, value in msg.body["values"].items():
+            if isinstance(value, dict):
+                for about, v in value.items():
+                    self.files.metric(msg.t_s, msg.src, f"{name}/{about}", v)
+                    if name == "age":
+                        self._age(msg.src, about, v)
+            else:
+                self.files.metric(msg.t_s, msg.src, name, value)
+
     def _on_telemetry(self, msg: Message) -> None:
         rid = msg.src
         values = msg.body["values"]
-        for name, value in values.items():
-            if isinstance(value, dict):
-                for about, v in value.items():
-                    self.files.metric(msg.t_s, rid, f"{name}/{about}", v)
-                    if name == "age":
-                        self._age(rid, about, v)
-            else:
-                self.files.metric(msg.t_s, rid, name, value)
+        self._telemetry_values(msg)
         for name in ROBOT_SERIES:
             if isinstance(values.get(name), float):
                 self.rec.log(f"{ROBOT_METRICS}/{name}/{rid}", rr.Scalars(values[name]))

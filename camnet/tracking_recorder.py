@@ -148,14 +148,7 @@ class TrackingRecorder(Recorder):
 
     def _on_telemetry(self, msg: Message) -> None:
         rid, values = msg.src, msg.body["values"]
-        for name, value in values.items():
-            if isinstance(value, dict):
-                for about, v in value.items():
-                    self.files.metric(msg.t_s, rid, f"{name}/{about}", v)
-                    if name == "age":
-                        self._age(rid, about, v)
-            else:
-                self.files.metric(msg.t_s, rid, name, value)
+        self._telemetry_values(msg)
         if isinstance(values.get("p_detect"), float):
             self.rec.log(f"{TRACKING}/p_detect/{rid}", rr.Scalars(values["p_detect"]))
         est = values.get("estimate")

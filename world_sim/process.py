@@ -24,8 +24,10 @@ from camnet.proc import (
     process_parser,
     stop_event,
     subscribe_into,
+    wait_for_team,
     watch_liveliness,
 )
+from camnet.proc import drain as drain_queue
 from camnet.tracking_config import TrackingConfig
 from camnet.zenoh_conf import Keys
 from mesh import wire
@@ -191,22 +193,9 @@ def _run(cfg, session, keys, inbox, world, stop, start_timeout_s, vehicle_timeou
             add(msg.body["robot"], msg.body["args"])  # the world's own [[events]] add is done in `execute`
 
     def drain() -> None:
-        while True:
-            try:
-                guard(handle, *inbox.get_nowait())
-            except queue.Empty:
-                return
+        drain_queue(inbox, guard, handle)
 
-    # Wait for the team, so the clock starts with everyone listening.
-    deadline = time.monotonic() + start_timeout_s
-    while not stop.is_set() and time.monotonic() < deadline:
-        drain()
-        if alive_agents >= set(cfg.roster) and monitor_up:
-            break
-        time.sleep(0.02)
-    missing = set(cfg.roster) - alive_agents
-    if missing:
-        log(NAME, f"starting without {sorted(missing)} (not alive after {start_timeout_s:.0f} s)")
+    wait_for_team(NAME, cfg.roster, alive_agents, lambda: monitor_up, drain, stop, start_timeout_s)
     # Vehicles take off to their starts before the clock runs.
     deadline = time.monotonic() + vehicle_timeout_s
     last_note, seen = 0.0, {}

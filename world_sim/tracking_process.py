@@ -29,7 +29,8 @@ import numpy as np
 import numpy.typing as npt
 import zenoh
 
-from camnet.proc import Guard, log, subscribe_into, watch_liveliness
+from camnet.proc import Guard, log, subscribe_into, wait_for_team, watch_liveliness
+from camnet.proc import drain as drain_queue
 from camnet.tracking_config import TrackingConfig
 from camnet.zenoh_conf import Keys
 from mesh import wire
@@ -191,21 +192,9 @@ def run(cfg: TrackingConfig, session: zenoh.Session, run_id: str, stop: threadin
     guard = Guard(NAME, drops)
 
     def drain() -> None:
-        while True:
-            try:
-                guard(handle, *inbox.get_nowait())
-            except queue.Empty:
-                return
+        drain_queue(inbox, guard, handle)
 
-    deadline = time.monotonic() + start_timeout_s
-    while not stop.is_set() and time.monotonic() < deadline:
-        drain()
-        if alive >= set(cfg.roster) and monitor_up:
-            break
-        time.sleep(0.02)
-    missing = set(cfg.roster) - alive
-    if missing:
-        log(NAME, f"starting without {sorted(missing)} (not alive after {start_timeout_s:.0f} s)")
+    wait_for_team(NAME, cfg.roster, alive, lambda: monitor_up, drain, stop, start_timeout_s)
     dt, scale = cfg.tracking.dt, cfg.run.time_scale
     event("start", "", f"seed {cfg.run.seed}, {len(cfg.roster)} trackers, {cfg.steps} steps, time x{scale}")
     log(NAME, f"clock started: {cfg.steps} steps of {dt} s at x{scale}")
