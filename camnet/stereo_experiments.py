@@ -30,10 +30,11 @@ from typing import Any
 import numpy as np
 
 from agents.stereo.agent import METHODS, StereoParams
+from agents.stereo.noise import NoiseModel, raw_covariance
 from agents.stereo.sim import NbvRun, run_nbv
 from camnet.experiments import mean_std
 from camnet.runfolder import new_run_id
-from world_sim.stereo import StereoWorld
+from world_sim.stereo import Distortion, StereoWorld, training_set
 
 COLORS = {"supremum": "tab:red", "centroid": "tab:blue", "straight": "tab:green", "circle": "tab:purple"}
 DIVERGE_TAIL = 0.25  # the last quarter of a run: error up while trace down is a diverged filter
@@ -68,6 +69,102 @@ SETUPS = {
               "rings", 50, 400, 3, 150, (-15.0, 0.0, 0.0)),
     ]
 }
+
+
+NOISE_EXPERIMENT = "nbv-noise-model"
+CHI2_3_95 = 7.815  # the 95 % point of chi-square with 3 degrees of freedom
+DISTORTION = Distortion(dy_right=1.5, f_right_scale=1.003, y_per_disparity=0.02)  # not the paper's: a sim's
+
+
+def run_noise_model(*, quick: bool = False, trials: int | None = None, runs_root: Path = Path("runs"),
+                    say: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True)) -> dict[str, Any]:
+    """§VI-A, Figs. 10-11: 600 training pairs from world_sim with a
+    calibration error (`DISTORTION`), the correction (36) and Q fitted to
+    them; then the supremum camera on fresh targets with raw pixels and the
+    raw residuals' covariance, against corrected pixels and the learned Q,
+    scored by the final NEES of each target and how often the truth lies in
+    the filter's 95 % ellipsoid."""
+    p = StereoParams(start=(-10.0, 0.0, 0.0))
+    rig = p.rig()
+    raw, truth = training_set(rig, DISTORTION, 600, seed=0)
+    model = NoiseModel.fit(raw, truth)
+    Q_uc = raw_covariance(raw, truth)
+    sims, images = trials or (3 if quick else 20), 30 if quick else 60
+    exp_dir = runs_root / new_run_id(NOISE_EXPERIMENT + ("-quick" if quick else ""))
+    exp_dir.mkdir(parents=True)
+    say(f"experiment {NOISE_EXPERIMENT} (Figs. 10-11): 600 training pairs, {sims} simulations x {images} images "
+        f"-> {exp_dir}")
+    np.savetxt(exp_dir / "training_set.csv", np.column_stack([raw, truth]), delimiter=",", fmt="%.6f",
+               header="raw_x_L,raw_x_R,raw_y,true_x_L,true_x_R,true_y", comments="")
+    arms = {"raw pixels, Q_uc": dict(noise=None, Q=Q_uc), "corrected pixels, learned Q": dict(noise=model, Q=None)}
+    nees: dict[str, list[float]] = {a: [] for a in arms}
+    errors: dict[str, list[float]] = {a: [] for a in arms}
+    for seed in range(sims):
+        for arm, kw in arms.items():
+            world = StereoWorld.static_cube(rig, 5, seed + 100, dt=p.dt, distortion=DISTORTION)
+            run = run_nbv(p, "supremum", world, images, **kw)  # type: ignore[arg-type]
+            nees[arm] += run.final_nees
+            errors[arm].append(run.error[-1])
+    e_raw = truth - raw
+    e_cor = truth - model.correct(raw)
+    summary = {
+        "experiment": NOISE_EXPERIMENT, "figure": "Figs. 10-11", "quick": quick, "simulations": sims, "images": images,
+        "paper": "§VI-A: raw pixels have a biased, skewed error and make the KF inconsistent (its 95 % ellipses "
+                 "miss the truth); the corrected pixels with the learned Q keep it consistent.",
+        "distortion": DISTORTION.__dict__, "beta": model.beta.tolist(), "Q_learned": model.Q.tolist(),
+        "Q_raw": Q_uc.tolist(), "raw_residual_mean_px": e_raw.mean(axis=0).tolist(),
+        "corrected_residual_mean_px": e_cor.mean(axis=0).tolist(),
+        "arms": {a: {"mean_nees": float(np.mean(nees[a])), "in_95_pct_ellipsoid": float(np.mean(
+            np.array(nees[a]) <= CHI2_3_95)) * 100.0, "final_error_b": mean_std(errors[a])} for a in arms},
+        "experiment_dir": str(exp_dir)}
+    (exp_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    with (exp_dir / "metrics.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["arm", "target", "final_nees"])
+        for a in arms:
+            for k, v in enumerate(nees[a]):
+                w.writerow([a, k, f"{v:.6g}"])
+    summary["plot"] = str(plot_noise(e_raw, e_cor, nees, exp_dir))
+    lines = [f"{NOISE_EXPERIMENT} (Figs. 10-11): {sims} simulations x {images} images" + (" (quick)" if quick else ""),
+             f"  training residual mean [px]: raw {np.round(e_raw.mean(axis=0), 3).tolist()}, corrected "
+             f"{np.round(e_cor.mean(axis=0), 3).tolist()}",
+             "  arm                           mean NEES (3 expected)   truth in the 95 % ellipsoid   final error [b]"]
+    for a, r in summary["arms"].items():
+        lines.append(f"  {a:<29} {r['mean_nees']:10.2f}              {r['in_95_pct_ellipsoid']:6.1f} %"
+                     f"                  {r['final_error_b']['mean']:.4f}")
+    lines.append(f"  paper: {summary['paper']}")
+    lines.append(f"  summary: {exp_dir}/summary.json   plot: {summary['plot']}")
+    print("\n".join(lines))
+    return summary
+
+
+def plot_noise(e_raw: np.ndarray, e_cor: np.ndarray, nees: dict[str, list[float]], out_dir: Path) -> Path:
+    """Residuals before and after the correction (cf. Fig. 10) and the final
+    NEES of each arm against the chi-square 95 % point (cf. Fig. 11)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.5), constrained_layout=True)
+    for ax, e, title in ((axes[0], e_raw, "raw pixels"), (axes[1], e_cor, "corrected pixels (36)")):
+        ax.scatter(e[:, 0] - e[:, 1], e[:, 2], s=6, alpha=0.6)
+        ax.axhline(0, color="grey", lw=0.8)
+        ax.axvline(0, color="grey", lw=0.8)
+        ax.set_title(f"training residuals, {title}")
+        ax.set_xlabel("disparity error [px]")
+        ax.set_ylabel("y error [px]")
+        ax.grid(alpha=0.3)
+    for arm, v in nees.items():
+        axes[2].hist(np.log10(np.maximum(v, 1e-3)), bins=20, alpha=0.6, label=arm)
+    axes[2].axvline(np.log10(CHI2_3_95), color="black", ls="--", label="chi-square 95 %")
+    axes[2].set_xlabel("log10 final NEES per target")
+    axes[2].set_title("filter consistency (cf. Fig. 11)")
+    axes[2].legend(fontsize=8)
+    out = out_dir / f"{NOISE_EXPERIMENT}.png"
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
 
 
 def make_world(setup: Setup, p: StereoParams, seed: int) -> StereoWorld:

@@ -104,3 +104,21 @@ class StereoWorld:
             if self.rig.in_view(p):
                 out[i] = quantize(self.distortion.apply(self.rig.project(p)))
         return out
+
+
+def training_set(rig: StereoRig, distortion: Distortion, n: int, seed: int, z_range: tuple[float, float] = (2.0, 40.0),
+                 ) -> tuple[FloatArray, FloatArray]:
+    """§VI-A's training data from the simulator: n points at random ranges
+    and viewing angles inside S, their raw pixels (distorted, then rounded)
+    and the projections (20) of their true positions."""
+    rng = np.random.default_rng([seed, 12])
+    raw, truth = [], []
+    while len(raw) < n:
+        z = rng.uniform(*z_range)
+        p = np.array([rng.uniform(-0.5, 0.5) * rig.w * z / rig.f, rng.uniform(-0.5, 0.5) * rig.w * z / rig.f, z])
+        if not rig.in_view(p):
+            continue
+        px = rig.project(p)
+        raw.append(quantize(distortion.apply(px)))
+        truth.append(px)
+    return np.array(raw), np.array(truth)

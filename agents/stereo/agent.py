@@ -24,6 +24,7 @@ import numpy.typing as npt
 from agents.stereo.flow import Barriers, goal, realize
 from agents.stereo.kf import H, TargetKF
 from agents.stereo.nbv import NbvPotential, centroid, nbv_step, supremum_target
+from agents.stereo.noise import NoiseModel
 from agents.stereo.rig import StereoRig
 
 FloatArray = npt.NDArray[np.float64]
@@ -76,6 +77,13 @@ class StereoAgent:
     R: FloatArray
     kfs: dict[int, TargetKF] = field(default_factory=dict)
     stopped: bool = False  # the straight baseline, once the FoV would be violated
+    noise: NoiseModel | None = None  # §VI-A: correct the raw pixels first, and use its Q
+    Q: FloatArray | None = None  # the pixel covariance of (13), if not the params' (or the noise model's)
+
+    def pixel_cov(self) -> FloatArray:
+        if self.Q is not None:
+            return self.Q
+        return self.noise.Q if self.noise is not None else self.p.q()
 
     @classmethod
     def create(cls, p: StereoParams, method: str, look: FloatArray | None = None) -> StereoAgent:
@@ -87,12 +95,14 @@ class StereoAgent:
 
     def observe(self, pixels: dict[int, FloatArray]) -> None:
         """An image pair: each target's quantized pixels triangulated and fused."""
-        rig = self.p.rig()
+        rig, Q = self.p.rig(), self.pixel_cov()
         for i, px in pixels.items():
+            if self.noise is not None:
+                px = self.noise.correct(px)
             if px[0] - px[1] <= 0:
                 continue  # no disparity left after rounding: no range
             x = self.R @ rig.triangulate(px) + self.r
-            Sigma = rig.covariance(self.R, rig.jacobian(px), self.p.q())
+            Sigma = rig.covariance(self.R, rig.jacobian(px), Q)
             kf = self.kfs.get(i)
             if kf is None:
                 self.kfs[i] = TargetKF.start(x, Sigma, self.p.model, self.p.dt, self.p.sigma_v, self.p.sigma_a)
@@ -117,7 +127,7 @@ class StereoAgent:
             else:
                 x_o, prior = centroid(list(xs), covs)
             rig = self.p.rig()
-            pot = NbvPotential(rig, self.R, self.p.q(), prior)
+            pot = NbvPotential(rig, self.R, self.pixel_cov(), prior)
             p0 = self.R.T @ (x_o - self.r)
             p1 = nbv_step(pot, p0, np.diag(self.p.K), self.p.travel)
             r_star, z_hat = goal(self.r, self.R, p1 - p0, x_o)

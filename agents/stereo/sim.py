@@ -12,6 +12,7 @@ import numpy.typing as npt
 
 from agents.stereo.agent import StereoAgent, StereoParams
 from agents.stereo.kf import H
+from agents.stereo.noise import NoiseModel
 from world_sim.stereo import StereoWorld
 
 FloatArray = npt.NDArray[np.float64]
@@ -25,11 +26,15 @@ class NbvRun:
     poses: list[FloatArray] = field(default_factory=list)
     seen: list[int] = field(default_factory=list)  # targets in view per image
     all_in_view: list[bool] = field(default_factory=list)  # every target in S at each image
+    final_nees: list[float] = field(default_factory=list)  # per target: e^T (H U H^T)^-1 e at the end
 
 
-def run_nbv(p: StereoParams, method: str, world: StereoWorld, iterations: int) -> NbvRun:
-    """Image at the start, then `iterations` of (move, targets move, image)."""
+def run_nbv(p: StereoParams, method: str, world: StereoWorld, iterations: int,
+            noise: NoiseModel | None = None, Q: FloatArray | None = None) -> NbvRun:
+    """Image at the start, then `iterations` of (move, targets move, image);
+    `noise` and `Q` as in `StereoAgent`."""
     agent = StereoAgent.create(p, method, world.targets.mean(axis=0))
+    agent.noise, agent.Q = noise, Q
     run = NbvRun(method)
 
     def image() -> None:
@@ -48,4 +53,7 @@ def run_nbv(p: StereoParams, method: str, world: StereoWorld, iterations: int) -
         agent.next_pose()
         world.step()
         image()
+    for i, kf in agent.kfs.items():
+        e = H @ kf.z - world.targets[i]
+        run.final_nees.append(float(e @ np.linalg.solve(kf.position_cov, e)))
     return run

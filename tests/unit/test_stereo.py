@@ -233,3 +233,35 @@ def test_nbv_static_quick_reproduces_the_papers_claims(tmp_path):
         assert stop < len(err) - 40, "straight should stop well before the end"
         assert tr[-1] < 0.5 * tr[stop], (sim, tr[stop], tr[-1])
         assert err[stop:].min() > 0.8 * err[stop], (sim, err[stop], err[stop:].min())
+
+
+def test_noise_model_36_recovers_a_linear_correction_and_the_residual_covariance():
+    from agents.stereo.noise import NoiseModel, features
+
+    rng = np.random.default_rng(10)
+    raw = np.column_stack([rng.uniform(50, 400, 20000), rng.uniform(-400, 40, 20000), rng.uniform(-300, 300, 20000)])
+    raw[:, 1] = np.minimum(raw[:, 1], raw[:, 0] - 5.0)  # positive disparity
+    beta = rng.normal(size=(6, 3)) * np.array([[1.0], [0.01], [0.01], [0.01], [1e-4], [0.1]])
+    exact = NoiseModel.fit(raw, features(raw) @ beta)  # noise-free: beta exactly
+    assert np.allclose(exact.beta, beta, rtol=1e-8, atol=1e-10)
+    Q_true = np.array([[0.13, 0.12, -0.09], [0.12, 0.14, -0.08], [-0.09, -0.08, 0.7]])  # §VI-A's, rounded
+    noisy = NoiseModel.fit(raw, features(raw) @ beta + rng.multivariate_normal(np.zeros(3), Q_true, 20000))
+    assert np.allclose(noisy.Q, Q_true, atol=0.02)
+    assert np.allclose(noisy.correct(raw[0]), features(raw[0]) @ noisy.beta)
+    with pytest.raises(ValueError):
+        NoiseModel.fit(raw[:6], raw[:6])
+
+
+def test_noise_model_quick_keeps_the_filter_consistent(tmp_path):
+    """Figs. 10-11 in a short form: the correction removes the training
+    residuals' mean, and with corrected pixels and the learned Q the truth
+    lies in the filter's 95 % ellipsoid for most targets, with raw pixels
+    and the raw residuals' covariance for few."""
+    from camnet.experiments import run_experiment
+
+    s = run_experiment("nbv-noise-model", quick=True, runs_root=tmp_path, say=lambda _: None)
+    assert max(abs(v) for v in s["raw_residual_mean_px"]) > 0.5  # the calibration error biases raw pixels
+    assert max(abs(v) for v in s["corrected_residual_mean_px"]) < 0.05
+    raw, cor = s["arms"]["raw pixels, Q_uc"], s["arms"]["corrected pixels, learned Q"]
+    assert cor["in_95_pct_ellipsoid"] >= 70.0 and raw["in_95_pct_ellipsoid"] <= 30.0, (raw, cor)
+    assert cor["final_error_b"]["mean"] < raw["final_error_b"]["mean"]
