@@ -5,7 +5,7 @@ Targets: static, uniform in a cube (§V-C: the unit cube at the origin);
 mobile on the "Olympic rings" (§V-D; the geometry is not printed: five
 targets, one per ring of radius `ring_radius`, centres (0, 0), (+-2.2 a, 0),
 (+-1.1 a, -a) in the plane x = 0 facing a camera on the -x axis, each going
-round once per `ring_period`); or random constant acceleration (white jerk,
+round once per `ring_period`, starting at a phase drawn from the seed); or random constant acceleration (white jerk,
 the model of (5b), (7)).
 
 Sensing: a target is observed only if its position relative to the rig is
@@ -56,6 +56,7 @@ class StereoWorld:
     distortion: Distortion = field(default_factory=Distortion)
     seed: int = 0
     t: float = 0.0
+    phase: float = 0.0  # rings: where on its ring each target starts (drawn from the seed)
 
     def __post_init__(self) -> None:
         self._rng = np.random.default_rng([self.seed, 11])
@@ -71,6 +72,7 @@ class StereoWorld:
     @classmethod
     def rings(cls, rig: StereoRig, seed: int, radius: float = 1.0, period: float = 60.0, **kw: object) -> StereoWorld:
         w = cls(rig, np.zeros((5, 3)), "rings", ring_radius=radius, ring_period=period, seed=seed, **kw)  # type: ignore[arg-type]
+        w.phase = float(np.random.default_rng([seed, 13]).uniform(0.0, 2.0 * math.pi))
         w.targets = w.ring_positions(0.0)
         return w
 
@@ -81,7 +83,7 @@ class StereoWorld:
 
     def ring_positions(self, t: float) -> FloatArray:
         """Clockwise, as seen by a camera on the -x axis looking along +x."""
-        ph = 2.0 * math.pi * t / self.ring_period + np.arange(5) * 2.0 * math.pi / 5
+        ph = 2.0 * math.pi * t / self.ring_period + np.arange(5) * 2.0 * math.pi / 5 + self.phase
         offs = self.ring_radius * np.column_stack([np.zeros(5), -np.cos(ph), np.sin(ph)])
         return self.ring_centres() + offs
 

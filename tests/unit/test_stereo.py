@@ -265,3 +265,21 @@ def test_noise_model_quick_keeps_the_filter_consistent(tmp_path):
     raw, cor = s["arms"]["raw pixels, Q_uc"], s["arms"]["corrected pixels, learned Q"]
     assert cor["in_95_pct_ellipsoid"] >= 70.0 and raw["in_95_pct_ellipsoid"] <= 30.0, (raw, cor)
     assert cor["final_error_b"]["mean"] < raw["final_error_b"]["mean"]
+
+
+def test_world_targets_and_sensing():
+    """Rings: five targets on circles of the ring radius about their
+    centres, each seed its own phase; sensing returns rounded pixels of
+    exactly the targets in S."""
+    from world_sim.stereo import StereoWorld
+
+    w = StereoWorld.rings(RIG, seed=1, radius=1.0, period=40.0, dt=0.1)
+    w2 = StereoWorld.rings(RIG, seed=2, radius=1.0, period=40.0, dt=0.1)
+    assert not np.allclose(w.targets, w2.targets)
+    for _ in range(50):
+        w.step()
+        assert np.allclose(np.linalg.norm(w.targets - w.ring_centres(), axis=1), 1.0)
+    R = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # looking along +x
+    seen = w.sense(np.array([-20.0, 0.0, 0.0]), R)
+    assert set(seen) == set(range(5)) and all(np.array_equal(px, np.round(px)) for px in seen.values())
+    assert w.sense(np.array([20.0, 0.0, 0.0]), R) == {}  # all behind the camera
