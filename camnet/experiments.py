@@ -171,7 +171,7 @@ def run_experiment(
     say: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
     params: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    from camnet.stereo_experiments import NOISE_EXPERIMENT, SETUPS, run_noise_model
+    from camnet.stereo_experiments import GRID_EXPERIMENT, NOISE_EXPERIMENT, SETUPS, run_grid, run_noise_model
     from camnet.stereo_experiments import run_experiment as run_stereo
     from camnet.tracking_experiments import SWEEPS, TEAM_EXPERIMENT, run_sweep, run_team
 
@@ -183,12 +183,13 @@ def run_experiment(
         raise ValueError("--param is for the visibility-* experiments; coverage experiments take their configs")
     if name in SETUPS:  # Freundlich et al.'s stereo experiments
         return run_stereo(name, mode=mode, quick=quick, trials=trials, runs_root=runs_root, say=say)
-    if name == NOISE_EXPERIMENT:
+    if name in (NOISE_EXPERIMENT, GRID_EXPERIMENT):
         if mode != "sim":
             raise ValueError(f"{name} runs in --mode sim only so far")
-        return run_noise_model(quick=quick, trials=trials, runs_root=runs_root, say=say)
+        run = run_noise_model if name == NOISE_EXPERIMENT else run_grid
+        return run(quick=quick, trials=trials, runs_root=runs_root, say=say)
     if name not in EXPERIMENTS:
-        known = [*EXPERIMENTS, *SWEEPS, TEAM_EXPERIMENT, *SETUPS, NOISE_EXPERIMENT]
+        known = [*EXPERIMENTS, *SWEEPS, TEAM_EXPERIMENT, *SETUPS, NOISE_EXPERIMENT, GRID_EXPERIMENT]
         raise ValueError(f"unknown experiment {name!r}; one of: {', '.join(known)}")
     if mode not in ("sim", "up"):
         raise ValueError("--mode is sim or up")

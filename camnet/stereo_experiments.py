@@ -71,6 +71,91 @@ SETUPS = {
 }
 
 
+GRID_EXPERIMENT = "nbv-grid-heuristic"
+GRID_METHODS = ("supremum", "grid-square", "grid-triangle")
+GRID_COLORS = {"supremum": "tab:red", "grid-square": "tab:purple", "grid-triangle": "tab:green"}
+
+
+def grid_params() -> StereoParams:
+    """§VI's rig and §VI-C's set-up: b = 4 cm, a 54-pixel-wide image (1280
+    downsampled 24 times; the FoV is not printed: 70 degrees), a ground robot,
+    0.25 m grids, 10 images; the NBV camera travels 0.22 m per image, about
+    the heuristics' travel (the paper picked the grid so the two match).
+    Targets and start are not printed: three targets in a 0.6 m square, the
+    camera 1.5 m from them. Nor is rho for §VI: §V's 100 is in units of b
+    (phi ~ 1e3 b^2 there) and in metres with a 4 cm rig it outweighs psi and
+    pushes the camera away; 1e-3 keeps the barrier to the FoV's edges."""
+    return StereoParams(baseline=0.04, width_px=54.0, fov_deg=70.0, travel=0.22, grid_edge=0.25,
+                        start=(-1.5, 0.0, 0.0), on_ground=True, rho=1e-3)
+
+
+def run_grid(*, quick: bool = False, trials: int | None = None, runs_root: Path = Path("runs"),
+             say: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True)) -> dict[str, Any]:
+    """§VI-C, Figs. 14-15: NBV (supremum) against the square and triangular
+    grid heuristics, the same targets per trial, 10 images each."""
+    p = grid_params()
+    sims, images = trials or (4 if quick else 20), 10
+    exp_dir = runs_root / new_run_id(GRID_EXPERIMENT + ("-quick" if quick else ""))
+    exp_dir.mkdir(parents=True)
+    say(f"experiment {GRID_EXPERIMENT} (Figs. 14-15): {sims} trials x {len(GRID_METHODS)} methods, {images} images "
+        f"-> {exp_dir}")
+    runs: dict[str, list[NbvRun]] = {m: [] for m in GRID_METHODS}
+    for seed in range(sims):
+        for m in GRID_METHODS:
+            rng = np.random.default_rng([seed, 14])
+            targets = np.column_stack([rng.uniform(-0.3, 0.3, 3), rng.uniform(-0.3, 0.3, 3), np.zeros(3)])
+            runs[m].append(run_nbv(p, m, StereoWorld(p.rig(), targets, "static", dt=p.dt, seed=seed), images))
+    travel = {m: [float(np.sum(np.linalg.norm(np.diff(np.array(r.poses), axis=0), axis=1))) for r in rs]
+              for m, rs in runs.items()}
+    methods = {m: {"final_error_m": mean_std([r.error[-1] for r in rs]),
+                   "final_trace_m2": mean_std([r.trace[-1] for r in rs]), "travel_m": mean_std(travel[m]),
+                   "all_targets_in_view_every_image": sum(all(r.all_in_view) for r in rs)}
+               for m, rs in runs.items()}
+    summary = {"experiment": GRID_EXPERIMENT, "figure": "Figs. 14-15", "quick": quick, "trials": sims,
+               "images": images, "methods": methods,
+               "paper": "§VI-C, 20 trials, 10 images: mean travel square 2.31 m, triangular 2.22 m, NBV 2.19 m; the "
+                        "square grid's error diverges (re-observing from the same spots), the triangular is similar "
+                        "to NBV; NBV has the lowest trace, the square grid a very poor one.",
+               "experiment_dir": str(exp_dir)}
+    (exp_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    with (exp_dir / "metrics.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["method", "trial", "image", "mean_error_m", "mean_trace_m2", "camera_x_m", "camera_y_m"])
+        for m in GRID_METHODS:
+            for k, r in enumerate(runs[m]):
+                for i, (e, t, pose) in enumerate(zip(r.error, r.trace, r.poses)):
+                    w.writerow([m, k, i, f"{e:.6g}", f"{t:.6g}", f"{pose[0]:.6g}", f"{pose[1]:.6g}"])
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.5), constrained_layout=True)
+    for m, rs in runs.items():
+        axes[0].plot(*np.array(rs[0].poses)[:, :2].T, "o-", color=GRID_COLORS[m], ms=3, label=m)
+        axes[1].semilogy(np.mean([r.error for r in rs], axis=0), color=GRID_COLORS[m], label=m)
+        axes[2].semilogy(np.mean([r.trace for r in rs], axis=0), color=GRID_COLORS[m], label=m)
+    axes[0].set_title("trial 0: camera paths (cf. Fig. 14)")
+    axes[0].set_aspect("equal")
+    axes[1].set_title("mean localization error [m] (cf. Fig. 15a)")
+    axes[2].set_title("mean trace [m^2] (cf. Fig. 15b)")
+    for a in axes:
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8)
+    summary["plot"] = str(exp_dir / f"{GRID_EXPERIMENT}.png")
+    fig.savefig(summary["plot"], dpi=110)
+    plt.close(fig)
+    lines = [f"{GRID_EXPERIMENT} (Figs. 14-15): {sims} trials x {images} images" + (" (quick)" if quick else ""),
+             "  method          final error [m]   final trace [m^2]   travel [m]"]
+    for m, r in methods.items():
+        lines.append(f"  {m:<14} {r['final_error_m']['mean']:10.4f}        {r['final_trace_m2']['mean']:10.3e}"
+                     f"        {r['travel_m']['mean']:6.2f}")
+    lines.append(f"  paper: {summary['paper']}")
+    lines.append(f"  summary: {exp_dir}/summary.json   plot: {summary['plot']}")
+    print("\n".join(lines))
+    return summary
+
+
 NOISE_EXPERIMENT = "nbv-noise-model"
 CHI2_3_95 = 7.815  # the 95 % point of chi-square with 3 degrees of freedom
 DISTORTION = Distortion(dy_right=1.5, f_right_scale=1.003, y_per_disparity=0.02)  # not the paper's: a sim's

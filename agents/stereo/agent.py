@@ -29,6 +29,10 @@ from agents.stereo.rig import StereoRig
 
 FloatArray = npt.NDArray[np.float64]
 METHODS = ("supremum", "centroid", "straight", "circle")
+GRIDS = {  # §VI-C's heuristics: the lattice steps from a node (neighbour sets not printed)
+    "grid-square": [(1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)],
+    "grid-triangle": [(np.cos(k * np.pi / 3), np.sin(k * np.pi / 3)) for k in range(6)],
+}
 
 
 def look_at(r: FloatArray, c: FloatArray) -> FloatArray:
@@ -61,9 +65,12 @@ class StereoParams:
     flow_steps: int = 150  # not printed: at most this many steps per frame
     sigma_v: float = 1.0  # not printed: the accel model's initial velocity std [b / time]
     sigma_a: float = 1.0
+    baseline: float = 1.0  # b, the unit of §V; §VI's rig: 0.04 m
+    on_ground: bool = False  # §VI: a ground robot, the camera turning about the vertical
+    grid_edge: float = 0.25  # §VI-C: the grid heuristics' edge
 
     def rig(self) -> StereoRig:
-        return StereoRig.from_fov(1.0, self.width_px, self.fov_deg)
+        return StereoRig.from_fov(self.baseline, self.width_px, self.fov_deg)
 
     def q(self) -> FloatArray:
         return np.array(self.Q, float).reshape(3, 3)
@@ -88,8 +95,8 @@ class StereoAgent:
     @classmethod
     def create(cls, p: StereoParams, method: str, look: FloatArray | None = None) -> StereoAgent:
         """At the start pose, looking at `look` (default the origin)."""
-        if method not in METHODS:
-            raise ValueError(f"unknown method {method!r}: one of {', '.join(METHODS)}")
+        if method not in METHODS and method not in GRIDS:
+            raise ValueError(f"unknown method {method!r}: one of {', '.join([*METHODS, *GRIDS])}")
         r = np.array(p.start, float)
         return cls(p, method, r, look_at(r, np.zeros(3) if look is None else look))
 
@@ -129,15 +136,42 @@ class StereoAgent:
             rig = self.p.rig()
             pot = NbvPotential(rig, self.R, self.pixel_cov(), prior)
             p0 = self.R.T @ (x_o - self.r)
-            p1 = nbv_step(pot, p0, np.diag(self.p.K), self.p.travel)
-            r_star, z_hat = goal(self.r, self.R, p1 - p0, x_o)
+            dp = nbv_step(pot, p0, np.diag(self.p.K), self.p.travel) - p0
+            if self.p.on_ground:  # keep the camera's height: the world displacement -R dp made horizontal
+                dr = -self.R @ dp
+                dr[2] = 0.0
+                dp = -self.R.T @ dr
+            r_star, z_hat = goal(self.r, self.R, dp, x_o)
             self.r, self.R = realize(self.r, self.R, r_star, z_hat, Barriers(rig, self.p.rho), xs, self.p.travel,
-                                     dt=self.p.flow_dt, max_steps=self.p.flow_steps)
+                                     dt=self.p.flow_dt, max_steps=self.p.flow_steps, on_ground=self.p.on_ground)
+        elif self.method in GRIDS:
+            self._grid(xs, covs)
         elif self.method == "straight":
             self._straight(xs)
         else:
             self._circle(xs)
         return self.r, self.R
+
+    def _grid(self, xs: FloatArray, covs: list[FloatArray]) -> None:
+        """§VI-C: to the neighbouring lattice node whose view of the
+        worst-localized target (9), looking at it, gives the smallest fused
+        trace (8); nodes that would lose a target from view are skipped;
+        staying is not a move."""
+        rig, Q = self.p.rig(), self.pixel_cov()
+        s = supremum_target(covs)
+        best = None
+        for dx, dy in GRIDS[self.method]:
+            n = self.r + self.p.grid_edge * np.array([dx, dy, 0.0])
+            Rn = look_at(n, np.array([xs[s][0], xs[s][1], n[2]]))  # turning about the vertical only
+            if not all(rig.in_view(Rn.T @ (x - n)) for x in xs):
+                continue
+            p = Rn.T @ (xs[s] - n)
+            Sigma = rig.covariance(Rn, rig.jacobian_at(p), Q)
+            value = float(np.trace(np.linalg.inv(np.linalg.inv(covs[s]) + np.linalg.inv(Sigma))))
+            if best is None or value < best[0]:
+                best = (value, n, Rn)
+        if best is not None:
+            _, self.r, self.R = best
 
     def _straight(self, xs: FloatArray) -> None:
         """Toward the estimated centroid, looking at it, until a step would

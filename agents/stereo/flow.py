@@ -111,13 +111,22 @@ class Barriers:
         return bool(np.all(self.phis(P) > 0) and np.all(P[:, 2] > self.rig.b * self.rig.f / self.rig.w))
 
 
+def planar(g_r: FloatArray, g_R: FloatArray, R: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The gradients restricted to a ground robot with a camera turning about
+    the world's vertical (§VI's rig; not printed how): the vertical part of
+    grad_r dropped, grad_R projected onto rotations about R^T e3."""
+    S = skew(R.T @ E[2])
+    return np.array([g_r[0], g_r[1], 0.0]), (np.trace(g_R.T @ S) / np.trace(S.T @ S)) * S
+
+
 def realize(r: FloatArray, R: FloatArray, r_star: FloatArray, z_hat: FloatArray, barriers: Barriers,
             xs: FloatArray, max_travel: float, *, dt: float = 0.01, max_steps: int = 2000,
-            tol: float = 1e-10) -> tuple[FloatArray, FloatArray]:
+            tol: float = 1e-10, on_ground: bool = False) -> tuple[FloatArray, FloatArray]:
     """(24) on psi_hat = psi + barriers (31): r' = -grad_r, R' = -R grad_R,
     by steps R <- R expm(-dt grad_R) (each exactly a rotation), until psi
     falls below `tol` or the camera has travelled `max_travel`. A step that
-    would leave D (28) is halved until it does not."""
+    would leave D (28) is halved until it does not. `on_ground`: the flow
+    restricted by `planar`."""
     r, R = np.asarray(r, float).copy(), np.asarray(R, float).copy()
     travelled = 0.0
     for _ in range(max_steps):
@@ -126,6 +135,8 @@ def realize(r: FloatArray, R: FloatArray, r_star: FloatArray, z_hat: FloatArray,
         g_r, g_R = psi_gradients(r, R, r_star, z_hat)
         b_r, b_R = barriers.gradients(r, R, xs)
         g_r, g_R = g_r + b_r, g_R + b_R
+        if on_ground:
+            g_r, g_R = planar(g_r, g_R, R)
         h = dt
         while True:
             step_r = -h * g_r

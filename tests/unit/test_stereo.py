@@ -283,3 +283,48 @@ def test_world_targets_and_sensing():
     seen = w.sense(np.array([-20.0, 0.0, 0.0]), R)
     assert set(seen) == set(range(5)) and all(np.array_equal(px, np.round(px)) for px in seen.values())
     assert w.sense(np.array([20.0, 0.0, 0.0]), R) == {}  # all behind the camera
+
+
+def test_on_the_ground_the_flow_keeps_height_and_turns_about_the_vertical():
+    """§VI's ground robot: the restricted flow (the r-gradient's vertical
+    part dropped, the SO(3) gradient projected onto rotations about world z)
+    keeps the camera's height and its tilt, and still lowers psi."""
+    from agents.stereo.agent import look_at
+    from agents.stereo.flow import planar
+
+    r = np.array([-3.0, 0.5, 0.0])
+    xs = np.array([[0.2, 0.1, 0.0], [-0.2, -0.3, 0.0], [0.1, 0.3, 0.0]])
+    R = look_at(r, xs.mean(axis=0))
+    up = R.T @ np.array([0.0, 0.0, 1.0])
+    r_star, z_hat = goal(r, R, np.array([0.3, 0.0, -0.2]), xs.mean(axis=0))
+    r_star[2] = 0.0
+    g_r, g_R = planar(*psi_gradients(r, R, r_star, z_hat), R)
+    assert g_r[2] == 0.0 and np.allclose(g_R, -g_R.T)
+    S = skew(up)  # the projection keeps the gradient's component about the vertical
+    assert abs(np.trace(g_R.T @ S) - np.trace(psi_gradients(r, R, r_star, z_hat)[1].T @ S)) < 1e-12
+    r1, R1 = realize(r, R, r_star, z_hat, Barriers(RIG, 1e-6), xs, 1.0, dt=0.05, max_steps=200, on_ground=True)
+    assert r1[2] == pytest.approx(0.0, abs=1e-12) and np.allclose(R1.T @ np.array([0.0, 0.0, 1.0]), up, atol=1e-9)
+    assert psi(r1, R1, r_star, z_hat) < psi(r, R, r_star, z_hat)
+
+
+def test_grid_heuristics_move_along_their_lattice_and_keep_targets_in_view(tmp_path):
+    """§VI-C: every move of a grid heuristic is one lattice step (0.25 m;
+    four directions on the square grid, six on the triangular), and the
+    quick experiment writes its files with every target in view."""
+    import json
+
+    from camnet.experiments import run_experiment
+
+    s = run_experiment("nbv-grid-heuristic", quick=True, runs_root=tmp_path, say=lambda _: None)
+    out = tmp_path / s["experiment_dir"].split("/")[-1]
+    rows = np.genfromtxt(out / "metrics.csv", delimiter=",", names=True, dtype=None, encoding=None)
+    for grid, n_dirs in (("grid-square", 4), ("grid-triangle", 6)):
+        dirs = set()
+        for trial in range(s["trials"]):
+            sel = rows[(rows["method"] == grid) & (rows["trial"] == trial)]
+            steps = np.diff(np.column_stack([sel["camera_x_m"], sel["camera_y_m"]]), axis=0)
+            assert np.allclose(np.linalg.norm(steps, axis=1), 0.25, atol=1e-4)
+            dirs |= {round(float(np.degrees(np.arctan2(dy, dx)))) % 360 for dx, dy in steps}
+        assert dirs <= ({0, 90, 180, 270} if n_dirs == 4 else {0, 60, 120, 180, 240, 300}), dirs
+    m = json.loads((out / "summary.json").read_text())["methods"]
+    assert all(r["all_targets_in_view_every_image"] == s["trials"] for r in m.values()), m
