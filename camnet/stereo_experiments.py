@@ -52,6 +52,8 @@ class Setup:
     quick_images: int
     quick_start: tuple[float, float, float]
     n_targets: int = 5
+    start: tuple[float, float, float] = (-50.0, 0.0, 0.0)
+    on_ground: bool = False
 
 
 SETUPS = {
@@ -67,6 +69,12 @@ SETUPS = {
               "error and trace fall, the trace flattening (process noise (7)); centroid slightly ahead of "
               "supremum; error-trace correlation 0.84 (centroid) and 0.87 (supremum).",
               "rings", 50, 400, 3, 150, (-15.0, 0.0, 0.0)),
+        Setup("nbv-static-2d", "Figs. 3-4",
+              "§V-C, Figs. 3-4 (5 static targets in 2-D): straight is slightly better at first (range "
+              "reduction), then re-observes from one spot and its filter diverges; circle, supremum and centroid "
+              "keep moving and their error keeps falling; supremum and centroid reduce the error by an order of "
+              "magnitude against straight (before it diverges) after about 23 observations.",
+              "static2d", 10, 150, 2, 60, (-15.0, 0.0, 0.0), start=(-15.0, 0.0, 0.0), on_ground=True),
     ]
 }
 
@@ -253,6 +261,10 @@ def plot_noise(e_raw: np.ndarray, e_cor: np.ndarray, nees: dict[str, list[float]
 
 
 def make_world(setup: Setup, p: StereoParams, seed: int) -> StereoWorld:
+    if setup.kind == "static2d":  # the unit square on the ground, the camera's plane
+        rng = np.random.default_rng([seed, 10])
+        xy = rng.uniform(-0.5, 0.5, size=(setup.n_targets, 2))
+        return StereoWorld(p.rig(), np.column_stack([xy, np.zeros(setup.n_targets)]), "static", dt=p.dt, seed=seed)
     if setup.kind == "rings":
         return StereoWorld.rings(p.rig(), seed, radius=1.0, period=40.0, dt=p.dt)
     return StereoWorld.static_cube(p.rig(), setup.n_targets, seed, dt=p.dt)
@@ -271,7 +283,8 @@ def run_experiment(name: str, *, mode: str = "sim", quick: bool = False, trials:
     if mode != "sim":
         raise ValueError(f"{name} runs in --mode sim only so far (the stereo camera is not a camnet agent yet)")
     setup = SETUPS[name]
-    p = StereoParams(model="accel" if setup.kind == "rings" else "static")
+    p = StereoParams(model="accel" if setup.kind == "rings" else "static", start=setup.start,
+                     on_ground=setup.on_ground)
     if quick:
         p = replace(p, start=setup.quick_start)
     sims = trials or (setup.quick_sims if quick else setup.sims)
