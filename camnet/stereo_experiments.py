@@ -3,17 +3,18 @@
 Each runs the four methods (the supremum and centroid objectives of
 Algorithm 1, and the straight and circle baselines of §V-C) on the same
 targets (one seed per simulation), and writes runs/<id>/summary.json (per
-method: the final mean localization error and covariance trace, and whether
-its filter diverged: the error growing over the last part of the run while
-the trace shrinks), metrics.csv (one row per method, simulation and image)
+method: the final mean localization error and covariance trace, and in how
+many simulations its filter diverged, that is became inconsistent: the
+targets' mean NEES over the last quarter of the run above the chi-square
+95 % point), metrics.csv (one row per method, simulation and image)
 and a plot like the paper's figure (mean error and trace per iteration), and
 prints the summary. Only `--mode sim` so far: the stereo camera is not yet a
 camnet agent process (docs/notes.md).
 
 Not printed, and chosen here (`Setup`): five targets; the number of
-images; the Olympic rings' geometry (`world_sim.stereo`). The baselines
-travel the NBV methods' bound per image (the paper: the larger of the two
-NBV runs' distances, which is that bound at nearly every image).
+images; the Olympic rings' geometry (`world_sim.stereo`). As in §V-C the
+baselines travel, at each iteration, the larger of the two NBV runs'
+distances. rho is 1, not §V's 100 (`agents.stereo.agent.StereoParams`).
 """
 
 from __future__ import annotations
@@ -37,7 +38,8 @@ from camnet.runfolder import new_run_id
 from world_sim.stereo import Distortion, StereoWorld, training_set
 
 COLORS = {"supremum": "tab:red", "centroid": "tab:blue", "straight": "tab:green", "circle": "tab:purple"}
-DIVERGE_TAIL = 0.25  # the last quarter of a run: error up while trace down is a diverged filter
+TAIL = 0.25  # the last quarter of a run
+CHI2_3_95 = 7.815  # the 95 % point of chi-square with 3 degrees of freedom
 
 
 @dataclass(frozen=True)
@@ -87,8 +89,9 @@ GRID_COLORS = {"supremum": "tab:red", "grid-square": "tab:purple", "grid-triangl
 def grid_params() -> StereoParams:
     """§VI's rig and §VI-C's set-up: b = 4 cm, a 54-pixel-wide image (1280
     downsampled 24 times; the FoV is not printed: 70 degrees), a ground robot,
-    0.25 m grids, 10 images; the NBV camera travels 0.22 m per image, about
-    the heuristics' travel (the paper picked the grid so the two match).
+    0.25 m grids, 10 images; the NBV camera travels at most 0.22 m per image
+    (the paper picked the grid so the travels about match; here they are
+    reported).
     Targets and start are not printed: three targets in a 0.6 m square, the
     camera 1.5 m from them. Nor is rho for §VI: §V's 100 is in units of b
     (phi ~ 1e3 b^2 there) and in metres with a 4 cm rig it outweighs psi and
@@ -271,10 +274,11 @@ def make_world(setup: Setup, p: StereoParams, seed: int) -> StereoWorld:
 
 
 def diverged(run: NbvRun) -> bool:
-    """Error up over the run's last quarter while the trace went down."""
-    k = max(2, int(len(run.error) * DIVERGE_TAIL))
-    e, t = run.error[-k:], run.trace[-k:]
-    return bool(e[-1] > e[0] and t[-1] < t[0])
+    """The filter no longer believes its error: the targets' mean NEES over
+    the run's last quarter above the chi-square 95 % point (its trace says
+    it knows the targets better than it does)."""
+    k = max(2, int(len(run.nees) * TAIL))
+    return bool(np.nanmean(run.nees[-k:]) > CHI2_3_95)
 
 
 def run_experiment(name: str, *, mode: str = "sim", quick: bool = False, trials: int | None = None,
@@ -296,8 +300,12 @@ def run_experiment(name: str, *, mode: str = "sim", quick: bool = False, trials:
     wall0 = time.monotonic()
     runs: dict[str, list[NbvRun]] = {m: [] for m in METHODS}
     for seed in range(sims):
-        for m in METHODS:
+        for m in ("supremum", "centroid"):
             runs[m].append(run_nbv(p, m, make_world(setup, p, seed), images))
+        # §V-C: the baselines travel, at each iteration, the larger of the two NBV runs' distances
+        schedule = [max(a, b) for a, b in zip(runs["supremum"][-1].moves(), runs["centroid"][-1].moves())]
+        for m in ("straight", "circle"):
+            runs[m].append(run_nbv(p, m, make_world(setup, p, seed), images, travel_schedule=schedule))
         say(f"  simulation {seed + 1}/{sims}: final error " + ", ".join(
             f"{m} {runs[m][-1].error[-1]:.3f}" for m in METHODS) + f"   ({time.monotonic() - wall0:.0f} s)")
     summary = summarize(setup, quick, sims, images, p, runs)
@@ -327,7 +335,10 @@ def summarize(setup: Setup, quick: bool, sims: int, images: int, p: StereoParams
             "min_error_b": mean_std([float(np.nanmin(r.error)) for r in rs]),
             "diverged": sum(diverged(r) for r in rs),
             "all_targets_in_view_every_image": sum(all(r.all_in_view) for r in rs),
-            "error_trace_correlation": mean_std([float(np.corrcoef(r.error, r.trace)[0, 1]) for r in rs]),
+            # as the paper's: of the error and trace curves averaged over the simulations
+            "error_trace_correlation": float(np.corrcoef(np.nanmean([r.error for r in rs], axis=0),
+                                                         np.nanmean([r.trace for r in rs], axis=0))[0, 1]),
+            "final_mean_nees": mean_std([float(np.nanmean(r.nees[-max(2, int(len(r.nees) * TAIL)):])) for r in rs]),
         }
     return {"experiment": setup.name, "figure": setup.figure, "mode": "sim", "quick": quick, "simulations": sims,
             "images": images, "paper": setup.paper, "methods": methods,
@@ -337,12 +348,12 @@ def summarize(setup: Setup, quick: bool, sims: int, images: int, p: StereoParams
 def format_summary(s: dict[str, Any]) -> str:
     lines = [f"{s['experiment']} ({s['figure']}), {s['simulations']} simulations x {s['images']} images"
              + (" (quick)" if s["quick"] else ""),
-             "  method      final error [b]     final trace [b^2]    diverged   all in view   corr(error, trace)"]
+             "  method      final error [b]     final trace [b^2]    inconsistent   all in view   corr(error, trace)"]
     for m, r in s["methods"].items():
         lines.append(f"  {m:<10} {r['final_error_b']['mean']:8.4f} ± {r['final_error_b']['std']:6.4f}"
-                     f"   {r['final_trace_b2']['mean']:9.2e}        {r['diverged']:>3}/{s['simulations']:<3}"
+                     f"   {r['final_trace_b2']['mean']:9.2e}        {r['diverged']:>3}/{s['simulations']:<5}"
                      f"   {r['all_targets_in_view_every_image']:>3}/{s['simulations']:<3}"
-                     f"        {r['error_trace_correlation']['mean']:5.2f}")
+                     f"        {r['error_trace_correlation']:5.2f}")
     lines.append(f"  paper: {s['paper']}")
     lines.append(f"  summary: {s['experiment_dir']}/summary.json   plot: {s.get('plot', '')}")
     return "\n".join(lines)

@@ -30,9 +30,10 @@ FloatArray = npt.NDArray[np.float64]
 @dataclass(frozen=True)
 class Distortion:
     """A calibration error in pixels (not in the paper, which has a real
-    rig): a vertical misalignment of the right image `dy_right`, a focal
-    mismatch of the right camera `f_right_scale`, and a skew of y that grows
-    with disparity, `y_per_disparity`."""
+    rig): a vertical misalignment `dy_right` of the right image (the rig
+    model has one y, the mean of the two images', so y moves by half of
+    it), a focal mismatch of the right camera `f_right_scale`, and a skew of
+    y that grows with disparity, `y_per_disparity`."""
 
     dy_right: float = 0.0
     f_right_scale: float = 1.0
@@ -82,7 +83,7 @@ class StereoWorld:
                          [0.0, -1.1 * a, -a]])
 
     def ring_positions(self, t: float) -> FloatArray:
-        """Clockwise, as seen by a camera on the -x axis looking along +x."""
+        """Counter-clockwise as seen by a camera on the -x axis looking along +x."""
         ph = 2.0 * math.pi * t / self.ring_period + np.arange(5) * 2.0 * math.pi / 5 + self.phase
         offs = self.ring_radius * np.column_stack([np.zeros(5), -np.cos(ph), np.sin(ph)])
         return self.ring_centres() + offs

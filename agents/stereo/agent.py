@@ -56,7 +56,11 @@ class StereoParams:
     fov_deg: float = 70.0
     Q: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)  # Q = I, row-major
     K: tuple[float, float, float] = (1.0, 1.0, 7.0)
-    rho: float = 100.0
+    # §V prints rho = 100. With phi in b^2 (phi ~ z^2) the barrier's push,
+    # about 1000 / z^3, balances psi's pull (at most 0.2 per frame) near
+    # z = 17 b whatever the targets: the NBV camera could never come closer.
+    # rho = 1 lets it approach to about 5 b with every target kept in view.
+    rho: float = 1.0
     travel: float = 0.1  # per frame [b]
     dt: float = 0.1  # between frames (the filters' Dt)
     model: str = "static"  # or "accel" (5b)
@@ -86,6 +90,16 @@ class StereoAgent:
     stopped: bool = False  # the straight baseline, once the FoV would be violated
     noise: NoiseModel | None = None  # §VI-A: correct the raw pixels first, and use its Q
     Q: FloatArray | None = None  # the pixel covariance of (13), if not the params' (or the noise model's)
+    travel_schedule: list[float] | None = None  # straight and circle: the distance of each move (§V-C)
+    moves: int = 0
+
+    def travel(self) -> float:
+        """This move's length: §V-C has the baselines travel what the NBV runs
+        did at the same iteration (the larger of the two); without a schedule,
+        the bound."""
+        if self.travel_schedule and self.moves < len(self.travel_schedule):
+            return self.travel_schedule[self.moves]
+        return self.p.travel
 
     def pixel_cov(self) -> FloatArray:
         if self.Q is not None:
@@ -142,14 +156,19 @@ class StereoAgent:
                 dr[2] = 0.0
                 dp = -self.R.T @ dr
             r_star, z_hat = goal(self.r, self.R, dp, x_o)
-            self.r, self.R = realize(self.r, self.R, r_star, z_hat, Barriers(rig, self.p.rho), xs, self.p.travel,
-                                     dt=self.p.flow_dt, max_steps=self.p.flow_steps, on_ground=self.p.on_ground)
+            # The barrier guards the estimates now in S: one outside (a noisy first
+            # triangulation, a target that moved) would make every step infeasible.
+            inside = np.array([x for x in xs if rig.in_view(self.R.T @ (x - self.r))]).reshape(-1, 3)
+            self.r, self.R = realize(self.r, self.R, r_star, z_hat, Barriers(rig, self.p.rho), inside,
+                                     self.p.travel, dt=self.p.flow_dt, max_steps=self.p.flow_steps,
+                                     on_ground=self.p.on_ground)
         elif self.method in GRIDS:
             self._grid(xs, covs)
         elif self.method == "straight":
             self._straight(xs)
         else:
             self._circle(xs)
+        self.moves += 1
         return self.r, self.R
 
     def _grid(self, xs: FloatArray, covs: list[FloatArray]) -> None:
@@ -180,7 +199,7 @@ class StereoAgent:
             return
         c = xs.mean(axis=0)
         d = c - self.r
-        r1 = self.r + self.p.travel * d / np.linalg.norm(d)
+        r1 = self.r + self.travel() * d / np.linalg.norm(d)
         R1 = look_at(r1, c)
         rig = self.p.rig()
         if all(rig.in_view(R1.T @ (x - r1)) for x in xs):
@@ -190,11 +209,11 @@ class StereoAgent:
 
     def _circle(self, xs: FloatArray) -> None:
         """Round the estimated centroid in the horizontal plane at the
-        current distance, `travel` per frame, looking at it (radius and
+        current distance, `travel()` per frame, looking at it (radius and
         direction not printed: the current distance, counter-clockwise)."""
         c = xs.mean(axis=0)
         d = self.r - c
         rad = float(np.hypot(d[0], d[1]))
-        a = np.arctan2(d[1], d[0]) + self.p.travel / rad
+        a = np.arctan2(d[1], d[0]) + self.travel() / rad
         self.r = np.array([c[0] + rad * np.cos(a), c[1] + rad * np.sin(a), self.r[2]])
         self.R = look_at(self.r, c)

@@ -27,14 +27,21 @@ class NbvRun:
     seen: list[int] = field(default_factory=list)  # targets in view per image
     all_in_view: list[bool] = field(default_factory=list)  # every target in S at each image
     final_nees: list[float] = field(default_factory=list)  # per target: e^T (H U H^T)^-1 e at the end
+    nees: list[float] = field(default_factory=list)  # mean over targets per image
+
+    def moves(self) -> list[float]:
+        """The distance of each move."""
+        return [float(np.linalg.norm(b - a)) for a, b in zip(self.poses, self.poses[1:])]
 
 
-def run_nbv(p: StereoParams, method: str, world: StereoWorld, iterations: int,
-            noise: NoiseModel | None = None, Q: FloatArray | None = None) -> NbvRun:
-    """Image at the start, then `iterations` of (move, targets move, image);
-    `noise` and `Q` as in `StereoAgent`."""
+def run_nbv(p: StereoParams, method: str, world: StereoWorld, images: int,
+            noise: NoiseModel | None = None, Q: FloatArray | None = None,
+            travel_schedule: list[float] | None = None) -> NbvRun:
+    """`images` image pairs: one at the start, then (move, targets move,
+    image) until there are that many; `noise`, `Q` and `travel_schedule` as
+    in `StereoAgent`."""
     agent = StereoAgent.create(p, method, world.targets.mean(axis=0))
-    agent.noise, agent.Q = noise, Q
+    agent.noise, agent.Q, agent.travel_schedule = noise, Q, travel_schedule
     run = NbvRun(method)
 
     def image() -> None:
@@ -47,9 +54,12 @@ def run_nbv(p: StereoParams, method: str, world: StereoWorld, iterations: int,
         run.error.append(float(np.mean(errs)) if errs else float("nan"))
         run.trace.append(float(np.mean([np.trace(kf.position_cov) for kf in agent.kfs.values()])) if errs
                          else float("nan"))
+        nees = [float((H @ kf.z - world.targets[i]) @ np.linalg.solve(kf.position_cov, H @ kf.z - world.targets[i]))
+                for i, kf in agent.kfs.items()]
+        run.nees.append(float(np.mean(nees)) if nees else float("nan"))
 
     image()
-    for _ in range(iterations):
+    for _ in range(images - 1):
         agent.next_pose()
         world.step()
         image()

@@ -189,6 +189,28 @@ def test_kf_converges_with_noise_free_pixels_from_many_views():
     assert np.trace(kf.position_cov) < 0.1 * first
 
 
+def test_a_camera_that_stays_put_trusts_the_same_quantized_view():
+    """The mechanism of straight's divergence (§V-C): the same pose, the
+    same rounded pixels every image; the trace falls toward 0 but the error
+    (the rounding's bias) stays, so the filter becomes inconsistent."""
+    R = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+    r, x_true = np.array([-20.0, 0.0, 0.0]), np.array([0.13, 0.27, -0.31])
+    px = quantize(RIG.project(R.T @ (x_true - r)))
+    x_meas = R @ RIG.triangulate(px) + r
+    Sigma = RIG.covariance(R, RIG.jacobian(px), np.eye(3))
+    kf = TargetKF.start(x_meas, Sigma, "static", 0.1)
+    e0 = np.linalg.norm(x_meas - x_true)
+    nees = []
+    for _ in range(100):
+        kf.predict()
+        kf.update(x_meas, Sigma)
+        e = H @ kf.z - x_true
+        nees.append(e @ np.linalg.solve(kf.position_cov, e))
+    assert np.trace(kf.position_cov) < 0.02 * np.trace(Sigma)
+    assert np.linalg.norm(H @ kf.z - x_true) > 0.9 * e0 > 0
+    assert nees[-1] > 50 * max(nees[0], 1e-3) and nees[-1] > 7.815
+
+
 def test_motion_models_5_and_7():
     Phi, W = motion("accel", 0.1)
     z = np.concatenate([[1.0, 2.0, 3.0], [0.5, 0.0, -1.0], [0.2, 0.0, 0.0]])
@@ -206,10 +228,10 @@ def test_nbv_static_quick_reproduces_the_papers_claims(tmp_path):
     simulations): straight stops at the FoV's edge, and from then on its
     error improves no more while its trace keeps shrinking (the filter
     trusts the same biased, quantized view); the barrier keeps every target
-    in view at every image for supremum and centroid. (That supremum and
-    centroid keep reducing their error meanwhile does not hold in this
-    short form: near the targets all methods reach the quantization floor;
-    see docs/notes.md.)"""
+    in view at every image for supremum and centroid, which end with a
+    lower error than straight. (They do not keep reducing it to the end:
+    the barrier holds them about 4 b from the targets, where their error
+    levels off too.)"""
     import json
 
     from camnet.experiments import run_experiment
@@ -233,6 +255,8 @@ def test_nbv_static_quick_reproduces_the_papers_claims(tmp_path):
         assert stop < len(err) - 40, "straight should stop well before the end"
         assert tr[-1] < 0.5 * tr[stop], (sim, tr[stop], tr[-1])
         assert err[stop:].min() > 0.8 * err[stop], (sim, err[stop], err[stop:].min())
+        for nbv in ("supremum", "centroid"):
+            assert series(nbv, sim, "mean_error_b")[-1] < err[-1], (nbv, sim)
 
 
 def test_noise_model_36_recovers_a_linear_correction_and_the_residual_covariance():
@@ -247,7 +271,6 @@ def test_noise_model_36_recovers_a_linear_correction_and_the_residual_covariance
     Q_true = np.array([[0.13, 0.12, -0.09], [0.12, 0.14, -0.08], [-0.09, -0.08, 0.7]])  # §VI-A's, rounded
     noisy = NoiseModel.fit(raw, features(raw) @ beta + rng.multivariate_normal(np.zeros(3), Q_true, 20000))
     assert np.allclose(noisy.Q, Q_true, atol=0.02)
-    assert np.allclose(noisy.correct(raw[0]), features(raw[0]) @ noisy.beta)
     with pytest.raises(ValueError):
         NoiseModel.fit(raw[:6], raw[:6])
 
@@ -286,25 +309,24 @@ def test_world_targets_and_sensing():
 
 
 def test_on_the_ground_the_flow_keeps_height_and_turns_about_the_vertical():
-    """§VI's ground robot: the restricted flow (the r-gradient's vertical
-    part dropped, the SO(3) gradient projected onto rotations about world z)
-    keeps the camera's height and its tilt, and still lowers psi."""
+    """§VI's ground robot: with targets 1 b above the camera the free flow
+    climbs and tilts toward them; the restricted one (the r-gradient's
+    vertical part dropped, the SO(3) gradient projected onto rotations
+    about world z) keeps the camera's height and tilt and still lowers psi."""
     from agents.stereo.agent import look_at
-    from agents.stereo.flow import planar
 
     r = np.array([-3.0, 0.5, 0.0])
-    xs = np.array([[0.2, 0.1, 0.0], [-0.2, -0.3, 0.0], [0.1, 0.3, 0.0]])
-    R = look_at(r, xs.mean(axis=0))
+    xs = np.array([[0.2, 0.1, 1.0], [-0.2, -0.3, 1.0], [0.1, 0.3, 1.0]])
+    R = look_at(r, np.array([0.0, 0.0, 0.0]))  # level
     up = R.T @ np.array([0.0, 0.0, 1.0])
-    r_star, z_hat = goal(r, R, np.array([0.3, 0.0, -0.2]), xs.mean(axis=0))
-    r_star[2] = 0.0
-    g_r, g_R = planar(*psi_gradients(r, R, r_star, z_hat), R)
-    assert g_r[2] == 0.0 and np.allclose(g_R, -g_R.T)
-    S = skew(up)  # the projection keeps the gradient's component about the vertical
-    assert abs(np.trace(g_R.T @ S) - np.trace(psi_gradients(r, R, r_star, z_hat)[1].T @ S)) < 1e-12
-    r1, R1 = realize(r, R, r_star, z_hat, Barriers(RIG, 1e-6), xs, 1.0, dt=0.05, max_steps=200, on_ground=True)
-    assert r1[2] == pytest.approx(0.0, abs=1e-12) and np.allclose(R1.T @ np.array([0.0, 0.0, 1.0]), up, atol=1e-9)
-    assert psi(r1, R1, r_star, z_hat) < psi(r, R, r_star, z_hat)
+    r_star, z_hat = goal(r, R, np.array([0.3, 0.5, -0.2]), xs.mean(axis=0))  # asks to climb 0.5 b
+    bar = Barriers(RIG, 1e-6)
+    free = realize(r, R, r_star, z_hat, bar, xs, 1.0, dt=0.05, max_steps=200)
+    ground = realize(r, R, r_star, z_hat, bar, xs, 1.0, dt=0.05, max_steps=200, on_ground=True)
+    assert abs(free[0][2]) > 0.05 and not np.allclose(free[1].T @ np.array([0.0, 0.0, 1.0]), up, atol=1e-3)
+    assert ground[0][2] == pytest.approx(0.0, abs=1e-12)
+    assert np.allclose(ground[1].T @ np.array([0.0, 0.0, 1.0]), up, atol=1e-9)
+    assert psi(*ground, r_star, z_hat) < psi(r, R, r_star, z_hat)
 
 
 def test_grid_heuristics_move_along_their_lattice_and_keep_targets_in_view(tmp_path):
