@@ -24,6 +24,7 @@ from agents.coverage.models import covered_fraction
 from camnet.config import Config, load_config
 from camnet.recorder import STATE_METRICS
 from camnet.runfolder import new_run_id, read_metrics
+from camnet.tracking_config import TrackingConfig
 from world_sim.environment import SampledQ, sample_grid
 from world_sim.world import environment_from_config
 
@@ -141,19 +142,24 @@ def _stage_coverage(
     return covered_fraction(model, np.array(states), grid)
 
 
+def up_run_dir(cfg: Config | TrackingConfig, root: Path) -> Path:
+    """`camnet up` of cfg with its run folder under root; that folder."""
+    from camnet.launcher import up
+
+    before = set(root.glob("*")) if root.exists() else set()
+    rc = up(cfg, runs_root=root)
+    (new,) = set(root.glob("*")) - before
+    if rc != 0:
+        raise RuntimeError(f"camnet up of {cfg.run.name} exited with {rc}: see {new}/logs")
+    return new
+
+
 def _run_trial(cfg: Config, mode: str, root: Path) -> Path:
     if mode == "sim":
         from camnet.simrun import run_sim
 
         return Path(run_sim(cfg, runs_root=root, quiet=True)["run_dir"])
-    from camnet.launcher import up
-
-    before = set(root.glob("*")) if root.exists() else set()
-    rc = up(cfg, runs_root=root)
-    if rc != 0:
-        raise RuntimeError(f"camnet up exited with {rc}")
-    (new,) = set(root.glob("*")) - before
-    return new
+    return up_run_dir(cfg, root)
 
 
 def mean_std(values: list[float]) -> dict[str, float]:

@@ -19,6 +19,7 @@ from camnet.config import Config, EventCfg, RobotCfg
 from camnet.recorder import Recorder
 from camnet.report import report
 from camnet.runfolder import create_run_dir, new_run_id, stage_summary
+from camnet.tracking_config import TrackingConfig
 from mesh import wire
 from world_sim.world import World, environment_from_config
 
@@ -140,13 +141,19 @@ class SimRun:
         w.step()
 
 
-def run_sim(cfg: Config, *, runs_root: Path = Path("runs"), quiet: bool = False) -> dict[str, Any]:
-    """Run the scenario to cfg.run.duration_s in virtual time; return the summary."""
+def open_sim_run(cfg: Config | TrackingConfig, runs_root: Path) -> tuple[Path, rr.RecordingStream]:
+    """A `camnet sim` run's folder (config, run.json) and its recording, saved there."""
     run_id = new_run_id(cfg.run.name)
     run_dir = create_run_dir(cfg, run_id, runs_root)
     (run_dir / "run.json").write_text(f'{{"run_id": "{run_id}", "mode": "sim"}}\n')
     rec = rr.RecordingStream("camnet", recording_id=run_id)
     rec.save(str(run_dir / "recording.rrd"))
+    return run_dir, rec
+
+
+def run_sim(cfg: Config, *, runs_root: Path = Path("runs"), quiet: bool = False) -> dict[str, Any]:
+    """Run the scenario to cfg.run.duration_s in virtual time; return the summary."""
+    run_dir, rec = open_sim_run(cfg, runs_root)
     recorder = Recorder(cfg, environment_from_config(cfg), run_dir, rec)
     sim = SimRun(cfg, recorder)
     events = sorted(cfg.events, key=lambda e: e.t_s)

@@ -273,12 +273,16 @@ def make_world(setup: Setup, p: StereoParams, seed: int) -> StereoWorld:
     return StereoWorld.static_cube(p.rig(), setup.n_targets, seed, dt=p.dt)
 
 
+def tail_nees(run: NbvRun) -> float:
+    """The targets' mean NEES over the run's last quarter."""
+    return float(np.nanmean(run.nees[-max(2, int(len(run.nees) * TAIL)):]))
+
+
 def diverged(run: NbvRun) -> bool:
-    """The filter no longer believes its error: the targets' mean NEES over
-    the run's last quarter above the chi-square 95 % point (its trace says
-    it knows the targets better than it does)."""
-    k = max(2, int(len(run.nees) * TAIL))
-    return bool(np.nanmean(run.nees[-k:]) > CHI2_3_95)
+    """The filter no longer believes its error: `tail_nees` above the
+    chi-square 95 % point (its trace says it knows the targets better than
+    it does)."""
+    return tail_nees(run) > CHI2_3_95
 
 
 def run_experiment(name: str, *, mode: str = "sim", quick: bool = False, trials: int | None = None,
@@ -338,7 +342,7 @@ def summarize(setup: Setup, quick: bool, sims: int, images: int, p: StereoParams
             # as the paper's: of the error and trace curves averaged over the simulations
             "error_trace_correlation": float(np.corrcoef(np.nanmean([r.error for r in rs], axis=0),
                                                          np.nanmean([r.trace for r in rs], axis=0))[0, 1]),
-            "final_mean_nees": mean_std([float(np.nanmean(r.nees[-max(2, int(len(r.nees) * TAIL)):])) for r in rs]),
+            "final_mean_nees": mean_std([tail_nees(r) for r in rs]),
         }
     return {"experiment": setup.name, "figure": setup.figure, "mode": "sim", "quick": quick, "simulations": sims,
             "images": images, "paper": setup.paper, "methods": methods,

@@ -30,7 +30,8 @@ def _params_fields() -> dict[str, Any]:
             if f.name not in NOT_CONFIGURED}
 
 
-_ParamsCfg = create_model("_ParamsCfg", __base__=_Strict, **_params_fields())  # type: ignore[call-overload]
+PARAMS_FIELDS = _params_fields()  # name -> (type, default) of each configured TrackingParams field
+_ParamsCfg = create_model("_ParamsCfg", __base__=_Strict, **PARAMS_FIELDS)  # type: ignore[call-overload]
 
 
 class TrackingCfg(_ParamsCfg):  # type: ignore[misc, valid-type]
@@ -44,7 +45,7 @@ class TrackingCfg(_ParamsCfg):  # type: ignore[misc, valid-type]
 
     @model_validator(mode="after")
     def _ranges(self) -> TrackingCfg:
-        for name in _params_fields():
+        for name in PARAMS_FIELDS:
             value = getattr(self, name)
             values = value if isinstance(value, tuple) else (value,)
             if any(isinstance(v, float) and (not math.isfinite(v) or v <= 0) for v in values):
@@ -59,7 +60,7 @@ class TrackingCfg(_ParamsCfg):  # type: ignore[misc, valid-type]
         return self
 
     def params(self, steps: int, robot_start: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> TrackingParams:
-        values = {name: getattr(self, name) for name in _params_fields()}
+        values = {name: getattr(self, name) for name in PARAMS_FIELDS}
         return TrackingParams(**values, steps=steps, robot_start=robot_start)
 
 

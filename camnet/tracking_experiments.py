@@ -192,20 +192,16 @@ class FolderRun:
 
 def run_up(cfg: TrackingConfig, root: Path, robot: str = "r1") -> FolderRun:
     """`camnet up` of cfg under root; its results for `robot`."""
-    from camnet.launcher import up
+    from camnet.experiments import up_run_dir
     from camnet.runfolder import read_metrics
+    from camnet.tracking_report import world_series
 
-    root.mkdir(parents=True, exist_ok=True)
-    before = set(root.iterdir())
-    rc = up(cfg, runs_root=root)
-    (run_dir,) = set(root.iterdir()) - before
-    if rc != 0:
-        raise RuntimeError(f"camnet up of {cfg.run.name} exited with {rc}: see {run_dir}/logs")
+    run_dir = up_run_dir(cfg, root)
     r = json.loads((run_dir / "summary.json").read_text())["robots"][robot]
-    rows = sorted(read_metrics(run_dir))
+    rows = read_metrics(run_dir)
 
     def series(name: str) -> np.ndarray:
-        return np.array([v for _, src, n, v in rows if src == "world" and n == name])
+        return world_series(rows, name)[:, 1]
 
     x, y, yaw = series(f"x_m/{robot}"), series(f"y_m/{robot}"), series(f"yaw_rad/{robot}")
     tx, ty = series("target_x_m/t1"), series("target_y_m/t1")
@@ -257,15 +253,9 @@ def run_team_sim(cfg: TrackingConfig) -> dict[str, float]:
 
 def run_team_up(cfg: TrackingConfig, root: Path) -> dict[str, float]:
     """One arm's run as `camnet up`, scored from its run folder."""
-    from camnet.launcher import up
+    from camnet.experiments import up_run_dir
 
-    root.mkdir(parents=True, exist_ok=True)
-    before = set(root.iterdir())
-    rc = up(cfg, runs_root=root)
-    (run_dir,) = set(root.iterdir()) - before
-    if rc != 0:
-        raise RuntimeError(f"camnet up of {cfg.run.name} exited with {rc}: see {run_dir}/logs")
-    s = json.loads((run_dir / "summary.json").read_text())
+    s = json.loads((up_run_dir(cfg, root) / "summary.json").read_text())
     robots = s["robots"].values()
     return {"team_beta_pct": s["team_beta_pct"], "mean_beta_pct": float(np.mean([r["beta_pct"] for r in robots])),
             "target_rmse_m": float(np.sqrt(np.mean([r["target_rmse_m"] ** 2 for r in robots])))}
@@ -406,7 +396,7 @@ def record_runs(exp_dir: Path, p: TrackingParams, runs: dict[str, TrackingRun]) 
     import rerun.blueprint as rrb
 
     from camnet.blueprint import series
-    from camnet.tracking_recorder import sector_outline
+    from camnet.tracking_recorder import ellipse, sector_outline
 
     rgb = {"visibility": (31, 119, 180), "potential": (214, 39, 40)}
     rec = rr.RecordingStream("camnet", recording_id=exp_dir.name)
@@ -439,13 +429,7 @@ def record_runs(exp_dir: Path, p: TrackingParams, runs: dict[str, TrackingRun]) 
             rec.log(f"world/robots/{m}", rr.Points3D([[q[0], q[1], 0.0]], radii=0.12, colors=[rgb[m]], labels=[m]))
             rec.log(f"world/robots/{m}/fov", rr.LineStrips3D([sector_outline(q, p.alpha, p.gamma)], colors=[rgb[m]],
                                                               radii=0.02))
-            w, v = np.linalg.eigh(cov)
-            angle = float(np.arctan2(v[1, 1], v[0, 1]))
-            rec.log(f"world/estimates/{m}/t1", rr.Ellipsoids3D(
-                centers=[[est[3], est[4], 0.0]], half_sizes=[[2 * np.sqrt(max(w[0], 0)), 2 * np.sqrt(max(w[1], 0)),
-                                                              0.01]],
-                rotation_axis_angles=[rr.RotationAxisAngle(axis=[0, 0, 1], radians=angle - np.pi / 2)],
-                colors=[rgb[m]], fill_mode=rr.components.FillMode.MajorWireframe))
+            rec.log(f"world/estimates/{m}/t1", ellipse(est[3:5], cov, rgb[m]))
             rec.log(f"metrics/tracking/detected/{m}", rr.Scalars(float(r.detected[k])))
             rec.log(f"metrics/tracking/error_m/{m}", rr.Scalars(float(np.hypot(*(est[3:5] - t[:2])))))
     rec.flush()

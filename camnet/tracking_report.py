@@ -20,18 +20,19 @@ from camnet.runfolder import read_metrics
 from camnet.tracking_config import TrackingConfig
 
 
-def _series(rows: list[tuple[float, str, str, float]], name: str) -> np.ndarray:
+def world_series(rows: list[tuple[float, str, str, float]], name: str) -> np.ndarray:
+    """The world's (t, value) rows of metric `name`, in time order, (n, 2)."""
     return np.array(sorted((t, v) for t, src, n, v in rows if src == "world" and n == name)).reshape(-1, 2)
 
 
 def tracking_summary(run_dir: Path, cfg: TrackingConfig) -> dict[str, Any]:
     """Scores from the world's rows of metrics.csv; written to summary.json."""
     rows = read_metrics(run_dir)
-    team = _series(rows, "team_detected")
+    team = world_series(rows, "team_detected")
     robots = {}
     for rid in cfg.roster:
-        det = _series(rows, f"detected/{rid}")
-        err = _series(rows, f"error_m/{rid}")
+        det = world_series(rows, f"detected/{rid}")
+        err = world_series(rows, f"error_m/{rid}")
         if not len(det):
             continue
         misses = np.flatnonzero(det[:, 1] < 0.5)
@@ -42,7 +43,7 @@ def tracking_summary(run_dir: Path, cfg: TrackingConfig) -> dict[str, Any]:
             "target_rmse_m": float(np.sqrt(np.mean(err[:, 1] ** 2))) if len(err) else math.nan,
             "method": cfg.method(rid),
         }
-    late = _series(rows, "late_controls")
+    late = world_series(rows, "late_controls")
     summary = {
         "run_id": run_dir.name, "scenario": "tracking", "steps": len(team),
         "team_beta_pct": 100.0 * float(team[:, 1].mean()) if len(team) else math.nan,
@@ -77,19 +78,19 @@ def plot_tracking(run_dir: Path, cfg: TrackingConfig, summary: dict[str, Any]) -
     rows = read_metrics(run_dir)
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 5), constrained_layout=True,
                                   gridspec_kw={"width_ratios": [1.2, 1]})
-    tx, ty = _series(rows, "target_x_m/t1"), _series(rows, "target_y_m/t1")
+    tx, ty = world_series(rows, "target_x_m/t1"), world_series(rows, "target_y_m/t1")
     if len(tx):
         ax.plot(tx[:, 1], ty[:, 1], color="black", lw=1.5, label="target (truth)")
     for k, rid in enumerate(cfg.roster):
-        x, y = _series(rows, f"x_m/{rid}"), _series(rows, f"y_m/{rid}")
+        x, y = world_series(rows, f"x_m/{rid}"), world_series(rows, f"y_m/{rid}")
         color = np.array(robot_color(cfg.all_robot_ids, rid)) / 255
         if len(x):
             ax.plot(x[:, 1], y[:, 1], color=color, lw=1.2, label=f"{rid} ({cfg.method(rid)})")
-        det = _series(rows, f"detected/{rid}")
+        det = world_series(rows, f"detected/{rid}")
         if len(det):
             seen = det[det[:, 1] > 0.5, 0]
             ax2.plot(seen, np.full(len(seen), k), "|", color=color, ms=10)
-    team = _series(rows, "team_detected")
+    team = world_series(rows, "team_detected")
     if len(team):
         seen = team[team[:, 1] > 0.5, 0]
         ax2.plot(seen, np.full(len(seen), len(cfg.roster)), "|", color="black", ms=10)

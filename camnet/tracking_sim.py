@@ -12,10 +12,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import rerun as rr
-
 from agents.tracking.tracker import TrackerAgent
-from camnet.runfolder import create_run_dir, new_run_id
+from camnet.simrun import open_sim_run
 from camnet.tracking_config import TrackingConfig
 from camnet.tracking_recorder import TrackingRecorder
 from mesh import wire
@@ -118,11 +116,7 @@ def run_tracking_sim(cfg: TrackingConfig, *, runs_root: Path = Path("runs"), qui
     from camnet.report import report
     from camnet.tracking_report import tracking_summary
 
-    run_id = new_run_id(cfg.run.name)
-    run_dir = create_run_dir(cfg, run_id, runs_root)
-    (run_dir / "run.json").write_text(f'{{"run_id": "{run_id}", "mode": "sim"}}\n')
-    rec = rr.RecordingStream("camnet", recording_id=run_id)
-    rec.save(str(run_dir / "recording.rrd"))
+    run_dir, rec = open_sim_run(cfg, runs_root)
     recorder = TrackingRecorder(cfg, run_dir, rec)
     sim = TrackingSim(cfg, recorder)
     events = sorted(cfg.events, key=lambda e: e.t_s)

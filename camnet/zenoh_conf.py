@@ -74,3 +74,12 @@ class Keys:
 
     def alive(self, role: str, name: str = "") -> str:
         return f"{self.root}/alive/{role}" + (f"/{name}" if name else "")
+
+    @staticmethod
+    def parse_alive(key: str) -> tuple[str, str, int]:
+        """(role, name, incarnation) of a liveliness key camnet/<run>/alive/<role>[/<name>[/<joined>]]
+        (incarnation 0 where it has none)."""
+        parts = key.split("/")
+        name = parts[4] if len(parts) > 4 else ""
+        incarnation = int(parts[5]) if len(parts) > 5 and parts[5].isdigit() else 0
+        return parts[3], name, incarnation

@@ -167,9 +167,7 @@ def _run(cfg, session, keys, inbox, world, stop, start_timeout_s, vehicle_timeou
     def handle(tag: str, key: str, data: bytes) -> None:
         nonlocal monitor_up
         if tag == "alive":
-            parts = key.split("/")
-            role, name = parts[3], (parts[4] if len(parts) > 4 else "")
-            incarnation = int(parts[5]) if len(parts) > 5 and parts[5].isdigit() else 0
+            role, name, incarnation = Keys.parse_alive(key)
             if role == "agent":
                 if data == b"+":
                     alive_agents.add(name)

@@ -170,8 +170,7 @@ def run(cfg: TrackingConfig, session: zenoh.Session, run_id: str, stop: threadin
     def handle(tag: str, key: str, data: bytes) -> None:
         nonlocal monitor_up
         if tag == "alive":
-            parts = key.split("/")
-            role, name = parts[3], (parts[4] if len(parts) > 4 else "")
+            role, name, _ = Keys.parse_alive(key)
             if role == "agent":
                 if data == b"+":
                     alive.add(name)
