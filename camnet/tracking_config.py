@@ -42,6 +42,8 @@ class TrackingCfg(_ParamsCfg):  # type: ignore[misc, valid-type]
     objective: Literal["team", "own"] = Field(
         "team", description="team: Alg. 1 on the team's P_d (the union of the FoVs); own: each robot's own")
     target_start: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    lockstep: bool = Field(False, description="camnet up: the world waits for every robot's control before each "
+                           "step (deterministic, as camnet sim) instead of holding a late one")
 
     @model_validator(mode="after")
     def _ranges(self) -> TrackingCfg:

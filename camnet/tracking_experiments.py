@@ -12,8 +12,9 @@ metrics.csv (one row per run) and a plot like
 the paper's figure, and prints the summary.
 
 `--mode up` runs every run as a `camnet up` of a one-tracker scenario
-(world, tracker agent, monitor and router as processes, at `UP_TIME_SCALE`)
-under runs/<id>/runs/, on the same seeds, so the target paths are the same
+(world, tracker agent, monitor and router as processes, at `UP_TIME_SCALE`,
+in lockstep: the world waits for each control) under runs/<id>/runs/, on
+the same seeds, so the target paths are the same
 as in `--mode sim`; beta, the first loss and the RMSE come from each run
 folder's summary (the RMSE there scores the estimates of steps 0 to N - 1,
 as they arrive with the controls, where `--mode sim` scores steps 1 to N).
@@ -162,7 +163,7 @@ def scenario(p: TrackingParams, robots: list[dict[str, Any]], seed: int, name: s
     return TrackingConfig.model_validate({
         "scenario": "tracking",
         "run": {"name": name, "seed": seed, "duration_s": p.steps * p.dt, "time_scale": time_scale},
-        "tracking": {**tracking, "objective": objective},
+        "tracking": {**tracking, "objective": objective, "lockstep": True},  # runs comparable with --mode sim
         "robots": robots,
     })
 

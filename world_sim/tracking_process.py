@@ -9,6 +9,9 @@ the target moves, and each robot gets a `track_sense` message with step k's
 odometry (of the control actually applied), target and landmark readings. It
 replies with a `drive` message: its control for step k + 1 and its target
 estimate after step k's update, which the world scores against the truth.
+With `tracking.lockstep` the world waits for every robot's control before
+it steps (at most `LOCKSTEP_TIMEOUT_S`), so a run does not depend on the
+machine's timing and gives camnet sim's result (the experiments use it).
 The `world` message of step k carries the truth and the scores: detected per
 robot and for the team (any robot measured the target), the running
 detection percentages beta, and each robot's last target estimate and its
@@ -40,6 +43,7 @@ FloatArray = npt.NDArray[np.float64]
 NAME = "world"
 TARGET = "t1"
 MAX_ESTIMATE_M = 1e6
+LOCKSTEP_TIMEOUT_S = 5.0  # with tracking.lockstep, the longest the world waits for a control [s wall]
 
 
 def sense_body(step: int, s: Sensed) -> dict[str, Any]:
@@ -214,6 +218,12 @@ def run(cfg: TrackingConfig, session: zenoh.Session, run_id: str, stop: threadin
             overruns += 1
             wall0 -= lag
         drain()
+        if cfg.tracking.lockstep:  # wait for every robot's control for this step, as camnet sim does
+            deadline = time.monotonic() + LOCKSTEP_TIMEOUT_S
+            while not stop.is_set() and time.monotonic() < deadline and any(
+                    ref.last_drive.get(rid, -1) != ref.world.k for rid in ref.world.robots):
+                time.sleep(0.001)
+                drain()
         while pending and pending[0].t_s <= ref.t_s + 1e-9:
             ev = pending.pop(0)
             pub["ctl"].put(wire.encode("ctl", "scenario", ref.t_s, action=ev.action, robot=ev.robot,

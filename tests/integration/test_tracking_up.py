@@ -90,3 +90,5 @@ def test_visibility_experiment_in_up_mode_matches_sim_mode(tmp_path):
             assert (la is None) == (lb is None) and (la is None or abs(la - lb) <= 5), (la, lb)
     runs = list((tmp_path / up["experiment_dir"].split("/")[-1] / "runs").iterdir())
     assert len(runs) == 4 and all((r / "summary.json").exists() for r in runs)
+    # lockstep: the world waited for every control, so none was late
+    assert all(json.loads((r / "summary.json").read_text())["late_controls"] == 0 for r in runs)
