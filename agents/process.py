@@ -19,30 +19,35 @@ import numpy as np
 import zenoh
 
 from agents.coverage.agent import CoverageAgent
+from agents.stereo.camera import StereoCamera
 from agents.tracking.tracker import TrackerAgent
 from camnet.config import Config, load_config
 from camnet.proc import Guard, log, open_client, process_parser, stop_event, subscribe_into
+from camnet.stereo_config import StereoConfig
 from camnet.tracking_config import TrackingConfig
 from camnet.zenoh_conf import Keys
 from mesh import wire
 from mesh.clock import ClockSync
 from mesh.roster import slots_from_body
-from world_sim.tracking_process import sensed_from
 from world_sim.world import environment_from_config
 
 
 def run(
-    cfg: Config | TrackingConfig, session: zenoh.Session, robot_id: str, run_id: str, stop: threading.Event, *,
-    controls: str = "", joined: int = 0,
+    cfg: Config | TrackingConfig | StereoConfig, session: zenoh.Session, robot_id: str, run_id: str,
+    stop: threading.Event, *, controls: str = "", joined: int = 0,
 ) -> int:
     """`joined` > 0: the robot joined the run at that roster version; its
     agent starts without a slot and takes the one a roster of that version
     or later gives it (a re-added robot's old slot may belong to another)."""
     keys = Keys(run_id)
     name = f"agent {robot_id}"
-    agent: CoverageAgent | TrackerAgent
+    agent: CoverageAgent | TrackerAgent | StereoCamera
+    drive_kind = ""
     if isinstance(cfg, TrackingConfig):
-        agent, sense_kind, world_dt = TrackerAgent.create(robot_id, cfg), "track_sense", cfg.tracking.dt
+        agent, sense_kind, drive_kind, world_dt = TrackerAgent.create(robot_id, cfg), "track_sense", "drive", cfg.dt
+    elif isinstance(cfg, StereoConfig):
+        agent, sense_kind, drive_kind, world_dt = StereoCamera.create(robot_id, cfg), "stereo_sense", \
+            "stereo_drive", cfg.dt
     else:
         agent = CoverageAgent.create(cfg.joined_robot(robot_id, controls, joined), cfg, environment_from_config(cfg))
         sense_kind, world_dt = "sense", cfg.world.dt_s
@@ -86,8 +91,8 @@ def run(
             return None
         if tag == "sense" and isinstance(agent, CoverageAgent):
             agent.on_pose(msg.t_s, np.asarray(msg.body["pose"]))
-        elif tag == "track_sense" and isinstance(agent, TrackerAgent):
-            # the world applies this control at its next step: answer at once.
+        elif tag == sense_kind and not isinstance(agent, CoverageAgent):
+            # the world applies this reply at its next step: answer at once.
             # The readings are stamped with world time as they leave the world,
             # so they are a clock beacon too (the own estimate is stamped with
             # it, and a frame must not be older than what it carries).
@@ -95,11 +100,9 @@ def run(
                 drops.count("sense_not_from_world")
                 return None
             clock.beacon(msg.t_s, time.monotonic())
-            step, odometry, target, landmarks = sensed_from(msg.body)
-            u = agent.on_sense(msg.t_s, step, odometry, target, landmarks)
-            if u is not None:
-                cmd_pub.put(wire.encode("drive", robot_id, msg.t_s, step=step, u=[float(v) for v in u],
-                                        estimate=agent.estimate()))
+            reply = agent.answer(msg.t_s, msg.body)
+            if reply is not None:
+                cmd_pub.put(wire.encode(drive_kind, robot_id, msg.t_s, **reply))
         elif tag == "roster":
             if msg.src != "world":
                 drops.count("roster_not_from_world")

@@ -89,13 +89,13 @@ def main(argv: list[str] | None = None) -> int:
 
             return run_up(_load(a), runs_root=a.runs_dir, viewer=a.viewer, web_port=a.web_port if a.web else None)
         if a.cmd == "sim":
+            from camnet.config import Config
+            from camnet.lockstep_sim import run_lockstep_sim
             from camnet.simrun import run_sim
-            from camnet.tracking_config import TrackingConfig
-            from camnet.tracking_sim import run_tracking_sim
 
             cfg = _load(a)
-            if isinstance(cfg, TrackingConfig):
-                run_tracking_sim(cfg, runs_root=a.runs_dir)
+            if not isinstance(cfg, Config):
+                run_lockstep_sim(cfg, runs_root=a.runs_dir)
             else:
                 run_sim(cfg, runs_root=a.runs_dir)
             return 0

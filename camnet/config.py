@@ -21,6 +21,7 @@ from mesh.links import LinkParams
 from mesh.roster import FREE
 
 if TYPE_CHECKING:
+    from camnet.stereo_config import StereoConfig
     from camnet.tracking_config import TrackingConfig
 
 
@@ -482,23 +483,28 @@ def set_key(data: dict[str, Any], dotted: str, value: Any) -> None:
     node[leaf] = value
 
 
-def parse_config(data: dict[str, Any], source: str = "<config>") -> Config | TrackingConfig:
+def parse_config(data: dict[str, Any], source: str = "<config>") -> Config | TrackingConfig | StereoConfig:
     """A coverage scenario (`Config`), or with `scenario = "tracking"` a
-    tracking one (`camnet.tracking_config.TrackingConfig`)."""
+    tracking one (`camnet.tracking_config.TrackingConfig`), with `scenario =
+    "stereo"` a stereo one (`camnet.stereo_config.StereoConfig`)."""
+    from camnet.stereo_config import StereoConfig
     from camnet.tracking_config import TrackingConfig
 
     kind = data.get("scenario", "coverage")
-    if kind not in ("coverage", "tracking"):
-        raise ConfigError(f"{source}: invalid config\n  scenario: expected 'coverage' or 'tracking', got {kind!r}")
+    if kind not in ("coverage", "tracking", "stereo"):
+        raise ConfigError(f"{source}: invalid config\n  scenario: expected 'coverage', 'tracking' or 'stereo', "
+                          f"got {kind!r}")
     try:
         if kind == "tracking":
             return TrackingConfig.model_validate(data)
+        if kind == "stereo":
+            return StereoConfig.model_validate(data)
         return Config.model_validate(data)
     except ValidationError as err:
         raise ConfigError(_format(err, source)) from None
 
 
-def load_config(path: str | Path, overrides: dict[str, Any] | None = None) -> Config | TrackingConfig:
+def load_config(path: str | Path, overrides: dict[str, Any] | None = None) -> Config | TrackingConfig | StereoConfig:
     """Read a TOML scenario, apply dotted-key overrides, validate."""
     path = Path(path)
     try:

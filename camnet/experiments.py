@@ -24,6 +24,7 @@ from agents.coverage.models import covered_fraction
 from camnet.config import Config, load_config
 from camnet.recorder import STATE_METRICS
 from camnet.runfolder import new_run_id, read_metrics
+from camnet.stereo_config import StereoConfig
 from camnet.tracking_config import TrackingConfig
 from world_sim.environment import SampledQ, sample_grid
 from world_sim.world import environment_from_config
@@ -142,7 +143,7 @@ def _stage_coverage(
     return covered_fraction(model, np.array(states), grid)
 
 
-def up_run_dir(cfg: Config | TrackingConfig, root: Path) -> Path:
+def up_run_dir(cfg: Config | TrackingConfig | StereoConfig, root: Path) -> Path:
     """`camnet up` of cfg with its run folder under root; that folder."""
     from camnet.launcher import up
 

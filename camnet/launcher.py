@@ -27,6 +27,7 @@ from camnet.config import Config
 from camnet.proc import LAUNCHER_PID_ENV, stop_event, subscribe_into
 from camnet.report import report
 from camnet.runfolder import create_run_dir, new_run_id
+from camnet.stereo_config import StereoConfig
 from camnet.tracking_config import TrackingConfig
 from camnet.zenoh_conf import (
     Keys,
@@ -63,7 +64,7 @@ class Child:
 
 @dataclass
 class Launcher:
-    cfg: Config | TrackingConfig
+    cfg: Config | TrackingConfig | StereoConfig
     run_id: str
     run_dir: Path
     endpoint: str
@@ -134,7 +135,7 @@ class Launcher:
             self.spawn_native_viewer(grpc_port)
         for rid in self.cfg.roster:
             self.spawn(f"agent-{rid}", "agent", "agents.process", "--config", cfgp, "--robot", rid)
-        urls = {} if isinstance(self.cfg, TrackingConfig) else self.spawn_vehicles()
+        urls = self.spawn_vehicles() if isinstance(self.cfg, Config) else {}
         self.spawn("world", "world", "world_sim.process", "--config", cfgp,
                    *[arg for rid, url in urls.items() for arg in ("--vehicle-url", f"{rid}={url}")])
         self.write_info()
@@ -270,7 +271,7 @@ def wait_for_port(endpoint: str, *, timeout_s: float, proc: subprocess.Popen[byt
     raise RuntimeError(f"the Zenoh router did not listen on {endpoint} within {timeout_s:.0f} s")
 
 
-def up(cfg: Config | TrackingConfig, *, runs_root: Path = Path("runs"), viewer: bool = False,
+def up(cfg: Config | TrackingConfig | StereoConfig, *, runs_root: Path = Path("runs"), viewer: bool = False,
        web_port: int | None = None) -> int:
     """Run the scenario distributed, in real time scaled by run.time_scale."""
     stop = stop_event()

@@ -27,6 +27,8 @@ from camnet.proc import (
     watch_liveliness,
 )
 from camnet.recorder import Recorder
+from camnet.stereo_config import StereoConfig
+from camnet.stereo_recorder import StereoRecorder
 from camnet.tracking_config import TrackingConfig
 from camnet.tracking_recorder import TrackingRecorder
 from camnet.zenoh_conf import Keys
@@ -50,7 +52,7 @@ def open_recording(run_id: str, run_dir: Path, *, grpc_port: int | None) -> rr.R
 
 
 def run(
-    cfg: Config | TrackingConfig,
+    cfg: Config | TrackingConfig | StereoConfig,
     session: zenoh.Session,
     run_id: str,
     run_dir: Path,
@@ -60,8 +62,13 @@ def run(
 ) -> int:
     keys = Keys(run_id)
     rec = open_recording(run_id, run_dir, grpc_port=grpc_port)
-    recorder = TrackingRecorder(cfg, run_dir, rec) if isinstance(cfg, TrackingConfig) else \
-        Recorder(cfg, environment_from_config(cfg), run_dir, rec)
+    recorder: Recorder
+    if isinstance(cfg, TrackingConfig):
+        recorder = TrackingRecorder(cfg, run_dir, rec)
+    elif isinstance(cfg, StereoConfig):
+        recorder = StereoRecorder(cfg, run_dir, rec)
+    else:
+        recorder = Recorder(cfg, environment_from_config(cfg), run_dir, rec)
     drops = wire.DropCounter()
     inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
     subs = [

@@ -7,17 +7,35 @@ from pathlib import Path
 
 from camnet.config import Config
 from camnet.runfolder import format_summary, stage_summary
+from camnet.stereo_config import StereoConfig
 from camnet.tracking_config import TrackingConfig
 
 
-def report(cfg: Config | TrackingConfig, run_dir: Path) -> dict:  # type: ignore[type-arg]
+def summary_of(cfg: TrackingConfig | StereoConfig, run_dir: Path) -> dict:  # type: ignore[type-arg]
+    """A stepped scenario's summary (also written to summary.json)."""
+    if isinstance(cfg, TrackingConfig):
+        from camnet.tracking_report import tracking_summary
+
+        return tracking_summary(run_dir, cfg)
+    from camnet.stereo_report import stereo_summary
+
+    return stereo_summary(run_dir, cfg)
+
+
+def report(cfg: Config | TrackingConfig | StereoConfig, run_dir: Path) -> dict:  # type: ignore[type-arg]
     """The end-of-run summary, plot and pointers, for either run mode."""
     if isinstance(cfg, TrackingConfig):
-        from camnet.tracking_report import format_tracking_summary, plot_tracking, tracking_summary
+        from camnet.tracking_report import format_tracking_summary, plot_tracking
 
-        summary = tracking_summary(run_dir, cfg)
+        summary = summary_of(cfg, run_dir)
         print(format_tracking_summary(summary))
         draw = plot_tracking
+    elif isinstance(cfg, StereoConfig):
+        from camnet.stereo_report import format_stereo_summary, plot_stereo
+
+        summary = summary_of(cfg, run_dir)
+        print(format_stereo_summary(summary))
+        draw = plot_stereo  # type: ignore[assignment]
     else:
         from camnet.plots import plot_coverage
 

@@ -19,6 +19,7 @@ from camnet.config import Config, EventCfg, RobotCfg
 from camnet.recorder import Recorder
 from camnet.report import report
 from camnet.runfolder import create_run_dir, new_run_id, stage_summary
+from camnet.stereo_config import StereoConfig
 from camnet.tracking_config import TrackingConfig
 from mesh import wire
 from world_sim.world import World, environment_from_config
@@ -141,7 +142,7 @@ class SimRun:
         w.step()
 
 
-def open_sim_run(cfg: Config | TrackingConfig, runs_root: Path) -> tuple[Path, rr.RecordingStream]:
+def open_sim_run(cfg: Config | TrackingConfig | StereoConfig, runs_root: Path) -> tuple[Path, rr.RecordingStream]:
     """A `camnet sim` run's folder (config, run.json) and its recording, saved there."""
     run_id = new_run_id(cfg.run.name)
     run_dir = create_run_dir(cfg, run_id, runs_root)

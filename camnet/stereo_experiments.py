@@ -36,6 +36,7 @@ from agents.stereo.sim import NbvRun, run_nbv
 from camnet.experiments import mean_std
 from camnet.runfolder import new_run_id
 from world_sim.stereo import Distortion, StereoWorld, training_set
+from world_sim.stereo import make_world as stereo_world
 
 COLORS = {"supremum": "tab:red", "centroid": "tab:blue", "straight": "tab:green", "circle": "tab:purple"}
 TAIL = 0.25  # the last quarter of a run
@@ -264,13 +265,8 @@ def plot_noise(e_raw: np.ndarray, e_cor: np.ndarray, nees: dict[str, list[float]
 
 
 def make_world(setup: Setup, p: StereoParams, seed: int) -> StereoWorld:
-    if setup.kind == "static2d":  # the unit square on the ground, the camera's plane
-        rng = np.random.default_rng([seed, 10])
-        xy = rng.uniform(-0.5, 0.5, size=(setup.n_targets, 2))
-        return StereoWorld(p.rig(), np.column_stack([xy, np.zeros(setup.n_targets)]), "static", dt=p.dt, seed=seed)
-    if setup.kind == "rings":
-        return StereoWorld.rings(p.rig(), seed, radius=1.0, period=40.0, dt=p.dt)
-    return StereoWorld.static_cube(p.rig(), setup.n_targets, seed, dt=p.dt)
+    kind = {"static2d": "square"}.get(setup.kind, setup.kind)
+    return stereo_world(kind, p.rig(), seed, n=setup.n_targets, dt=p.dt)
 
 
 def tail_nees(run: NbvRun) -> float:

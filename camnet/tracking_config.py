@@ -104,6 +104,10 @@ class TrackingConfig(TeamMixin, _Strict):
         return self
 
     @property
+    def dt(self) -> float:
+        return self.tracking.dt
+
+    @property
     def steps(self) -> int:
         return int(round(self.run.duration_s / self.tracking.dt))
 

@@ -238,9 +238,9 @@ def team_scenario(arm: str, seed: int, p: TrackingParams) -> TrackingConfig:
 def run_team_sim(cfg: TrackingConfig) -> dict[str, float]:
     """One arm's run in process: the team's beta, the trackers' mean beta
     and the RMSE of their target estimates."""
-    from camnet.tracking_sim import TrackingSim
+    from camnet.lockstep_sim import LockstepSim
 
-    sim = TrackingSim(cfg)
+    sim = LockstepSim(cfg)
     sim.start()
     sq: list[float] = []
     for _ in range(cfg.steps):

@@ -23,11 +23,11 @@ from camnet.simrun import run_sim  # noqa: E402
 def main(which: str = "coverage") -> None:
     with tempfile.TemporaryDirectory() as tmp:
         if which == "tracking":
+            from camnet.lockstep_sim import run_lockstep_sim
             from camnet.recorder import PALETTE
-            from camnet.tracking_sim import run_tracking_sim
 
             cfg = load_config(ROOT / "configs" / "tracking_team.toml", {"run.duration_s": 30.0})
-            run_dir = Path(run_tracking_sim(cfg, runs_root=Path(tmp), quiet=True)["run_dir"])
+            run_dir = Path(run_lockstep_sim(cfg, runs_root=Path(tmp), quiet=True)["run_dir"])
             out, color = ROOT / "docs" / "experiments" / "tracking-team-rerun.png", PALETTE[0]
         else:
             cfg = load_config(ROOT / "configs" / "indoor_coverage.toml")

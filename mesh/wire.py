@@ -21,7 +21,7 @@ SCHEMA_VERSION = 1
 MAX_MESSAGE_BYTES = 64 * 1024
 MAX_ID_CHARS = 64
 MAX_ENTRIES = 256
-MAX_STATE_DIM = 24  # a tracker's: pose + the target's mean and covariance (18)
+MAX_STATE_DIM = 115  # a stereo camera's: position + 8 targets x 14 (agents.stereo.team); a tracker's is 20
 MAX_TEXT_CHARS = 4096
 MAX_TIME_S = 1e7  # world clock bound (about 115 days): later times are not real
 MAX_FRAME = 10**9
@@ -183,6 +183,7 @@ def _roster_consistent(body: dict[str, Any]) -> None:
     if any(k >= body["n_slots"] for k in slots) or len(set(slots)) != len(slots) or len(set(robots)) != len(robots):
         raise Invalid("roster")
 
+
 def _reading(x: Any) -> list[float]:
     """A target reading: [] (not in view) or [range >= 0, bearing]."""
     v = _list_of(_finite, 2)(x)
@@ -191,12 +192,18 @@ def _reading(x: Any) -> list[float]:
     return v
 
 
-def _landmark_reading(x: Any) -> list[float]:
-    """[landmark index, range, bearing] of a `track_sense` message."""
-    v = _vector(3, 3)(x)
-    if v[0] < 0 or v[0] != int(v[0]):
-        raise Invalid("range")
-    return v
+def _indexed(n: int) -> Callable[[Any], list[float]]:
+    """[index >= 0 (an integer), then n - 1 numbers]: a landmark's reading, a stereo target's pixels or
+    estimate."""
+    vector = _vector(n, n)
+
+    def check(x: Any) -> list[float]:
+        v = vector(x)
+        if v[0] < 0 or v[0] != int(v[0]):
+            raise Invalid("range")
+        return v
+
+    return check
 
 
 # required fields per kind; optional ones (with their default) in OPTIONAL
@@ -216,11 +223,16 @@ SCHEMAS: dict[str, dict[str, Callable[[Any], Any]]] = {
     "roster": {"version": _count, "n_slots": _count, "members": _list_of(_member, MAX_ENTRIES)},
     # tracking (Wei et al.): a robot's readings of step k, and its control for step k + 1
     "track_sense": {"step": _count, "odometry": _vector(2, 2), "target": _reading,
-                    "landmarks": _list_of(_landmark_reading, MAX_ENTRIES)},
+                    "landmarks": _list_of(_indexed(3), MAX_ENTRIES)},
     "drive": {"step": _count, "u": _vector(2, 2), "estimate": _vector(0, 5)},
+    # stereo (Freundlich et al.): image k's pose (position, R row-major) and pixels [target, x_L, x_R, y];
+    # the pose of image k + 1 and the estimates after image k [target, x, y, z, covariance upper triangle]
+    "stereo_sense": {"step": _count, "pose": _vector(12, 12), "pixels": _list_of(_indexed(4), MAX_ENTRIES)},
+    "stereo_drive": {"step": _count, "pose": _vector(12, 12), "estimates": _list_of(_indexed(10), MAX_ENTRIES),
+                     "team": _list_of(_indexed(10), MAX_ENTRIES)},
 }
 OPTIONAL: dict[str, dict[str, tuple[Callable[[Any], Any], Any]]] = {
-    "world": {"targets": (_map_of(_vector(2, 4)), {})},  # tracking: each target's (x, y, vx, vy)
+    "world": {"targets": (_map_of(_vector(2, 4)), {})},  # tracking (x, y, vx, vy); stereo (x, y, z)
 }
 # checks across the fields of a kind, after each field passed its own
 CONSISTENT: dict[str, Callable[[dict[str, Any]], None]] = {"roster": _roster_consistent}

@@ -28,10 +28,11 @@ from camnet.proc import (
     watch_liveliness,
 )
 from camnet.proc import drain as drain_queue
+from camnet.stereo_config import StereoConfig
 from camnet.tracking_config import TrackingConfig
 from camnet.zenoh_conf import Keys
 from mesh import wire
-from world_sim import tracking_process
+from world_sim import stereo_process, tracking_process
 from world_sim.world import World
 
 NAME = "world"
@@ -283,6 +284,8 @@ def main(argv: list[str] | None = None) -> int:
     with open_client(a.endpoint, cfg.zenoh.lease_ms) as session:
         if isinstance(cfg, TrackingConfig):
             return tracking_process.run(cfg, session, a.run_id, stop)
+        if isinstance(cfg, StereoConfig):
+            return stereo_process.run(cfg, session, a.run_id, stop)
         return run(cfg, session, a.run_id, stop, vehicle_urls=urls)
 
 

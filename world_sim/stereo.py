@@ -125,3 +125,30 @@ def training_set(rig: StereoRig, distortion: Distortion, n: int, seed: int, z_ra
         raw.append(quantize(distortion.apply(px)))
         truth.append(px)
     return np.array(raw), np.array(truth)
+
+
+TARGET_KINDS = ("static", "square", "rings", "accel")
+
+
+def target_name(i: int) -> str:
+    """Target i's name in messages and recordings."""
+    return f"t{i + 1}"
+
+
+def make_world(kind: str, rig: StereoRig, seed: int, *, n: int = 5, dt: float = 0.1, side: float = 1.0,
+               ring_radius: float = 1.0, ring_period: float = 40.0, accel_sigma: float = 0.05) -> StereoWorld:
+    """The targets of a run: `static` uniform in a cube of `side` at the
+    origin; `square` uniform in the square of `side` on the ground (z = 0,
+    the plane of a ground robot's camera, Figs. 3-4); `rings` the Olympic
+    rings (§V-D); `accel` from the cube's positions, at random constant
+    acceleration."""
+    if kind == "square":
+        xy = np.random.default_rng([seed, 10]).uniform(-side / 2, side / 2, size=(n, 2))
+        return StereoWorld(rig, np.column_stack([xy, np.zeros(n)]), "static", dt=dt, seed=seed)
+    if kind == "rings":
+        return StereoWorld.rings(rig, seed, radius=ring_radius, period=ring_period, dt=dt)
+    if kind not in ("static", "accel"):
+        raise ValueError(f"unknown target kind {kind!r}: one of {', '.join(TARGET_KINDS)}")
+    w = StereoWorld.static_cube(rig, n, seed, side=side, dt=dt, accel_sigma=accel_sigma)
+    w.kind = kind
+    return w

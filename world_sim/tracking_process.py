@@ -10,7 +10,7 @@ odometry (of the control actually applied), target and landmark readings. It
 replies with a `drive` message: its control for step k + 1 and its target
 estimate after step k's update, which the world scores against the truth.
 With `tracking.lockstep` the world waits for every robot's control before
-it steps (at most `LOCKSTEP_TIMEOUT_S`), so a run does not depend on the
+it steps (at most `world_sim.lockstep.LOCKSTEP_TIMEOUT_S`), so a run does not depend on the
 machine's timing and gives camnet sim's result (the experiments use it).
 The `world` message of step k carries the truth and the scores: detected per
 robot and for the team (any robot measured the target), the running
@@ -21,9 +21,7 @@ with the control for step k + 1).
 
 from __future__ import annotations
 
-import queue
 import threading
-import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -32,18 +30,15 @@ import numpy as np
 import numpy.typing as npt
 import zenoh
 
-from camnet.proc import Guard, log, subscribe_into, wait_for_team, watch_liveliness
-from camnet.proc import drain as drain_queue
 from camnet.tracking_config import TrackingConfig
-from camnet.zenoh_conf import Keys
 from mesh import wire
+from world_sim.lockstep import serve
 from world_sim.tracking import Sensed, TrackingWorld
 
 FloatArray = npt.NDArray[np.float64]
 NAME = "world"
 TARGET = "t1"
 MAX_ESTIMATE_M = 1e6
-LOCKSTEP_TIMEOUT_S = 5.0  # with tracking.lockstep, the longest the world waits for a control [s wall]
 
 
 def sense_body(step: int, s: Sensed) -> dict[str, Any]:
@@ -81,9 +76,24 @@ class Referee:
         self.detections = {rid: 0 for rid in self.world.robots}
         self.truth[0] = self.world.target.copy()
 
+    SENSE = "track_sense"
+    DRIVE = "drive"
+
     @property
     def t_s(self) -> float:
         return self.world.k * self.cfg.tracking.dt
+
+    @property
+    def k(self) -> int:
+        return self.world.k
+
+    @property
+    def robots(self) -> list[str]:
+        return list(self.world.robots)
+
+    def first_sense(self, robot: str) -> bytes:
+        """Step 0's message: no readings yet; asks for the first control."""
+        return wire.encode(self.SENSE, NAME, 0.0, step=0, odometry=[0.0, 0.0], target=[], landmarks=[])
 
     def on_drive(self, robot: str, body: Mapping[str, Any]) -> None:
         """A robot's control for the step after `step`, and its estimate at `step`."""
@@ -148,103 +158,4 @@ class Referee:
 
 def run(cfg: TrackingConfig, session: zenoh.Session, run_id: str, stop: threading.Event, *,
         start_timeout_s: float = 30.0) -> int:
-    keys = Keys(run_id)
-    inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
-    ref = Referee(cfg)
-    drops = wire.DropCounter()
-    pub = {name: session.declare_publisher(k) for name, k in
-           [("clock", keys.clock), ("world", keys.world), ("event", keys.event), ("ctl", keys.ctl)]}
-    sense = {rid: session.declare_publisher(keys.sense(rid)) for rid in ref.world.robots}
-    token = session.liveliness().declare_token(keys.alive("world"))
-    subs = [subscribe_into(session, keys.cmd_all, inbox, "drive"),
-            subscribe_into(session, keys.ctl, inbox, "ctl"),
-            watch_liveliness(session, keys.alive_all, inbox)]
-    alive: set[str] = set()
-    monitor_up = False
-
-    def event(action: str, robot: str = "", detail: str = "") -> None:
-        pub["event"].put(wire.encode("event", NAME, ref.t_s, action=action, robot=robot, detail=detail))
-
-    def leave(robot: str, why: str) -> None:
-        if ref.remove(robot):
-            sense.pop(robot, None)
-            event("left", robot, why)
-            log(NAME, f"t={ref.t_s:.2f}s {robot} left the world ({why})")
-
-    def handle(tag: str, key: str, data: bytes) -> None:
-        nonlocal monitor_up
-        if tag == "alive":
-            role, name, _ = Keys.parse_alive(key)
-            if role == "agent":
-                if data == b"+":
-                    alive.add(name)
-                else:
-                    alive.discard(name)
-                    leave(name, "lost")
-            elif role == "monitor":
-                monitor_up = data == b"+"
-            return
-        msg = wire.decode(data, drops, expect=tag)
-        if msg is None:
-            return
-        if tag == "drive" and key.rsplit("/", 1)[-1] == msg.src:
-            ref.on_drive(msg.src, dict(msg.body))
-        elif tag == "ctl" and msg.body["action"] == "remove" and msg.src != "scenario":
-            leave(msg.body["robot"], "removed")
-
-    guard = Guard(NAME, drops)
-
-    def drain() -> None:
-        drain_queue(inbox, guard, handle)
-
-    wait_for_team(NAME, cfg.roster, alive, lambda: monitor_up, drain, stop, start_timeout_s)
-    dt, scale = cfg.tracking.dt, cfg.run.time_scale
-    event("start", "", f"seed {cfg.run.seed}, {len(cfg.roster)} trackers, {cfg.steps} steps, time x{scale}")
-    log(NAME, f"clock started: {cfg.steps} steps of {dt} s at x{scale}")
-    pending = sorted(cfg.events, key=lambda e: e.t_s)
-    # Step 0: the robots' first control, from their priors, before anything moves.
-    pub["clock"].put(wire.encode("clock", NAME, 0.0, running=True))
-    for rid in list(sense):
-        sense[rid].put(wire.encode("track_sense", NAME, 0.0, step=0, odometry=[0.0, 0.0], target=[], landmarks=[]))
-    wall0 = time.monotonic()
-    overruns = 0
-    for k in range(1, cfg.steps + 1):
-        if stop.is_set():
-            break
-        lag = wall0 + k * dt / scale - time.monotonic()
-        if lag > 0:
-            stop.wait(lag)
-        elif lag < -dt / scale:
-            overruns += 1
-            wall0 -= lag
-        drain()
-        if cfg.tracking.lockstep:  # wait for every robot's control for this step, as camnet sim does
-            deadline = time.monotonic() + LOCKSTEP_TIMEOUT_S
-            while not stop.is_set() and time.monotonic() < deadline and any(
-                    ref.last_drive.get(rid, -1) != ref.world.k for rid in ref.world.robots):
-                time.sleep(0.001)
-                drain()
-        while pending and pending[0].t_s <= ref.t_s + 1e-9:
-            ev = pending.pop(0)
-            pub["ctl"].put(wire.encode("ctl", "scenario", ref.t_s, action=ev.action, robot=ev.robot,
-                                       args=ev.ctl_args()))
-            if ev.action == "remove":
-                leave(ev.robot, "removed")
-        senses, world_msg = ref.step()
-        for rid, data in senses.items():
-            sense[rid].put(data)
-        pub["clock"].put(wire.encode("clock", NAME, ref.t_s, running=True))
-        pub["world"].put(world_msg)
-    time.sleep(min(0.5, 2 * dt / scale))  # the last controls and estimates
-    drain()
-    pub["clock"].put(wire.encode("clock", NAME, ref.t_s, running=False))
-    event("end", "", f"{time.monotonic() - wall0:.1f} s wall, {overruns} overruns, {ref.late_controls} late "
-                     f"controls, {drops.total} bad messages")
-    log(NAME, f"clock stopped at step {ref.world.k} ({overruns} steps late, {dict(drops.by_reason)} dropped)")
-    for rid, steps in sorted(ref.late.items()):
-        log(NAME, f"{rid}: {len(steps)} late controls, at steps {steps[:20]}{' ...' if len(steps) > 20 else ''}")
-    time.sleep(0.2)
-    for s in subs:
-        s.undeclare()
-    token.undeclare()
-    return 0
+    return serve(cfg, session, run_id, stop, Referee(cfg), "trackers", start_timeout_s=start_timeout_s)

@@ -135,12 +135,21 @@ class StereoAgent:
 
     def next_pose(self) -> tuple[FloatArray, FloatArray]:
         """Predict every filter and move by the method: the pose of the next image."""
+        self.predict()
+        self.move(self.estimates(), [kf.position_cov for kf in self.kfs.values()])
+        return self.r, self.R
+
+    def predict(self) -> None:
+        """(6a)-(6b) for every filter, to the next image."""
         for kf in self.kfs.values():
             kf.predict()
-        if not self.kfs:
-            return self.r, self.R
-        xs = self.estimates()
-        covs = [kf.position_cov for kf in self.kfs.values()]
+
+    def move(self, xs: FloatArray, covs: list[FloatArray]) -> None:
+        """One move by the method on the targets' predicted positions `xs`
+        and their covariances (the own filters', or the team's)."""
+        if not len(xs):
+            return
+        xs = np.asarray(xs, float).reshape(-1, 3)
         if self.method in ("supremum", "centroid"):
             if self.method == "supremum":
                 o = supremum_target(covs)
@@ -169,7 +178,6 @@ class StereoAgent:
         else:
             self._circle(xs)
         self.moves += 1
-        return self.r, self.R
 
     def _grid(self, xs: FloatArray, covs: list[FloatArray]) -> None:
         """§VI-C: to the neighbouring lattice node whose view of the

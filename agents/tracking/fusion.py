@@ -33,12 +33,8 @@ def covariance_intersection(
 ) -> tuple[FloatArray, FloatArray, float]:
     """(x, P, w) fusing (a, A) and (b, B) with w minimizing tr P."""
     Ai, Bi = np.linalg.inv(A), np.linalg.inv(B)
-    best = None
-    for w in OMEGAS:
-        P = np.linalg.inv(w * Ai + (1.0 - w) * Bi)
-        if best is None or np.trace(P) < best[0]:
-            best = (float(np.trace(P)), w, P)
-    assert best is not None
-    _, w, P = best
+    Ps = np.linalg.inv(OMEGAS[:, None, None] * Ai + (1.0 - OMEGAS)[:, None, None] * Bi)  # every w at once
+    j = int(np.argmin(np.trace(Ps, axis1=1, axis2=2)))
+    w, P = float(OMEGAS[j]), Ps[j]
     x = P @ (w * Ai @ a + (1.0 - w) * Bi @ b)
-    return x, 0.5 * (P + P.T), float(w)
+    return x, 0.5 * (P + P.T), w

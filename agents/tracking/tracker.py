@@ -18,7 +18,9 @@ would leave the filter non-finite is undone.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -30,6 +32,7 @@ from agents.tracking.team import Shared, adopt_if_better, team_estimate, teammat
 from agents.tracking.visibility import p_detect
 from camnet.tracking_config import TrackingConfig
 from mesh.node import MeshNode
+from world_sim.tracking_process import sensed_from
 
 FloatArray = npt.NDArray[np.float64]
 COVER_MAX_AGE_STEPS = 5  # a teammate's FoV counts as covering only while its estimate is this fresh
@@ -122,6 +125,14 @@ class TrackerAgent:
         q = self.core.ekf.q[:3]
         self.p_detect = p_detect(q + B_r(float(q[2]), dt) @ u, mu, Sigma, self.core.p.fov())
         return u
+
+    def answer(self, t_s: float, body: Mapping[str, Any]) -> dict[str, Any] | None:
+        """A `track_sense` body in, the `drive` body out (None: dropped)."""
+        step, odometry, target, landmarks = sensed_from(body)
+        u = self.on_sense(t_s, step, odometry, target, landmarks)
+        if u is None:
+            return None
+        return {"step": step, "u": [float(v) for v in u], "estimate": self.estimate()}
 
     def estimate(self) -> list[float]:
         """The own target position estimate and its covariance: x, y, pxx, pxy, pyy."""

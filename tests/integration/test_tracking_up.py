@@ -13,8 +13,8 @@ import pytest
 from helpers import check_tables_drop, left_times, recorded_entities
 
 from camnet.config import load_config
+from camnet.lockstep_sim import LockstepSim
 from camnet.runfolder import read_metrics
-from camnet.tracking_sim import TrackingSim
 
 pytestmark = pytest.mark.integration
 CONFIG = "configs/tracking_team.toml"
@@ -59,7 +59,7 @@ def test_trackers_over_processes_share_estimates_and_survive_a_removal_and_a_kil
     # camnet sim draws for the seed.
     rows = read_metrics(run.run_dir)
     up_x = [v for _, src, name, v in sorted(rows) if src == "world" and name == "target_x_m/t1"]
-    sim = TrackingSim(cfg)
+    sim = LockstepSim(cfg)
     sim.start()
     sim_x = []
     for _ in range(cfg.steps):

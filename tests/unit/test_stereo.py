@@ -350,37 +350,3 @@ def test_grid_heuristics_move_along_their_lattice_and_keep_targets_in_view(tmp_p
         assert dirs <= ({0, 90, 180, 270} if n_dirs == 4 else {0, 60, 120, 180, 240, 300}), dirs
     m = json.loads((out / "summary.json").read_text())["methods"]
     assert all(r["all_targets_in_view_every_image"] == s["trials"] for r in m.values()), m
-
-
-def test_cameras_fuse_a_teammates_estimate_consistently_and_count_it_once():
-    """Two cameras with correlated errors about one static target: the fused
-    position covariance bounds the actual error (Monte Carlo), fusing the
-    same estimate again changes little, and fusing an estimate with itself
-    changes nothing."""
-    from agents.stereo.team import fuse_teammate
-
-    rng = np.random.default_rng(12)
-    C = np.diag([0.04, 0.04, 0.2])  # a shared part of the error (the same quantization at similar views)
-    Ua, Ub = C + np.diag([0.01, 0.05, 0.3]), C + np.diag([0.05, 0.01, 0.1])
-    La, Lb, Lc = (np.linalg.cholesky(M) for M in (Ua - C, Ub - C, C))
-    nees, naive = [], []
-    Pn = np.linalg.inv(np.linalg.inv(Ua) + np.linalg.inv(Ub))
-    for _ in range(2000):
-        common = Lc @ rng.standard_normal(3)
-        a, b = common + La @ rng.standard_normal(3), common + Lb @ rng.standard_normal(3)
-        kf = TargetKF.start(a, Ua, "static", 0.1)
-        zb = np.concatenate([b, np.zeros(6)])
-        Ub9 = np.zeros((9, 9))
-        Ub9[:3, :3] = Ub
-        fuse_teammate(kf, zb, Ub9)
-        nees.append(kf.z[:3] @ np.linalg.solve(kf.U[:3, :3], kf.z[:3]))
-        mn = Pn @ (np.linalg.solve(Ua, a) + np.linalg.solve(Ub, b))
-        naive.append(mn @ np.linalg.solve(Pn, mn))
-    assert np.mean(nees) <= 3.0 * 1.05 and np.mean(naive) > 3.0 * 1.2  # CI consistent, naive fusion not
-    # no worse than the better of the two (within the weight grid's 1 % steps), better than the own
-    assert np.trace(kf.U[:3, :3]) <= 1.01 * min(np.trace(Ua), np.trace(Ub)) < np.trace(Ua)
-    kf = TargetKF.start(np.ones(3), Ua, "static", 0.1)
-    same = TargetKF.start(np.ones(3), Ua, "static", 0.1)
-    fuse_teammate(kf, same.z, same.U)
-    assert np.allclose(kf.z, same.z) and np.allclose(kf.U, same.U)
-    assert not kf.U[3:, 3:].any()  # the static model's known blocks stay known

@@ -12,8 +12,8 @@ import pytest
 from agents.tracking.models import Phi_t, Q_t
 from agents.tracking.team import Shared, adopt_if_better, predict, team_estimate, teammate_pose
 from camnet.config import ConfigError, load_config
+from camnet.lockstep_sim import LockstepSim, run_lockstep_sim
 from camnet.tracking_config import TrackingConfig
-from camnet.tracking_sim import TrackingSim, run_tracking_sim
 from mesh import wire
 
 TEAM = "configs/tracking_team.toml"
@@ -172,7 +172,7 @@ def test_a_tracker_far_from_the_target_follows_it_through_the_mesh():
     for loss in (0.0, 1.0):
         cfg = team_cfg(**{"run.duration_s": 16.0, "robots": robots, "mesh.link.loss": loss,
                           "tracking.objective": "own"})
-        sim = TrackingSim(cfg)
+        sim = LockstepSim(cfg)
         sim.start()
         e = []
         for _ in range(cfg.steps):
@@ -192,7 +192,7 @@ def test_team_run_writes_its_folder(tmp_path):
     from camnet.runfolder import read_metrics
 
     cfg = team_cfg(**{"run.duration_s": 10.0})
-    summary = run_tracking_sim(cfg, runs_root=tmp_path, quiet=True)
+    summary = run_lockstep_sim(cfg, runs_root=tmp_path, quiet=True)
     run_dir = tmp_path / summary["run_id"]
     on_disk = json.loads((run_dir / "summary.json").read_text())
     assert on_disk["steps"] == 50 and set(on_disk["robots"]) == {"r1", "r2", "r3"}
@@ -291,7 +291,7 @@ def test_one_tracker_on_the_mesh_runs_exactly_as_the_pure_loop():
     p = TrackingParams(steps=120, target_sigma=0.3)
     for method in ("visibility", "potential"):
         pure = run_tracking(p, method, seed=4)
-        sim = TrackingSim(single_config(p, method, 4, "x"))
+        sim = LockstepSim(single_config(p, method, 4, "x"))
         sim.start()
         for k in range(p.steps):
             sim.step()

@@ -52,7 +52,7 @@ def test_each_fault_is_counted_by_reason():
     assert reason_for(raw(frame=True)) == "type"
     assert reason_for(raw(src=7)) == "type"
     assert reason_for(raw(entries=[["r1", 1.0, []]])) == "size"
-    assert reason_for(raw(entries=[["r1", 1.0, [0.0] * 100]])) == "size"
+    assert reason_for(raw(entries=[["r1", 1.0, [0.0] * (wire.MAX_STATE_DIM + 1)]])) == "size"
     assert reason_for(raw(entries=[["r1", 1.0, [0.0]]] * 1000)) == "size"
     assert reason_for(msgpack.packb({"v": 1, "k": "air", "src": "r1", "t": 1.0})) == "missing"
     assert reason_for(b"\x00" * (wire.MAX_MESSAGE_BYTES + 1)) == "oversized"

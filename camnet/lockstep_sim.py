@@ -1,7 +1,9 @@
-"""`camnet sim` of a tracking scenario: the world (`Referee`), the trackers
-(`TrackerAgent`, each with its mesh node) and the air stepped in one process
-in virtual time, through the same messages as `camnet up`. Deterministic for
-a seed; writes the same run folder.
+"""`camnet sim` of a stepped scenario (tracking, stereo): the world's
+referee (`world_sim.tracking_process.Referee`, `world_sim.stereo_process.
+StereoReferee`), the robots (`TrackerAgent`, `StereoCamera`, each with its
+mesh node) and the air stepped in one process in virtual time, through the
+same messages as `camnet up`. Deterministic for a seed; writes the same run
+folder.
 """
 
 from __future__ import annotations
@@ -12,26 +14,35 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from agents.stereo.camera import StereoCamera
 from agents.tracking.tracker import TrackerAgent
+from camnet.recorder import Recorder
 from camnet.simrun import open_sim_run
+from camnet.stereo_config import StereoConfig
 from camnet.tracking_config import TrackingConfig
-from camnet.tracking_recorder import TrackingRecorder
 from mesh import wire
-from world_sim.tracking_process import Referee, sensed_from
+from world_sim.lockstep import Referee
+from world_sim.stereo_process import StereoReferee
+from world_sim.tracking_process import Referee as TrackingReferee
 
 
 @dataclass
-class TrackingSim:
-    cfg: TrackingConfig
-    recorder: TrackingRecorder | None = None
+class LockstepSim:
+    cfg: TrackingConfig | StereoConfig
+    recorder: Recorder | None = None
     ref: Referee = field(init=False)
-    agents: dict[str, TrackerAgent] = field(init=False)
+    agents: dict[str, TrackerAgent | StereoCamera] = field(init=False)
     pending_leave: list[tuple[float, str, str]] = field(default_factory=list)
     drops: wire.DropCounter = field(default_factory=wire.DropCounter)
 
     def __post_init__(self) -> None:
-        self.ref = Referee(self.cfg)
-        self.agents = {rid: TrackerAgent.create(rid, self.cfg) for rid in self.cfg.roster}
+        cfg = self.cfg
+        if isinstance(cfg, TrackingConfig):
+            self.ref = TrackingReferee(cfg)
+            self.agents = {rid: TrackerAgent.create(rid, cfg) for rid in cfg.roster}
+        else:
+            self.ref = StereoReferee(cfg)
+            self.agents = {rid: StereoCamera.create(rid, cfg) for rid in cfg.roster}
 
     def _record(self, data: bytes) -> None:
         if self.recorder is not None:
@@ -47,18 +58,16 @@ class TrackingSim:
             self.event("world", "left", robot, why)
 
     def _drive(self, rid: str, t_s: float, data: bytes) -> None:
-        """A robot's readings (a `track_sense` message) in, its control out."""
-        msg = wire.decode(data, self.drops, expect="track_sense")
+        """A robot's readings in, its reply out."""
+        msg = wire.decode(data, self.drops, expect=self.ref.SENSE)
         agent = self.agents.get(rid)
         if msg is None or agent is None:
             return
-        step, odometry, target, landmarks = sensed_from(msg.body)
-        u = agent.on_sense(t_s, step, odometry, target, landmarks)
-        if u is None:
+        reply = agent.answer(t_s, msg.body)
+        if reply is None:
             return
-        # through the wire, as in `camnet up`: a drive that would not decode is dropped and counted
-        drive = wire.decode(wire.encode("drive", rid, t_s, step=step, u=[float(v) for v in u],
-                                        estimate=agent.estimate()), self.drops, expect="drive")
+        # through the wire, as in `camnet up`: a reply that would not decode is dropped and counted
+        drive = wire.decode(wire.encode(self.ref.DRIVE, rid, t_s, **reply), self.drops, expect=self.ref.DRIVE)
         if drive is not None:
             self.ref.on_drive(rid, drive.body)
 
@@ -89,15 +98,14 @@ class TrackingSim:
                 agent.node.apply_ctl(ev.action, ev.robot, ev.args)
 
     def start(self) -> None:
-        """Step 0: every robot's first control, from its prior."""
+        """Step 0: every robot's first reply."""
         for rid in self.agents:
-            self._drive(rid, 0.0, wire.encode("track_sense", "world", 0.0, step=0, odometry=[0.0, 0.0], target=[],
-                                              landmarks=[]))
+            self._drive(rid, 0.0, self.ref.first_sense(rid))
 
     def step(self) -> None:
         """The mesh between two steps, then one world step and the replies."""
         t0 = self.ref.t_s
-        t1 = t0 + self.cfg.tracking.dt
+        t1 = t0 + self.cfg.dt
         for due, robot, why in [p for p in self.pending_leave if p[0] <= t0]:
             self.pending_leave.remove((due, robot, why))
             self._leave(robot, why)
@@ -111,18 +119,23 @@ class TrackingSim:
             self._drive(rid, self.ref.t_s, data)
 
 
-def run_tracking_sim(cfg: TrackingConfig, *, runs_root: Path = Path("runs"), quiet: bool = False) -> dict[str, Any]:
-    """The scenario to the end in virtual time; the run folder's summary."""
-    from camnet.report import report
-    from camnet.tracking_report import tracking_summary
+def run_lockstep_sim(cfg: TrackingConfig | StereoConfig, *, runs_root: Path = Path("runs"),
+                     quiet: bool = False) -> dict[str, Any]:
+    """The scenario to the end in virtual time; the run folder's summary
+    (`quiet`: not printed, no plot)."""
+    from camnet.report import report, summary_of
+    from camnet.stereo_recorder import StereoRecorder
+    from camnet.tracking_recorder import TrackingRecorder
 
     run_dir, rec = open_sim_run(cfg, runs_root)
-    recorder = TrackingRecorder(cfg, run_dir, rec)
-    sim = TrackingSim(cfg, recorder)
+    recorder = TrackingRecorder(cfg, run_dir, rec) if isinstance(cfg, TrackingConfig) else \
+        StereoRecorder(cfg, run_dir, rec)
+    sim = LockstepSim(cfg, recorder)
     events = sorted(cfg.events, key=lambda e: e.t_s)
     wall0 = last_print = time.monotonic()
     try:
-        sim.event("sim", "start", "", f"seed {cfg.run.seed}, {len(cfg.roster)} trackers, {cfg.steps} steps")
+        what = "trackers" if isinstance(cfg, TrackingConfig) else "cameras"
+        sim.event("sim", "start", "", f"seed {cfg.run.seed}, {len(cfg.roster)} {what}, {cfg.steps} steps")
         sim.start()
         for _ in range(cfg.steps):
             while events and events[0].t_s <= sim.ref.t_s + 1e-9:
@@ -130,12 +143,12 @@ def run_tracking_sim(cfg: TrackingConfig, *, runs_root: Path = Path("runs"), qui
             sim.step()
             if not quiet and time.monotonic() - last_print > 5.0:
                 last_print = time.monotonic()
-                print(f"  sim step {sim.ref.world.k} / {cfg.steps}", file=sys.stderr)
+                print(f"  sim step {sim.ref.k} / {cfg.steps}", file=sys.stderr)
         sim.event("sim", "end", "", f"{time.monotonic() - wall0:.1f} s wall")
     finally:
         recorder.close()
         rec.flush()
         rec.disconnect()
-    summary = tracking_summary(run_dir, cfg) if quiet else report(cfg, run_dir)
+    summary = summary_of(cfg, run_dir) if quiet else report(cfg, run_dir)
     summary["run_dir"] = str(run_dir)
     return summary

@@ -1,0 +1,212 @@
+"""A stereo camera on the mesh: the camera of Freundlich et al.
+(`StereoAgent`: one Kalman filter per target and Algorithm 1) plus a mesh
+node that shares its estimates with the team (`team`), with no I/O. The
+agent process and `camnet sim` both drive it.
+
+Each image (`on_sense`): the world reports the rig's pose (§II assumes it
+known) and the quantized pixels of the targets in view; the filters update
+(6c)-(6e); the own estimates go into the mesh table; the team estimates are
+fused from them and the teammates' entries (for the report); the filters
+predict (6a)-(6b) and the camera moves by its method, on the team's
+estimates predicted to the next image when `stereo.objective = "team"`, on
+its own otherwise. It answers with the pose of its next image. Between
+images `tick` runs the node's TDMA slot and deliveries. Readings that
+cannot be this run's (an old image, a pose that is not a rotation, pixels
+off the image, a target that does not exist) are dropped and counted, and
+an update that would leave a filter non-finite is undone.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from agents.coverage.agent import TickOutput
+from agents.stereo.agent import StereoAgent, look_at
+from agents.stereo.team import Shared, TeamEstimate, team_estimates
+from camnet.stereo_config import StereoConfig
+from mesh.node import MeshNode
+from world_sim.stereo import target_name
+
+FloatArray = npt.NDArray[np.float64]
+ROTATION_TOL = 1e-6
+ESTIMATE_NAMES = ("x", "y", "z", "cxx", "cxy", "cxz", "cyy", "cyz", "czz")  # telemetry: mean, upper triangle
+_IU = np.triu_indices(3)
+
+
+def pose_body(r: FloatArray, R: FloatArray) -> list[float]:
+    """A pose on the wire: position, then R row-major (12 numbers)."""
+    return [*map(float, r), *map(float, np.asarray(R).ravel())]
+
+
+def pose_from(v: list[float]) -> tuple[FloatArray, FloatArray] | None:
+    """(r, R) of a wire pose; None unless R is a rotation (to `ROTATION_TOL`)."""
+    a = np.asarray(v, float)
+    r, R = a[:3], a[3:12].reshape(3, 3)
+    if np.abs(R.T @ R - np.eye(3)).max() > ROTATION_TOL or np.linalg.det(R) < 0:
+        return None
+    return r, R
+
+
+def estimate_rows(est: Mapping[int, tuple[FloatArray, FloatArray]]) -> list[list[float]]:
+    """Estimates on the wire: [index, x, y, z, the covariance's upper triangle (6)] per target."""
+    return [[float(i), *map(float, m), *map(float, np.asarray(c)[_IU])] for i, (m, c) in sorted(est.items())]
+
+
+def estimates_from(rows: list[list[float]]) -> dict[int, tuple[FloatArray, FloatArray]]:
+    out = {}
+    for row in rows:
+        c = np.zeros((3, 3))
+        c[_IU] = row[4:10]
+        out[int(row[0])] = (np.array(row[1:4]), c + np.triu(c, 1).T)
+    return out
+
+
+@dataclass
+class StereoCamera:
+    robot_id: str
+    cfg: StereoConfig
+    core: StereoAgent
+    node: MeshNode
+    step: int = -1
+    gated: int = 0
+    team: dict[int, TeamEstimate] | None = None  # at the last image
+    reported: dict[int, tuple[FloatArray, FloatArray]] | None = None  # the own estimates at the last image
+
+    @classmethod
+    def create(cls, robot_id: str, cfg: StereoConfig) -> StereoCamera:
+        m = cfg.mesh
+        node = MeshNode.create(robot_id, cfg.initial_slots(), selection=m.selection,
+                               slot_len=m.slot_entries(cfg.n_slots), frame_s=m.frame_s(cfg.n_slots),
+                               staleness_s=m.staleness_s, link=m.link.params(), seed=cfg.run.seed)
+        core = StereoAgent.create(cfg.params(robot_id), cfg.method(robot_id), np.array(cfg.robot(robot_id).look))
+        return cls(robot_id, cfg, core, node)
+
+    @property
+    def n_targets(self) -> int:
+        return 5 if self.cfg.stereo.targets == "rings" else self.cfg.stereo.n_targets
+
+    def teammates(self, t_s: float) -> list[tuple[Shared, float]]:
+        """Each teammate's shared estimates in the mesh table, and their age [s]."""
+        out = []
+        for e in self.node.table.neighbours(t_s).values():
+            shared = Shared.unpack(e.state)
+            if shared is None:
+                self.node.stats.wire_drops.count("not_a_camera_state")
+            else:
+                out.append((shared, t_s - e.stamp_s))
+        return out
+
+    def readings_fault(self, step: int, pose: tuple[FloatArray, FloatArray] | None,
+                       pixels: dict[int, FloatArray]) -> str | None:
+        """Why an image's readings cannot be this run's, or None (the wire
+        checked types, sizes and finiteness; this checks them against the
+        scenario)."""
+        if step <= self.step:
+            return "sense_step_not_new"
+        if pose is None:
+            return "sense_pose_not_a_rotation"
+        if any(not 0 <= i < self.n_targets for i in pixels):
+            return "sense_target_index"
+        w = self.core.p.width_px
+        if any(np.abs(px).max() > w for px in pixels.values()):
+            return "sense_pixels_off_image"
+        return None
+
+    def on_sense(self, t_s: float, step: int, pose: tuple[FloatArray, FloatArray] | None,
+                 pixels: dict[int, FloatArray]) -> tuple[FloatArray, FloatArray] | None:
+        """Image `step` taken at `pose`; returns the pose of the next image,
+        or None for readings that are dropped (counted in the node's wire
+        drops; the world then holds the camera where it is)."""
+        fault = self.readings_fault(step, pose, pixels)
+        if fault is not None:
+            self.node.stats.wire_drops.count(fault)
+            return None
+        assert pose is not None
+        core = self.core
+        core.r, core.R = pose
+        kfs = copy.deepcopy(core.kfs)
+        core.observe(pixels)
+        if not all(np.all(np.isfinite(kf.z)) and np.all(np.isfinite(kf.U)) for kf in core.kfs.values()):
+            core.kfs = kfs  # an update that broke a filter is not kept
+            self.node.stats.wire_drops.count("sense_broke_filter")
+            return None
+        self.step = step
+        self.node.table.set_own(t_s, np.array(Shared.of(core.r, core.kfs).pack()))
+        others = self.teammates(t_s)
+        model = core.p.model
+        self.reported = self.own()
+        self.team, gated = team_estimates(self.reported, others, model)
+        self.gated += gated
+        core.predict()
+        if self.cfg.stereo.objective == "team" and others:
+            dt = core.p.dt
+            ahead, _ = team_estimates(self.own(), [(s, age + dt) for s, age in others], model)
+            ids = sorted(ahead)
+            core.move(np.array([ahead[i].mean for i in ids]), [ahead[i].cov for i in ids])
+        else:
+            core.move(core.estimates(), [kf.position_cov for kf in core.kfs.values()])
+        return core.r, core.R
+
+    def own(self) -> dict[int, tuple[FloatArray, FloatArray]]:
+        """Each filter's position marginal (mean, covariance)."""
+        return {i: (kf.z[:3].copy(), kf.position_cov) for i, kf in self.core.kfs.items()}
+
+    def answer(self, t_s: float, body: Mapping[str, Any]) -> dict[str, Any] | None:
+        """A `stereo_sense` body in, the `stereo_drive` body out (None: dropped)."""
+        step = int(body["step"])
+        nxt = self.on_sense(t_s, step, pose_from(body["pose"]),
+                            {int(row[0]): np.asarray(row[1:4], float) for row in body["pixels"]})
+        if nxt is None:
+            return None
+        team = {i: (e.mean, e.cov) for i, e in (self.team or {}).items()}
+        return {"step": step, "pose": pose_body(*nxt), "estimates": estimate_rows(self.reported or {}),
+                "team": estimate_rows(team)}
+
+    def on_air(self, t_s: float, data: bytes) -> None:
+        self.node.receive(t_s, data)
+
+    def on_roster(self, version: int, slots: list[str]) -> None:
+        self.node.set_roster(version, slots)
+
+    def next_wake_s(self, t_s: float) -> float:
+        return self.node.next_wake_s(t_s)
+
+    def tick(self, t_s: float) -> TickOutput:
+        """The TDMA slot and deliveries; a report once per frame, in the slot."""
+        self.node.deliver_due(t_s)
+        air = self.node.maybe_transmit(t_s)
+        if air is None:
+            return TickOutput()
+        s = self.node.stats
+        own = self.reported or {}
+        team = self.team or {}
+        values: dict[str, object] = {
+            "targets": float(len(own)),
+            "own_trace": float(np.mean([np.trace(c) for _, c in own.values()])) if own else 0.0,
+            "team_trace": float(np.mean([np.trace(e.cov) for e in team.values()])) if team else 0.0,
+            "gated": float(self.gated),
+            "neighbours": float(len(self.node.table.neighbours(t_s))),
+            "frames_sent": float(s.frames_sent),
+            "frames_heard": float(s.frames_heard),
+            "missed_slots": float(s.missed_slots),
+            "link_drops": float(sum(s.link_drops.values())),
+            "wire_drops": float(s.wire_drops.total),
+            "age": {rid: float(a) for rid, a in self.node.table.ages(t_s).items()},
+            "estimate": {f"{target_name(i)}/{name}": float(v) for i, (m, c) in sorted(own.items())
+                         for name, v in zip(ESTIMATE_NAMES, [*m, *c[_IU]])},
+        }
+        heard = sorted(self.node.heard_since_report)
+        self.node.heard_since_report.clear()
+        return TickOutput(air=air, telemetry=values, heard=heard)
+
+
+def start_pose(cfg: StereoConfig, robot_id: str) -> tuple[FloatArray, FloatArray]:
+    """Where a camera takes its first image: its start, looking at its `look` point."""
+    r = np.array(cfg.robot(robot_id).start, float)
+    return r, look_at(r, np.array(cfg.robot(robot_id).look, float))

@@ -1,0 +1,152 @@
+"""The stereo scenario (Freundlich et al.): `scenario = "stereo"` in a config
+file selects this model.
+
+[stereo] holds the paper's parameters under the names of
+`agents.stereo.agent.StereoParams` (its field list is the schema, so the two
+cannot drift apart; lengths in baselines b, or in metres with `baseline` in
+metres), plus the method, the targets and the team objective; [[robots]] are
+stereo cameras with a start position and the point they first look at. The
+run's length sets the number of images: duration_s / dt, plus the first.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import Field, create_model, model_validator
+
+from agents.stereo.agent import GRIDS, METHODS, StereoParams
+from agents.stereo.team import MAX_SHARED_TARGETS
+from camnet.config import ROBOT_ID, EventCfg, MeshCfg, RunCfg, TeamMixin, ZenohCfg, _Strict
+from camnet.tracking_config import TRACKING_EVENTS
+
+NOT_CONFIGURED = ("start",)  # per camera in [[robots]]
+STEREO_EVENTS = TRACKING_EVENTS  # no joins: a camera's filters start with the run
+Method = Literal["supremum", "centroid", "straight", "circle", "grid-square", "grid-triangle"]
+assert set(typing.get_args(Method)) == {*METHODS, *GRIDS}
+
+
+def _params_fields() -> dict[str, Any]:
+    hints = typing.get_type_hints(StereoParams)
+    return {f.name: (Literal["static", "accel"] if f.name == "model" else hints[f.name], f.default)
+            for f in dataclasses.fields(StereoParams) if f.name not in NOT_CONFIGURED}
+
+
+PARAMS_FIELDS = _params_fields()  # name -> (type, default) of each configured StereoParams field
+_ParamsCfg = create_model("_ParamsCfg", __base__=_Strict, **PARAMS_FIELDS)  # type: ignore[call-overload]
+
+
+class StereoCfg(_ParamsCfg):  # type: ignore[misc, valid-type]
+    """§V of Freundlich et al. (see StereoParams for each field), plus the
+    method, the team objective and the targets (`world_sim.stereo`)."""
+
+    method: Method = "supremum"
+    objective: Literal["team", "own"] = Field(
+        "team", description="team: Algorithm 1 on the team's estimates (the cameras' fused by covariance "
+                            "intersection); own: each camera on its own filters")
+    targets: Literal["static", "square", "rings", "accel"] = Field(
+        "static", description="static: uniform in a cube of cube_side at the origin; square: in the square on "
+                              "the ground (z = 0); rings: the Olympic rings of §V-D; accel: from the cube, at "
+                              "random constant acceleration (world_sim.stereo.make_world)")
+    n_targets: int = Field(5, ge=1, le=MAX_SHARED_TARGETS, description="static and accel targets (rings: 5)")
+    cube_side: float = Field(1.0, gt=0)
+    ring_radius: float = Field(1.0, gt=0)
+    ring_period: float = Field(40.0, gt=0)
+    accel_sigma: float = Field(0.05, gt=0)
+    lockstep: bool = Field(False, description="camnet up: the world waits for every camera's pose before each "
+                           "image (deterministic, as camnet sim) instead of holding a late one")
+
+    @model_validator(mode="after")
+    def _ranges(self) -> StereoCfg:
+        for name in PARAMS_FIELDS:
+            value = getattr(self, name)
+            values = value if isinstance(value, tuple) else (value,)
+            if any(isinstance(v, (int, float)) and not isinstance(v, bool) and not math.isfinite(v)
+                   for v in values):
+                raise ValueError(f"stereo.{name} must be finite, got {value!r}")
+        for name in ("width_px", "baseline", "travel", "dt", "rho", "flow_dt", "sigma_v", "sigma_a", "grid_edge"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"stereo.{name} must be > 0, got {getattr(self, name)!r}")
+        if not 0 < self.fov_deg < 180:
+            raise ValueError(f"stereo.fov_deg must be in (0, 180), got {self.fov_deg}")
+        if self.flow_steps < 1 or min(self.K) <= 0:
+            raise ValueError("stereo.flow_steps must be >= 1 and stereo.K positive")
+        if len(self.Q) != 9:
+            raise ValueError(f"stereo.Q must be 9 numbers (a 3 x 3 pixel covariance, row-major), got {len(self.Q)}")
+        q = np.array(self.Q, float).reshape(3, 3)
+        if not (np.allclose(q, q.T) and np.linalg.eigvalsh(q).min() > 0):
+            raise ValueError("stereo.Q must be a symmetric positive definite pixel covariance")
+        if self.targets in ("rings", "accel") and self.model != "accel":
+            raise ValueError(f"stereo.targets = {self.targets!r} moves the targets: stereo.model must be 'accel' "
+                             f"(the constant-acceleration filter (5b))")
+        return self
+
+    def params(self, start: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> StereoParams:
+        values = {name: getattr(self, name) for name in PARAMS_FIELDS}
+        return StereoParams(**values, start=start)
+
+
+class CameraCfg(_Strict):
+    id: str = Field(pattern=ROBOT_ID)
+    start: tuple[float, float, float] = Field(description="[x, y, z] of the rig's centre [b or m]")
+    look: tuple[float, float, float] = Field((0.0, 0.0, 0.0), description="the point the camera first looks at")
+    method: Method | None = Field(None, description="default: stereo.method")
+
+
+class StereoConfig(TeamMixin, _Strict):
+    scenario: Literal["stereo"]
+    run: RunCfg = RunCfg()
+    stereo: StereoCfg = StereoCfg()
+    mesh: MeshCfg = MeshCfg()
+    zenoh: ZenohCfg = ZenohCfg()
+    robots: list[CameraCfg] = Field(min_length=1)
+    events: list[EventCfg] = []
+
+    @model_validator(mode="after")
+    def _check(self) -> StereoConfig:
+        ids = self.roster
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"robot ids must be unique: {ids}")
+        for r in self.robots:
+            if not all(math.isfinite(v) for v in (*r.start, *r.look)):
+                raise ValueError(f"robot {r.id}: start and look must be finite")
+            if math.dist(r.start, r.look) < 1e-6:
+                raise ValueError(f"robot {r.id}: look must differ from start (it sets the viewing direction)")
+        for ev in self.events:
+            if ev.action not in STEREO_EVENTS:
+                raise ValueError(f"event at t_s={ev.t_s}: {ev.action!r} is not available in a stereo scenario "
+                                 f"(one of {', '.join(STEREO_EVENTS)})")
+            if ev.action in ("remove", "kill", "freeze", "cut", "restore") and ev.robot not in ids:
+                raise ValueError(f"event at t_s={ev.t_s} names unknown robot {ev.robot!r}")
+        if self.mesh.slots is not None and self.mesh.slots < len(self.robots):
+            raise ValueError(f"mesh.slots = {self.mesh.slots} is fewer than the {len(self.robots)} robots")
+        if self.steps < 1:
+            raise ValueError(f"run.duration_s = {self.run.duration_s} is shorter than one image interval "
+                             f"(stereo.dt = {self.stereo.dt})")
+        return self
+
+    @property
+    def dt(self) -> float:
+        return self.stereo.dt
+
+    @property
+    def steps(self) -> int:
+        """Moves after the first image (so steps + 1 images)."""
+        return int(round(self.run.duration_s / self.stereo.dt))
+
+    def robot(self, robot_id: str) -> CameraCfg:
+        for r in self.robots:
+            if r.id == robot_id:
+                return r
+        raise KeyError(f"robot {robot_id!r} is not in the config (roster {self.roster})")
+
+    def method(self, robot_id: str) -> str:
+        return self.robot(robot_id).method or self.stereo.method
+
+    def params(self, robot_id: str | None = None) -> StereoParams:
+        start = self.robot(robot_id).start if robot_id else self.robots[0].start
+        return self.stereo.params(tuple(float(v) for v in start))  # type: ignore[arg-type]

@@ -1,0 +1,123 @@
+"""The end of a stereo run, from its run folder (the same for `camnet up`
+and `camnet sim`): summary.json, stereo.png, and the printed summary.
+
+Per camera, from the world's scores: images, the final mean localization
+error and covariance trace of its own estimates and of its team estimates,
+the own estimates' mean NEES over the last quarter of the run and whether
+that says the filter diverged (above the chi-square 95 % point, as the
+experiments judge it), and the distance it travelled; for the run: late
+replies.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from camnet.runfolder import read_metrics
+from camnet.stereo_config import StereoConfig
+from camnet.tracking_report import world_series
+
+TAIL = 0.25  # the last quarter of a run
+CHI2_3_95 = 7.815  # the 95 % point of chi-square with 3 degrees of freedom
+
+
+def camera_path(rows: list[tuple[float, str, str, float]], rid: str) -> np.ndarray:
+    """(n, 3) positions of camera `rid` at each image."""
+    axes = [world_series(rows, f"{a}/{rid}")[:, 1] for a in ("x_m", "y_m", "z_m")]
+    n = min(map(len, axes))
+    return np.column_stack([a[:n] for a in axes])
+
+
+def stereo_summary(run_dir: Path, cfg: StereoConfig) -> dict[str, Any]:
+    """Scores from the world's rows of metrics.csv; written to summary.json."""
+    rows = read_metrics(run_dir)
+
+    def last(name: str) -> float:
+        s = world_series(rows, name)
+        return float(s[-1, 1]) if len(s) else math.nan
+
+    robots = {}
+    for rid in cfg.roster:
+        nees = world_series(rows, f"own_nees/{rid}")
+        if not len(nees):
+            continue
+        tail = float(np.mean(nees[-max(2, int(len(nees) * TAIL)):, 1]))
+        path = camera_path(rows, rid)
+        robots[rid] = {
+            "method": cfg.method(rid),
+            "images": len(nees) + 1,
+            "final_error": last(f"own_error/{rid}"), "final_trace": last(f"own_trace/{rid}"),
+            "final_team_error": last(f"team_error/{rid}"), "final_team_trace": last(f"team_trace/{rid}"),
+            "tail_nees": tail, "diverged": bool(tail > CHI2_3_95),
+            "targets_in_view_at_end": last(f"seen/{rid}"),
+            "travel": float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1))) if len(path) > 1 else 0.0,
+        }
+    late = world_series(rows, "late_controls")
+    summary = {"run_id": run_dir.name, "scenario": "stereo", "steps": cfg.steps, "targets": cfg.stereo.targets,
+               "objective": cfg.stereo.objective, "late_replies": int(late[-1, 1]) if len(late) else 0,
+               "robots": robots}
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def format_stereo_summary(s: dict[str, Any]) -> str:
+    lines = [f"run {s['run_id']}: stereo, {s['steps'] + 1} images, {s['targets']} targets, objective "
+             f"{s['objective']}",
+             "  camera   method      final error (own / team)   final trace (own / team)   tail NEES   travel"]
+    for rid, r in s["robots"].items():
+        lines.append(f"  {rid:<8} {r['method']:<11} {r['final_error']:10.4f} / {r['final_team_error']:<10.4f}"
+                     f"   {r['final_trace']:10.3g} / {r['final_team_trace']:<10.3g}  {r['tail_nees']:9.2f}"
+                     f"{' (diverged)' if r['diverged'] else ''}   {r['travel']:.2f}")
+    lines.append(f"  {s['late_replies']} late replies")
+    return "\n".join(lines)
+
+
+def plot_stereo(run_dir: Path, cfg: StereoConfig, summary: dict[str, Any]) -> Path:
+    """stereo.png: the cameras' paths and the targets from above, and the
+    mean error and trace per image (cf. Fig. 5), own and team."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from camnet.recorder import robot_color
+
+    rows = read_metrics(run_dir)
+    fig, (ax, ax_e, ax_t) = plt.subplots(1, 3, figsize=(15, 4.6), constrained_layout=True)
+    n = 5 if cfg.stereo.targets == "rings" else cfg.stereo.n_targets
+    for i in range(n):
+        tx, ty = world_series(rows, f"target_x/t{i + 1}"), world_series(rows, f"target_y/t{i + 1}")
+        if len(tx):
+            ax.plot(tx[:, 1], ty[:, 1], "k.-" if len(np.unique(tx[:, 1])) > 1 else "k*", ms=4, lw=0.8,
+                    label="targets" if i == 0 else None)
+    for rid in cfg.roster:
+        color = np.array(robot_color(cfg.all_robot_ids, rid)) / 255
+        path = camera_path(rows, rid)
+        if len(path):
+            ax.plot(path[:, 0], path[:, 1], color=color, lw=1.2, label=f"{rid} ({cfg.method(rid)})")
+            ax.plot(path[0, 0], path[0, 1], "o", color=color, ms=5)
+        for kind, style in (("own", "-"), ("team", "--")):
+            for axis, name in ((ax_e, "error"), (ax_t, "trace")):
+                s = world_series(rows, f"{kind}_{name}/{rid}")
+                if len(s):
+                    axis.semilogy(s[:, 0] / cfg.dt, s[:, 1], style, color=color, lw=1.2, label=f"{rid} {kind}")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"{cfg.run.name}: paths from above")
+    for axis, title in ((ax_e, "mean localization error"), (ax_t, "mean covariance trace")):
+        axis.set_xlabel("image")
+        axis.set_title(title)
+        axis.grid(alpha=0.3, which="both")
+        axis.legend(fontsize=8)
+    out = run_dir / "stereo.png"
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

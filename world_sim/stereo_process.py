@@ -1,0 +1,174 @@
+"""The world of a stereo run (`scenario = "stereo"`): the targets of
+`world_sim.stereo`, the cameras' poses and their images, stepped on the
+world clock, in the world process of `camnet up` and in `camnet sim` alike
+(`StereoReferee` is the part both share: messages in, messages out; the
+loop is `world_sim.lockstep`).
+
+Image k (world time k dt): every camera moves toward the pose it last asked
+for (`stereo_drive`), its position at most `stereo.travel` per image (the
+kinematics of `world_sim.kinematics.integrator_step`; it turns to the asked
+rotation at once, a gimbal), held where it is when its request for this
+image is late; the targets move; each camera gets a `stereo_sense`
+message: the pose it is at (§II: known) and the quantized pixels of the
+targets in its view S. It replies with the pose of its next image and its
+estimates after this one, own and team, which the world scores against the
+truth of image k. The `world` message of image k carries the truth (the
+cameras' poses, the targets) and the scores of the estimates of image k - 1
+(they arrive with the request for image k): per camera the mean error and
+trace over the targets it estimates, own and team, and the mean NEES of the
+own; the targets in its view now.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import Counter
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import zenoh
+
+from agents.stereo.camera import estimates_from, pose_body, pose_from, start_pose
+from camnet.stereo_config import StereoConfig
+from mesh import wire
+from world_sim.kinematics import integrator_step
+from world_sim.lockstep import serve
+from world_sim.stereo import StereoWorld, make_world, target_name
+
+FloatArray = npt.NDArray[np.float64]
+NAME = "world"
+KEEP_TRUTH = 50  # images of target truth kept for scoring late estimates
+
+
+@dataclass(frozen=True)
+class Score:
+    error: float  # mean over the estimated targets of |x_hat - x|
+    trace: float  # mean of tr(covariance)
+    nees: float  # mean of e^T P^-1 e
+    targets: int
+
+
+def score(est: Mapping[int, tuple[FloatArray, FloatArray]], truth: FloatArray) -> Score | None:
+    """The estimates of the targets that exist against their truth; None if there are none."""
+    rows = [(m - truth[i], c) for i, (m, c) in est.items() if i < len(truth)]
+    if not rows:
+        return None
+    nees = []
+    for e, c in rows:
+        try:
+            nees.append(float(e @ np.linalg.solve(c, e)))
+        except np.linalg.LinAlgError:
+            nees.append(float("inf"))
+    return Score(float(np.mean([np.linalg.norm(e) for e, _ in rows])), float(np.mean([np.trace(c) for _, c in rows])),
+                 float(np.mean(nees)), len(rows))
+
+
+@dataclass
+class StereoReferee:
+    cfg: StereoConfig
+    world: StereoWorld = field(init=False)
+    poses: dict[str, tuple[FloatArray, FloatArray]] = field(init=False)  # camera -> (r, R) of the last image
+    wanted: dict[str, tuple[FloatArray, FloatArray]] = field(default_factory=dict)  # camera -> asked next pose
+    last_drive: dict[str, int] = field(default_factory=dict)
+    late: dict[str, list[int]] = field(default_factory=dict)
+    scores: dict[str, dict[str, Score]] = field(default_factory=dict)  # camera -> "own"/"team" -> last score
+    seen: dict[str, int] = field(default_factory=dict)  # camera -> targets in its view at the last image
+    truth: dict[int, FloatArray] = field(default_factory=dict)  # image -> target positions
+    rejected: Counter[str] = field(default_factory=Counter)
+    k: int = 0
+
+    SENSE = "stereo_sense"
+    DRIVE = "stereo_drive"
+
+    def __post_init__(self) -> None:
+        s = self.cfg.stereo
+        rig = self.cfg.params().rig()
+        self.world = make_world(s.targets, rig, self.cfg.run.seed, n=s.n_targets, dt=s.dt, side=s.cube_side,
+                                ring_radius=s.ring_radius, ring_period=s.ring_period, accel_sigma=s.accel_sigma)
+        self.poses = {r.id: start_pose(self.cfg, r.id) for r in self.cfg.robots}
+        self.truth[0] = self.world.targets.copy()
+
+    @property
+    def t_s(self) -> float:
+        return self.k * self.cfg.stereo.dt
+
+    @property
+    def robots(self) -> list[str]:
+        return list(self.poses)
+
+    @property
+    def late_controls(self) -> int:
+        return sum(map(len, self.late.values()))
+
+    def _sense(self, robot: str) -> bytes:
+        r, R = self.poses[robot]
+        seen = self.world.sense(r, R)
+        self.seen[robot] = len(seen)
+        return wire.encode(self.SENSE, NAME, self.t_s, step=self.k, pose=pose_body(r, R),
+                           pixels=[[float(i), *map(float, px)] for i, px in sorted(seen.items())])
+
+    def first_sense(self, robot: str) -> bytes:
+        """Image 0, at the start pose."""
+        return self._sense(robot)
+
+    def on_drive(self, robot: str, body: Mapping[str, Any]) -> None:
+        """A camera's pose for the image after `step`, and its estimates at `step`."""
+        if robot not in self.poses:
+            return
+        step = int(body["step"])
+        if step < self.last_drive.get(robot, -1) or step > self.k:
+            self.rejected["drive_step"] += 1
+            return
+        pose = pose_from(body["pose"])
+        if pose is None:
+            self.rejected["drive_pose_not_a_rotation"] += 1
+            return
+        self.last_drive[robot] = step
+        self.wanted[robot] = pose
+        if step in self.truth:
+            for kind in ("own", "team"):
+                sc = score(estimates_from(body["estimates" if kind == "own" else "team"]), self.truth[step])
+                if sc is not None:
+                    self.scores.setdefault(robot, {})[kind] = sc
+
+    def remove(self, robot: str) -> bool:
+        if robot not in self.poses:
+            return False
+        for table in (self.poses, self.wanted, self.last_drive, self.scores, self.seen):
+            table.pop(robot, None)
+        return True
+
+    def step(self) -> tuple[dict[str, bytes], bytes]:
+        """One image: each camera's `stereo_sense` message and the `world` message."""
+        s = self.cfg.stereo
+        for rid in self.poses:
+            if self.last_drive.get(rid, -1) != self.k:
+                self.late.setdefault(rid, []).append(self.k + 1)
+                continue  # held where it is
+            r, R = self.poses[rid]
+            r_want, R_want = self.wanted[rid]
+            self.poses[rid] = (integrator_step(r, r_want, max_speed_mps=s.travel / s.dt * (1 + 1e-9), dt_s=s.dt),
+                               R_want)
+        self.world.step()
+        self.k += 1
+        self.truth[self.k] = self.world.targets.copy()
+        self.truth.pop(self.k - KEEP_TRUTH, None)
+        senses = {rid: self._sense(rid) for rid in self.poses}
+        metrics: dict[str, Any] = {"n_robots": float(len(self.poses)), "late_controls": float(self.late_controls),
+                                   "seen": {rid: float(n) for rid, n in self.seen.items()}}
+        for kind in ("own", "team"):
+            for name in ("error", "trace", "nees"):
+                metrics[f"{kind}_{name}"] = {rid: getattr(sc[kind], name) for rid, sc in self.scores.items()
+                                             if kind in sc and np.isfinite(getattr(sc[kind], name))}
+        robots = {rid: pose_body(r, R) for rid, (r, R) in self.poses.items()}
+        world = wire.encode("world", NAME, self.t_s, robots=robots, metrics=metrics,
+                            targets={target_name(i): [float(v) for v in x] for i, x in enumerate(self.world.targets)})
+        return senses, world
+
+
+def run(cfg: StereoConfig, session: zenoh.Session, run_id: str, stop: threading.Event, *,
+        start_timeout_s: float = 30.0) -> int:
+    return serve(cfg, session, run_id, stop, StereoReferee(cfg), "cameras", start_timeout_s=start_timeout_s)
