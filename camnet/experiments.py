@@ -191,10 +191,8 @@ def run_experiment(
     if name in SETUPS:  # Freundlich et al.'s stereo experiments
         return run_stereo(name, mode=mode, quick=quick, trials=trials, runs_root=runs_root, say=say)
     if name in (NOISE_EXPERIMENT, GRID_EXPERIMENT):
-        if mode != "sim":
-            raise ValueError(f"{name} runs in --mode sim only so far")
         run = run_noise_model if name == NOISE_EXPERIMENT else run_grid
-        return run(quick=quick, trials=trials, runs_root=runs_root, say=say)
+        return run(mode=mode, quick=quick, trials=trials, runs_root=runs_root, say=say)
     if name not in EXPERIMENTS:
         known = [*EXPERIMENTS, *SWEEPS, TEAM_EXPERIMENT, *SETUPS, NOISE_EXPERIMENT, GRID_EXPERIMENT]
         raise ValueError(f"unknown experiment {name!r}; one of: {', '.join(known)}")

@@ -53,6 +53,9 @@ class StereoCfg(_ParamsCfg):  # type: ignore[misc, valid-type]
                               "the ground (z = 0); rings: the Olympic rings of §V-D; accel: from the cube, at "
                               "random constant acceleration (world_sim.stereo.make_world)")
     n_targets: int = Field(5, ge=1, le=MAX_SHARED_TARGETS, description="static and accel targets (rings: 5)")
+    positions: list[tuple[float, float, float]] = Field(
+        [], max_length=MAX_SHARED_TARGETS, description="static targets at these positions (instead of targets "
+                                                       "and n_targets)")
     cube_side: float = Field(1.0, gt=0)
     ring_radius: float = Field(1.0, gt=0)
     ring_period: float = Field(40.0, gt=0)
@@ -80,10 +83,19 @@ class StereoCfg(_ParamsCfg):  # type: ignore[misc, valid-type]
         q = np.array(self.Q, float).reshape(3, 3)
         if not (np.allclose(q, q.T) and np.linalg.eigvalsh(q).min() > 0):
             raise ValueError("stereo.Q must be a symmetric positive definite pixel covariance")
+        if self.positions and self.targets != "static":
+            raise ValueError("stereo.positions places static targets: leave stereo.targets at 'static'")
+        if not all(math.isfinite(v) for x in self.positions for v in x):
+            raise ValueError("stereo.positions must be finite")
         if self.targets in ("rings", "accel") and self.model != "accel":
             raise ValueError(f"stereo.targets = {self.targets!r} moves the targets: stereo.model must be 'accel' "
                              f"(the constant-acceleration filter (5b))")
         return self
+
+    @property
+    def count(self) -> int:
+        """How many targets the world has."""
+        return len(self.positions) or (5 if self.targets == "rings" else self.n_targets)
 
     def params(self, start: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> StereoParams:
         values = {name: getattr(self, name) for name in PARAMS_FIELDS}
@@ -95,6 +107,9 @@ class CameraCfg(_Strict):
     start: tuple[float, float, float] = Field(description="[x, y, z] of the rig's centre [b or m]")
     look: tuple[float, float, float] = Field((0.0, 0.0, 0.0), description="the point the camera first looks at")
     method: Method | None = Field(None, description="default: stereo.method")
+    travel_schedule: list[float] = Field(
+        [], description="straight and circle: the length of each move (§V-C has the baselines travel what the "
+                        "NBV runs did); beyond its end, stereo.travel")
 
 
 class StereoConfig(TeamMixin, _Strict):
@@ -114,6 +129,8 @@ class StereoConfig(TeamMixin, _Strict):
         for r in self.robots:
             if not all(math.isfinite(v) for v in (*r.start, *r.look)):
                 raise ValueError(f"robot {r.id}: start and look must be finite")
+            if any(not (math.isfinite(v) and v >= 0) for v in r.travel_schedule):
+                raise ValueError(f"robot {r.id}: travel_schedule must be finite and >= 0")
             if math.dist(r.start, r.look) < 1e-6:
                 raise ValueError(f"robot {r.id}: look must differ from start (it sets the viewing direction)")
         for ev in self.events:

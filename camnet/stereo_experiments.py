@@ -8,8 +8,10 @@ many simulations its filter diverged, that is became inconsistent: the
 targets' mean NEES over the last quarter of the run above the chi-square
 95 % point), metrics.csv (one row per method, simulation and image)
 and a plot like the paper's figure (mean error and trace per iteration), and
-prints the summary. Only `--mode sim` so far: the stereo camera is not yet a
-camnet agent process (docs/notes.md).
+prints the summary. `--mode sim` runs each simulation in process
+(`agents.stereo.sim.run_nbv`); `--mode up` runs each as a `camnet up` of a
+one-camera stereo scenario in lockstep (world, camera agent, monitor and
+router as processes), the results read back from its run folder.
 
 Not printed, and chosen here (`Setup`): five targets; the number of
 images; the Olympic rings' geometry (`world_sim.stereo`). As in §V-C the
@@ -35,6 +37,7 @@ from agents.stereo.noise import NoiseModel, raw_covariance
 from agents.stereo.sim import NbvRun, run_nbv
 from camnet.experiments import mean_std
 from camnet.runfolder import new_run_id
+from camnet.stereo_config import StereoConfig
 from world_sim.stereo import Distortion, StereoWorld, training_set
 from world_sim.stereo import make_world as stereo_world
 
@@ -101,7 +104,7 @@ def grid_params() -> StereoParams:
                         start=(-1.5, 0.0, 0.0), on_ground=True, rho=1e-3)
 
 
-def run_grid(*, quick: bool = False, trials: int | None = None, runs_root: Path = Path("runs"),
+def run_grid(*, mode: str = "sim", quick: bool = False, trials: int | None = None, runs_root: Path = Path("runs"),
              say: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True)) -> dict[str, Any]:
     """§VI-C, Figs. 14-15: NBV (supremum) against the square and triangular
     grid heuristics, the same targets per trial, 10 images each."""
@@ -109,21 +112,22 @@ def run_grid(*, quick: bool = False, trials: int | None = None, runs_root: Path 
     sims, images = trials or (4 if quick else 20), 10
     exp_dir = runs_root / new_run_id(GRID_EXPERIMENT + ("-quick" if quick else ""))
     exp_dir.mkdir(parents=True)
-    say(f"experiment {GRID_EXPERIMENT} (Figs. 14-15): {sims} trials x {len(GRID_METHODS)} methods, {images} images "
-        f"-> {exp_dir}")
+    say(f"experiment {GRID_EXPERIMENT} (Figs. 14-15, --mode {mode}): {sims} trials x {len(GRID_METHODS)} methods, "
+        f"{images} images -> {exp_dir}")
     runs: dict[str, list[NbvRun]] = {m: [] for m in GRID_METHODS}
     for seed in range(sims):
         for m in GRID_METHODS:
             rng = np.random.default_rng([seed, 14])
             targets = np.column_stack([rng.uniform(-0.3, 0.3, 3), rng.uniform(-0.3, 0.3, 3), np.zeros(3)])
-            runs[m].append(run_nbv(p, m, StereoWorld(p.rig(), targets, "static", dt=p.dt, seed=seed), images))
+            runs[m].append(run_one(mode, p, m, StereoWorld(p.rig(), targets, "static", dt=p.dt, seed=seed), images,
+                                   exp_dir / "runs", f"{GRID_EXPERIMENT}-{m}-s{seed}", placed=True))
     travel = {m: [float(np.sum(np.linalg.norm(np.diff(np.array(r.poses), axis=0), axis=1))) for r in rs]
               for m, rs in runs.items()}
     methods = {m: {"final_error_m": mean_std([r.error[-1] for r in rs]),
                    "final_trace_m2": mean_std([r.trace[-1] for r in rs]), "travel_m": mean_std(travel[m]),
                    "all_targets_in_view_every_image": sum(all(r.all_in_view) for r in rs)}
                for m, rs in runs.items()}
-    summary = {"experiment": GRID_EXPERIMENT, "figure": "Figs. 14-15", "quick": quick, "trials": sims,
+    summary = {"experiment": GRID_EXPERIMENT, "figure": "Figs. 14-15", "mode": mode, "quick": quick, "trials": sims,
                "images": images, "methods": methods,
                "paper": "§VI-C, 20 trials, 10 images: mean travel square 2.31 m, triangular 2.22 m, NBV 2.19 m; the "
                         "square grid's error diverges (re-observing from the same spots), the triangular is similar "
@@ -264,9 +268,74 @@ def plot_noise(e_raw: np.ndarray, e_cor: np.ndarray, nees: dict[str, list[float]
     return out
 
 
+def target_kind(setup: Setup) -> str:
+    return {"static2d": "square"}.get(setup.kind, setup.kind)
+
+
 def make_world(setup: Setup, p: StereoParams, seed: int) -> StereoWorld:
-    kind = {"static2d": "square"}.get(setup.kind, setup.kind)
-    return stereo_world(kind, p.rig(), seed, n=setup.n_targets, dt=p.dt)
+    return stereo_world(target_kind(setup), p.rig(), seed, n=setup.n_targets, dt=p.dt)
+
+
+UP_TIME_SCALE = 20.0  # --mode up: world seconds per wall second (lockstep: the world waits for the camera anyway)
+
+
+def one_camera_config(p: StereoParams, method: str, seed: int, images: int, name: str, *, targets: str = "static",
+                      n_targets: int = 5, positions: list[list[float]] | None = None,
+                      look: list[float] | None = None, schedule: list[float] | None = None) -> StereoConfig:
+    """A stereo scenario of one camera (`c1`) with the experiment's parameters,
+    in lockstep (runs comparable with --mode sim). It runs `images` moves,
+    one more than the experiment's images: the world scores an image's
+    estimates in its next step's message."""
+    from camnet.stereo_config import NOT_CONFIGURED
+
+    stereo = {k: (list(v) if isinstance(v, tuple) else v) for k, v in p.__dict__.items() if k not in NOT_CONFIGURED}
+    return StereoConfig.model_validate({
+        "scenario": "stereo",
+        "run": {"name": name, "seed": seed, "duration_s": images * p.dt, "time_scale": UP_TIME_SCALE},
+        "stereo": {**stereo, "method": method, "objective": "own", "targets": targets, "n_targets": n_targets,
+                   "positions": positions or [], "lockstep": True},
+        "robots": [{"id": "c1", "start": list(p.start), "look": look or [0.0, 0.0, 0.0],
+                    "travel_schedule": schedule or []}],
+    })
+
+
+def run_up(cfg: StereoConfig, root: Path, images: int) -> NbvRun:
+    """`camnet up` of a one-camera config under root; its first `images`
+    images' scores, as `run_nbv` gives them (image 0's targets in view: the
+    targets it estimated after it)."""
+    from camnet.experiments import up_run_dir
+    from camnet.runfolder import read_metrics
+    from camnet.stereo_report import camera_path
+    from camnet.tracking_report import world_series
+
+    run_dir = up_run_dir(cfg, root)
+    rows = read_metrics(run_dir)
+
+    def series(name: str) -> list[float]:
+        return [float(v) for v in world_series(rows, f"{name}/c1")[:, 1]]
+
+    run = NbvRun(cfg.method("c1"))
+    run.error, run.trace, run.nees = series("own_error")[:images], series("own_trace")[:images], \
+        series("own_nees")[:images]
+    run.seen = [int(v) for v in (series("estimated")[:1] + series("seen"))[:images]]
+    run.all_in_view = [n == cfg.stereo.count for n in run.seen]
+    run.poses = [np.array(cfg.robots[0].start, float), *camera_path(rows, "c1")[:images - 1]]
+    if len(run.error) < images:
+        raise RuntimeError(f"{run_dir}: {len(run.error)} images scored, expected {images} (see its logs/)")
+    return run
+
+
+def run_one(mode: str, p: StereoParams, method: str, world: StereoWorld, images: int, root: Path, name: str, *,
+            targets: str = "static", n_targets: int = 5, placed: bool = False,
+            schedule: list[float] | None = None) -> NbvRun:
+    """One simulation: in process (`run_nbv`), or as a `camnet up` of the
+    same scenario (`placed`: the world's targets by position)."""
+    if mode == "sim":
+        return run_nbv(p, method, world, images, travel_schedule=schedule)
+    cfg = one_camera_config(p, method, world.seed, images, name, targets=targets, n_targets=n_targets,
+                            positions=[list(map(float, x)) for x in world.targets] if placed else None,
+                            look=[float(v) for v in world.targets.mean(axis=0)], schedule=schedule)
+    return run_up(cfg, root, images)
 
 
 def tail_nees(run: NbvRun) -> float:
@@ -284,8 +353,8 @@ def diverged(run: NbvRun) -> bool:
 def run_experiment(name: str, *, mode: str = "sim", quick: bool = False, trials: int | None = None,
                    runs_root: Path = Path("runs"),
                    say: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True)) -> dict[str, Any]:
-    if mode != "sim":
-        raise ValueError(f"{name} runs in --mode sim only so far (the stereo camera is not a camnet agent yet)")
+    if mode not in ("sim", "up"):
+        raise ValueError(f"unknown mode {mode!r}: sim or up")
     setup = SETUPS[name]
     p = StereoParams(model="accel" if setup.kind == "rings" else "static", start=setup.start,
                      on_ground=setup.on_ground)
@@ -295,20 +364,26 @@ def run_experiment(name: str, *, mode: str = "sim", quick: bool = False, trials:
     images = setup.quick_images if quick else setup.images
     exp_dir = runs_root / new_run_id(name + ("-quick" if quick else ""))
     exp_dir.mkdir(parents=True)
-    say(f"experiment {name} ({setup.figure}): {sims} simulations x {len(METHODS)} methods, {images} images "
-        f"each, start {p.start} -> {exp_dir}")
+    say(f"experiment {name} ({setup.figure}, --mode {mode}): {sims} simulations x {len(METHODS)} methods, "
+        f"{images} images each, start {p.start} -> {exp_dir}")
     wall0 = time.monotonic()
     runs: dict[str, list[NbvRun]] = {m: [] for m in METHODS}
+
+    def one(m: str, seed: int, schedule: list[float] | None = None) -> NbvRun:
+        return run_one(mode, p, m, make_world(setup, p, seed), images, exp_dir / "runs", f"{name}-{m}-s{seed}",
+                       targets=target_kind(setup), n_targets=setup.n_targets, schedule=schedule)
+
     for seed in range(sims):
         for m in ("supremum", "centroid"):
-            runs[m].append(run_nbv(p, m, make_world(setup, p, seed), images))
+            runs[m].append(one(m, seed))
         # §V-C: the baselines travel, at each iteration, the larger of the two NBV runs' distances
         schedule = [max(a, b) for a, b in zip(runs["supremum"][-1].moves(), runs["centroid"][-1].moves())]
         for m in ("straight", "circle"):
-            runs[m].append(run_nbv(p, m, make_world(setup, p, seed), images, travel_schedule=schedule))
+            runs[m].append(one(m, seed, schedule))
         say(f"  simulation {seed + 1}/{sims}: final error " + ", ".join(
             f"{m} {runs[m][-1].error[-1]:.3f}" for m in METHODS) + f"   ({time.monotonic() - wall0:.0f} s)")
     summary = summarize(setup, quick, sims, images, p, runs)
+    summary["mode"] = mode
     summary["experiment_dir"] = str(exp_dir)
     (exp_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     with (exp_dir / "metrics.csv").open("w", newline="") as fh:

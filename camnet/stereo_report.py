@@ -58,7 +58,8 @@ def stereo_summary(run_dir: Path, cfg: StereoConfig) -> dict[str, Any]:
             "travel": float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1))) if len(path) > 1 else 0.0,
         }
     late = world_series(rows, "late_controls")
-    summary = {"run_id": run_dir.name, "scenario": "stereo", "steps": cfg.steps, "targets": cfg.stereo.targets,
+    summary = {"run_id": run_dir.name, "scenario": "stereo", "steps": cfg.steps,
+               "targets": "placed" if cfg.stereo.positions else cfg.stereo.targets,
                "objective": cfg.stereo.objective, "late_replies": int(late[-1, 1]) if len(late) else 0,
                "robots": robots}
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -89,8 +90,7 @@ def plot_stereo(run_dir: Path, cfg: StereoConfig, summary: dict[str, Any]) -> Pa
 
     rows = read_metrics(run_dir)
     fig, (ax, ax_e, ax_t) = plt.subplots(1, 3, figsize=(15, 4.6), constrained_layout=True)
-    n = 5 if cfg.stereo.targets == "rings" else cfg.stereo.n_targets
-    for i in range(n):
+    for i in range(cfg.stereo.count):
         tx, ty = world_series(rows, f"target_x/t{i + 1}"), world_series(rows, f"target_y/t{i + 1}")
         if len(tx):
             ax.plot(tx[:, 1], ty[:, 1], "k.-" if len(np.unique(tx[:, 1])) > 1 else "k*", ms=4, lw=0.8,

@@ -5,7 +5,8 @@ world clock, in the world process of `camnet up` and in `camnet sim` alike
 loop is `world_sim.lockstep`).
 
 Image k (world time k dt): every camera moves toward the pose it last asked
-for (`stereo_drive`), its position at most `stereo.travel` per image (the
+for (`stereo_drive`), its position at most `stereo.travel` per image (a grid
+heuristic's: `stereo.grid_edge`; the
 kinematics of `world_sim.kinematics.integrator_step`; it turns to the asked
 rotation at once, a gimbal), held where it is when its request for this
 image is late; the targets move; each camera gets a `stereo_sense`
@@ -31,6 +32,7 @@ import numpy as np
 import numpy.typing as npt
 import zenoh
 
+from agents.stereo.agent import GRIDS
 from agents.stereo.camera import estimates_from, pose_body, pose_from, start_pose
 from camnet.stereo_config import StereoConfig
 from mesh import wire
@@ -86,8 +88,12 @@ class StereoReferee:
     def __post_init__(self) -> None:
         s = self.cfg.stereo
         rig = self.cfg.params().rig()
-        self.world = make_world(s.targets, rig, self.cfg.run.seed, n=s.n_targets, dt=s.dt, side=s.cube_side,
-                                ring_radius=s.ring_radius, ring_period=s.ring_period, accel_sigma=s.accel_sigma)
+        if s.positions:
+            self.world = StereoWorld(rig, np.array(s.positions, float), "static", dt=s.dt, seed=self.cfg.run.seed)
+        else:
+            self.world = make_world(s.targets, rig, self.cfg.run.seed, n=s.n_targets, dt=s.dt, side=s.cube_side,
+                                    ring_radius=s.ring_radius, ring_period=s.ring_period,
+                                    accel_sigma=s.accel_sigma)
         self.poses = {r.id: start_pose(self.cfg, r.id) for r in self.cfg.robots}
         self.truth[0] = self.world.targets.copy()
 
@@ -102,6 +108,12 @@ class StereoReferee:
     @property
     def late_controls(self) -> int:
         return sum(map(len, self.late.values()))
+
+    def reach(self, robot: str) -> float:
+        """How far the world moves a camera per image: the travel bound, or a
+        grid heuristic's edge (§VI-C's lattice steps)."""
+        s = self.cfg.stereo
+        return (s.grid_edge if self.cfg.method(robot) in GRIDS else s.travel) * (1 + 1e-9)
 
     def _sense(self, robot: str) -> bytes:
         r, R = self.poses[robot]
@@ -150,8 +162,7 @@ class StereoReferee:
                 continue  # held where it is
             r, R = self.poses[rid]
             r_want, R_want = self.wanted[rid]
-            self.poses[rid] = (integrator_step(r, r_want, max_speed_mps=s.travel / s.dt * (1 + 1e-9), dt_s=s.dt),
-                               R_want)
+            self.poses[rid] = (integrator_step(r, r_want, max_speed_mps=self.reach(rid) / s.dt, dt_s=s.dt), R_want)
         self.world.step()
         self.k += 1
         self.truth[self.k] = self.world.targets.copy()
@@ -159,6 +170,7 @@ class StereoReferee:
         senses = {rid: self._sense(rid) for rid in self.poses}
         metrics: dict[str, Any] = {"n_robots": float(len(self.poses)), "late_controls": float(self.late_controls),
                                    "seen": {rid: float(n) for rid, n in self.seen.items()}}
+        metrics["estimated"] = {rid: float(sc["own"].targets) for rid, sc in self.scores.items() if "own" in sc}
         for kind in ("own", "team"):
             for name in ("error", "trace", "nees"):
                 metrics[f"{kind}_{name}"] = {rid: getattr(sc[kind], name) for rid, sc in self.scores.items()

@@ -84,12 +84,10 @@ class StereoCamera:
         node = MeshNode.create(robot_id, cfg.initial_slots(), selection=m.selection,
                                slot_len=m.slot_entries(cfg.n_slots), frame_s=m.frame_s(cfg.n_slots),
                                staleness_s=m.staleness_s, link=m.link.params(), seed=cfg.run.seed)
-        core = StereoAgent.create(cfg.params(robot_id), cfg.method(robot_id), np.array(cfg.robot(robot_id).look))
+        robot = cfg.robot(robot_id)
+        core = StereoAgent.create(cfg.params(robot_id), cfg.method(robot_id), np.array(robot.look))
+        core.travel_schedule = list(robot.travel_schedule) or None
         return cls(robot_id, cfg, core, node)
-
-    @property
-    def n_targets(self) -> int:
-        return 5 if self.cfg.stereo.targets == "rings" else self.cfg.stereo.n_targets
 
     def teammates(self, t_s: float) -> list[tuple[Shared, float]]:
         """Each teammate's shared estimates in the mesh table, and their age [s]."""
@@ -111,7 +109,7 @@ class StereoCamera:
             return "sense_step_not_new"
         if pose is None:
             return "sense_pose_not_a_rotation"
-        if any(not 0 <= i < self.n_targets for i in pixels):
+        if any(not 0 <= i < self.cfg.stereo.count for i in pixels):
             return "sense_target_index"
         w = self.core.p.width_px
         if any(np.abs(px).max() > w for px in pixels.values()):
