@@ -60,6 +60,12 @@ class StereoCfg(_ParamsCfg):  # type: ignore[misc, valid-type]
     ring_radius: float = Field(1.0, gt=0)
     ring_period: float = Field(40.0, gt=0)
     accel_sigma: float = Field(0.05, gt=0)
+    distortion: tuple[float, float, float] = Field(
+        (0.0, 1.0, 0.0), description="the world's calibration error (world_sim.stereo.Distortion): dy_right [px], "
+                                     "f_right_scale, y_per_disparity")
+    correction: list[tuple[float, float, float]] = Field(
+        [], description="§VI-A's learned correction: beta of (36), 6 rows of 3; the cameras correct their raw "
+                        "pixels with it, and stereo.Q is then the learned Q")
     lockstep: bool = Field(False, description="camnet up: the world waits for every camera's pose before each "
                            "image (deterministic, as camnet sim) instead of holding a late one")
 
@@ -83,6 +89,11 @@ class StereoCfg(_ParamsCfg):  # type: ignore[misc, valid-type]
         q = np.array(self.Q, float).reshape(3, 3)
         if not (np.allclose(q, q.T) and np.linalg.eigvalsh(q).min() > 0):
             raise ValueError("stereo.Q must be a symmetric positive definite pixel covariance")
+        if self.correction and len(self.correction) != 6:
+            raise ValueError(f"stereo.correction is beta of (36): 6 rows of 3, got {len(self.correction)} rows")
+        if not all(math.isfinite(v) for row in self.correction for v in row) or not all(
+                math.isfinite(v) for v in self.distortion) or self.distortion[1] <= 0:
+            raise ValueError("stereo.correction and stereo.distortion must be finite, distortion's scale > 0")
         if self.positions and self.targets != "static":
             raise ValueError("stereo.positions places static targets: leave stereo.targets at 'static'")
         if not all(math.isfinite(v) for x in self.positions for v in x):

@@ -33,17 +33,16 @@ from typing import Any
 import numpy as np
 
 from agents.stereo.agent import METHODS, StereoParams
+from agents.stereo.kf import CHI2_3_95, tail_mean
 from agents.stereo.noise import NoiseModel, raw_covariance
 from agents.stereo.sim import NbvRun, run_nbv
 from camnet.experiments import mean_std
 from camnet.runfolder import new_run_id
 from camnet.stereo_config import StereoConfig
-from world_sim.stereo import Distortion, StereoWorld, training_set
+from world_sim.stereo import Distortion, StereoWorld, target_name, training_set
 from world_sim.stereo import make_world as stereo_world
 
 COLORS = {"supremum": "tab:red", "centroid": "tab:blue", "straight": "tab:green", "circle": "tab:purple"}
-TAIL = 0.25  # the last quarter of a run
-CHI2_3_95 = 7.815  # the 95 % point of chi-square with 3 degrees of freedom
 
 
 @dataclass(frozen=True)
@@ -173,11 +172,11 @@ def run_grid(*, mode: str = "sim", quick: bool = False, trials: int | None = Non
 
 
 NOISE_EXPERIMENT = "nbv-noise-model"
-CHI2_3_95 = 7.815  # the 95 % point of chi-square with 3 degrees of freedom
 DISTORTION = Distortion(dy_right=1.5, f_right_scale=1.003, y_per_disparity=0.02)  # not the paper's: a sim's
 
 
-def run_noise_model(*, quick: bool = False, trials: int | None = None, runs_root: Path = Path("runs"),
+def run_noise_model(*, mode: str = "sim", quick: bool = False, trials: int | None = None,
+                    runs_root: Path = Path("runs"),
                     say: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True)) -> dict[str, Any]:
     """§VI-A, Figs. 10-11: 600 training pairs from world_sim with a
     calibration error (`DISTORTION`), the correction (36) and Q fitted to
@@ -193,23 +192,26 @@ def run_noise_model(*, quick: bool = False, trials: int | None = None, runs_root
     sims, images = trials or (3 if quick else 20), 30 if quick else 60
     exp_dir = runs_root / new_run_id(NOISE_EXPERIMENT + ("-quick" if quick else ""))
     exp_dir.mkdir(parents=True)
-    say(f"experiment {NOISE_EXPERIMENT} (Figs. 10-11): 600 training pairs, {sims} simulations x {images} images "
-        f"-> {exp_dir}")
+    say(f"experiment {NOISE_EXPERIMENT} (Figs. 10-11, --mode {mode}): 600 training pairs, {sims} simulations x "
+        f"{images} images -> {exp_dir}")
     np.savetxt(exp_dir / "training_set.csv", np.column_stack([raw, truth]), delimiter=",", fmt="%.6f",
                header="raw_x_L,raw_x_R,raw_y,true_x_L,true_x_R,true_y", comments="")
-    arms = {"raw pixels, Q_uc": dict(noise=None, Q=Q_uc), "corrected pixels, learned Q": dict(noise=model, Q=None)}
+    arms = {"raw pixels, Q_uc": (replace(p, Q=tuple(Q_uc.ravel())), None),
+            "corrected pixels, learned Q": (replace(p, Q=tuple(model.Q.ravel())), model)}
     nees: dict[str, list[float]] = {a: [] for a in arms}
     errors: dict[str, list[float]] = {a: [] for a in arms}
     for seed in range(sims):
-        for arm, kw in arms.items():
+        for arm, (pa, noise) in arms.items():
             world = StereoWorld.static_cube(rig, 5, seed + 100, dt=p.dt, distortion=DISTORTION)
-            run = run_nbv(p, "supremum", world, images, **kw)  # type: ignore[arg-type]
+            run = run_one(mode, pa, "supremum", world, images, exp_dir / "runs",
+                          f"{NOISE_EXPERIMENT}-{'corrected' if noise else 'raw'}-s{seed}", noise=noise)
             nees[arm] += run.final_nees
             errors[arm].append(run.error[-1])
     e_raw = truth - raw
     e_cor = truth - model.correct(raw)
     summary = {
-        "experiment": NOISE_EXPERIMENT, "figure": "Figs. 10-11", "quick": quick, "simulations": sims, "images": images,
+        "experiment": NOISE_EXPERIMENT, "figure": "Figs. 10-11", "mode": mode, "quick": quick, "simulations": sims,
+        "images": images,
         "paper": "§VI-A: raw pixels have a biased, skewed error and make the KF inconsistent (its 95 % ellipses "
                  "miss the truth); the corrected pixels with the learned Q keep it consistent.",
         "distortion": DISTORTION.__dict__, "beta": model.beta.tolist(), "Q_learned": model.Q.tolist(),
@@ -281,7 +283,8 @@ UP_TIME_SCALE = 20.0  # --mode up: world seconds per wall second (lockstep: the 
 
 def one_camera_config(p: StereoParams, method: str, seed: int, images: int, name: str, *, targets: str = "static",
                       n_targets: int = 5, positions: list[list[float]] | None = None,
-                      look: list[float] | None = None, schedule: list[float] | None = None) -> StereoConfig:
+                      look: list[float] | None = None, schedule: list[float] | None = None,
+                      distortion: Distortion | None = None, noise: NoiseModel | None = None) -> StereoConfig:
     """A stereo scenario of one camera (`c1`) with the experiment's parameters,
     in lockstep (runs comparable with --mode sim). It runs `images` moves,
     one more than the experiment's images: the world scores an image's
@@ -293,7 +296,10 @@ def one_camera_config(p: StereoParams, method: str, seed: int, images: int, name
         "scenario": "stereo",
         "run": {"name": name, "seed": seed, "duration_s": images * p.dt, "time_scale": UP_TIME_SCALE},
         "stereo": {**stereo, "method": method, "objective": "own", "targets": targets, "n_targets": n_targets,
-                   "positions": positions or [], "lockstep": True},
+                   "positions": positions or [], "lockstep": True,
+                   **({"distortion": [distortion.dy_right, distortion.f_right_scale, distortion.y_per_disparity]}
+                      if distortion else {}),
+                   **({"correction": noise.beta.tolist(), "Q": noise.Q.ravel().tolist()} if noise else {})},
         "robots": [{"id": "c1", "start": list(p.start), "look": look or [0.0, 0.0, 0.0],
                     "travel_schedule": schedule or []}],
     })
@@ -320,6 +326,8 @@ def run_up(cfg: StereoConfig, root: Path, images: int) -> NbvRun:
     run.seen = [int(v) for v in (series("estimated")[:1] + series("seen"))[:images]]
     run.all_in_view = [n == cfg.stereo.count for n in run.seen]
     run.poses = [np.array(cfg.robots[0].start, float), *camera_path(rows, "c1")[:images - 1]]
+    per_target = [series(f"own_nees_{target_name(i)}") for i in range(cfg.stereo.count)]
+    run.final_nees = [v[images - 1] for v in per_target if len(v) >= images]
     if len(run.error) < images:
         raise RuntimeError(f"{run_dir}: {len(run.error)} images scored, expected {images} (see its logs/)")
     return run
@@ -327,20 +335,23 @@ def run_up(cfg: StereoConfig, root: Path, images: int) -> NbvRun:
 
 def run_one(mode: str, p: StereoParams, method: str, world: StereoWorld, images: int, root: Path, name: str, *,
             targets: str = "static", n_targets: int = 5, placed: bool = False,
-            schedule: list[float] | None = None) -> NbvRun:
+            schedule: list[float] | None = None, noise: NoiseModel | None = None) -> NbvRun:
     """One simulation: in process (`run_nbv`), or as a `camnet up` of the
-    same scenario (`placed`: the world's targets by position)."""
+    same scenario (`placed`: the world's targets by position; the world's
+    distortion; `noise`: the cameras correct their pixels with it and use
+    its Q, else p's Q)."""
     if mode == "sim":
-        return run_nbv(p, method, world, images, travel_schedule=schedule)
+        return run_nbv(p, method, world, images, travel_schedule=schedule, noise=noise)
     cfg = one_camera_config(p, method, world.seed, images, name, targets=targets, n_targets=n_targets,
                             positions=[list(map(float, x)) for x in world.targets] if placed else None,
-                            look=[float(v) for v in world.targets.mean(axis=0)], schedule=schedule)
+                            look=[float(v) for v in world.targets.mean(axis=0)], schedule=schedule,
+                            distortion=world.distortion, noise=noise)
     return run_up(cfg, root, images)
 
 
 def tail_nees(run: NbvRun) -> float:
     """The targets' mean NEES over the run's last quarter."""
-    return float(np.nanmean(run.nees[-max(2, int(len(run.nees) * TAIL)):]))
+    return tail_mean(run.nees)
 
 
 def diverged(run: NbvRun) -> bool:

@@ -18,12 +18,10 @@ from typing import Any
 
 import numpy as np
 
+from agents.stereo.kf import CHI2_3_95, tail_mean
 from camnet.runfolder import read_metrics
 from camnet.stereo_config import StereoConfig
 from camnet.tracking_report import world_series
-
-TAIL = 0.25  # the last quarter of a run
-CHI2_3_95 = 7.815  # the 95 % point of chi-square with 3 degrees of freedom
 
 
 def camera_path(rows: list[tuple[float, str, str, float]], rid: str) -> np.ndarray:
@@ -46,7 +44,7 @@ def stereo_summary(run_dir: Path, cfg: StereoConfig) -> dict[str, Any]:
         nees = world_series(rows, f"own_nees/{rid}")
         if not len(nees):
             continue
-        tail = float(np.mean(nees[-max(2, int(len(nees) * TAIL)):, 1]))
+        tail = tail_mean(nees[:, 1])
         path = camera_path(rows, rid)
         robots[rid] = {
             "method": cfg.method(rid),

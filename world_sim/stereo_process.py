@@ -34,11 +34,12 @@ import zenoh
 
 from agents.stereo.agent import GRIDS
 from agents.stereo.camera import estimates_from, pose_body, pose_from, start_pose
+from agents.stereo.kf import CHI2_3_95
 from camnet.stereo_config import StereoConfig
 from mesh import wire
 from world_sim.kinematics import integrator_step
 from world_sim.lockstep import serve
-from world_sim.stereo import StereoWorld, make_world, target_name
+from world_sim.stereo import Distortion, StereoWorld, make_world, target_name
 
 FloatArray = npt.NDArray[np.float64]
 NAME = "world"
@@ -50,7 +51,9 @@ class Score:
     error: float  # mean over the estimated targets of |x_hat - x|
     trace: float  # mean of tr(covariance)
     nees: float  # mean of e^T P^-1 e
+    in95: float  # fraction of the targets whose truth is in the estimate's 95 % ellipsoid
     targets: int
+    per_target_nees: dict[int, float]
 
 
 def score(est: Mapping[int, tuple[FloatArray, FloatArray]], truth: FloatArray) -> Score | None:
@@ -64,8 +67,9 @@ def score(est: Mapping[int, tuple[FloatArray, FloatArray]], truth: FloatArray) -
             nees.append(float(e @ np.linalg.solve(c, e)))
         except np.linalg.LinAlgError:
             nees.append(float("inf"))
+    ids = [i for i in est if i < len(truth)]
     return Score(float(np.mean([np.linalg.norm(e) for e, _ in rows])), float(np.mean([np.trace(c) for _, c in rows])),
-                 float(np.mean(nees)), len(rows))
+                 float(np.mean(nees)), float(np.mean(np.array(nees) <= CHI2_3_95)), len(rows), dict(zip(ids, nees)))
 
 
 @dataclass
@@ -94,6 +98,7 @@ class StereoReferee:
             self.world = make_world(s.targets, rig, self.cfg.run.seed, n=s.n_targets, dt=s.dt, side=s.cube_side,
                                     ring_radius=s.ring_radius, ring_period=s.ring_period,
                                     accel_sigma=s.accel_sigma)
+        self.world.distortion = Distortion(*s.distortion)
         self.poses = {r.id: start_pose(self.cfg, r.id) for r in self.cfg.robots}
         self.truth[0] = self.world.targets.copy()
 
@@ -171,8 +176,12 @@ class StereoReferee:
         metrics: dict[str, Any] = {"n_robots": float(len(self.poses)), "late_controls": float(self.late_controls),
                                    "seen": {rid: float(n) for rid, n in self.seen.items()}}
         metrics["estimated"] = {rid: float(sc["own"].targets) for rid, sc in self.scores.items() if "own" in sc}
+        for i in range(self.cfg.stereo.count):  # each target's NEES, own estimates
+            metrics[f"own_nees_{target_name(i)}"] = {
+                rid: sc["own"].per_target_nees[i] for rid, sc in self.scores.items()
+                if "own" in sc and np.isfinite(sc["own"].per_target_nees.get(i, np.inf))}
         for kind in ("own", "team"):
-            for name in ("error", "trace", "nees"):
+            for name in ("error", "trace", "nees", "in95"):
                 metrics[f"{kind}_{name}"] = {rid: getattr(sc[kind], name) for rid, sc in self.scores.items()
                                              if kind in sc and np.isfinite(getattr(sc[kind], name))}
         robots = {rid: pose_body(r, R) for rid, (r, R) in self.poses.items()}

@@ -28,6 +28,7 @@ import numpy.typing as npt
 
 from agents.coverage.agent import TickOutput
 from agents.stereo.agent import StereoAgent, look_at
+from agents.stereo.noise import NoiseModel
 from agents.stereo.team import Shared, TeamEstimate, team_estimates
 from camnet.stereo_config import StereoConfig
 from mesh.node import MeshNode
@@ -87,6 +88,8 @@ class StereoCamera:
         robot = cfg.robot(robot_id)
         core = StereoAgent.create(cfg.params(robot_id), cfg.method(robot_id), np.array(robot.look))
         core.travel_schedule = list(robot.travel_schedule) or None
+        if cfg.stereo.correction:  # §VI-A: correct the raw pixels; stereo.Q is the learned Q
+            core.noise = NoiseModel(np.array(cfg.stereo.correction, float), core.p.q())
         return cls(robot_id, cfg, core, node)
 
     def teammates(self, t_s: float) -> list[tuple[Shared, float]]:

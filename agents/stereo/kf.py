@@ -17,6 +17,14 @@ import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
 H = np.hstack([np.eye(3), np.zeros((3, 6))])
+CHI2_3_95 = 7.815  # the 95 % point of chi-square with 3 degrees of freedom: a consistent filter's NEES is below it
+TAIL = 0.25  # the last quarter of a run, over which a filter's NEES says whether it diverged
+
+
+def tail_mean(values: list[float] | FloatArray) -> float:
+    """The mean over the last `TAIL` of a run's per-image values (at least two)."""
+    v = np.asarray(values, float)
+    return float(np.nanmean(v[-max(2, int(len(v) * TAIL)):]))
 
 
 def motion(model: str, dt: float) -> tuple[FloatArray, FloatArray]:

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from agents.stereo.camera import StereoCamera, pose_body
-from agents.stereo.kf import TargetKF
 from agents.stereo.sim import run_nbv
 from agents.stereo.team import MAX_SHARED_TARGETS, Shared, TargetShare, predict, team_estimates
 from camnet.config import ConfigError, load_config
