@@ -1,0 +1,83 @@
+"""The stereo scenario over real processes: world, three camera agents,
+monitor and router on loopback; one camera removed and one killed while the
+run goes on; and the stereo experiments' --mode up against --mode sim."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from helpers import check_tables_drop, left_times, recorded_entities
+
+from camnet.config import load_config
+from camnet.runfolder import read_metrics
+
+pytestmark = pytest.mark.integration
+CONFIG = "configs/stereo_team.toml"
+ENTITIES = {"/world/targets/t1", "/world/robots/c1", "/world/robots/c1/view", "/world/estimates/c1/t2",
+            "/metrics/stereo/own_error/c1", "/metrics/stereo/team_error/c2", "/mesh/age_s/c1/c2", "/events"}
+
+
+def inject(run, *args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "camnet", "inject", run.run_dir.name, *args,
+                           "--runs-dir", str(run.runs_dir)], capture_output=True, text=True, timeout=30)
+
+
+def test_cameras_over_processes_share_estimates_and_survive_a_removal_and_a_kill(start):
+    events = '[{t_s = 3.0, action = "remove", robot = "c3"}, {t_s = 5.0, action = "kill", robot = "c2"}]'
+    run = start("--duration", "8", "--set", f"events={events}", config=CONFIG)
+    run.wait_for(lambda: run.started(), 30, "the world clock to start")
+    refused = inject(run, "add", "c9", "--at", "1,1,0")
+    assert refused.returncode == 2 and "not available in a stereo run" in refused.stderr
+    cut = inject(run, "cut", "c1", "c2")
+    assert cut.returncode == 0, cut.stderr
+    rc = run.finish(timeout_s=60)
+    assert rc == 0, run.output
+    assert "stereo, 81 images" in run.output
+    cfg = load_config(run.run_dir / "config.toml")
+    summary = json.loads((run.run_dir / "summary.json").read_text())
+    assert set(summary["robots"]) == {"c1", "c2", "c3"}
+    # the cameras answer nearly every image before the next (a late one is held where it is, and counted)
+    assert summary["late_replies"] <= 0.25 * sum(r["images"] for r in summary["robots"].values()), summary
+    left = left_times(run.run_dir)
+    assert set(left) == {"c2", "c3"} and 2.9 <= left["c3"] <= 3.3 and 5.0 <= left["c2"] <= 7.0, left
+    images = {rid: r["images"] for rid, r in summary["robots"].items()}
+    assert images["c1"] == 81 and images["c3"] <= 34 and images["c2"] <= 72, images
+    check_tables_drop(run.run_dir, cfg.mesh.staleness_s, cfg.mesh.frame_s(cfg.n_slots))
+    assert ENTITIES <= recorded_entities(run.run_dir / "recording.rrd")
+    # while all three were there, c1's team estimate (its own fused with the
+    # others' by CI) was better than its own, and consistent
+    rows = read_metrics(run.run_dir)
+
+    def series(name: str) -> np.ndarray:
+        return np.array(sorted((t, v) for t, src, n, v in rows if src == "world" and n == name))
+
+    own, team = series("own_error/c1"), series("team_error/c1")
+    early = (own[:, 0] > 1.0) & (own[:, 0] < 3.0)
+    assert np.mean(team[early, 1]) < 0.5 * np.mean(own[early, 1])
+    assert summary["robots"]["c1"]["tail_nees"] < 7.815 and not summary["robots"]["c1"]["diverged"]
+    ages = {name for _, src, name, _ in rows if src == "c1" and name.startswith("age/")}
+    assert {"age/c2", "age/c3"} <= ages
+    events_seen = [json.loads(line) for line in (run.run_dir / "events.jsonl").read_text().splitlines()]
+    assert any(e["action"] == "cut" and e["robot"] == "c1" for e in events_seen)
+
+
+def test_stereo_experiment_in_up_mode_matches_sim_mode(tmp_path):
+    """`camnet experiment nbv-static-2d --mode up --quick --trials 1` (each
+    run a `camnet up` of one camera in lockstep) gives the figures of the
+    same in sim mode: the same targets, images and poses."""
+    from camnet.stereo_experiments import run_experiment
+
+    up = run_experiment("nbv-static-2d", mode="up", quick=True, trials=1, runs_root=tmp_path, say=lambda s: None)
+    sim = run_experiment("nbv-static-2d", mode="sim", quick=True, trials=1, runs_root=tmp_path, say=lambda s: None)
+    assert up["mode"] == "up" and sim["mode"] == "sim"
+    for m in ("supremum", "centroid", "straight", "circle"):
+        a, b = up["methods"][m], sim["methods"][m]
+        for key in ("final_error_b", "final_trace_b2", "min_error_b"):
+            assert a[key]["mean"] == pytest.approx(b[key]["mean"], rel=1e-9), (m, key)
+        assert a["all_targets_in_view_every_image"] == b["all_targets_in_view_every_image"]
+    runs = list((tmp_path / up["experiment_dir"].split("/")[-1] / "runs").iterdir())
+    assert len(runs) == 4 and all(json.loads((r / "summary.json").read_text())["late_replies"] == 0 for r in runs)
