@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     ex.add_argument("name", help="coverage-corner-cameras | coverage-nonconvex-5 | coverage-heterogeneous | "
                                  "coverage-indoor-removal | coverage-outdoor-removal | visibility-single | "
                                  "visibility-aperture | visibility-radius | visibility-team | nbv-static | "
-                                 "nbv-static-2d | nbv-mobile | nbv-noise-model | nbv-grid-heuristic")
+                                 "nbv-static-2d | nbv-mobile | nbv-noise-model | nbv-grid-heuristic | nbv-team")
     ex.add_argument("--mode", choices=["sim", "up"], default="sim")
     ex.add_argument("--quick", action="store_true", help="a short form (fewer trials, shorter stages)")
     ex.add_argument("--trials", type=int, default=None)

@@ -179,7 +179,9 @@ def run_experiment(
     params: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     from camnet.stereo_experiments import GRID_EXPERIMENT, NOISE_EXPERIMENT, SETUPS, run_grid, run_noise_model
+    from camnet.stereo_experiments import TEAM_EXPERIMENT as NBV_TEAM
     from camnet.stereo_experiments import run_experiment as run_stereo
+    from camnet.stereo_experiments import run_team as run_nbv_team
     from camnet.tracking_experiments import SWEEPS, TEAM_EXPERIMENT, run_sweep, run_team
 
     if name in SWEEPS:  # Wei et al.'s tracking experiments
@@ -190,11 +192,13 @@ def run_experiment(
         raise ValueError("--param is for the visibility-* experiments; coverage experiments take their configs")
     if name in SETUPS:  # Freundlich et al.'s stereo experiments
         return run_stereo(name, mode=mode, quick=quick, trials=trials, runs_root=runs_root, say=say)
+    if name == NBV_TEAM:  # several stereo cameras (camnet's extension)
+        return run_nbv_team(mode=mode, quick=quick, trials=trials, runs_root=runs_root, say=say)
     if name in (NOISE_EXPERIMENT, GRID_EXPERIMENT):
         run = run_noise_model if name == NOISE_EXPERIMENT else run_grid
         return run(mode=mode, quick=quick, trials=trials, runs_root=runs_root, say=say)
     if name not in EXPERIMENTS:
-        known = [*EXPERIMENTS, *SWEEPS, TEAM_EXPERIMENT, *SETUPS, NOISE_EXPERIMENT, GRID_EXPERIMENT]
+        known = [*EXPERIMENTS, *SWEEPS, TEAM_EXPERIMENT, *SETUPS, NOISE_EXPERIMENT, GRID_EXPERIMENT, NBV_TEAM]
         raise ValueError(f"unknown experiment {name!r}; one of: {', '.join(known)}")
     if mode not in ("sim", "up"):
         raise ValueError("--mode is sim or up")

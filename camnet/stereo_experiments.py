@@ -92,14 +92,17 @@ GRID_COLORS = {"supremum": "tab:red", "grid-square": "tab:purple", "grid-triangl
 def grid_params() -> StereoParams:
     """§VI's rig and §VI-C's set-up: b = 4 cm, a 54-pixel-wide image (1280
     downsampled 24 times; the FoV is not printed: 70 degrees), a ground robot,
-    0.25 m grids, 10 images; the NBV camera travels at most 0.22 m per image
-    (the paper picked the grid so the travels about match; here they are
-    reported).
+    0.25 m grids, 10 images. The NBV camera travels at most 0.25 m per image,
+    the grid's edge, so no method reaches further per image than another
+    (the paper asks for about equal travel, 2.19 m for NBV over 9 moves,
+    0.24 a move; here the travels are reported). With a 0.22 m bound
+    instead, NBV's final trace (3.5e-4) lay between the triangular grid's
+    (2.9e-4) and the square's (4.9e-4).
     Targets and start are not printed: three targets in a 0.6 m square, the
     camera 1.5 m from them. Nor is rho for §VI: §V's 100 is in units of b
     (phi ~ 1e3 b^2 there) and in metres with a 4 cm rig it outweighs psi and
     pushes the camera away; 1e-3 keeps the barrier to the FoV's edges."""
-    return StereoParams(baseline=0.04, width_px=54.0, fov_deg=70.0, travel=0.22, grid_edge=0.25,
+    return StereoParams(baseline=0.04, width_px=54.0, fov_deg=70.0, travel=0.25, grid_edge=0.25,
                         start=(-1.5, 0.0, 0.0), on_ground=True, rho=1e-3)
 
 
@@ -467,6 +470,145 @@ def plot(setup: Setup, runs: dict[str, list[NbvRun]], out_dir: Path) -> Path:
         a.grid(alpha=0.3, which="both")
         a.legend()
     out = out_dir / f"{setup.name}.png"
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+TEAM_EXPERIMENT = "nbv-team"
+TEAM_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "stereo_team.toml"
+TEAM_ARMS = {  # arm -> (cameras, objective)
+    "1 camera": (["c1"], "own"),
+    "3 cameras, own objective": (["c1", "c2", "c3"], "own"),
+    "3 cameras, team objective": (["c1", "c2", "c3"], "team"),
+}
+TEAM_COLORS = {"1 camera": "tab:grey", "3 cameras, own objective": "tab:orange",
+               "3 cameras, team objective": "tab:blue"}
+
+
+def team_config(arm: str, seed: int, images: int) -> StereoConfig:
+    """configs/stereo_team.toml with the arm's cameras and objective, in
+    lockstep, `images` moves."""
+    from camnet.config import load_config
+
+    cameras, objective = TEAM_ARMS[arm]
+    base = load_config(TEAM_CONFIG)
+    assert isinstance(base, StereoConfig)
+    robots = [r.model_dump() for r in base.robots if r.id in cameras]
+    cfg = load_config(TEAM_CONFIG, {"run.seed": seed, "run.duration_s": images * base.dt,
+                                    "run.time_scale": UP_TIME_SCALE / 4, "stereo.objective": objective,
+                                    "stereo.lockstep": True, "robots": robots})
+    assert isinstance(cfg, StereoConfig)
+    return cfg
+
+
+def team_series_sim(cfg: StereoConfig) -> dict[str, list[float]]:
+    """c1's scores per image in camnet sim: own and team error, trace, in95."""
+    from camnet.lockstep_sim import LockstepSim
+
+    sim = LockstepSim(cfg)
+    sim.start()
+    out: dict[str, list[float]] = {k: [] for k in TEAM_SERIES}
+    ref = sim.ref
+    assert hasattr(ref, "scores")
+
+    def record() -> None:
+        sc = ref.scores.get("c1", {})
+        for kind in ("own", "team"):
+            for name in ("error", "trace", "in95"):
+                out[f"{kind}_{name}"].append(getattr(sc[kind], name) if kind in sc else float("nan"))
+
+    record()
+    for _ in range(cfg.steps - 1):
+        sim.step()
+        record()
+    return out
+
+
+TEAM_SERIES = ("own_error", "own_trace", "own_in95", "team_error", "team_trace", "team_in95")
+
+
+def team_series_up(cfg: StereoConfig, root: Path) -> dict[str, list[float]]:
+    """The same from the run folder of a `camnet up` of cfg."""
+    from camnet.experiments import up_run_dir
+    from camnet.runfolder import read_metrics
+    from camnet.tracking_report import world_series
+
+    rows = read_metrics(up_run_dir(cfg, root))
+    return {k: [float(v) for v in world_series(rows, f"{k}/c1")[:, 1]][:cfg.steps] for k in TEAM_SERIES}
+
+
+def run_team(*, mode: str = "sim", quick: bool = False, trials: int | None = None, runs_root: Path = Path("runs"),
+             say: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True)) -> dict[str, Any]:
+    """nbv-team (camnet's extension, the paper's "multiple observers"): one
+    camera against three, each arm on the same targets (seeds); the scores
+    of c1's own and team estimates per image."""
+    if mode not in ("sim", "up"):
+        raise ValueError(f"unknown mode {mode!r}: sim or up")
+    n_runs, images = trials or (2 if quick else 10), 40 if quick else 150
+    exp_dir = runs_root / new_run_id(TEAM_EXPERIMENT + ("-quick" if quick else ""))
+    exp_dir.mkdir(parents=True)
+    say(f"experiment {TEAM_EXPERIMENT}: {len(TEAM_ARMS)} arms x {n_runs} runs, {images} images, {mode} mode "
+        f"-> {exp_dir}")
+    wall0 = time.monotonic()
+    results: dict[str, list[dict[str, list[float]]]] = {}
+    for arm in TEAM_ARMS:
+        cfgs = [team_config(arm, seed, images) for seed in range(n_runs)]
+        results[arm] = [team_series_sim(c) if mode == "sim" else team_series_up(c, exp_dir / "runs") for c in cfgs]
+        say(f"  {arm}: c1's final team error {np.mean([r['team_error'][-1] for r in results[arm]]):.5f} b   "
+            f"({time.monotonic() - wall0:.0f} s)")
+    arms = {arm: {
+        "final_own_error_b": mean_std([r["own_error"][-1] for r in rs]),
+        "final_team_error_b": mean_std([r["team_error"][-1] for r in rs]),
+        "final_team_trace_b2": mean_std([r["team_trace"][-1] for r in rs]),
+        "team_in_95_pct_ellipsoid": 100.0 * float(np.mean([r["team_in95"][-1] for r in rs])),
+        "own_in_95_pct_ellipsoid": 100.0 * float(np.mean([r["own_in95"][-1] for r in rs])),
+    } for arm, rs in results.items()}
+    summary = {"experiment": TEAM_EXPERIMENT, "mode": mode, "quick": quick, "runs_per_arm": n_runs, "images": images,
+               "arms": arms, "experiment_dir": str(exp_dir)}
+    (exp_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    with (exp_dir / "metrics.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["arm", "run", "image", *TEAM_SERIES])
+        for arm, rs in results.items():
+            for k, r in enumerate(rs):
+                for i in range(len(r["own_error"])):
+                    w.writerow([arm, k, i, *(f"{r[s][i]:.6g}" for s in TEAM_SERIES)])
+    summary["plot"] = str(plot_team(results, exp_dir))
+    lines = [f"{TEAM_EXPERIMENT}: {n_runs} runs per arm, {images} images, {mode} mode (c1's estimates)",
+             "  arm                          final error, own [b]   final error, team [b]   team trace [b^2]   "
+             "team in 95 % ellipsoid"]
+    for arm, a in arms.items():
+        lines.append(f"  {arm:<28} {a['final_own_error_b']['mean']:10.5f}             "
+                     f"{a['final_team_error_b']['mean']:10.5f}            {a['final_team_trace_b2']['mean']:9.2e}"
+                     f"          {a['team_in_95_pct_ellipsoid']:5.1f} %")
+    lines.append(f"  summary: {exp_dir}/summary.json   plot: {summary['plot']}")
+    print("\n".join(lines))
+    return summary
+
+
+def plot_team(results: dict[str, list[dict[str, list[float]]]], out_dir: Path) -> Path:
+    """c1's team error and trace per image, averaged over the runs, per arm
+    (own estimates dotted)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.5), constrained_layout=True)
+    for arm, rs in results.items():
+        for ax, name in ((a1, "error"), (a2, "trace")):
+            ax.semilogy(np.nanmean([r[f"team_{name}"] for r in rs], axis=0), color=TEAM_COLORS[arm],
+                        label=f"{arm}: team")
+            ax.semilogy(np.nanmean([r[f"own_{name}"] for r in rs], axis=0), ":", color=TEAM_COLORS[arm],
+                        label=f"{arm}: own")
+    a1.set_title("c1: mean localization error [b]")
+    a2.set_title("c1: mean covariance trace [b^2]")
+    for ax in (a1, a2):
+        ax.set_xlabel("image")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=7)
+    out = out_dir / f"{TEAM_EXPERIMENT}.png"
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
