@@ -16,6 +16,7 @@ from typing import Any
 
 from agents.stereo.camera import StereoCamera
 from agents.tracking.tracker import TrackerAgent
+from camnet.proc import Guard
 from camnet.recorder import Recorder
 from camnet.simrun import open_sim_run
 from camnet.stereo_config import StereoConfig
@@ -36,6 +37,7 @@ class LockstepSim:
     drops: wire.DropCounter = field(default_factory=wire.DropCounter)
 
     def __post_init__(self) -> None:
+        self.guard = Guard("sim", self.drops)
         cfg = self.cfg
         if isinstance(cfg, TrackingConfig):
             self.ref = TrackingReferee(cfg)
@@ -63,7 +65,7 @@ class LockstepSim:
         agent = self.agents.get(rid)
         if msg is None or agent is None:
             return
-        reply = agent.answer(t_s, msg.body)
+        reply = self.guard(agent.answer, t_s, msg.body)  # a fault counted and survived, as in camnet up
         if reply is None:
             return
         # through the wire, as in `camnet up`: a reply that would not decode is dropped and counted

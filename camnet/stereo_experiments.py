@@ -330,7 +330,7 @@ def run_up(cfg: StereoConfig, root: Path, images: int) -> NbvRun:
     run.all_in_view = [n == cfg.stereo.count for n in run.seen]
     run.poses = [np.array(cfg.robots[0].start, float), *camera_path(rows, "c1")[:images - 1]]
     per_target = [series(f"own_nees_{target_name(i)}") for i in range(cfg.stereo.count)]
-    run.final_nees = [v[images - 1] for v in per_target if len(v) >= images]
+    run.final_nees = [v[-1] for v in per_target if v]  # each target's NEES at the last scored image
     if len(run.error) < images:
         raise RuntimeError(f"{run_dir}: {len(run.error)} images scored, expected {images} (see its logs/)")
     return run

@@ -7,9 +7,10 @@ world/targets/<id>              a target's true position (and its recent path if
 world/robots/<id>               a camera's position; /view the pyramid of its view S, to the
                                 targets' distance, drawn thicker while it sees every target
 world/estimates/<robot>/<id>    that camera's own estimate of the target, 2-sigma ellipsoid
-metrics/stereo/own_error/<id>   mean localization error of the camera's own estimates
+metrics/stereo/own_error/<id>   log10 of the mean localization error of the camera's own estimates
 metrics/stereo/team_error/<id>  the same of its team estimates (the teammates' fused by CI)
-metrics/stereo/own_trace/<id>, metrics/stereo/team_trace/<id>   mean covariance trace
+metrics/stereo/own_trace/<id>, metrics/stereo/team_trace/<id>   log10 of the mean covariance trace
+                                (the viewer's series have no log scale; metrics.csv has the values)
 metrics/stereo/own_nees/<id>    mean NEES of the own estimates (3 when consistent)
 metrics/stereo/seen/<id>        targets in the camera's view at the image
 mesh/age_s/<observer>/<about>, events   as in coverage runs
@@ -34,6 +35,7 @@ from mesh.wire import Message
 
 STEREO = "metrics/stereo"
 SERIES = ("own_error", "team_error", "own_trace", "team_trace", "own_nees", "seen")
+LOG10 = ("own_error", "team_error", "own_trace", "team_trace")  # drawn as log10: they fall by decades
 
 
 def view_pyramid(r: np.ndarray, R: np.ndarray, b: float, f: float, w: float, depth: float) -> list[np.ndarray]:
@@ -66,10 +68,10 @@ def stereo_blueprint(eye_at: np.ndarray, look_at: np.ndarray) -> rrb.Blueprint:
             rrb.Spatial3DView(name="World (z up): targets, cameras with their view S, 2-sigma estimates",
                               origin=WORLD, eye_controls=eye),
             rrb.Vertical(
-                rrb.Tabs(series("Mean localization error, own", f"{STEREO}/own_error"),
-                         series("Mean localization error, team (CI)", f"{STEREO}/team_error")),
-                rrb.Tabs(series("Mean covariance trace, own", f"{STEREO}/own_trace"),
-                         series("Mean covariance trace, team", f"{STEREO}/team_trace"),
+                rrb.Tabs(series("log10 mean localization error, own", f"{STEREO}/own_error"),
+                         series("log10 mean localization error, team (CI)", f"{STEREO}/team_error")),
+                rrb.Tabs(series("log10 mean covariance trace, own", f"{STEREO}/own_trace"),
+                         series("log10 mean covariance trace, team", f"{STEREO}/team_trace"),
                          series("Mean NEES, own (3 if consistent)", f"{STEREO}/own_nees")),
                 series("Targets in view", f"{STEREO}/seen"),
                 series("Mesh entry age [s]", MESH_AGE),
@@ -142,8 +144,8 @@ class StereoRecorder(Recorder):
             if isinstance(value, dict):
                 for rid, v in value.items():
                     self.files.metric(msg.t_s, "world", f"{name}/{rid}", v)
-                    if name in SERIES:
-                        self.rec.log(f"{STEREO}/{name}/{rid}", rr.Scalars(v))
+                    if name in SERIES and (name not in LOG10 or v > 0):
+                        self.rec.log(f"{STEREO}/{name}/{rid}", rr.Scalars(np.log10(v) if name in LOG10 else v))
             else:
                 self.files.metric(msg.t_s, "world", name, value)
 

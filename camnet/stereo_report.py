@@ -56,9 +56,11 @@ def stereo_summary(run_dir: Path, cfg: StereoConfig) -> dict[str, Any]:
             "travel": float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1))) if len(path) > 1 else 0.0,
         }
     late = world_series(rows, "late_controls")
+    rejected = world_series(rows, "rejected_drives")
     summary = {"run_id": run_dir.name, "scenario": "stereo", "steps": cfg.steps,
                "targets": "placed" if cfg.stereo.positions else cfg.stereo.targets,
                "objective": cfg.stereo.objective, "late_replies": int(late[-1, 1]) if len(late) else 0,
+               "rejected_replies": int(rejected[-1, 1]) if len(rejected) else 0,
                "robots": robots}
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
@@ -72,7 +74,7 @@ def format_stereo_summary(s: dict[str, Any]) -> str:
         lines.append(f"  {rid:<8} {r['method']:<11} {r['final_error']:10.4f} / {r['final_team_error']:<10.4f}"
                      f"   {r['final_trace']:10.3g} / {r['final_team_trace']:<10.3g}  {r['tail_nees']:9.2f}"
                      f"{' (diverged)' if r['diverged'] else ''}   {r['travel']:.2f}")
-    lines.append(f"  {s['late_replies']} late replies")
+    lines.append(f"  {s['late_replies']} late replies, {s['rejected_replies']} rejected by the world")
     return "\n".join(lines)
 
 

@@ -3,7 +3,9 @@ the indoor scenario in `camnet sim`, served by `camnet view --web`, shot in
 headless Chromium. Run: .venv/bin/python docs/screenshot.py
 
 With `tracking`: docs/experiments/tracking-team-rerun.png, the three
-trackers of configs/tracking_team.toml (30 s of it) in the same way."""
+trackers of configs/tracking_team.toml (30 s of it) in the same way; with
+`stereo`: docs/experiments/stereo-team-rerun.png, the three cameras of
+configs/stereo_team.toml."""
 
 import sys
 import tempfile
@@ -22,13 +24,15 @@ from camnet.simrun import run_sim  # noqa: E402
 
 def main(which: str = "coverage") -> None:
     with tempfile.TemporaryDirectory() as tmp:
-        if which == "tracking":
+        if which in ("tracking", "stereo"):
             from camnet.lockstep_sim import run_lockstep_sim
             from camnet.recorder import PALETTE
 
-            cfg = load_config(ROOT / "configs" / "tracking_team.toml", {"run.duration_s": 30.0})
+            name, overrides = ("tracking_team", {"run.duration_s": 30.0}) if which == "tracking" else \
+                ("stereo_team", {})
+            cfg = load_config(ROOT / "configs" / f"{name}.toml", overrides)
             run_dir = Path(run_lockstep_sim(cfg, runs_root=Path(tmp), quiet=True)["run_dir"])
-            out, color = ROOT / "docs" / "experiments" / "tracking-team-rerun.png", PALETTE[0]
+            out, color = ROOT / "docs" / "experiments" / f"{name.replace('_', '-')}-rerun.png", PALETTE[0]
         else:
             cfg = load_config(ROOT / "configs" / "indoor_coverage.toml")
             run_dir = Path(run_sim(cfg, runs_root=Path(tmp), quiet=True)["run_dir"])

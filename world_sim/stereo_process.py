@@ -72,6 +72,15 @@ def score(est: Mapping[int, tuple[FloatArray, FloatArray]], truth: FloatArray) -
                  float(np.mean(nees)), float(np.mean(np.array(nees) <= CHI2_3_95)), len(rows), dict(zip(ids, nees)))
 
 
+def is_covariance(c: FloatArray) -> bool:
+    """Symmetric positive definite."""
+    try:
+        np.linalg.cholesky(c)
+    except np.linalg.LinAlgError:
+        return False
+    return bool(np.allclose(c, c.T))
+
+
 @dataclass
 class StereoReferee:
     cfg: StereoConfig
@@ -147,7 +156,16 @@ class StereoReferee:
         self.wanted[robot] = pose
         if step in self.truth:
             for kind in ("own", "team"):
-                sc = score(estimates_from(body["estimates" if kind == "own" else "team"]), self.truth[step])
+                rows = body["estimates" if kind == "own" else "team"]
+                est = estimates_from(rows)
+                if len(est) != len(rows):
+                    self.rejected["drive_duplicate_target"] += 1
+                    continue
+                for i, (_, c) in list(est.items()):
+                    if not is_covariance(c):  # would score as contained: not an estimate
+                        self.rejected["drive_not_a_covariance"] += 1
+                        del est[i]
+                sc = score(est, self.truth[step])
                 if sc is not None:
                     self.scores.setdefault(robot, {})[kind] = sc
 
@@ -174,6 +192,7 @@ class StereoReferee:
         self.truth.pop(self.k - KEEP_TRUTH, None)
         senses = {rid: self._sense(rid) for rid in self.poses}
         metrics: dict[str, Any] = {"n_robots": float(len(self.poses)), "late_controls": float(self.late_controls),
+                                   "rejected_drives": float(sum(self.rejected.values())),
                                    "seen": {rid: float(n) for rid, n in self.seen.items()}}
         metrics["estimated"] = {rid: float(sc["own"].targets) for rid, sc in self.scores.items() if "own" in sc}
         for i in range(self.cfg.stereo.count):  # each target's NEES, own estimates

@@ -33,26 +33,12 @@ import zenoh
 from camnet.tracking_config import TrackingConfig
 from mesh import wire
 from world_sim.lockstep import serve
-from world_sim.tracking import Sensed, TrackingWorld
+from world_sim.tracking import TrackingWorld, sense_body
 
 FloatArray = npt.NDArray[np.float64]
 NAME = "world"
 TARGET = "t1"
 MAX_ESTIMATE_M = 1e6
-
-
-def sense_body(step: int, s: Sensed) -> dict[str, Any]:
-    """A robot's readings as the `track_sense` message carries them."""
-    return {"step": step, "odometry": [float(v) for v in s.odometry],
-            "target": [] if s.target is None else [float(v) for v in s.target],
-            "landmarks": [[float(i), float(z[0]), float(z[1])] for i, z in sorted(s.landmarks.items())]}
-
-
-def sensed_from(body: Mapping[str, Any]) -> tuple[int, FloatArray, FloatArray | None, dict[int, FloatArray]]:
-    """(step, odometry, target reading or None, landmark index -> reading) of a `track_sense` body."""
-    target = body["target"]
-    return (int(body["step"]), np.asarray(body["odometry"], float), np.asarray(target, float) if target else None,
-            {int(r[0]): np.array(r[1:], float) for r in body["landmarks"]})
 
 
 @dataclass

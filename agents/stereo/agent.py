@@ -114,13 +114,16 @@ class StereoAgent:
         r = np.array(p.start, float)
         return cls(p, method, r, look_at(r, np.zeros(3) if look is None else look))
 
-    def observe(self, pixels: dict[int, FloatArray]) -> None:
-        """An image pair: each target's quantized pixels triangulated and fused."""
+    def observe(self, pixels: dict[int, FloatArray]) -> int:
+        """An image pair: each target's quantized pixels triangulated and
+        fused. Returns how many had no disparity (no range: not fused)."""
         rig, Q = self.p.rig(), self.pixel_cov()
+        skipped = 0
         for i, px in pixels.items():
             if self.noise is not None:
                 px = self.noise.correct(px)
             if px[0] - px[1] <= 0:
+                skipped += 1
                 continue  # no disparity left after rounding: no range
             x = self.R @ rig.triangulate(px) + self.r
             Sigma = rig.covariance(self.R, rig.jacobian(px), Q)
@@ -129,6 +132,7 @@ class StereoAgent:
                 self.kfs[i] = TargetKF.start(x, Sigma, self.p.model, self.p.dt, self.p.sigma_v, self.p.sigma_a)
             else:
                 kf.update(x, Sigma)
+        return skipped
 
     def estimates(self) -> FloatArray:
         return np.array([H @ kf.z for kf in self.kfs.values()]).reshape(-1, 3)

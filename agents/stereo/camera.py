@@ -95,10 +95,13 @@ class StereoCamera:
     def teammates(self, t_s: float) -> list[tuple[Shared, float]]:
         """Each teammate's shared estimates in the mesh table, and their age [s]."""
         out = []
+        drops = self.node.stats.wire_drops
         for e in self.node.table.neighbours(t_s).values():
-            shared = Shared.unpack(e.state)
+            shared, bad_rows = Shared.unpack(e.state, self.cfg.stereo.count)
+            for _ in range(bad_rows):
+                drops.count("teammate_target_row")
             if shared is None:
-                self.node.stats.wire_drops.count("not_a_camera_state")
+                drops.count("not_a_camera_state")
             else:
                 out.append((shared, t_s - e.stamp_s))
         return out
@@ -114,10 +117,19 @@ class StereoCamera:
             return "sense_pose_not_a_rotation"
         if any(not 0 <= i < self.cfg.stereo.count for i in pixels):
             return "sense_target_index"
-        w = self.core.p.width_px
-        if any(np.abs(px).max() > w for px in pixels.values()):
+        xy = np.array(list(pixels.values())).reshape(-1, 3)
+        if len(xy) and (np.abs(xy[:, :2]).max() > self.pixel_bounds[0] or np.abs(xy[:, 2]).max() >
+                        self.pixel_bounds[1]):
             return "sense_pixels_off_image"
         return None
+
+    @property
+    def pixel_bounds(self) -> tuple[float, float]:
+        """|x| and |y| of the farthest pixels the rig can report: half the
+        image, plus rounding and the run's calibration error."""
+        h = self.core.p.width_px / 2
+        dy, f_scale, y_per_d = self.cfg.stereo.distortion
+        return h * max(1.0, f_scale) + 1.0, h + 1.0 + abs(dy) / 2 + abs(y_per_d) * 2 * h
 
     def on_sense(self, t_s: float, step: int, pose: tuple[FloatArray, FloatArray] | None,
                  pixels: dict[int, FloatArray]) -> tuple[FloatArray, FloatArray] | None:
@@ -132,7 +144,8 @@ class StereoCamera:
         core = self.core
         core.r, core.R = pose
         kfs = copy.deepcopy(core.kfs)
-        core.observe(pixels)
+        for _ in range(core.observe(pixels)):
+            self.node.stats.wire_drops.count("sense_no_disparity")
         if not all(np.all(np.isfinite(kf.z)) and np.all(np.isfinite(kf.U)) for kf in core.kfs.values()):
             core.kfs = kfs  # an update that broke a filter is not kept
             self.node.stats.wire_drops.count("sense_broke_filter")
@@ -161,8 +174,11 @@ class StereoCamera:
     def answer(self, t_s: float, body: Mapping[str, Any]) -> dict[str, Any] | None:
         """A `stereo_sense` body in, the `stereo_drive` body out (None: dropped)."""
         step = int(body["step"])
-        nxt = self.on_sense(t_s, step, pose_from(body["pose"]),
-                            {int(row[0]): np.asarray(row[1:4], float) for row in body["pixels"]})
+        pixels = {int(row[0]): np.asarray(row[1:4], float) for row in body["pixels"]}
+        if len(pixels) != len(body["pixels"]):
+            self.node.stats.wire_drops.count("sense_duplicate_target")
+            return None
+        nxt = self.on_sense(t_s, step, pose_from(body["pose"]), pixels)
         if nxt is None:
             return None
         team = {i: (e.mean, e.cov) for i, e in (self.team or {}).items()}

@@ -4,30 +4,35 @@ others share.
 
 What a camera broadcasts (its mesh state, `Shared.pack`): the rig's
 position (the mesh's states start with a 3-D position; its importance
-weighting uses it), then per target it has a filter for, 14 numbers: the
+weighting uses it), then per target it has a filter for, 18 numbers: the
 target's index, the position marginal of its estimate (mean and the 6
-entries of the upper triangle of H U H^T), the velocity estimate and the
-largest eigenvalue of the velocity covariance (both 0 under the static
-model), stamped with the time of the image. At most `MAX_SHARED_TARGETS`
-targets fit in a mesh state.
+entries of the upper triangle of H U H^T), the velocity and acceleration
+estimates and the largest eigenvalue of each one's covariance (all 0 under
+the static model), stamped with the time of the image. At most
+`MAX_SHARED_TARGETS` targets fit in a mesh state; a target whose
+covariance has grown past `MAX_VAR` (long out of view) is not shared.
 
 What a camera believes of what it hears (`Shared.unpack`): a state of the
-wrong shape, non-finite, with a coordinate beyond `MAX_COORD`, a repeated or
-negative index, or a covariance that is not positive definite with
-eigenvalues in [`MIN_VAR`, `MAX_VAR`] is no camera's and is dropped. A
-teammate's estimate that contradicts the own one (squared Mahalanobis
+wrong shape, with a value that is not finite (the wire lets none through)
+or a position beyond `MAX_COORD`, is no camera's and is dropped whole; a target row with a repeated index, an index
+the run does not have, a value beyond `MAX_COORD` or a covariance that is
+not positive definite with eigenvalues in [`MIN_VAR`, `MAX_VAR`] is dropped
+alone (counted), and the camera's other targets are kept. A teammate's
+estimate that contradicts the one fused so far (squared Mahalanobis
 distance above `GATE_CHI2`, the chi-square 99.99 % point for 3 degrees of
 freedom) is left out of the fusion.
 
 The team estimate (`team_estimates`). Each teammate's position marginal is
-predicted over its age (`predict`): the mean moves by age * velocity; the
-covariance becomes (1 + e) P + (1 + 1/e) age^2 l_v I plus the position
-block of the process noise (7) over the age, with e = sqrt(tr(age^2 l_v I)
-/ tr P). That bounds the covariance of the sum of two correlated errors
-(for any e > 0, (x + y)(x + y)^T <= (1 + e) x x^T + (1 + 1/e) y y^T; this e
-minimizes the trace); the acceleration's share of the displacement, age^2 /
-2 times it, is left out (ages are below the mesh's staleness, a fraction of
-a second). Static targets are not predicted at all. Then the own marginal
+predicted over its age a (`predict`) with the motion model (5b): the mean
+moves by a v + a^2/2 acc; the position error is the sum of three
+correlated errors, of the position, of a v and of a^2/2 acc, whose
+covariances are bounded by P, Y_v = a^2 l_v I and Y_a = (a^2/2)^2 l_a I.
+For weights w_i > 0 summing to 1, (x_1 + x_2 + x_3)(...)^T <= sum x_i
+x_i^T / w_i (convexity), so the covariance is bounded by sum C_i / w_i
+whatever the correlations; w_i proportional to sqrt(tr C_i) minimizes the
+trace. The position block of the process noise (7) over the age, which is
+independent of the estimate's error, is added. Static targets are not
+predicted at all. Then the own marginal
 (or, for a target the camera has not imaged, the first teammate's) is
 fused with each teammate's by covariance intersection
 (`agents.tracking.fusion.covariance_intersection`), one at a time:
@@ -45,7 +50,7 @@ view (8)); each camera's own filters fuse only its own images.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -55,7 +60,7 @@ from agents.tracking.fusion import covariance_intersection
 from mesh.wire import MAX_STATE_DIM
 
 FloatArray = npt.NDArray[np.float64]
-PER_TARGET = 14
+PER_TARGET = 18
 MAX_SHARED_TARGETS = 8
 MAX_COORD = 1e6
 MIN_VAR, MAX_VAR = 1e-14, 1e8
@@ -72,13 +77,34 @@ class TargetShare:
     cov: FloatArray  # (3, 3)
     vel: FloatArray  # (3,) velocity estimate (0 for the static model)
     vel_var: float  # largest eigenvalue of the velocity covariance
+    acc: FloatArray = field(default_factory=lambda: np.zeros(3))  # acceleration estimate
+    acc_var: float = 0.0  # largest eigenvalue of the acceleration covariance
 
     @classmethod
     def of(cls, kf: TargetKF) -> TargetShare:
+        def top(block: FloatArray) -> float:
+            return float(max(np.linalg.eigvalsh(0.5 * (block + block.T)).max(), 0.0))
+
         P = kf.position_cov
-        Pv = kf.U[3:6, 3:6]
-        return cls(kf.z[:3].copy(), 0.5 * (P + P.T), kf.z[3:6].copy(),
-                   float(max(np.linalg.eigvalsh(0.5 * (Pv + Pv.T)).max(), 0.0)))
+        return cls(kf.z[:3].copy(), 0.5 * (P + P.T), kf.z[3:6].copy(), top(kf.U[3:6, 3:6]), kf.z[6:9].copy(),
+                   top(kf.U[6:9, 6:9]))
+
+    def row(self, i: int) -> list[float]:
+        return [float(i), *map(float, self.mean), *map(float, self.cov[_IU]), *map(float, self.vel),
+                float(self.vel_var), *map(float, self.acc), float(self.acc_var)]
+
+    @classmethod
+    def from_row(cls, row: FloatArray) -> TargetShare | None:
+        """A row of a mesh state (without its index); None if it is not a
+        target's estimate (see the module text)."""
+        cov = np.zeros((3, 3))
+        cov[_IU] = row[3:9]
+        cov = cov + np.triu(cov, 1).T
+        w = np.linalg.eigvalsh(cov)
+        if np.abs(row).max() > MAX_COORD or w[0] < MIN_VAR or w[-1] > MAX_VAR or not (
+                0.0 <= row[12] <= MAX_VAR and 0.0 <= row[16] <= MAX_VAR):
+            return None
+        return cls(row[0:3].copy(), cov, row[9:12].copy(), float(row[12]), row[13:16].copy(), float(row[16]))
 
 
 @dataclass(frozen=True)
@@ -91,44 +117,49 @@ class Shared:
     def pack(self) -> list[float]:
         out = [float(v) for v in self.position]
         for i, s in sorted(self.targets.items())[:MAX_SHARED_TARGETS]:
-            out += [float(i), *map(float, s.mean), *map(float, s.cov[_IU]), *map(float, s.vel), float(s.vel_var)]
+            out += s.row(i)
         return out
 
     @classmethod
-    def unpack(cls, state: FloatArray) -> Shared | None:
-        """The broadcast in a mesh state; None for one that is no camera's
-        (see the module text)."""
+    def unpack(cls, state: FloatArray, n_targets: int) -> tuple[Shared | None, int]:
+        """The broadcast in a mesh state, and how many of its target rows
+        were dropped; None for a state that is no camera's (see the module
+        text)."""
         s = np.asarray(state, float)
         if len(s) < 3 or (len(s) - 3) % PER_TARGET or not np.all(np.isfinite(s)) or \
-                np.abs(s).max(initial=0.0) > MAX_COORD:
-            return None
+                np.abs(s[:3]).max() > MAX_COORD:
+            return None, 0
         targets: dict[int, TargetShare] = {}
+        dropped = 0
         for row in s[3:].reshape(-1, PER_TARGET):
             i = int(row[0])
-            if row[0] != i or i < 0 or i in targets:
-                return None
-            cov = np.zeros((3, 3))
-            cov[_IU] = row[4:10]
-            cov = cov + np.triu(cov, 1).T
-            w = np.linalg.eigvalsh(cov)
-            if w[0] < MIN_VAR or w[-1] > MAX_VAR or not 0.0 <= row[13] <= MAX_VAR:
-                return None
-            targets[i] = TargetShare(row[1:4].copy(), cov, row[10:13].copy(), float(row[13]))
-        return cls(s[:3].copy(), targets)
+            share = TargetShare.from_row(row[1:]) if row[0] == i and 0 <= i < n_targets and i not in targets \
+                else None
+            if share is None:
+                dropped += 1
+            else:
+                targets[i] = share
+        return cls(s[:3].copy(), targets), dropped
 
     @classmethod
     def of(cls, position: FloatArray, kfs: dict[int, TargetKF]) -> Shared:
-        return cls(np.asarray(position, float).copy(), {i: TargetShare.of(kf) for i, kf in kfs.items()})
+        """The camera's broadcast; targets whose estimate has grown too
+        uncertain to share are left out."""
+        shares = {i: TargetShare.of(kf) for i, kf in kfs.items()}
+        return cls(np.asarray(position, float).copy(), {
+            i: s for i, s in shares.items() if np.linalg.eigvalsh(s.cov)[-1] <= MAX_VAR
+            and max(s.vel_var, s.acc_var) <= MAX_VAR and np.abs(s.row(i)).max() <= MAX_COORD})
 
 
 def predict(s: TargetShare, age_s: float, model: str) -> tuple[FloatArray, FloatArray]:
     """A teammate's position marginal `age_s` later (see the module text)."""
     if age_s <= 0 or model == "static":
         return s.mean, s.cov
-    Y = age_s**2 * s.vel_var * np.eye(3)
-    e = float(np.sqrt(np.trace(Y) / np.trace(s.cov))) if s.vel_var > 0 else 0.0
-    cov = (1 + e) * s.cov + ((1 + 1 / e) * Y if e > 0 else 0.0) + motion(model, age_s)[1][:3, :3]
-    return s.mean + age_s * s.vel, 0.5 * (cov + cov.T)
+    parts = [C for C in (s.cov, age_s**2 * s.vel_var * np.eye(3), (age_s**2 / 2) ** 2 * s.acc_var * np.eye(3))
+             if np.trace(C) > 0]
+    roots = np.sqrt([np.trace(C) for C in parts])
+    cov = sum(C * (roots.sum() / r) for C, r in zip(parts, roots)) + motion(model, age_s)[1][:3, :3]
+    return s.mean + age_s * s.vel + age_s**2 / 2 * s.acc, 0.5 * (cov + cov.T)
 
 
 @dataclass(frozen=True)

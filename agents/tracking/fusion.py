@@ -25,7 +25,7 @@ import numpy as np
 import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
-OMEGAS = np.linspace(0.01, 0.99, 99)
+OMEGAS = np.linspace(0.0, 1.0, 101)  # w = 1 keeps the own, w = 0 takes the other: never worse than both
 
 
 def covariance_intersection(

@@ -32,7 +32,7 @@ from agents.tracking.team import Shared, adopt_if_better, team_estimate, teammat
 from agents.tracking.visibility import p_detect
 from camnet.tracking_config import TrackingConfig
 from mesh.node import MeshNode
-from world_sim.tracking_process import sensed_from
+from world_sim.tracking import sensed_from
 
 FloatArray = npt.NDArray[np.float64]
 COVER_MAX_AGE_STEPS = 5  # a teammate's FoV counts as covering only while its estimate is this fresh

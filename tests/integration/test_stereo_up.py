@@ -58,7 +58,9 @@ def test_cameras_over_processes_share_estimates_and_survive_a_removal_and_a_kill
     own, team = series("own_error/c1"), series("team_error/c1")
     early = (own[:, 0] > 1.0) & (own[:, 0] < 3.0)
     assert np.mean(team[early, 1]) < 0.5 * np.mean(own[early, 1])
-    assert summary["robots"]["c1"]["tail_nees"] < 7.815 and not summary["robots"]["c1"]["diverged"]
+    team_in95 = series("team_in95/c1")
+    assert np.mean(team_in95[team_in95[:, 0] > 1.0, 1]) >= 0.95  # the truth inside the team's 95 % ellipsoid
+    assert not summary["robots"]["c1"]["diverged"]
     ages = {name for _, src, name, _ in rows if src == "c1" and name.startswith("age/")}
     assert {"age/c2", "age/c3"} <= ages
     events_seen = [json.loads(line) for line in (run.run_dir / "events.jsonl").read_text().splitlines()]

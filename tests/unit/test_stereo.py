@@ -352,14 +352,17 @@ def test_grid_heuristics_move_along_their_lattice_and_keep_targets_in_view(tmp_p
     assert all(r["all_targets_in_view_every_image"] == s["trials"] for r in m.values()), m
 
 
-def test_nbv_trace_ends_below_the_square_grid_and_level_with_the_triangular(tmp_path):
-    """§VI-C, Fig. 15b, 20 trials as in the paper: NBV's final trace is below
-    the square grid heuristic's (the paper: "extremely poorly") and not above
-    the triangular grid's by more than 10 % (the paper: NBV slightly better;
-    here they are level: README)."""
+def test_nbv_trace_ends_below_the_square_grid_and_not_above_the_triangular(tmp_path):
+    """§VI-C, Fig. 15b, 20 trials as in the paper, NBV travelling no further
+    than the grid heuristics: NBV's final trace is well below the square
+    grid's (the paper: "extremely poorly") and not above the triangular
+    grid's by more than 10 % (the paper: NBV slightly better. Here it is 11 %
+    lower on these 20 trials, but the two are level over 40: README)."""
     from camnet.stereo_experiments import run_grid
 
     s = run_grid(trials=20, runs_root=tmp_path, say=lambda _: None)
     trace = {m: r["final_trace_m2"]["mean"] for m, r in s["methods"].items()}
+    travel = {m: r["travel_m"]["mean"] for m, r in s["methods"].items()}
+    assert travel["supremum"] <= min(travel["grid-square"], travel["grid-triangle"])
     assert trace["supremum"] < 0.7 * trace["grid-square"]
     assert trace["supremum"] <= 1.1 * trace["grid-triangle"]

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from agents.stereo.camera import StereoCamera, pose_body
+from agents.stereo.kf import TargetKF
 from agents.stereo.sim import run_nbv
 from agents.stereo.team import MAX_SHARED_TARGETS, Shared, TargetShare, predict, team_estimates
 from camnet.config import ConfigError, load_config
@@ -61,30 +62,42 @@ def test_stereo_messages_are_validated():
                        drops) is None
 
 
-def random_share(rng, vel_var: float = 0.0) -> TargetShare:
+def random_share(rng, vel_var: float = 0.0, acc_var: float = 0.0) -> TargetShare:
     A = rng.standard_normal((3, 3))
-    return TargetShare(rng.standard_normal(3), A @ A.T + 0.1 * np.eye(3), rng.standard_normal(3), vel_var)
+    return TargetShare(rng.standard_normal(3), A @ A.T + 0.1 * np.eye(3), rng.standard_normal(3), vel_var,
+                       rng.standard_normal(3), acc_var)
 
 
 def test_shared_state_round_trip_and_rejects():
+    """A camera's state survives the wire; a state that is no camera's is
+    dropped whole, a bad target row alone (counted), keeping the others."""
     rng = np.random.default_rng(3)
-    s = Shared(np.array([1.0, 2.0, 3.0]), {0: random_share(rng), 4: random_share(rng, 0.5)})
+    s = Shared(np.array([1.0, 2.0, 3.0]), {0: random_share(rng), 4: random_share(rng, 0.5, 0.25)})
     packed = np.array(s.pack())
-    assert len(packed) == 3 + 2 * 14 <= wire.MAX_STATE_DIM
-    back = Shared.unpack(packed)
-    assert back is not None and set(back.targets) == {0, 4}
-    assert np.allclose(back.targets[4].cov, s.targets[4].cov) and back.targets[4].vel_var == 0.5
+    assert len(packed) == 3 + 2 * 18 <= wire.MAX_STATE_DIM
+    back, dropped = Shared.unpack(packed, 5)
+    assert back is not None and dropped == 0 and set(back.targets) == {0, 4}
+    b4, s4 = back.targets[4], s.targets[4]
+    assert np.allclose(b4.cov, s4.cov) and np.allclose(b4.acc, s4.acc) and (b4.vel_var, b4.acc_var) == (0.5, 0.25)
     full = Shared(np.zeros(3), {i: random_share(rng) for i in range(MAX_SHARED_TARGETS)})
     assert len(full.pack()) <= wire.MAX_STATE_DIM
-    bad = []
-    for i, v in [(3, -1.0), (3, 0.5), (7, -2.0), (0, np.nan), (1, 1e7)]:  # index, a variance, NaN, too far
+    for i, v in [(0, np.nan), (1, 1e7), (8, np.inf)]:  # a position beyond reach, anything non-finite
         x = packed.copy()
         x[i] = v
-        bad.append(x)
+        assert Shared.unpack(x, 5) == (None, 0)
+    assert Shared.unpack(packed[:-1], 5) == (None, 0)
+    row0 = 3  # the first target row's index; then mean (3), covariance (6), v, l_v, acc, l_a
+    for offset, v in [(0, -1.0), (0, 0.5), (4, -2.0), (13, -1.0), (17, -1.0), (2, 1e7)]:
+        x = packed.copy()
+        x[row0 + offset] = v
+        got, dropped = Shared.unpack(x, 5)
+        assert got is not None and set(got.targets) == {4} and dropped == 1, (offset, v)
     dup = packed.copy()
-    dup[17] = dup[3]  # the same target twice
-    bad += [dup, packed[:-1]]
-    assert all(Shared.unpack(x) is None for x in bad)
+    dup[row0 + 18] = dup[row0]  # the same target twice: the second row dropped
+    got, dropped = Shared.unpack(dup, 5)
+    assert got is not None and set(got.targets) == {0} and dropped == 1
+    got, dropped = Shared.unpack(packed, 4)  # target 4 does not exist in a run of 4
+    assert got is not None and set(got.targets) == {0} and dropped == 1
 
 
 def test_the_team_estimate_is_consistent_for_correlated_cameras_and_counts_nothing_twice():
@@ -110,7 +123,10 @@ def test_the_team_estimate_is_consistent_for_correlated_cameras_and_counts_nothi
         mn = Pn @ (np.linalg.solve(Ua, a) + np.linalg.solve(Ub, b))
         naive.append(mn @ np.linalg.solve(Pn, mn))
     assert np.mean(nees) <= 3.0 * 1.05 and np.mean(naive) > 3.0 * 1.2
-    assert np.trace(e.cov) <= 1.01 * min(np.trace(Ua), np.trace(Ub)) < np.trace(Ua)
+    assert np.trace(e.cov) <= min(np.trace(Ua), np.trace(Ub)) * (1 + 1e-12) and np.trace(e.cov) < np.trace(Ua)
+    far = Shared(np.zeros(3), {0: TargetShare(b, 1e4 * Ub, np.zeros(3), 0.0)})  # much worse: never costs the own
+    kept, _ = team_estimates({0: (a, Ua)}, [(far, 0.0), (far, 0.0)], "static")
+    assert np.trace(kept[0].cov) <= np.trace(Ua) * (1 + 1e-12)
     echo = Shared(np.zeros(3), {0: TargetShare(a, Ua, np.zeros(3), 0.0)})
     own, _ = team_estimates({0: (a, Ua)}, [(echo, 0.0)], "static")
     assert np.allclose(own[0].mean, a) and np.allclose(own[0].cov, Ua)
@@ -142,28 +158,36 @@ def test_a_frame_heard_twice_changes_no_team_estimate():
 
 
 def test_a_teammates_moving_target_predicted_over_its_age_stays_consistent():
-    """A target whose position and velocity errors are correlated: the
-    prediction (mean + age v, the bounded covariance) covers the error at
-    the later time (Monte Carlo, the chi-square mean 3), where the mean
-    moved with the covariance left as it was does not."""
+    """A constant-acceleration filter (5b) after 60 images of a target 5 b
+    away: its estimate shared (position marginal, velocity, acceleration and
+    their variance bounds) and predicted over ages up to the mesh's
+    staleness covers the error at the later time, by Monte Carlo over the
+    filter's joint 9-state error moved by the model (5b) with its process
+    noise (7): mean NEES at most 3, 95 % of the truths inside the 95 %
+    ellipsoid. Without the acceleration terms it does not."""
+    from agents.stereo.kf import CHI2_3_95, motion
+
     rng = np.random.default_rng(5)
-    A = rng.standard_normal((6, 6))
-    U = A @ A.T * 0.02 + 0.001 * np.eye(6)  # joint position-velocity covariance
-    U[:3, 3:] = U[3:, :3] = 0.9 * np.sqrt(np.outer(np.diag(U[:3, :3]), np.diag(U[3:, 3:])))  # strongly correlated
-    w = np.linalg.eigvalsh(U)
-    U = U - min(w[0] - 1e-6, 0.0) * np.eye(6)
-    L = np.linalg.cholesky(U)
-    share = TargetShare(np.zeros(3), U[:3, :3], np.zeros(3), float(np.linalg.eigvalsh(U[3:, 3:]).max()))
-    age = 0.8
-    mean, cov = predict(share, age, "accel")
-    nees, stale = [], []
-    for _ in range(4000):
-        err = L @ rng.standard_normal(6)  # the estimate's error in (position, velocity)
-        e = err[:3] + age * err[3:]  # the position error `age` later (no process noise drawn: it only adds)
-        nees.append(e @ np.linalg.solve(cov, e))
-        stale.append(e @ np.linalg.solve(share.cov, e))
-    assert np.allclose(mean, 0.0)
-    assert np.mean(nees) <= 3.0 and np.mean(stale) > 3.5
+    kf = TargetKF.start(np.zeros(3), 0.05 * np.eye(3), "accel", 0.1)
+    Sigma = np.diag([0.002, 0.002, 0.05])  # a view's triangulation: poor in range
+    for _ in range(60):
+        kf.predict()
+        kf.update(np.zeros(3), Sigma)
+    L = np.linalg.cholesky(kf.U)
+    share = TargetShare.of(kf)
+    no_acc = TargetShare(share.mean, share.cov, share.vel, share.vel_var)
+    for age in (0.2, 0.5, 1.0, 2.1):
+        Phi, W = motion("accel", age)
+        Lw = np.linalg.cholesky(W + 1e-15 * np.eye(9))
+        errs = [(Phi @ (L @ rng.standard_normal(9)) + Lw @ rng.standard_normal(9))[:3] for _ in range(3000)]
+        for s, consistent in ((share, True), (no_acc, False)):
+            mean, cov = predict(s, age, "accel")
+            assert np.allclose(mean, (Phi @ kf.z)[:3] if consistent else share.mean + age * share.vel)
+            nees = np.array([e @ np.linalg.solve(cov, e) for e in errs])
+            if consistent:
+                assert nees.mean() <= 3.0 and np.mean(nees <= CHI2_3_95) >= 0.95, (age, nees.mean())
+            elif age >= 1.0:
+                assert nees.mean() > 3.5, (age, nees.mean())
 
 
 def test_one_camera_on_the_mesh_runs_exactly_as_the_pure_loop():
@@ -199,10 +223,38 @@ def test_readings_that_cannot_be_this_runs_are_dropped():
     for body, reason in [(good, "sense_step_not_new"),
                          ({**good, "step": 1, "pose": pose_body(np.zeros(3), skew)}, "sense_pose_not_a_rotation"),
                          ({**good, "step": 1, "pixels": [[7.0, 30.0, 20.0, 1.0]]}, "sense_target_index"),
-                         ({**good, "step": 1, "pixels": [[0.0, 3000.0, 20.0, 1.0]]}, "sense_pixels_off_image")]:
+                         ({**good, "step": 1, "pixels": [[0.0, 600.0, 20.0, 1.0]]}, "sense_pixels_off_image"),
+                         ({**good, "step": 1, "pixels": [[0.0, 30.0, 20.0, 1.0], [0.0, 31.0, 20.0, 1.0]]},
+                          "sense_duplicate_target")]:
         assert cam.answer(0.1, body) is None
         assert cam.node.stats.wire_drops.by_reason[reason] == 1
     assert set(cam.core.kfs) == {0}
+    assert cam.answer(0.1, {**good, "step": 1, "pixels": [[1.0, 20.0, 20.0, 1.0]]}) is not None  # no disparity
+    assert cam.node.stats.wire_drops.by_reason["sense_no_disparity"] == 1 and set(cam.core.kfs) == {0}
+
+
+def test_the_world_scores_only_estimates_it_can_believe():
+    """A reply whose pose is not a rotation is refused; an estimate with a
+    covariance that is not positive definite (it would score as inside its
+    ellipsoid) or a target listed twice is not scored; each is counted and
+    published."""
+    from world_sim.stereo_process import StereoReferee
+
+    ref = StereoReferee(team_cfg())
+    truth = ref.truth[0]
+    pose = pose_body(np.array([-15.0, 0, 0]), np.eye(3))
+    far = [0.0, *(truth[0] + 100.0), -1.0, 0.0, 0.0, -1.0, 0.0, -1.0]  # 173 b off, covariance -I
+    good = [1.0, *truth[1], 1.0, 0.0, 0.0, 1.0, 0.0, 1.0]
+    ref.on_drive("c1", {"step": 0, "pose": pose, "estimates": [far, good], "team": [good, good]})
+    assert ref.rejected == {"drive_not_a_covariance": 1, "drive_duplicate_target": 1}
+    own = ref.scores["c1"]["own"]
+    assert own.targets == 1 and own.error == pytest.approx(0.0) and "team" not in ref.scores["c1"]
+    skew = np.eye(3)
+    skew[0, 1] = 0.1
+    ref.on_drive("c2", {"step": 0, "pose": pose_body(np.zeros(3), skew), "estimates": [], "team": []})
+    assert ref.rejected["drive_pose_not_a_rotation"] == 1 and "c2" not in ref.wanted
+    _, world = ref.step()
+    assert wire.decode(world, wire.DropCounter()).body["metrics"]["rejected_drives"] == 3
 
 
 def test_a_camera_that_sees_nothing_knows_the_targets_through_the_mesh():
