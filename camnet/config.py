@@ -18,6 +18,7 @@ from agents.coverage.models import CoverageModel
 from agents.coverage.rectangular import RectCamera
 from agents.coverage.sixdof import PanTiltCamera
 from mesh.links import LinkParams
+from mesh.node import MeshNode
 from mesh.roster import FREE
 
 if TYPE_CHECKING:
@@ -314,6 +315,15 @@ class TeamMixin:
     def initial_slots(self) -> list[str]:
         """Owner per TDMA slot at the start: the roster in order, then free slots."""
         return self.roster + [FREE] * (self.n_slots - len(self.robots))
+
+    def mesh_node(self, robot_id: str) -> MeshNode:
+        """A robot's mesh node as [mesh] configures it, from the config's slot
+        table (a robot added later gets its slot from the world's roster)."""
+        m = self.mesh
+        seed = self.run.seed  # type: ignore[attr-defined]
+        return MeshNode.create(robot_id, self.initial_slots(), selection=m.selection,
+                               slot_len=m.slot_entries(self.n_slots), frame_s=m.frame_s(self.n_slots),
+                               staleness_s=m.staleness_s, link=m.link.params(), seed=seed)
 
 
 class Config(TeamMixin, _Strict):

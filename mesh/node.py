@@ -224,6 +224,25 @@ class MeshNode:
 
     # --- run-time link control --------------------------------------------
 
+    def report(self, t_s: float) -> tuple[dict[str, object], list[str]]:
+        """The node's part of a robot's telemetry (neighbours, frames, drops,
+        the table's ages, selections) and the robots heard since the last
+        report."""
+        s = self.stats
+        values: dict[str, object] = {
+            "neighbours": float(len(self.table.neighbours(t_s))),
+            "frames_sent": float(s.frames_sent),
+            "frames_heard": float(s.frames_heard),
+            "missed_slots": float(s.missed_slots),
+            "link_drops": float(sum(s.link_drops.values())),
+            "wire_drops": float(s.wire_drops.total),
+            "age": {rid: float(a) for rid, a in self.table.ages(t_s).items()},
+            "selected": {rid: float(n) for rid, n in s.selected.items()},
+        }
+        heard = sorted(self.heard_since_report)
+        self.heard_since_report.clear()
+        return values, heard
+
     def apply_ctl(self, action: str, robot: str, args: list[str]) -> bool:
         """cut/restore A B, partition 'a,b' 'c,d', heal. Returns True if handled."""
         if action in ("cut", "restore") and len(args) >= 1:

@@ -61,18 +61,8 @@ class CoverageAgent:
     def create(cls, robot: RobotCfg, cfg: Config, env: Environment) -> CoverageAgent:
         """The agent of `robot`; its mesh node starts from the config's slot
         table (a robot added later gets its slot from the world's roster)."""
-        m = cfg.mesh
         robot_id = robot.id
-        node = MeshNode.create(
-            robot_id,
-            cfg.initial_slots(),
-            selection=m.selection,
-            slot_len=m.slot_entries(cfg.n_slots),
-            frame_s=m.frame_s(cfg.n_slots),
-            staleness_s=m.staleness_s,
-            link=m.link.params(),
-            seed=cfg.run.seed,
-        )
+        node = cfg.mesh_node(robot_id)
         return cls(
             robot_id=robot_id,
             cfg=cfg,
@@ -146,19 +136,5 @@ class CoverageAgent:
         return TickOutput(air=air, waypoint_m=waypoint, telemetry=telemetry, heard=heard)
 
     def report(self, t_s: float) -> tuple[dict[str, object], list[str]]:
-        s = self.node.stats
-        values: dict[str, object] = {
-            "grad_norm": self.grad_norm,
-            "local_cost": self.local_cost,
-            "neighbours": float(len(self.node.table.neighbours(t_s))),
-            "frames_sent": float(s.frames_sent),
-            "frames_heard": float(s.frames_heard),
-            "missed_slots": float(s.missed_slots),
-            "link_drops": float(sum(s.link_drops.values())),
-            "wire_drops": float(s.wire_drops.total),
-            "age": {rid: float(a) for rid, a in self.node.table.ages(t_s).items()},
-            "selected": {rid: float(n) for rid, n in s.selected.items()},
-        }
-        heard = sorted(self.node.heard_since_report)
-        self.node.heard_since_report.clear()
-        return values, heard
+        mesh, heard = self.node.report(t_s)
+        return {"grad_norm": self.grad_norm, "local_cost": self.local_cost, **mesh}, heard

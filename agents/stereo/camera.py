@@ -27,6 +27,7 @@ import numpy as np
 import numpy.typing as npt
 
 from agents.coverage.agent import TickOutput
+from agents.meshed import Meshed
 from agents.stereo.agent import StereoAgent, look_at
 from agents.stereo.noise import NoiseModel
 from agents.stereo.team import Shared, TeamEstimate, team_estimates
@@ -69,7 +70,7 @@ def estimates_from(rows: list[list[float]]) -> dict[int, tuple[FloatArray, Float
 
 
 @dataclass
-class StereoCamera:
+class StereoCamera(Meshed):
     robot_id: str
     cfg: StereoConfig
     core: StereoAgent
@@ -81,10 +82,7 @@ class StereoCamera:
 
     @classmethod
     def create(cls, robot_id: str, cfg: StereoConfig) -> StereoCamera:
-        m = cfg.mesh
-        node = MeshNode.create(robot_id, cfg.initial_slots(), selection=m.selection,
-                               slot_len=m.slot_entries(cfg.n_slots), frame_s=m.frame_s(cfg.n_slots),
-                               staleness_s=m.staleness_s, link=m.link.params(), seed=cfg.run.seed)
+        node = cfg.mesh_node(robot_id)
         robot = cfg.robot(robot_id)
         core = StereoAgent.create(cfg.params(robot_id), cfg.method(robot_id), np.array(robot.look))
         core.travel_schedule = list(robot.travel_schedule) or None
@@ -185,42 +183,21 @@ class StereoCamera:
         return {"step": step, "pose": pose_body(*nxt), "estimates": estimate_rows(self.reported or {}),
                 "team": estimate_rows(team)}
 
-    def on_air(self, t_s: float, data: bytes) -> None:
-        self.node.receive(t_s, data)
-
-    def on_roster(self, version: int, slots: list[str]) -> None:
-        self.node.set_roster(version, slots)
-
-    def next_wake_s(self, t_s: float) -> float:
-        return self.node.next_wake_s(t_s)
-
     def tick(self, t_s: float) -> TickOutput:
         """The TDMA slot and deliveries; a report once per frame, in the slot."""
-        self.node.deliver_due(t_s)
-        air = self.node.maybe_transmit(t_s)
-        if air is None:
-            return TickOutput()
-        s = self.node.stats
+        return self.slot(t_s, self.report)
+
+    def report(self) -> dict[str, object]:
         own = self.reported or {}
         team = self.team or {}
-        values: dict[str, object] = {
+        return {
             "targets": float(len(own)),
             "own_trace": float(np.mean([np.trace(c) for _, c in own.values()])) if own else 0.0,
             "team_trace": float(np.mean([np.trace(e.cov) for e in team.values()])) if team else 0.0,
             "gated": float(self.gated),
-            "neighbours": float(len(self.node.table.neighbours(t_s))),
-            "frames_sent": float(s.frames_sent),
-            "frames_heard": float(s.frames_heard),
-            "missed_slots": float(s.missed_slots),
-            "link_drops": float(sum(s.link_drops.values())),
-            "wire_drops": float(s.wire_drops.total),
-            "age": {rid: float(a) for rid, a in self.node.table.ages(t_s).items()},
             "estimate": {f"{target_name(i)}/{name}": float(v) for i, (m, c) in sorted(own.items())
                          for name, v in zip(ESTIMATE_NAMES, [*m, *c[_IU]])},
         }
-        heard = sorted(self.node.heard_since_report)
-        self.node.heard_since_report.clear()
-        return TickOutput(air=air, telemetry=values, heard=heard)
 
 
 def start_pose(cfg: StereoConfig, robot_id: str) -> tuple[FloatArray, FloatArray]:

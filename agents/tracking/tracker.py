@@ -26,6 +26,7 @@ import numpy as np
 import numpy.typing as npt
 
 from agents.coverage.agent import TickOutput
+from agents.meshed import Meshed
 from agents.tracking.agent import TrackingAgent
 from agents.tracking.models import B_r
 from agents.tracking.team import Shared, adopt_if_better, team_estimate, teammate_pose
@@ -39,7 +40,7 @@ COVER_MAX_AGE_STEPS = 5  # a teammate's FoV counts as covering only while its es
 
 
 @dataclass
-class TrackerAgent:
+class TrackerAgent(Meshed):
     robot_id: str
     cfg: TrackingConfig
     core: TrackingAgent
@@ -53,10 +54,7 @@ class TrackerAgent:
 
     @classmethod
     def create(cls, robot_id: str, cfg: TrackingConfig) -> TrackerAgent:
-        m = cfg.mesh
-        node = MeshNode.create(robot_id, cfg.initial_slots(), selection=m.selection,
-                               slot_len=m.slot_entries(cfg.n_slots), frame_s=m.frame_s(cfg.n_slots),
-                               staleness_s=m.staleness_s, link=m.link.params(), seed=cfg.run.seed)
+        node = cfg.mesh_node(robot_id)
         p = cfg.params(robot_id)
         core = TrackingAgent.create(p, cfg.method(robot_id), np.array(p.robot_start, float),
                                     target_prior=np.array(cfg.tracking.target_start, float))
@@ -139,39 +137,18 @@ class TrackerAgent:
         q, P = self.core.ekf.q, self.core.ekf.P
         return [float(q[3]), float(q[4]), float(P[3, 3]), float(P[3, 4]), float(P[4, 4])]
 
-    def on_air(self, t_s: float, data: bytes) -> None:
-        self.node.receive(t_s, data)
-
-    def on_roster(self, version: int, slots: list[str]) -> None:
-        self.node.set_roster(version, slots)
-
-    def next_wake_s(self, t_s: float) -> float:
-        return self.node.next_wake_s(t_s)
-
     def tick(self, t_s: float) -> TickOutput:
         """The TDMA slot and deliveries; a report once per frame, in the slot."""
-        self.node.deliver_due(t_s)
-        air = self.node.maybe_transmit(t_s)
-        if air is None:
-            return TickOutput()
-        s = self.node.stats
+        return self.slot(t_s, self.report)
+
+    def report(self) -> dict[str, object]:
         x, y, pxx, pxy, pyy = self.estimate()
-        values: dict[str, object] = {
+        return {
             "p_detect": self.p_detect,
             "beta_pct": 100.0 * self.detections / max(self.step, 1),
             "team_trace_m2": self.team_trace,
             "own_trace_m2": pxx + pyy,
             "adopted": float(self.adopted),
             "gated": float(self.gated),
-            "neighbours": float(len(self.node.table.neighbours(t_s))),
-            "frames_sent": float(s.frames_sent),
-            "frames_heard": float(s.frames_heard),
-            "missed_slots": float(s.missed_slots),
-            "link_drops": float(sum(s.link_drops.values())),
-            "wire_drops": float(s.wire_drops.total),
             "estimate": {"x": x, "y": y, "pxx": pxx, "pxy": pxy, "pyy": pyy},
-            "age": {rid: float(a) for rid, a in self.node.table.ages(t_s).items()},
         }
-        heard = sorted(self.node.heard_since_report)
-        self.node.heard_since_report.clear()
-        return TickOutput(air=air, telemetry=values, heard=heard)
