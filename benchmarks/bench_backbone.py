@@ -1,6 +1,6 @@
 """Backbone benchmarks: numbers for the README, not tests.
 
-    python benchmarks/bench_backbone.py [controller|latency|agent|capacity|all]
+    python benchmarks/bench_backbone.py [controller|latency|agent|capacity|stereo|all]
 
 controller  Algorithm 1 step time per robot against sample points m and robots n
 latency     one-way loopback latency of a mesh frame through the Zenoh router
@@ -8,6 +8,8 @@ agent       CPU and resident memory of agent, world and monitor processes in an
             indoor `camnet up` run at time scale 1
 capacity    how many agent processes this machine holds at the indoor rates
             (4 Hz TDMA frames, 1 Hz waypoints, real time) before slots are missed
+stereo      a stereo camera's work per image (filters, team fusion, Algorithm 1
+            or a baseline) against targets and teammates, in camnet sim
 
 Results go to benchmarks/results/backbone.json and are printed as markdown.
 """
@@ -252,6 +254,46 @@ def bench_capacity(ns: tuple[int, ...] = (3, 6, 12, 18, 24, 32, 40)) -> list[dic
     return [run_up(n, 20.0, sample=True) for n in ns]
 
 
+def bench_stereo(images: int = 40) -> list[dict]:
+    """StereoCamera.answer per image in camnet sim of configs/stereo_team.toml
+    (static targets 15 b away), for 1 to 8 targets, one camera or three (the
+    team objective: fusion of two teammates' estimates each image), the
+    supremum method and the straight baseline. The first 5 images (filters
+    starting) are left out."""
+    from camnet.config import load_config
+    from camnet.lockstep_sim import LockstepSim
+
+    rows = []
+    base = load_config(ROOT / "configs" / "stereo_team.toml")
+    for method in ("supremum", "straight"):
+        for cameras in (1, 3):
+            for n in (1, 3, 5, 8):
+                robots = [r.model_dump() for r in base.robots[:cameras]]
+                cfg = load_config(ROOT / "configs" / "stereo_team.toml", {
+                    "stereo.n_targets": n, "stereo.method": method, "run.duration_s": images * base.dt,
+                    "robots": robots, "mesh.link.loss": 0.0})
+                sim = LockstepSim(cfg)
+                times: list[float] = []
+                agent = sim.agents["c1"]
+                answer = agent.answer
+
+                def timed(t_s, body, answer=answer, times=times):
+                    t0 = time.perf_counter()
+                    out = answer(t_s, body)
+                    times.append(time.perf_counter() - t0)
+                    return out
+
+                agent.answer = timed  # type: ignore[method-assign]
+                sim.start()
+                for _ in range(cfg.steps):
+                    sim.step()
+                ms = np.array(times[5:]) * 1e3
+                rows.append({"method": method, "cameras": cameras, "targets": n, "median_ms": float(np.median(ms)),
+                             "p95_ms": float(np.percentile(ms, 95))})
+                say(f"stereo {method}, {cameras} cameras, {n} targets: median {rows[-1]['median_ms']:.2f} ms")
+    return rows
+
+
 def markdown(results: dict) -> str:
     out = []
     if "controller" in results:
@@ -291,6 +333,18 @@ def markdown(results: dict) -> str:
                        f"{r['frames_sent'] + r['missed_slots']:.0f}) | {r.get('world_speed', float('nan')):.2f} | "
                        f"{r['world_overruns']:.0f} | {ag.get('cpu_pct_mean', float('nan')):.1f} | "
                        f"{ag.get('rss_mib_max', float('nan')):.0f} | {wo.get('cpu_pct_mean', float('nan')):.0f} |")
+    if "stereo" in results:
+        out.append("\nStereo camera, work per image (`StereoCamera.answer`: filters, team fusion, the method), "
+                   "median / p95 ms:\n")
+        ns = sorted({r["targets"] for r in results["stereo"]})
+        out.append("| method | cameras | " + " | ".join(f"{n} targets" for n in ns) + " |")
+        out.append("|---|---|" + "---|" * len(ns))
+        for method in ("supremum", "straight"):
+            for cams in (1, 3):
+                cells = [next(r for r in results["stereo"] if r["method"] == method and r["cameras"] == cams
+                              and r["targets"] == n) for n in ns]
+                out.append(f"| {method} | {cams} | " + " | ".join(f"{c['median_ms']:.1f} / {c['p95_ms']:.1f}"
+                                                               for c in cells) + " |")
     return "\n".join(out)
 
 
@@ -300,7 +354,7 @@ def main() -> int:
     results["machine"] = {"cpus": os.cpu_count(), "python": platform.python_version(),
                           "date": time.strftime("%Y-%m-%d")}
     jobs = {"controller": bench_controller, "latency": bench_latency, "agent": bench_agent,
-            "capacity": bench_capacity}
+            "capacity": bench_capacity, "stereo": bench_stereo}
     for name, job in jobs.items():
         if which in (name, "all"):
             results[name] = job()

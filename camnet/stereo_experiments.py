@@ -127,6 +127,7 @@ def run_grid(*, mode: str = "sim", quick: bool = False, trials: int | None = Non
               for m, rs in runs.items()}
     methods = {m: {"final_error_m": mean_std([r.error[-1] for r in rs]),
                    "final_trace_m2": mean_std([r.trace[-1] for r in rs]), "travel_m": mean_std(travel[m]),
+                   "diverged": sum(diverged(r) for r in rs),
                    "all_targets_in_view_every_image": sum(all(r.all_in_view) for r in rs)}
                for m, rs in runs.items()}
     summary = {"experiment": GRID_EXPERIMENT, "figure": "Figs. 14-15", "mode": mode, "quick": quick, "trials": sims,
@@ -164,10 +165,10 @@ def run_grid(*, mode: str = "sim", quick: bool = False, trials: int | None = Non
     fig.savefig(summary["plot"], dpi=110)
     plt.close(fig)
     lines = [f"{GRID_EXPERIMENT} (Figs. 14-15): {sims} trials x {images} images" + (" (quick)" if quick else ""),
-             "  method          final error [m]   final trace [m^2]   travel [m]"]
+             "  method          final error [m]   final trace [m^2]   travel [m]   inconsistent"]
     for m, r in methods.items():
         lines.append(f"  {m:<14} {r['final_error_m']['mean']:10.4f}        {r['final_trace_m2']['mean']:10.3e}"
-                     f"        {r['travel_m']['mean']:6.2f}")
+                     f"        {r['travel_m']['mean']:6.2f}       {r['diverged']:>3}/{sims}")
     lines.append(f"  paper: {summary['paper']}")
     lines.append(f"  summary: {exp_dir}/summary.json   plot: {summary['plot']}")
     print("\n".join(lines))
@@ -203,6 +204,7 @@ def run_noise_model(*, mode: str = "sim", quick: bool = False, trials: int | Non
             "corrected pixels, learned Q": (replace(p, Q=tuple(model.Q.ravel())), model)}
     nees: dict[str, list[float]] = {a: [] for a in arms}
     errors: dict[str, list[float]] = {a: [] for a in arms}
+    inconsistent = dict.fromkeys(arms, 0)
     for seed in range(sims):
         for arm, (pa, noise) in arms.items():
             world = StereoWorld.static_cube(rig, 5, seed + 100, dt=p.dt, distortion=DISTORTION)
@@ -210,6 +212,7 @@ def run_noise_model(*, mode: str = "sim", quick: bool = False, trials: int | Non
                           f"{NOISE_EXPERIMENT}-{'corrected' if noise else 'raw'}-s{seed}", noise=noise)
             nees[arm] += run.final_nees
             errors[arm].append(run.error[-1])
+            inconsistent[arm] += int(diverged(run))
     e_raw = truth - raw
     e_cor = truth - model.correct(raw)
     summary = {
@@ -221,7 +224,8 @@ def run_noise_model(*, mode: str = "sim", quick: bool = False, trials: int | Non
         "Q_raw": Q_uc.tolist(), "raw_residual_mean_px": e_raw.mean(axis=0).tolist(),
         "corrected_residual_mean_px": e_cor.mean(axis=0).tolist(),
         "arms": {a: {"mean_nees": float(np.mean(nees[a])), "in_95_pct_ellipsoid": float(np.mean(
-            np.array(nees[a]) <= CHI2_3_95)) * 100.0, "final_error_b": mean_std(errors[a])} for a in arms},
+            np.array(nees[a]) <= CHI2_3_95)) * 100.0, "final_error_b": mean_std(errors[a]),
+            "diverged": inconsistent[a]} for a in arms},
         "experiment_dir": str(exp_dir)}
     (exp_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     with (exp_dir / "metrics.csv").open("w", newline="") as fh:
