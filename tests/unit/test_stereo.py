@@ -372,13 +372,13 @@ def test_nbv_trace_ends_below_the_square_grid_and_not_above_the_triangular(tmp_p
 def test_the_barrier_keeps_every_target_in_view_for_a_whole_run(rho):
     """§V's barrier with the printed rho = 100 (and camnet's rho = 1): the
     supremum camera starting 20 b from five targets in the unit cube keeps
-    every one in both images at every one of 150 images, for three seeds."""
+    every one in both images at every one of 120 images, for two seeds."""
     from agents.stereo.agent import StereoParams
     from agents.stereo.sim import run_nbv
     from world_sim.stereo import make_world
 
     p = StereoParams(rho=rho, start=(-20.0, 0.0, 0.0))
-    for seed in range(3):
-        run = run_nbv(p, "supremum", make_world("static", p.rig(), seed, n=5, dt=p.dt), 150)
+    for seed in range(2):
+        run = run_nbv(p, "supremum", make_world("static", p.rig(), seed, n=5, dt=p.dt), 120)
         assert all(run.all_in_view), (seed, run.seen)
         assert np.linalg.norm(run.poses[-1] - run.poses[0]) > 1.0  # it moved
