@@ -37,7 +37,6 @@ class LockstepSim:
     drops: wire.DropCounter = field(default_factory=wire.DropCounter)
 
     def __post_init__(self) -> None:
-        self.guard = Guard("sim", self.drops)
         cfg = self.cfg
         if isinstance(cfg, TrackingConfig):
             self.ref = TrackingReferee(cfg)
@@ -45,6 +44,10 @@ class LockstepSim:
         else:
             self.ref = StereoReferee(cfg)
             self.agents = {rid: StereoCamera.create(rid, cfg) for rid in cfg.roster}
+        # as in camnet up, a fault a validated message still sets off is counted (in the robot's wire
+        # drops, or the world's) and survived
+        self.world_guard = Guard("sim world", self.drops)
+        self.guards = {rid: Guard(f"sim {rid}", a.node.stats.wire_drops) for rid, a in self.agents.items()}
 
     def _record(self, data: bytes) -> None:
         if self.recorder is not None:
@@ -65,18 +68,20 @@ class LockstepSim:
         agent = self.agents.get(rid)
         if msg is None or agent is None:
             return
-        reply = self.guard(agent.answer, t_s, msg.body)  # a fault counted and survived, as in camnet up
+        reply = self.guards[rid](agent.answer, t_s, msg.body)
         if reply is None:
             return
         # through the wire, as in `camnet up`: a reply that would not decode is dropped and counted
         drive = wire.decode(wire.encode(self.ref.DRIVE, rid, t_s, **reply), self.drops, expect=self.ref.DRIVE)
         if drive is not None:
-            self.ref.on_drive(rid, drive.body)
+            self.world_guard(self.ref.on_drive, rid, drive.body)
 
     def _air(self, t_s: float) -> None:
         sent = []
         for rid, agent in self.agents.items():
-            out = agent.tick(t_s)
+            out = self.guards[rid](agent.tick, t_s)
+            if out is None:
+                continue
             if out.air is not None:
                 sent.append((rid, out.air))
             if out.telemetry is not None:
@@ -84,7 +89,7 @@ class LockstepSim:
         for src, data in sent:
             for rid, agent in self.agents.items():
                 if rid != src:
-                    agent.on_air(t_s, data)
+                    self.guards[rid](agent.on_air, t_s, data)
 
     def apply(self, ev: Any) -> None:
         t = self.ref.t_s

@@ -333,8 +333,10 @@ def run_up(cfg: StereoConfig, root: Path, images: int) -> NbvRun:
     run.seen = [int(v) for v in (series("estimated")[:1] + series("seen"))[:images]]
     run.all_in_view = [n == cfg.stereo.count for n in run.seen]
     run.poses = [np.array(cfg.robots[0].start, float), *camera_path(rows, "c1")[:images - 1]]
-    per_target = [series(f"own_nees_{target_name(i)}") for i in range(cfg.stereo.count)]
-    run.final_nees = [v[-1] for v in per_target if v]  # each target's NEES at the last scored image
+    last = images * cfg.dt  # the message that scores image images - 1
+    run.final_nees = [float(s[np.isclose(s[:, 0], last), 1][0]) for s in (
+        world_series(rows, f"own_nees_{target_name(i)}/c1") for i in range(cfg.stereo.count))
+        if np.isclose(s[:, 0], last).any()]  # each target estimated at the last image
     if len(run.error) < images:
         raise RuntimeError(f"{run_dir}: {len(run.error)} images scored, expected {images} (see its logs/)")
     return run
@@ -520,7 +522,8 @@ def team_series_sim(cfg: StereoConfig) -> dict[str, list[float]]:
         sc = ref.scores.get("c1", {})
         for kind in ("own", "team"):
             for name in ("error", "trace", "in95"):
-                out[f"{kind}_{name}"].append(getattr(sc[kind], name) if kind in sc else float("nan"))
+                fresh = kind in sc and sc[kind].step == ref.k
+                out[f"{kind}_{name}"].append(getattr(sc[kind], name) if fresh else float("nan"))
 
     record()
     for _ in range(cfg.steps - 1):

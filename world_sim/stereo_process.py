@@ -15,7 +15,8 @@ targets in its view S. It replies with the pose of its next image and its
 estimates after this one, own and team, which the world scores against the
 truth of image k. The `world` message of image k carries the truth (the
 cameras' poses, the targets) and the scores of the estimates of image k - 1
-(they arrive with the request for image k): per camera the mean error and
+(they arrive with the request for image k; a camera whose request was late
+or refused has none in it): per camera the mean error and
 trace over the targets it estimates, own and team, and the mean NEES of the
 own; the targets in its view now.
 """
@@ -48,6 +49,7 @@ KEEP_TRUTH = 50  # images of target truth kept for scoring late estimates
 
 @dataclass(frozen=True)
 class Score:
+    step: int  # the image whose estimates these are
     error: float  # mean over the estimated targets of |x_hat - x|
     trace: float  # mean of tr(covariance)
     nees: float  # mean of e^T P^-1 e
@@ -56,7 +58,7 @@ class Score:
     per_target_nees: dict[int, float]
 
 
-def score(est: Mapping[int, tuple[FloatArray, FloatArray]], truth: FloatArray) -> Score | None:
+def score(step: int, est: Mapping[int, tuple[FloatArray, FloatArray]], truth: FloatArray) -> Score | None:
     """The estimates of the targets that exist against their truth; None if there are none."""
     rows = [(m - truth[i], c) for i, (m, c) in est.items() if i < len(truth)]
     if not rows:
@@ -68,8 +70,9 @@ def score(est: Mapping[int, tuple[FloatArray, FloatArray]], truth: FloatArray) -
         except np.linalg.LinAlgError:
             nees.append(float("inf"))
     ids = [i for i in est if i < len(truth)]
-    return Score(float(np.mean([np.linalg.norm(e) for e, _ in rows])), float(np.mean([np.trace(c) for _, c in rows])),
-                 float(np.mean(nees)), float(np.mean(np.array(nees) <= CHI2_3_95)), len(rows), dict(zip(ids, nees)))
+    return Score(step, float(np.mean([np.linalg.norm(e) for e, _ in rows])),
+                 float(np.mean([np.trace(c) for _, c in rows])), float(np.mean(nees)),
+                 float(np.mean(np.array(nees) <= CHI2_3_95)), len(rows), dict(zip(ids, nees)))
 
 
 def is_covariance(c: FloatArray) -> bool:
@@ -160,14 +163,17 @@ class StereoReferee:
                 est = estimates_from(rows)
                 if len(est) != len(rows):
                     self.rejected["drive_duplicate_target"] += 1
+                    self.scores.get(robot, {}).pop(kind, None)
                     continue
                 for i, (_, c) in list(est.items()):
                     if not is_covariance(c):  # would score as contained: not an estimate
                         self.rejected["drive_not_a_covariance"] += 1
                         del est[i]
-                sc = score(est, self.truth[step])
+                sc = score(step, est, self.truth[step])
                 if sc is not None:
                     self.scores.setdefault(robot, {})[kind] = sc
+                else:
+                    self.scores.get(robot, {}).pop(kind, None)
 
     def remove(self, robot: str) -> bool:
         if robot not in self.poses:
@@ -179,6 +185,7 @@ class StereoReferee:
     def step(self) -> tuple[dict[str, bytes], bytes]:
         """One image: each camera's `stereo_sense` message and the `world` message."""
         s = self.cfg.stereo
+        shot = self.k  # the image whose estimates this step's message scores
         for rid in self.poses:
             if self.last_drive.get(rid, -1) != self.k:
                 self.late.setdefault(rid, []).append(self.k + 1)
@@ -194,15 +201,18 @@ class StereoReferee:
         metrics: dict[str, Any] = {"n_robots": float(len(self.poses)), "late_controls": float(self.late_controls),
                                    "rejected_drives": float(sum(self.rejected.values())),
                                    "seen": {rid: float(n) for rid, n in self.seen.items()}}
-        metrics["estimated"] = {rid: float(sc["own"].targets) for rid, sc in self.scores.items() if "own" in sc}
+        # only the previous image's scores: a camera whose reply was late or refused has none this step
+        fresh = {kind: {rid: sc[kind] for rid, sc in self.scores.items() if kind in sc and sc[kind].step == shot}
+                 for kind in ("own", "team")}
+        metrics["estimated"] = {rid: float(sc.targets) for rid, sc in fresh["own"].items()}
         for i in range(self.cfg.stereo.count):  # each target's NEES, own estimates
             metrics[f"own_nees_{target_name(i)}"] = {
-                rid: sc["own"].per_target_nees[i] for rid, sc in self.scores.items()
-                if "own" in sc and np.isfinite(sc["own"].per_target_nees.get(i, np.inf))}
+                rid: sc.per_target_nees[i] for rid, sc in fresh["own"].items()
+                if np.isfinite(sc.per_target_nees.get(i, np.inf))}
         for kind in ("own", "team"):
             for name in ("error", "trace", "nees", "in95"):
-                metrics[f"{kind}_{name}"] = {rid: getattr(sc[kind], name) for rid, sc in self.scores.items()
-                                             if kind in sc and np.isfinite(getattr(sc[kind], name))}
+                metrics[f"{kind}_{name}"] = {rid: getattr(sc, name) for rid, sc in fresh[kind].items()
+                                             if np.isfinite(getattr(sc, name))}
         robots = {rid: pose_body(r, R) for rid, (r, R) in self.poses.items()}
         world = wire.encode("world", NAME, self.t_s, robots=robots, metrics=metrics,
                             targets={target_name(i): [float(v) for v in x] for i, x in enumerate(self.world.targets)})

@@ -79,6 +79,8 @@ class StereoCamera(Meshed):
     gated: int = 0
     team: dict[int, TeamEstimate] | None = None  # at the last image
     reported: dict[int, tuple[FloatArray, FloatArray]] | None = None  # the own estimates at the last image
+    no_disparity: int = 0  # targets in view whose pixels had no disparity (too far for a range)
+    counted_rows: dict[str, float] | None = None  # teammate -> stamp of the entry whose bad rows were counted
 
     @classmethod
     def create(cls, robot_id: str, cfg: StereoConfig) -> StereoCamera:
@@ -94,10 +96,14 @@ class StereoCamera(Meshed):
         """Each teammate's shared estimates in the mesh table, and their age [s]."""
         out = []
         drops = self.node.stats.wire_drops
-        for e in self.node.table.neighbours(t_s).values():
+        counted = self.counted_rows if self.counted_rows is not None else {}
+        self.counted_rows = counted
+        for rid, e in self.node.table.neighbours(t_s).items():
             shared, bad_rows = Shared.unpack(e.state, self.cfg.stereo.count)
-            for _ in range(bad_rows):
-                drops.count("teammate_target_row")
+            if counted.get(rid) != e.stamp_s:  # each entry's bad rows once, not at every image
+                counted[rid] = e.stamp_s
+                for _ in range(bad_rows):
+                    drops.count("teammate_target_row")
             if shared is None:
                 drops.count("not_a_camera_state")
             else:
@@ -142,8 +148,7 @@ class StereoCamera(Meshed):
         core = self.core
         core.r, core.R = pose
         kfs = copy.deepcopy(core.kfs)
-        for _ in range(core.observe(pixels)):
-            self.node.stats.wire_drops.count("sense_no_disparity")
+        self.no_disparity += core.observe(pixels)
         if not all(np.all(np.isfinite(kf.z)) and np.all(np.isfinite(kf.U)) for kf in core.kfs.values()):
             core.kfs = kfs  # an update that broke a filter is not kept
             self.node.stats.wire_drops.count("sense_broke_filter")
@@ -195,6 +200,7 @@ class StereoCamera(Meshed):
             "own_trace": float(np.mean([np.trace(c) for _, c in own.values()])) if own else 0.0,
             "team_trace": float(np.mean([np.trace(e.cov) for e in team.values()])) if team else 0.0,
             "gated": float(self.gated),
+            "no_disparity": float(self.no_disparity),
             "estimate": {f"{target_name(i)}/{name}": float(v) for i, (m, c) in sorted(own.items())
                          for name, v in zip(ESTIMATE_NAMES, [*m, *c[_IU]])},
         }

@@ -11,7 +11,7 @@ import numpy as np
 import numpy.typing as npt
 
 from agents.stereo.agent import StereoAgent, StereoParams
-from agents.stereo.kf import CHI2_3_95, H
+from agents.stereo.kf import H
 from agents.stereo.noise import NoiseModel
 from world_sim.stereo import StereoWorld
 
@@ -28,7 +28,6 @@ class NbvRun:
     all_in_view: list[bool] = field(default_factory=list)  # every target in S at each image
     final_nees: list[float] = field(default_factory=list)  # per target: e^T (H U H^T)^-1 e at the end
     nees: list[float] = field(default_factory=list)  # mean over targets per image
-    final_in95: float = float("nan")  # fraction of targets with the truth in the 95 % ellipsoid at the end
 
     def moves(self) -> list[float]:
         """The distance of each move."""
@@ -67,5 +66,4 @@ def run_nbv(p: StereoParams, method: str, world: StereoWorld, images: int,
     for i, kf in agent.kfs.items():
         e = H @ kf.z - world.targets[i]
         run.final_nees.append(float(e @ np.linalg.solve(kf.position_cov, e)))
-    run.final_in95 = float(np.mean(np.array(run.final_nees) <= CHI2_3_95)) if run.final_nees else float("nan")
     return run

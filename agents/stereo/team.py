@@ -9,8 +9,10 @@ target's index, the position marginal of its estimate (mean and the 6
 entries of the upper triangle of H U H^T), the velocity and acceleration
 estimates and the largest eigenvalue of each one's covariance (all 0 under
 the static model), stamped with the time of the image. At most
-`MAX_SHARED_TARGETS` targets fit in a mesh state; a target whose
-covariance has grown past `MAX_VAR` (long out of view) is not shared.
+`MAX_SHARED_TARGETS` targets fit in a mesh state; a target whose estimate
+has grown too uncertain (a number beyond `MAX_COORD` or a variance beyond
+`MAX_VAR`: under the accel model, after about 28 s out of view) is not
+shared.
 
 What a camera believes of what it hears (`Shared.unpack`): a state of the
 wrong shape, with a value that is not finite (the wire lets none through)

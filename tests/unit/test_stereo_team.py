@@ -98,6 +98,10 @@ def test_shared_state_round_trip_and_rejects():
     assert got is not None and set(got.targets) == {0} and dropped == 1
     got, dropped = Shared.unpack(packed, 4)  # target 4 does not exist in a run of 4
     assert got is not None and set(got.targets) == {0} and dropped == 1
+    seen = TargetKF.start(np.zeros(3), np.eye(3), "accel", 0.1)
+    lost = TargetKF.start(np.ones(3), np.eye(3), "accel", 0.1)
+    lost.U = lost.U * 1e9  # long out of view: too uncertain to share
+    assert set(Shared.of(np.zeros(3), {0: seen, 1: lost}).targets) == {0}
 
 
 def test_the_team_estimate_is_consistent_for_correlated_cameras_and_counts_nothing_twice():
@@ -184,8 +188,8 @@ def test_a_teammates_moving_target_predicted_over_its_age_stays_consistent():
             mean, cov = predict(s, age, "accel")
             assert np.allclose(mean, (Phi @ kf.z)[:3] if consistent else share.mean + age * share.vel)
             nees = np.array([e @ np.linalg.solve(cov, e) for e in errs])
-            if consistent:
-                assert nees.mean() <= 3.0 and np.mean(nees <= CHI2_3_95) >= 0.95, (age, nees.mean())
+            if consistent:  # conservative, but not by an order of magnitude (NEES 1.3 to 1.9 here)
+                assert 1.0 <= nees.mean() <= 3.0 and np.mean(nees <= CHI2_3_95) >= 0.95, (age, nees.mean())
             elif age >= 1.0:
                 assert nees.mean() > 3.5, (age, nees.mean())
 
@@ -230,7 +234,12 @@ def test_readings_that_cannot_be_this_runs_are_dropped():
         assert cam.node.stats.wire_drops.by_reason[reason] == 1
     assert set(cam.core.kfs) == {0}
     assert cam.answer(0.1, {**good, "step": 1, "pixels": [[1.0, 20.0, 20.0, 1.0]]}) is not None  # no disparity
-    assert cam.node.stats.wire_drops.by_reason["sense_no_disparity"] == 1 and set(cam.core.kfs) == {0}
+    assert cam.no_disparity == 1 and set(cam.core.kfs) == {0}
+    # the bounds are half the image plus rounding, and the run's calibration error
+    assert cam.answer(0.2, {**good, "step": 2, "pixels": [[0.0, 30.0, 20.0, 520.0]]}) is None  # y off the image
+    assert cam.node.stats.wire_drops.by_reason["sense_pixels_off_image"] == 2
+    skewed = StereoCamera.create("c1", team_cfg(**{"stereo.distortion": [0.0, 1.0, 0.02]}))
+    assert skewed.answer(0.0, {**good, "pixels": [[0.0, 30.0, 20.0, 520.0]]}) is not None  # within its skew
 
 
 def test_the_world_scores_only_estimates_it_can_believe():
@@ -300,8 +309,8 @@ def test_team_run_writes_its_folder(tmp_path):
     assert set(on_disk["robots"]) == {"c1", "c2", "c3"} and on_disk["late_replies"] == 0
     rows = read_metrics(run_dir)
     for rid, r in on_disk["robots"].items():
-        errs = sorted((t, v) for t, src, name, v in rows if src == "world" and name == f"own_error/{rid}")
-        assert r["final_error"] == errs[-1][1] and r["images"] == 31
+        errs = [v for t, src, name, v in rows if src == "world" and name == f"own_error/{rid}"]
+        assert len(errs) == 30  # images 0 to 29 scored; image 30's estimates come with a reply no step follows
         assert r["final_team_error"] < r["final_error"] and r["final_team_trace"] < r["final_trace"]
     entities = recorded_entities(run_dir / "recording.rrd")
     assert {"/world/targets/t1", "/world/robots/c1/view", "/world/estimates/c2/t3", "/metrics/stereo/own_error/c3",
