@@ -23,7 +23,7 @@ import numpy as np
 from agents.coverage.models import covered_fraction
 from camnet.config import Config, load_config
 from camnet.recorder import STATE_METRICS
-from camnet.runfolder import new_run_id, read_metrics
+from camnet.runfolder import new_experiment_dir, read_metrics, write_summary
 from camnet.stereo_config import StereoConfig
 from camnet.tracking_config import TrackingConfig
 from world_sim.environment import SampledQ, sample_grid
@@ -184,6 +184,8 @@ def run_experiment(
     from camnet.stereo_experiments import run_team as run_nbv_team
     from camnet.tracking_experiments import SWEEPS, TEAM_EXPERIMENT, run_sweep, run_team
 
+    if mode not in ("sim", "up"):
+        raise ValueError("--mode is sim or up")
     if name in SWEEPS:  # Wei et al.'s tracking experiments
         return run_sweep(name, mode=mode, quick=quick, trials=trials, runs_root=runs_root, say=say, params=params)
     if name == TEAM_EXPERIMENT:  # several trackers (camnet's extension)
@@ -200,14 +202,11 @@ def run_experiment(
     if name not in EXPERIMENTS:
         known = [*EXPERIMENTS, *SWEEPS, TEAM_EXPERIMENT, *SETUPS, NOISE_EXPERIMENT, GRID_EXPERIMENT, NBV_TEAM]
         raise ValueError(f"unknown experiment {name!r}; one of: {', '.join(known)}")
-    if mode not in ("sim", "up"):
-        raise ValueError("--mode is sim or up")
     exp = EXPERIMENTS[name]
     base = load_config(CONFIGS / exp.config, exp.quick if quick else None)
     n_trials = trials or (exp.quick_trials if quick else exp.trials)
-    exp_id = new_run_id(name + ("-quick" if quick else ""))
-    exp_dir = runs_root / exp_id
-    (exp_dir / "trials").mkdir(parents=True)
+    exp_dir = new_experiment_dir(runs_root, name, quick)
+    (exp_dir / "trials").mkdir()
     say(f"experiment {name} ({exp.figure}): {n_trials} trials in {mode} mode -> {exp_dir}")
     per_trial: list[dict[str, Any]] = []
     grid = sample_grid(environment_from_config(base), base.world.metrics_grid_m)  # trials share Q
@@ -226,7 +225,7 @@ def run_experiment(
             + f"   ({time.monotonic() - wall0:.0f} s)")
     summary = summarize(exp, mode, quick, per_trial)
     summary["experiment_dir"] = str(exp_dir)
-    (exp_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_summary(exp_dir, summary)
     with (exp_dir / "metrics.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["trial", "stage", "n_robots", "t_start_s", "t_end_s", "H_start", "H_end", "covered_fraction"])
@@ -284,10 +283,7 @@ def format_experiment(s: dict[str, Any]) -> str:
 def plot_experiment(exp: Experiment, per_trial: list[dict[str, Any]], summary: dict[str, Any], out_dir: Path) -> Path:
     """Mean H over the trials with a one-std band and the stage ends with
     error bars, in the style of Figs. 11 and 13."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from camnet.plots import plt, save
 
     t_end = min(t["H"][-1][0] for t in per_trial)
     grid = np.linspace(0.0, t_end, 400)
@@ -310,9 +306,6 @@ def plot_experiment(exp: Experiment, per_trial: list[dict[str, Any]], summary: d
     ax.set_title(f"{exp.name}: cf. {exp.figure} of Schwager et al.")
     ax.grid(alpha=0.3)
     ax.legend(loc="upper right", fontsize=8)
-    out = out_dir / f"{exp.name}.png"
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save(fig, out_dir / f"{exp.name}.png")
 
 

@@ -1,8 +1,11 @@
-"""Figures drawn from a run folder's files, in the style of the paper's."""
+"""Figures drawn from a run folder's files, in the style of the paper's;
+and the Agg `plt` and `save` every figure of camnet uses (import them
+inside the function that draws, so start-up does not pay for matplotlib)."""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -14,6 +17,13 @@ from camnet.config import Config  # noqa: E402
 from camnet.recorder import STATE_METRICS, robot_color  # noqa: E402
 from camnet.runfolder import read_metrics  # noqa: E402
 from world_sim.world import environment_from_config  # noqa: E402
+
+
+def save(fig: Any, out: Path) -> Path:
+    """Write a figure as PNG and free it."""
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
 
 
 def plot_coverage(run_dir: Path, cfg: Config, summary: dict) -> Path:  # type: ignore[type-arg]
@@ -67,7 +77,4 @@ def plot_coverage(run_dir: Path, cfg: Config, summary: dict) -> Path:  # type: i
         sub.set_xlabel("x [m]")
         if k == 0:
             sub.set_ylabel("y [m]")
-    out = run_dir / "coverage.png"
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save(fig, run_dir / "coverage.png")

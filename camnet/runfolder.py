@@ -29,6 +29,18 @@ def new_run_id(name: str) -> str:
     return f"{time.strftime('%Y%m%d-%H%M%S')}-{name}-{secrets.token_hex(2)}"
 
 
+def write_summary(folder: Path, summary: dict[str, Any]) -> None:
+    """A run's or an experiment's summary.json."""
+    (folder / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+
+
+def new_experiment_dir(runs_root: Path, name: str, quick: bool) -> Path:
+    """An experiment's folder, `runs_root/<id>` (its runs go below it)."""
+    exp_dir = runs_root / new_run_id(name + ("-quick" if quick else ""))
+    exp_dir.mkdir(parents=True)
+    return exp_dir
+
+
 def create_run_dir(cfg: Config, run_id: str, root: Path = RUNS_DIR) -> Path:
     run_dir = root / run_id
     (run_dir / "logs").mkdir(parents=True, exist_ok=False)
@@ -144,7 +156,7 @@ def stage_summary(run_dir: Path) -> dict[str, Any]:
                 }
             )
     summary = {"run_id": run_dir.name, "stages": stages}
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_summary(run_dir, summary)
     return summary
 
 

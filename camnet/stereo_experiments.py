@@ -22,7 +22,6 @@ distances. rho is 1, not §V's 100 (`agents.stereo.agent.StereoParams`).
 from __future__ import annotations
 
 import csv
-import json
 import sys
 import time
 from collections.abc import Callable
@@ -37,7 +36,7 @@ from agents.stereo.kf import CHI2_3_95, tail_mean
 from agents.stereo.noise import NoiseModel, raw_covariance
 from agents.stereo.sim import NbvRun, run_nbv
 from camnet.experiments import mean_std
-from camnet.runfolder import new_run_id
+from camnet.runfolder import new_experiment_dir, write_summary
 from camnet.stereo_config import StereoConfig
 from world_sim.stereo import Distortion, StereoWorld, target_name, training_set
 from world_sim.stereo import make_world as stereo_world
@@ -50,7 +49,7 @@ class Setup:
     name: str
     figure: str
     paper: str
-    kind: str  # static | rings
+    kind: str  # the targets: world_sim.stereo.make_world's kind
     sims: int
     images: int
     quick_sims: int
@@ -79,7 +78,7 @@ SETUPS = {
               "reduction), then re-observes from one spot and its filter diverges; circle, supremum and centroid "
               "keep moving and their error keeps falling; supremum and centroid reduce the error by an order of "
               "magnitude against straight (before it diverges) after about 23 observations.",
-              "static2d", 10, 150, 2, 60, (-15.0, 0.0, 0.0), start=(-15.0, 0.0, 0.0), on_ground=True),
+              "square", 10, 150, 2, 60, (-15.0, 0.0, 0.0), start=(-15.0, 0.0, 0.0), on_ground=True),
     ]
 }
 
@@ -112,8 +111,7 @@ def run_grid(*, mode: str = "sim", quick: bool = False, trials: int | None = Non
     grid heuristics, the same targets per trial, 10 images each."""
     p = grid_params()
     sims, images = trials or (4 if quick else 20), 10
-    exp_dir = runs_root / new_run_id(GRID_EXPERIMENT + ("-quick" if quick else ""))
-    exp_dir.mkdir(parents=True)
+    exp_dir = new_experiment_dir(runs_root, GRID_EXPERIMENT, quick)
     say(f"experiment {GRID_EXPERIMENT} (Figs. 14-15, --mode {mode}): {sims} trials x {len(GRID_METHODS)} methods, "
         f"{images} images -> {exp_dir}")
     runs: dict[str, list[NbvRun]] = {m: [] for m in GRID_METHODS}
@@ -123,8 +121,7 @@ def run_grid(*, mode: str = "sim", quick: bool = False, trials: int | None = Non
             targets = np.column_stack([rng.uniform(-0.3, 0.3, 3), rng.uniform(-0.3, 0.3, 3), np.zeros(3)])
             runs[m].append(run_one(mode, p, m, StereoWorld(p.rig(), targets, "static", dt=p.dt, seed=seed), images,
                                    exp_dir / "runs", f"{GRID_EXPERIMENT}-{m}-s{seed}", placed=True))
-    travel = {m: [float(np.sum(np.linalg.norm(np.diff(np.array(r.poses), axis=0), axis=1))) for r in rs]
-              for m, rs in runs.items()}
+    travel = {m: [sum(r.moves()) for r in rs] for m, rs in runs.items()}
     methods = {m: {"final_error_m": mean_std([r.error[-1] for r in rs]),
                    "final_trace_m2": mean_std([r.trace[-1] for r in rs]), "travel_m": mean_std(travel[m]),
                    "diverged": sum(diverged(r) for r in rs),
@@ -136,7 +133,7 @@ def run_grid(*, mode: str = "sim", quick: bool = False, trials: int | None = Non
                         "square grid's error diverges (re-observing from the same spots), the triangular is similar "
                         "to NBV; NBV has the lowest trace, the square grid a very poor one.",
                "experiment_dir": str(exp_dir)}
-    (exp_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_summary(exp_dir, summary)
     with (exp_dir / "metrics.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["method", "trial", "image", "mean_error_m", "mean_trace_m2", "camera_x_m", "camera_y_m"])
@@ -144,10 +141,7 @@ def run_grid(*, mode: str = "sim", quick: bool = False, trials: int | None = Non
             for k, r in enumerate(runs[m]):
                 for i, (e, t, pose) in enumerate(zip(r.error, r.trace, r.poses)):
                     w.writerow([m, k, i, f"{e:.6g}", f"{t:.6g}", f"{pose[0]:.6g}", f"{pose[1]:.6g}"])
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from camnet.plots import plt, save
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.5), constrained_layout=True)
     for m, rs in runs.items():
@@ -161,9 +155,7 @@ def run_grid(*, mode: str = "sim", quick: bool = False, trials: int | None = Non
     for a in axes:
         a.grid(alpha=0.3)
         a.legend(fontsize=8)
-    summary["plot"] = str(exp_dir / f"{GRID_EXPERIMENT}.png")
-    fig.savefig(summary["plot"], dpi=110)
-    plt.close(fig)
+    summary["plot"] = str(save(fig, exp_dir / f"{GRID_EXPERIMENT}.png"))
     lines = [f"{GRID_EXPERIMENT} (Figs. 14-15): {sims} trials x {images} images" + (" (quick)" if quick else ""),
              "  method          final error [m]   final trace [m^2]   travel [m]   inconsistent"]
     for m, r in methods.items():
@@ -194,8 +186,7 @@ def run_noise_model(*, mode: str = "sim", quick: bool = False, trials: int | Non
     model = NoiseModel.fit(raw, truth)
     Q_uc = raw_covariance(raw, truth)
     sims, images = trials or (3 if quick else 20), 30 if quick else 60
-    exp_dir = runs_root / new_run_id(NOISE_EXPERIMENT + ("-quick" if quick else ""))
-    exp_dir.mkdir(parents=True)
+    exp_dir = new_experiment_dir(runs_root, NOISE_EXPERIMENT, quick)
     say(f"experiment {NOISE_EXPERIMENT} (Figs. 10-11, --mode {mode}): 600 training pairs, {sims} simulations x "
         f"{images} images -> {exp_dir}")
     np.savetxt(exp_dir / "training_set.csv", np.column_stack([raw, truth]), delimiter=",", fmt="%.6f",
@@ -227,7 +218,7 @@ def run_noise_model(*, mode: str = "sim", quick: bool = False, trials: int | Non
             np.array(nees[a]) <= CHI2_3_95)) * 100.0, "final_error_b": mean_std(errors[a]),
             "diverged": inconsistent[a]} for a in arms},
         "experiment_dir": str(exp_dir)}
-    (exp_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_summary(exp_dir, summary)
     with (exp_dir / "metrics.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["arm", "target", "final_nees"])
@@ -251,10 +242,7 @@ def run_noise_model(*, mode: str = "sim", quick: bool = False, trials: int | Non
 def plot_noise(e_raw: np.ndarray, e_cor: np.ndarray, nees: dict[str, list[float]], out_dir: Path) -> Path:
     """Residuals before and after the correction (cf. Fig. 10) and the final
     NEES of each arm against the chi-square 95 % point (cf. Fig. 11)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from camnet.plots import plt, save
 
     fig, axes = plt.subplots(1, 3, figsize=(14, 4.5), constrained_layout=True)
     for ax, e, title in ((axes[0], e_raw, "raw pixels"), (axes[1], e_cor, "corrected pixels (36)")):
@@ -271,18 +259,11 @@ def plot_noise(e_raw: np.ndarray, e_cor: np.ndarray, nees: dict[str, list[float]
     axes[2].set_xlabel("log10 final NEES per target")
     axes[2].set_title("filter consistency (cf. Fig. 11)")
     axes[2].legend(fontsize=8)
-    out = out_dir / f"{NOISE_EXPERIMENT}.png"
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
-
-
-def target_kind(setup: Setup) -> str:
-    return {"static2d": "square"}.get(setup.kind, setup.kind)
+    return save(fig, out_dir / f"{NOISE_EXPERIMENT}.png")
 
 
 def make_world(setup: Setup, p: StereoParams, seed: int) -> StereoWorld:
-    return stereo_world(target_kind(setup), p.rig(), seed, n=setup.n_targets, dt=p.dt)
+    return stereo_world(setup.kind, p.rig(), seed, n=setup.n_targets, dt=p.dt)
 
 
 UP_TIME_SCALE = 20.0  # --mode up: world seconds per wall second (lockstep: the world waits for the camera anyway)
@@ -373,8 +354,6 @@ def diverged(run: NbvRun) -> bool:
 def run_experiment(name: str, *, mode: str = "sim", quick: bool = False, trials: int | None = None,
                    runs_root: Path = Path("runs"),
                    say: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True)) -> dict[str, Any]:
-    if mode not in ("sim", "up"):
-        raise ValueError(f"unknown mode {mode!r}: sim or up")
     setup = SETUPS[name]
     p = StereoParams(model="accel" if setup.kind == "rings" else "static", start=setup.start,
                      on_ground=setup.on_ground)
@@ -382,8 +361,7 @@ def run_experiment(name: str, *, mode: str = "sim", quick: bool = False, trials:
         p = replace(p, start=setup.quick_start)
     sims = trials or (setup.quick_sims if quick else setup.sims)
     images = setup.quick_images if quick else setup.images
-    exp_dir = runs_root / new_run_id(name + ("-quick" if quick else ""))
-    exp_dir.mkdir(parents=True)
+    exp_dir = new_experiment_dir(runs_root, name, quick)
     say(f"experiment {name} ({setup.figure}, --mode {mode}): {sims} simulations x {len(METHODS)} methods, "
         f"{images} images each, start {p.start} -> {exp_dir}")
     wall0 = time.monotonic()
@@ -391,7 +369,7 @@ def run_experiment(name: str, *, mode: str = "sim", quick: bool = False, trials:
 
     def one(m: str, seed: int, schedule: list[float] | None = None) -> NbvRun:
         return run_one(mode, p, m, make_world(setup, p, seed), images, exp_dir / "runs", f"{name}-{m}-s{seed}",
-                       targets=target_kind(setup), n_targets=setup.n_targets, schedule=schedule)
+                       targets=setup.kind, n_targets=setup.n_targets, schedule=schedule)
 
     for seed in range(sims):
         for m in ("supremum", "centroid"):
@@ -405,7 +383,7 @@ def run_experiment(name: str, *, mode: str = "sim", quick: bool = False, trials:
     summary = summarize(setup, quick, sims, images, p, runs)
     summary["mode"] = mode
     summary["experiment_dir"] = str(exp_dir)
-    (exp_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_summary(exp_dir, summary)
     with (exp_dir / "metrics.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["method", "simulation", "image", "mean_error_b", "mean_trace_b2", "targets_in_view",
@@ -457,10 +435,7 @@ def format_summary(s: dict[str, Any]) -> str:
 def plot(setup: Setup, runs: dict[str, list[NbvRun]], out_dir: Path) -> Path:
     """Mean localization error (top) and mean covariance trace (bottom) per
     image over the simulations, log scale, as in the paper's figure."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from camnet.plots import plt, save
 
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True, constrained_layout=True)
     for m, rs in runs.items():
@@ -475,10 +450,7 @@ def plot(setup: Setup, runs: dict[str, list[NbvRun]], out_dir: Path) -> Path:
     for a in (a1, a2):
         a.grid(alpha=0.3, which="both")
         a.legend()
-    out = out_dir / f"{setup.name}.png"
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save(fig, out_dir / f"{setup.name}.png")
 
 
 TEAM_EXPERIMENT = "nbv-team"
@@ -511,12 +483,13 @@ def team_config(arm: str, seed: int, images: int) -> StereoConfig:
 def team_series_sim(cfg: StereoConfig) -> dict[str, list[float]]:
     """c1's scores per image in camnet sim: own and team error, trace, in95."""
     from camnet.lockstep_sim import LockstepSim
+    from world_sim.stereo_process import StereoReferee
 
     sim = LockstepSim(cfg)
     sim.start()
     out: dict[str, list[float]] = {k: [] for k in TEAM_SERIES}
     ref = sim.ref
-    assert hasattr(ref, "scores")
+    assert isinstance(ref, StereoReferee)
 
     def record() -> None:
         sc = ref.scores.get("c1", {})
@@ -550,11 +523,8 @@ def run_team(*, mode: str = "sim", quick: bool = False, trials: int | None = Non
     """nbv-team (camnet's extension, the paper's "multiple observers"): one
     camera against three, each arm on the same targets (seeds); the scores
     of c1's own and team estimates per image."""
-    if mode not in ("sim", "up"):
-        raise ValueError(f"unknown mode {mode!r}: sim or up")
     n_runs, images = trials or (2 if quick else 10), 40 if quick else 150
-    exp_dir = runs_root / new_run_id(TEAM_EXPERIMENT + ("-quick" if quick else ""))
-    exp_dir.mkdir(parents=True)
+    exp_dir = new_experiment_dir(runs_root, TEAM_EXPERIMENT, quick)
     say(f"experiment {TEAM_EXPERIMENT}: {len(TEAM_ARMS)} arms x {n_runs} runs, {images} images, {mode} mode "
         f"-> {exp_dir}")
     wall0 = time.monotonic()
@@ -573,7 +543,7 @@ def run_team(*, mode: str = "sim", quick: bool = False, trials: int | None = Non
     } for arm, rs in results.items()}
     summary = {"experiment": TEAM_EXPERIMENT, "mode": mode, "quick": quick, "runs_per_arm": n_runs, "images": images,
                "arms": arms, "experiment_dir": str(exp_dir)}
-    (exp_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_summary(exp_dir, summary)
     with (exp_dir / "metrics.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["arm", "run", "image", *TEAM_SERIES])
@@ -597,10 +567,7 @@ def run_team(*, mode: str = "sim", quick: bool = False, trials: int | None = Non
 def plot_team(results: dict[str, list[dict[str, list[float]]]], out_dir: Path) -> Path:
     """c1's team error and trace per image, averaged over the runs, per arm
     (own estimates dotted)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from camnet.plots import plt, save
 
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.5), constrained_layout=True)
     for arm, rs in results.items():
@@ -615,7 +582,4 @@ def plot_team(results: dict[str, list[dict[str, list[float]]]], out_dir: Path) -
         ax.set_xlabel("image")
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7)
-    out = out_dir / f"{TEAM_EXPERIMENT}.png"
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save(fig, out_dir / f"{TEAM_EXPERIMENT}.png")

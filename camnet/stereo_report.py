@@ -11,7 +11,6 @@ replies.
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any
@@ -19,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from agents.stereo.kf import CHI2_3_95, tail_mean
-from camnet.runfolder import read_metrics
+from camnet.runfolder import read_metrics, write_summary
 from camnet.stereo_config import StereoConfig
 from camnet.tracking_report import world_series
 
@@ -62,7 +61,7 @@ def stereo_summary(run_dir: Path, cfg: StereoConfig) -> dict[str, Any]:
                "objective": cfg.stereo.objective, "late_replies": int(late[-1, 1]) if len(late) else 0,
                "rejected_replies": int(rejected[-1, 1]) if len(rejected) else 0,
                "robots": robots}
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_summary(run_dir, summary)
     return summary
 
 
@@ -81,11 +80,7 @@ def format_stereo_summary(s: dict[str, Any]) -> str:
 def plot_stereo(run_dir: Path, cfg: StereoConfig, summary: dict[str, Any]) -> Path:
     """stereo.png: the cameras' paths and the targets from above, and the
     mean error and trace per image (cf. Fig. 5), own and team."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    from camnet.plots import plt, save
     from camnet.recorder import robot_color
 
     rows = read_metrics(run_dir)
@@ -117,7 +112,4 @@ def plot_stereo(run_dir: Path, cfg: StereoConfig, summary: dict[str, Any]) -> Pa
         axis.set_title(title)
         axis.grid(alpha=0.3, which="both")
         axis.legend(fontsize=8)
-    out = run_dir / "stereo.png"
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save(fig, run_dir / "stereo.png")

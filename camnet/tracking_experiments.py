@@ -40,7 +40,7 @@ import numpy as np
 
 from agents.tracking.sim import TrackingParams, TrackingRun, run_tracking
 from camnet.experiments import mean_std
-from camnet.runfolder import new_run_id
+from camnet.runfolder import new_experiment_dir, write_summary
 
 if TYPE_CHECKING:
     from camnet.tracking_config import TrackingConfig
@@ -93,14 +93,11 @@ def run_sweep(
     params: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """`params` set TrackingParams fields (e.g. target_sigma) for every run."""
-    if mode not in ("sim", "up"):
-        raise ValueError("--mode is sim or up")
     sw = SWEEPS[name]
     values = sw.quick_values if quick else sw.values
     n_runs = trials or (sw.quick_runs if quick else sw.runs)
     base = with_params(TrackingParams(steps=sw.quick_steps) if quick else TrackingParams(), params)
-    exp_dir = runs_root / new_run_id(name + ("-quick" if quick else ""))
-    exp_dir.mkdir(parents=True)
+    exp_dir = new_experiment_dir(runs_root, name, quick)
     say(f"experiment {name} ({sw.figure}): {len(values)} setting(s) x {n_runs} runs x 2 methods, "
         f"{base.steps} steps each, {mode} mode -> {exp_dir}")
     wall0 = time.monotonic()
@@ -120,7 +117,7 @@ def run_sweep(
     summary = summarize(sw, quick, n_runs, base, values, results)
     summary["mode"] = mode
     summary["experiment_dir"] = str(exp_dir)
-    (exp_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_summary(exp_dir, summary)
     with (exp_dir / "metrics.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["method", sw.setting or "setting", "run", "beta_pct", "target_rmse_m", "first_loss_step"])
@@ -266,12 +263,9 @@ def run_team(*, mode: str = "sim", quick: bool = False, trials: int | None = Non
              say: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
              params: dict[str, Any] | None = None) -> dict[str, Any]:
     """visibility-team: each arm on the same seeds (the same target paths)."""
-    if mode not in ("sim", "up"):
-        raise ValueError("--mode is sim or up")
     p = with_params(TrackingParams(steps=100 if quick else 300), params)
     n_runs = trials or (3 if quick else 10)
-    exp_dir = runs_root / new_run_id(TEAM_EXPERIMENT + ("-quick" if quick else ""))
-    exp_dir.mkdir(parents=True)
+    exp_dir = new_experiment_dir(runs_root, TEAM_EXPERIMENT, quick)
     say(f"experiment {TEAM_EXPERIMENT}: {len(TEAM_ARMS)} arms x {n_runs} runs, {p.steps} steps, "
         f"target_sigma {p.target_sigma}, {mode} mode -> {exp_dir}")
     wall0 = time.monotonic()
@@ -285,7 +279,7 @@ def run_team(*, mode: str = "sim", quick: bool = False, trials: int | None = Non
     summary = {"experiment": TEAM_EXPERIMENT, "mode": mode, "quick": quick, "runs_per_arm": n_runs,
                "steps": p.steps, "target_sigma": p.target_sigma, "arms": arms,
                "per_run": {arm: rs for arm, rs in results.items()}, "experiment_dir": str(exp_dir)}
-    (exp_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_summary(exp_dir, summary)
     with (exp_dir / "metrics.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["arm", "run", "team_beta_pct", "mean_beta_pct", "target_rmse_m"])
@@ -307,10 +301,7 @@ def run_team(*, mode: str = "sim", quick: bool = False, trials: int | None = Non
 
 def plot_team(results: dict[str, list[dict[str, float]]], p: TrackingParams, out_dir: Path) -> Path:
     """Team beta per arm: each run a dot, the mean a bar with one std."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from camnet.plots import plt, save
 
     fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
     for k, rs in enumerate(results.values()):
@@ -323,10 +314,7 @@ def plot_team(results: dict[str, list[dict[str, float]]], p: TrackingParams, out
     ax.set_ylim(0, 105)
     ax.set_title(f"{TEAM_EXPERIMENT}: one tracker against three (target_sigma = {p.target_sigma})")
     ax.grid(alpha=0.3, axis="y")
-    out = out_dir / f"{TEAM_EXPERIMENT}.png"
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save(fig, out_dir / f"{TEAM_EXPERIMENT}.png")
 
 
 def summarize(sw: Sweep, quick: bool, n_runs: int, base: TrackingParams, values: tuple[float, ...],
@@ -443,10 +431,7 @@ def plot_sweep(sw: Sweep, values: tuple[float, ...], results: dict[str, dict[flo
                out_dir: Path) -> Path:
     """One run's trajectories (Figs. 3-4), or beta against the setting with
     one-std error bars (Figs. 5-6)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from camnet.plots import plt, save
 
     if not sw.setting:
         fig, axes = plt.subplots(1, 2, figsize=(11, 5), constrained_layout=True)
@@ -483,7 +468,4 @@ def plot_sweep(sw: Sweep, values: tuple[float, ...], results: dict[str, dict[flo
         ax.set_title(f"{sw.name}: cf. {sw.figure} of Wei et al.")
         ax.grid(alpha=0.3)
         ax.legend()
-    out = out_dir / f"{sw.name}.png"
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save(fig, out_dir / f"{sw.name}.png")

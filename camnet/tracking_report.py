@@ -9,14 +9,13 @@ which any tracker measured the target, and the controls that came late.
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from camnet.runfolder import read_metrics
+from camnet.runfolder import read_metrics, write_summary
 from camnet.tracking_config import TrackingConfig
 
 
@@ -50,7 +49,7 @@ def tracking_summary(run_dir: Path, cfg: TrackingConfig) -> dict[str, Any]:
         "late_controls": int(late[-1, 1]) if len(late) else 0,
         "objective": cfg.tracking.objective, "robots": robots,
     }
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_summary(run_dir, summary)
     return summary
 
 
@@ -68,11 +67,7 @@ def format_tracking_summary(s: dict[str, Any]) -> str:
 def plot_tracking(run_dir: Path, cfg: TrackingConfig, summary: dict[str, Any]) -> Path:
     """tracking.png: paths from above (cf. Figs. 3-4), and when each tracker
     measured the target."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    from camnet.plots import plt, save
     from camnet.recorder import robot_color
 
     rows = read_metrics(run_dir)
@@ -104,7 +99,4 @@ def plot_tracking(run_dir: Path, cfg: TrackingConfig, summary: dict[str, Any]) -
     ax2.set_xlabel("world time [s]")
     ax2.set_title(f"target measured (team beta = {summary['team_beta_pct']:.1f} %)")
     ax2.grid(alpha=0.3, axis="x")
-    out = run_dir / "tracking.png"
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save(fig, run_dir / "tracking.png")
