@@ -326,6 +326,59 @@ class TeamMixin:
                                staleness_s=m.staleness_s, link=m.link.params(), seed=seed)
 
 
+STEPPED_EVENTS = ("remove", "kill", "freeze", "cut", "restore", "partition", "heal")  # no joins
+
+
+class SteppedTeam(TeamMixin):
+    """What the configs of the stepped scenarios (tracking, stereo) share:
+    the scenario's own table (`section`: [tracking] or [stereo]) with `dt`,
+    `method` and `lockstep`; robots with an optional own `method`; the run's
+    length in steps; events without joins."""
+
+    scenario: str
+    run: RunCfg
+
+    @property
+    def section(self) -> Any:
+        return getattr(self, self.scenario)
+
+    @property
+    def dt(self) -> float:
+        return float(self.section.dt)
+
+    @property
+    def steps(self) -> int:
+        return int(round(self.run.duration_s / self.dt))
+
+    def robot(self, robot_id: str) -> Any:
+        for r in self.robots:
+            if r.id == robot_id:
+                return r
+        raise KeyError(f"robot {robot_id!r} is not in the config (roster {self.roster})")
+
+    def method(self, robot_id: str) -> str:
+        return str(self.robot(robot_id).method or self.section.method)
+
+    def check_team(self, step: str) -> None:
+        """Raise ValueError for what no stepped run can use: repeated ids,
+        an event it cannot take or naming an unknown robot, fewer TDMA slots
+        than robots, a run shorter than one `step`."""
+        ids = self.roster
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"robot ids must be unique: {ids}")
+        for ev in self.events:
+            if ev.action not in STEPPED_EVENTS:
+                raise ValueError(f"event at t_s={ev.t_s}: {ev.action!r} is not available in a {self.scenario} "
+                                 f"scenario (one of {', '.join(STEPPED_EVENTS)})")
+            if ev.action in ("remove", "kill", "freeze", "cut", "restore") and ev.robot not in ids:
+                raise ValueError(f"event at t_s={ev.t_s} names unknown robot {ev.robot!r}")
+        if self.mesh.slots is not None and self.mesh.slots < len(self.robots):
+            raise ValueError(f"mesh.slots = {self.mesh.slots} is fewer than the {len(self.robots)} robots")
+        if self.steps < 1:
+            raise ValueError(f"run.duration_s = {self.run.duration_s} is shorter than one {step} "
+                             f"({self.scenario}.dt = {self.dt})")
+
+
 class Config(TeamMixin, _Strict):
     scenario: Literal["coverage"] = "coverage"
     run: RunCfg = RunCfg()

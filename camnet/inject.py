@@ -15,9 +15,8 @@ from pathlib import Path
 
 import zenoh
 
-from camnet.config import Config, load_config
+from camnet.config import STEPPED_EVENTS, Config, load_config
 from camnet.runfolder import find_run_dir
-from camnet.tracking_config import TRACKING_EVENTS
 from camnet.zenoh_conf import Keys, session_config
 from mesh import wire
 
@@ -32,8 +31,8 @@ def inject(run_id: str, action: str, robot: str, args: list[str], *, runs_root: 
     if info.get("mode") != "up":
         raise ValueError(f"run {run_id} was a `camnet sim` run; inject works on a running `camnet up`")
     cfg = load_config(run_dir / "config.toml")
-    if not isinstance(cfg, Config) and action not in TRACKING_EVENTS:
-        raise ValueError(f"{action} is not available in a {cfg.scenario} run (one of {', '.join(TRACKING_EVENTS)})")
+    if not isinstance(cfg, Config) and action not in STEPPED_EVENTS:
+        raise ValueError(f"{action} is not available in a {cfg.scenario} run (one of {', '.join(STEPPED_EVENTS)})")
     if action == "add" and isinstance(cfg, Config):  # the world decides, but a malformed request is refused here
         cfg.added_robot(robot, args)
     keys = Keys(run_id)

@@ -21,11 +21,9 @@ from pydantic import Field, create_model, model_validator
 
 from agents.stereo.agent import GRIDS, METHODS, StereoParams
 from agents.stereo.team import MAX_SHARED_TARGETS
-from camnet.config import ROBOT_ID, EventCfg, MeshCfg, RunCfg, TeamMixin, ZenohCfg, _Strict
-from camnet.tracking_config import TRACKING_EVENTS
+from camnet.config import ROBOT_ID, EventCfg, MeshCfg, RunCfg, SteppedTeam, ZenohCfg, _Strict
 
 NOT_CONFIGURED = ("start",)  # per camera in [[robots]]
-STEREO_EVENTS = TRACKING_EVENTS  # no joins: a camera's filters start with the run
 Method = Literal["supremum", "centroid", "straight", "circle", "grid-square", "grid-triangle"]
 assert set(typing.get_args(Method)) == {*METHODS, *GRIDS}
 
@@ -123,7 +121,7 @@ class CameraCfg(_Strict):
                         "NBV runs did); beyond its end, stereo.travel")
 
 
-class StereoConfig(TeamMixin, _Strict):
+class StereoConfig(SteppedTeam, _Strict):
     scenario: Literal["stereo"]
     run: RunCfg = RunCfg()
     stereo: StereoCfg = StereoCfg()
@@ -134,9 +132,7 @@ class StereoConfig(TeamMixin, _Strict):
 
     @model_validator(mode="after")
     def _check(self) -> StereoConfig:
-        ids = self.roster
-        if len(set(ids)) != len(ids):
-            raise ValueError(f"robot ids must be unique: {ids}")
+        self.check_team("image interval")
         for r in self.robots:
             if not all(math.isfinite(v) for v in (*r.start, *r.look)):
                 raise ValueError(f"robot {r.id}: start and look must be finite")
@@ -144,36 +140,7 @@ class StereoConfig(TeamMixin, _Strict):
                 raise ValueError(f"robot {r.id}: travel_schedule must be finite and >= 0")
             if math.dist(r.start, r.look) < 1e-6:
                 raise ValueError(f"robot {r.id}: look must differ from start (it sets the viewing direction)")
-        for ev in self.events:
-            if ev.action not in STEREO_EVENTS:
-                raise ValueError(f"event at t_s={ev.t_s}: {ev.action!r} is not available in a stereo scenario "
-                                 f"(one of {', '.join(STEREO_EVENTS)})")
-            if ev.action in ("remove", "kill", "freeze", "cut", "restore") and ev.robot not in ids:
-                raise ValueError(f"event at t_s={ev.t_s} names unknown robot {ev.robot!r}")
-        if self.mesh.slots is not None and self.mesh.slots < len(self.robots):
-            raise ValueError(f"mesh.slots = {self.mesh.slots} is fewer than the {len(self.robots)} robots")
-        if self.steps < 1:
-            raise ValueError(f"run.duration_s = {self.run.duration_s} is shorter than one image interval "
-                             f"(stereo.dt = {self.stereo.dt})")
         return self
-
-    @property
-    def dt(self) -> float:
-        return self.stereo.dt
-
-    @property
-    def steps(self) -> int:
-        """Moves after the first image (so steps + 1 images)."""
-        return int(round(self.run.duration_s / self.stereo.dt))
-
-    def robot(self, robot_id: str) -> CameraCfg:
-        for r in self.robots:
-            if r.id == robot_id:
-                return r
-        raise KeyError(f"robot {robot_id!r} is not in the config (roster {self.roster})")
-
-    def method(self, robot_id: str) -> str:
-        return self.robot(robot_id).method or self.stereo.method
 
     def params(self, robot_id: str | None = None) -> StereoParams:
         start = self.robot(robot_id).start if robot_id else self.robots[0].start

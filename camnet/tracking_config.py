@@ -18,10 +18,9 @@ from typing import Any, Literal
 from pydantic import Field, create_model, model_validator
 
 from agents.tracking.params import TrackingParams
-from camnet.config import ROBOT_ID, EventCfg, MeshCfg, RunCfg, TeamMixin, ZenohCfg, _Strict
+from camnet.config import ROBOT_ID, EventCfg, MeshCfg, RunCfg, SteppedTeam, ZenohCfg, _Strict
 
 NOT_CONFIGURED = ("robot_start", "steps")  # per robot in [[robots]]; from run.duration_s
-TRACKING_EVENTS = ("remove", "kill", "freeze", "cut", "restore", "partition", "heal")
 
 
 def _params_fields() -> dict[str, Any]:
@@ -72,7 +71,7 @@ class TrackerCfg(_Strict):
     method: Literal["visibility", "potential"] | None = Field(None, description="default: tracking.method")
 
 
-class TrackingConfig(TeamMixin, _Strict):
+class TrackingConfig(SteppedTeam, _Strict):
     scenario: Literal["tracking"]
     run: RunCfg = RunCfg()
     tracking: TrackingCfg = TrackingCfg()
@@ -83,42 +82,12 @@ class TrackingConfig(TeamMixin, _Strict):
 
     @model_validator(mode="after")
     def _check(self) -> TrackingConfig:
-        ids = self.roster
-        if len(set(ids)) != len(ids):
-            raise ValueError(f"robot ids must be unique: {ids}")
+        self.check_team("step")
         for r in self.robots:
             if not all(math.isfinite(v) for v in r.start) or max(abs(r.start[0]), abs(r.start[1])) >= \
                     self.tracking.half_width:
                 raise ValueError(f"robot {r.id}: start must be finite and inside W")
-        for ev in self.events:
-            if ev.action not in TRACKING_EVENTS:
-                raise ValueError(f"event at t_s={ev.t_s}: {ev.action!r} is not available in a tracking scenario "
-                                 f"(one of {', '.join(TRACKING_EVENTS)})")
-            if ev.action in ("remove", "kill", "freeze", "cut", "restore") and ev.robot not in ids:
-                raise ValueError(f"event at t_s={ev.t_s} names unknown robot {ev.robot!r}")
-        if self.mesh.slots is not None and self.mesh.slots < len(self.robots):
-            raise ValueError(f"mesh.slots = {self.mesh.slots} is fewer than the {len(self.robots)} robots")
-        if self.steps < 1:
-            raise ValueError(f"run.duration_s = {self.run.duration_s} is shorter than one step "
-                             f"(tracking.dt = {self.tracking.dt})")
         return self
-
-    @property
-    def dt(self) -> float:
-        return self.tracking.dt
-
-    @property
-    def steps(self) -> int:
-        return int(round(self.run.duration_s / self.tracking.dt))
-
-    def robot(self, robot_id: str) -> TrackerCfg:
-        for r in self.robots:
-            if r.id == robot_id:
-                return r
-        raise KeyError(f"robot {robot_id!r} is not in the config (roster {self.roster})")
-
-    def method(self, robot_id: str) -> str:
-        return self.robot(robot_id).method or self.tracking.method
 
     def params(self, robot_id: str | None = None) -> TrackingParams:
         start = self.robot(robot_id).start if robot_id else self.robots[0].start

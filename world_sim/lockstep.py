@@ -23,10 +23,9 @@ from typing import Any, Protocol
 
 import zenoh
 
+from camnet.config import SteppedTeam
 from camnet.proc import Guard, log, subscribe_into, wait_for_team, watch_liveliness
 from camnet.proc import drain as drain_queue
-from camnet.stereo_config import StereoConfig
-from camnet.tracking_config import TrackingConfig
 from camnet.zenoh_conf import Keys
 from mesh import wire
 
@@ -61,7 +60,7 @@ class Referee(Protocol):
     def step(self) -> tuple[dict[str, bytes], bytes]: ...
 
 
-def serve(cfg: TrackingConfig | StereoConfig, session: zenoh.Session, run_id: str, stop: threading.Event,
+def serve(cfg: SteppedTeam, session: zenoh.Session, run_id: str, stop: threading.Event,
           ref: Referee, what: str, *, start_timeout_s: float = 30.0) -> int:
     keys = Keys(run_id)
     inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
@@ -113,7 +112,7 @@ def serve(cfg: TrackingConfig | StereoConfig, session: zenoh.Session, run_id: st
 
     wait_for_team(NAME, cfg.roster, alive, lambda: monitor_up, drain, stop, start_timeout_s)
     dt, scale = cfg.dt, cfg.run.time_scale
-    lockstep = cfg.tracking.lockstep if isinstance(cfg, TrackingConfig) else cfg.stereo.lockstep
+    lockstep = cfg.section.lockstep
     event("start", "", f"seed {cfg.run.seed}, {len(cfg.roster)} {what}, {cfg.steps} steps, time x{scale}")
     log(NAME, f"clock started: {cfg.steps} steps of {dt} s at x{scale}")
     pending = sorted(cfg.events, key=lambda e: e.t_s)
