@@ -28,6 +28,23 @@ def series(name: str, origin: str) -> rrb.TimeSeriesView:
     return rrb.TimeSeriesView(name=name, origin=origin, axis_x=rrb.TimeAxis(view_range=whole))
 
 
+def layout(world: rrb.Spatial3DView, panels: list[rrb.View | rrb.Container], shares: list[int]) -> rrb.Blueprint:
+    """Every run's layout: the world in 3-D on the left; on the right the
+    scenario's `panels`, then the mesh ages and the event log (`shares`: the
+    rows' heights, panels first), the side panels collapsed."""
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            world,
+            rrb.Vertical(*panels, series("Mesh entry age [s]", MESH_AGE), rrb.TextLogView(name="Events", origin=EVENTS),
+                         row_shares=shares),
+            column_shares=[3, 2],
+        ),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed"),
+    )
+
+
 def default_blueprint(bounds_m: tuple[float, float, float, float]) -> rrb.Blueprint:
     """`bounds_m` = (xmin, ymin, xmax, ymax) of Q: the 3-D view starts looking
     at Q from the south-west and above, all of it in view."""
@@ -39,25 +56,15 @@ def default_blueprint(bounds_m: tuple[float, float, float, float]) -> rrb.Bluepr
         look_target=[cx, cy, 0.3],
         eye_up=[0.0, 0.0, 1.0],
     )
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Spatial3DView(name="World (ENU, m)", origin=WORLD, eye_controls=eye),
-            rrb.Vertical(
-                series("Coverage cost H (6)", TEAM_COST),
-                rrb.Tabs(
-                    series("Local cost over own FoV", f"{ROBOT_METRICS}/local_cost"),
-                    series("|dH/dp| per robot", f"{ROBOT_METRICS}/grad_norm"),
-                    series("Vehicle: setpoint - position [m]", f"{VEHICLE_METRICS}/setpoint_error_m"),
-                    series("Vehicle: heartbeat age [s]", f"{VEHICLE_METRICS}/heartbeat_age_s"),
-                    rrb.TextLogView(name="Vehicles: mode, armed, phase", origin=VEHICLES),
-                ),
-                series("Mesh entry age [s]", MESH_AGE),
-                rrb.TextLogView(name="Events", origin=EVENTS),
-                row_shares=[2, 2, 2, 2],
-            ),
-            column_shares=[3, 2],
-        ),
-        rrb.BlueprintPanel(state="collapsed"),
-        rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(state="collapsed"),
+    return layout(
+        rrb.Spatial3DView(name="World (ENU, m)", origin=WORLD, eye_controls=eye),
+        [series("Coverage cost H (6)", TEAM_COST),
+         rrb.Tabs(
+             series("Local cost over own FoV", f"{ROBOT_METRICS}/local_cost"),
+             series("|dH/dp| per robot", f"{ROBOT_METRICS}/grad_norm"),
+             series("Vehicle: setpoint - position [m]", f"{VEHICLE_METRICS}/setpoint_error_m"),
+             series("Vehicle: heartbeat age [s]", f"{VEHICLE_METRICS}/heartbeat_age_s"),
+             rrb.TextLogView(name="Vehicles: mode, armed, phase", origin=VEHICLES),
+         )],
+        [2, 2, 2, 2],
     )

@@ -27,7 +27,7 @@ import rerun.blueprint as rrb
 from scipy.spatial.transform import Rotation
 
 from agents.stereo.camera import ESTIMATE_NAMES
-from camnet.blueprint import EVENTS, MESH_AGE, WORLD, series
+from camnet.blueprint import WORLD, layout, series
 from camnet.recorder import STATE_METRICS, Recorder, robot_color
 from camnet.stereo_config import StereoConfig
 from camnet.tracking_recorder import LANDMARK_RGB, TARGET_RGB, TRAIL
@@ -63,26 +63,16 @@ def ellipsoid(mean: np.ndarray, cov: np.ndarray, color: tuple[int, int, int]) ->
 def stereo_blueprint(eye_at: np.ndarray, look_at: np.ndarray) -> rrb.Blueprint:
     eye = rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=[float(v) for v in eye_at],
                             look_target=[float(v) for v in look_at], eye_up=[0.0, 0.0, 1.0])
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Spatial3DView(name="World (z up): targets, cameras with their view S, 2-sigma estimates",
-                              origin=WORLD, eye_controls=eye),
-            rrb.Vertical(
-                rrb.Tabs(series("log10 mean localization error, own", f"{STEREO}/own_error"),
-                         series("log10 mean localization error, team (CI)", f"{STEREO}/team_error")),
-                rrb.Tabs(series("log10 mean covariance trace, own", f"{STEREO}/own_trace"),
-                         series("log10 mean covariance trace, team", f"{STEREO}/team_trace"),
-                         series("Mean NEES, own (3 if consistent)", f"{STEREO}/own_nees")),
-                series("Targets in view", f"{STEREO}/seen"),
-                series("Mesh entry age [s]", MESH_AGE),
-                rrb.TextLogView(name="Events", origin=EVENTS),
-                row_shares=[2, 2, 1, 1, 2],
-            ),
-            column_shares=[3, 2],
-        ),
-        rrb.BlueprintPanel(state="collapsed"),
-        rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(state="collapsed"),
+    return layout(
+        rrb.Spatial3DView(name="World (z up): targets, cameras with their view S, 2-sigma estimates",
+                          origin=WORLD, eye_controls=eye),
+        [rrb.Tabs(series("log10 mean localization error, own", f"{STEREO}/own_error"),
+                  series("log10 mean localization error, team (CI)", f"{STEREO}/team_error")),
+         rrb.Tabs(series("log10 mean covariance trace, own", f"{STEREO}/own_trace"),
+                  series("log10 mean covariance trace, team", f"{STEREO}/team_trace"),
+                  series("Mean NEES, own (3 if consistent)", f"{STEREO}/own_nees")),
+         series("Targets in view", f"{STEREO}/seen")],
+        [2, 2, 1, 1, 2],
     )
 
 

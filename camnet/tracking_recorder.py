@@ -24,7 +24,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from camnet.blueprint import EVENTS, MESH_AGE, WORLD, series
+from camnet.blueprint import WORLD, layout, series
 from camnet.recorder import STATE_METRICS, Recorder, robot_color
 from camnet.tracking_config import TrackingConfig
 from mesh.wire import Message
@@ -57,26 +57,16 @@ def tracking_blueprint(center: tuple[float, float], size_m: float) -> rrb.Bluepr
     cx, cy = center
     eye = rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=[cx - 0.2 * size_m, cy - 1.2 * size_m, 1.0 * size_m],
                             look_target=[cx, cy, 0.0], eye_up=[0.0, 0.0, 1.0])
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Spatial3DView(name="World (ENU, m): target, trackers with their FoV, 2-sigma estimates",
-                              origin=WORLD, eye_controls=eye),
-            rrb.Vertical(
-                series("Detection percentage beta [%]", f"{TRACKING}/beta_pct"),
-                rrb.Tabs(
-                    series("Target position error [m]", f"{TRACKING}/error_m"),
-                    series("P_d at the next step", f"{TRACKING}/p_detect"),
-                    series("Target measured (1) or not (0)", f"{TRACKING}/detected"),
-                ),
-                series("Mesh entry age [s]", MESH_AGE),
-                rrb.TextLogView(name="Events", origin=EVENTS),
-                row_shares=[2, 2, 2, 2],
-            ),
-            column_shares=[3, 2],
-        ),
-        rrb.BlueprintPanel(state="collapsed"),
-        rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(state="collapsed"),
+    return layout(
+        rrb.Spatial3DView(name="World (ENU, m): target, trackers with their FoV, 2-sigma estimates",
+                          origin=WORLD, eye_controls=eye),
+        [series("Detection percentage beta [%]", f"{TRACKING}/beta_pct"),
+         rrb.Tabs(
+             series("Target position error [m]", f"{TRACKING}/error_m"),
+             series("P_d at the next step", f"{TRACKING}/p_detect"),
+             series("Target measured (1) or not (0)", f"{TRACKING}/detected"),
+         )],
+        [2, 2, 2, 2],
     )
 
 
