@@ -17,7 +17,7 @@ from typing import Any
 from agents.stereo.camera import StereoCamera
 from agents.tracking.tracker import TrackerAgent
 from camnet.proc import Guard
-from camnet.recorder import Recorder
+from camnet.recorder import Recorder, recorder_for
 from camnet.simrun import open_sim_run
 from camnet.stereo_config import StereoConfig
 from camnet.tracking_config import TrackingConfig
@@ -131,12 +131,9 @@ def run_lockstep_sim(cfg: TrackingConfig | StereoConfig, *, runs_root: Path = Pa
     """The scenario to the end in virtual time; the run folder's summary
     (`quiet`: not printed, no plot)."""
     from camnet.report import report, summary_of
-    from camnet.stereo_recorder import StereoRecorder
-    from camnet.tracking_recorder import TrackingRecorder
 
     run_dir, rec = open_sim_run(cfg, runs_root)
-    recorder = TrackingRecorder(cfg, run_dir, rec) if isinstance(cfg, TrackingConfig) else \
-        StereoRecorder(cfg, run_dir, rec)
+    recorder = recorder_for(cfg, run_dir, rec)
     sim = LockstepSim(cfg, recorder)
     events = sorted(cfg.events, key=lambda e: e.t_s)
     wall0 = last_print = time.monotonic()

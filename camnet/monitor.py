@@ -26,14 +26,11 @@ from camnet.proc import (
     subscribe_into,
     watch_liveliness,
 )
-from camnet.recorder import Recorder
+from camnet.recorder import recorder_for
 from camnet.stereo_config import StereoConfig
-from camnet.stereo_recorder import StereoRecorder
 from camnet.tracking_config import TrackingConfig
-from camnet.tracking_recorder import TrackingRecorder
 from camnet.zenoh_conf import Keys
 from mesh import wire
-from world_sim.world import environment_from_config
 
 NAME = "monitor"
 DRAIN_S = 0.5  # how long a stopping monitor keeps recording what is queued
@@ -62,13 +59,7 @@ def run(
 ) -> int:
     keys = Keys(run_id)
     rec = open_recording(run_id, run_dir, grpc_port=grpc_port)
-    recorder: Recorder
-    if isinstance(cfg, TrackingConfig):
-        recorder = TrackingRecorder(cfg, run_dir, rec)
-    elif isinstance(cfg, StereoConfig):
-        recorder = StereoRecorder(cfg, run_dir, rec)
-    else:
-        recorder = Recorder(cfg, environment_from_config(cfg), run_dir, rec)
+    recorder = recorder_for(cfg, run_dir, rec)
     drops = wire.DropCounter()
     inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
     subs = [

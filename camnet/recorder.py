@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import rerun as rr
@@ -57,6 +58,22 @@ WARN_ACTIONS = ("crashed", "kill", "freeze", "lost", "left", "gone", "cut", "par
 def robot_color(roster: list[str], robot: str) -> tuple[int, int, int]:
     idx = roster.index(robot) if robot in roster else len(roster)
     return PALETTE[idx % len(PALETTE)]
+
+
+def recorder_for(cfg: Any, run_dir: Path, rec: rr.RecordingStream) -> Recorder:
+    """The recorder of a run's scenario (coverage, tracking or stereo), for
+    the monitor of `camnet up` and for `camnet sim` alike."""
+    from camnet.stereo_config import StereoConfig
+    from camnet.stereo_recorder import StereoRecorder
+    from camnet.tracking_config import TrackingConfig
+    from camnet.tracking_recorder import TrackingRecorder
+    from world_sim.world import environment_from_config
+
+    if isinstance(cfg, TrackingConfig):
+        return TrackingRecorder(cfg, run_dir, rec)
+    if isinstance(cfg, StereoConfig):
+        return StereoRecorder(cfg, run_dir, rec)
+    return Recorder(cfg, environment_from_config(cfg), run_dir, rec)
 
 
 class Recorder:

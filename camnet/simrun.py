@@ -16,13 +16,13 @@ import rerun as rr
 
 from agents.coverage.agent import CoverageAgent
 from camnet.config import Config, EventCfg, RobotCfg
-from camnet.recorder import Recorder
+from camnet.recorder import Recorder, recorder_for
 from camnet.report import report
 from camnet.runfolder import create_run_dir, new_run_id, stage_summary
 from camnet.stereo_config import StereoConfig
 from camnet.tracking_config import TrackingConfig
 from mesh import wire
-from world_sim.world import World, environment_from_config
+from world_sim.world import World
 
 
 @dataclass
@@ -155,7 +155,7 @@ def open_sim_run(cfg: Config | TrackingConfig | StereoConfig, runs_root: Path) -
 def run_sim(cfg: Config, *, runs_root: Path = Path("runs"), quiet: bool = False) -> dict[str, Any]:
     """Run the scenario to cfg.run.duration_s in virtual time; return the summary."""
     run_dir, rec = open_sim_run(cfg, runs_root)
-    recorder = Recorder(cfg, environment_from_config(cfg), run_dir, rec)
+    recorder = recorder_for(cfg, run_dir, rec)
     sim = SimRun(cfg, recorder)
     events = sorted(cfg.events, key=lambda e: e.t_s)
     n_steps = int(round(cfg.run.duration_s / cfg.world.dt_s))

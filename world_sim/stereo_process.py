@@ -60,28 +60,23 @@ class Score:
 
 def score(step: int, est: Mapping[int, tuple[FloatArray, FloatArray]], truth: FloatArray) -> Score | None:
     """The estimates of the targets that exist against their truth; None if there are none."""
-    rows = [(m - truth[i], c) for i, (m, c) in est.items() if i < len(truth)]
+    rows = {i: (m - truth[i], c) for i, (m, c) in est.items() if i < len(truth)}
     if not rows:
         return None
-    nees = []
-    for e, c in rows:
-        try:
-            nees.append(float(e @ np.linalg.solve(c, e)))
-        except np.linalg.LinAlgError:
-            nees.append(float("inf"))
-    ids = [i for i in est if i < len(truth)]
-    return Score(step, float(np.mean([np.linalg.norm(e) for e, _ in rows])),
-                 float(np.mean([np.trace(c) for _, c in rows])), float(np.mean(nees)),
-                 float(np.mean(np.array(nees) <= CHI2_3_95)), len(rows), dict(zip(ids, nees)))
+    nees = {i: float(e @ np.linalg.solve(c, e)) for i, (e, c) in rows.items()}  # each passed `is_covariance`
+    v = np.array(list(nees.values()))
+    return Score(step, float(np.mean([np.linalg.norm(e) for e, _ in rows.values()])),
+                 float(np.mean([np.trace(c) for _, c in rows.values()])), float(v.mean()),
+                 float(np.mean(v <= CHI2_3_95)), len(rows), nees)
 
 
 def is_covariance(c: FloatArray) -> bool:
-    """Symmetric positive definite."""
+    """Positive definite (symmetric already: `estimates_from` mirrors the upper triangle)."""
     try:
         np.linalg.cholesky(c)
     except np.linalg.LinAlgError:
         return False
-    return bool(np.allclose(c, c.T))
+    return True
 
 
 @dataclass
@@ -161,9 +156,8 @@ class StereoReferee:
             for kind in ("own", "team"):
                 rows = body["estimates" if kind == "own" else "team"]
                 est = estimates_from(rows)
-                if len(est) != len(rows):
+                if len(est) != len(rows):  # not scored: the step publishes only this image's scores
                     self.rejected["drive_duplicate_target"] += 1
-                    self.scores.get(robot, {}).pop(kind, None)
                     continue
                 for i, (_, c) in list(est.items()):
                     if not is_covariance(c):  # would score as contained: not an estimate
@@ -172,8 +166,6 @@ class StereoReferee:
                 sc = score(step, est, self.truth[step])
                 if sc is not None:
                     self.scores.setdefault(robot, {})[kind] = sc
-                else:
-                    self.scores.get(robot, {}).pop(kind, None)
 
     def remove(self, robot: str) -> bool:
         if robot not in self.poses:

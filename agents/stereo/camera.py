@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -31,6 +31,7 @@ from agents.meshed import Meshed
 from agents.stereo.agent import StereoAgent, look_at
 from agents.stereo.noise import NoiseModel
 from agents.stereo.team import Shared, TeamEstimate, team_estimates
+from agents.tracking.fusion import from_upper, upper
 from camnet.stereo_config import StereoConfig
 from mesh.node import MeshNode
 from world_sim.stereo import target_name
@@ -38,7 +39,6 @@ from world_sim.stereo import target_name
 FloatArray = npt.NDArray[np.float64]
 ROTATION_TOL = 1e-6
 ESTIMATE_NAMES = ("x", "y", "z", "cxx", "cxy", "cxz", "cyy", "cyz", "czz")  # telemetry: mean, upper triangle
-_IU = np.triu_indices(3)
 
 
 def pose_body(r: FloatArray, R: FloatArray) -> list[float]:
@@ -57,16 +57,11 @@ def pose_from(v: list[float]) -> tuple[FloatArray, FloatArray] | None:
 
 def estimate_rows(est: Mapping[int, tuple[FloatArray, FloatArray]]) -> list[list[float]]:
     """Estimates on the wire: [index, x, y, z, the covariance's upper triangle (6)] per target."""
-    return [[float(i), *map(float, m), *map(float, np.asarray(c)[_IU])] for i, (m, c) in sorted(est.items())]
+    return [[float(i), *map(float, m), *upper(c)] for i, (m, c) in sorted(est.items())]
 
 
 def estimates_from(rows: list[list[float]]) -> dict[int, tuple[FloatArray, FloatArray]]:
-    out = {}
-    for row in rows:
-        c = np.zeros((3, 3))
-        c[_IU] = row[4:10]
-        out[int(row[0])] = (np.array(row[1:4]), c + np.triu(c, 1).T)
-    return out
+    return {int(row[0]): (np.array(row[1:4]), from_upper(row[4:10], 3)) for row in rows}
 
 
 @dataclass
@@ -80,7 +75,7 @@ class StereoCamera(Meshed):
     team: dict[int, TeamEstimate] | None = None  # at the last image
     reported: dict[int, tuple[FloatArray, FloatArray]] | None = None  # the own estimates at the last image
     no_disparity: int = 0  # targets in view whose pixels had no disparity (too far for a range)
-    counted_rows: dict[str, float] | None = None  # teammate -> stamp of the entry whose bad rows were counted
+    counted_rows: dict[str, float] = field(default_factory=dict)  # teammate -> stamp of the entry counted
 
     @classmethod
     def create(cls, robot_id: str, cfg: StereoConfig) -> StereoCamera:
@@ -96,12 +91,10 @@ class StereoCamera(Meshed):
         """Each teammate's shared estimates in the mesh table, and their age [s]."""
         out = []
         drops = self.node.stats.wire_drops
-        counted = self.counted_rows if self.counted_rows is not None else {}
-        self.counted_rows = counted
         for rid, e in self.node.table.neighbours(t_s).items():
             shared, bad_rows = Shared.unpack(e.state, self.cfg.stereo.count)
-            if counted.get(rid) != e.stamp_s:  # each entry's bad rows once, not at every image
-                counted[rid] = e.stamp_s
+            if self.counted_rows.get(rid) != e.stamp_s:  # each entry's bad rows once, not at every image
+                self.counted_rows[rid] = e.stamp_s
                 for _ in range(bad_rows):
                     drops.count("teammate_target_row")
             if shared is None:
@@ -202,7 +195,7 @@ class StereoCamera(Meshed):
             "gated": float(self.gated),
             "no_disparity": float(self.no_disparity),
             "estimate": {f"{target_name(i)}/{name}": float(v) for i, (m, c) in sorted(own.items())
-                         for name, v in zip(ESTIMATE_NAMES, [*m, *c[_IU]])},
+                         for name, v in zip(ESTIMATE_NAMES, [*m, *upper(c)])},
         }
 
 

@@ -58,7 +58,7 @@ import numpy as np
 import numpy.typing as npt
 
 from agents.stereo.kf import TargetKF, motion
-from agents.tracking.fusion import covariance_intersection
+from agents.tracking.fusion import covariance_intersection, from_upper, upper
 from mesh.wire import MAX_STATE_DIM
 
 FloatArray = npt.NDArray[np.float64]
@@ -67,7 +67,6 @@ MAX_SHARED_TARGETS = 8
 MAX_COORD = 1e6
 MIN_VAR, MAX_VAR = 1e-14, 1e8
 GATE_CHI2 = 21.11  # chi-square, 3 degrees of freedom, 99.99 %
-_IU = np.triu_indices(3)
 assert 3 + PER_TARGET * MAX_SHARED_TARGETS <= MAX_STATE_DIM
 
 
@@ -92,16 +91,14 @@ class TargetShare:
                    top(kf.U[6:9, 6:9]))
 
     def row(self, i: int) -> list[float]:
-        return [float(i), *map(float, self.mean), *map(float, self.cov[_IU]), *map(float, self.vel),
+        return [float(i), *map(float, self.mean), *upper(self.cov), *map(float, self.vel),
                 float(self.vel_var), *map(float, self.acc), float(self.acc_var)]
 
     @classmethod
     def from_row(cls, row: FloatArray) -> TargetShare | None:
         """A row of a mesh state (without its index); None if it is not a
         target's estimate (see the module text)."""
-        cov = np.zeros((3, 3))
-        cov[_IU] = row[3:9]
-        cov = cov + np.triu(cov, 1).T
+        cov = from_upper(row[3:9], 3)
         w = np.linalg.eigvalsh(cov)
         if np.abs(row).max() > MAX_COORD or w[0] < MIN_VAR or w[-1] > MAX_VAR or not (
                 0.0 <= row[12] <= MAX_VAR and 0.0 <= row[16] <= MAX_VAR):
@@ -145,12 +142,11 @@ class Shared:
 
     @classmethod
     def of(cls, position: FloatArray, kfs: dict[int, TargetKF]) -> Shared:
-        """The camera's broadcast; targets whose estimate has grown too
-        uncertain to share are left out."""
+        """The camera's broadcast: the targets a teammate would take
+        (`TargetShare.from_row`), so one grown too uncertain is left out."""
         shares = {i: TargetShare.of(kf) for i, kf in kfs.items()}
         return cls(np.asarray(position, float).copy(), {
-            i: s for i, s in shares.items() if np.linalg.eigvalsh(s.cov)[-1] <= MAX_VAR
-            and max(s.vel_var, s.acc_var) <= MAX_VAR and np.abs(s.row(i)).max() <= MAX_COORD})
+            i: s for i, s in shares.items() if TargetShare.from_row(np.array(s.row(i)[1:])) is not None})
 
 
 def predict(s: TargetShare, age_s: float, model: str) -> tuple[FloatArray, FloatArray]:

@@ -28,6 +28,18 @@ FloatArray = npt.NDArray[np.float64]
 OMEGAS = np.linspace(0.0, 1.0, 101)  # w = 1 keeps the own, w = 0 takes the other: never worse than both
 
 
+def upper(c: FloatArray) -> list[float]:
+    """A symmetric matrix's upper triangle, row by row (how estimates travel)."""
+    return [float(v) for v in np.asarray(c)[np.triu_indices(len(c))]]
+
+
+def from_upper(v: FloatArray, n: int) -> FloatArray:
+    """The n x n symmetric matrix whose upper triangle, row by row, is v."""
+    c = np.zeros((n, n))
+    c[np.triu_indices(n)] = v
+    return c + np.triu(c, 1).T
+
+
 def covariance_intersection(
     a: FloatArray, A: FloatArray, b: FloatArray, B: FloatArray
 ) -> tuple[FloatArray, FloatArray, float]:

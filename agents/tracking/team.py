@@ -46,7 +46,7 @@ import numpy as np
 import numpy.typing as npt
 
 from agents.tracking.ekf import JointEKF
-from agents.tracking.fusion import covariance_intersection
+from agents.tracking.fusion import covariance_intersection, from_upper, upper
 from agents.tracking.models import Phi_t, Q_t, propagate_robot
 
 FloatArray = npt.NDArray[np.float64]
@@ -56,7 +56,6 @@ MARGIN_M = 10.0
 MAX_SPEED_MPS = 50.0
 MIN_VAR, MAX_VAR = 1e-9, 1e8  # [m^2, (m/s)^2]
 GATE_CHI2 = 23.51  # chi-square, 4 degrees of freedom, 99.99 %
-_IU = np.triu_indices(4)
 
 
 @dataclass(frozen=True)
@@ -70,7 +69,7 @@ class Shared:
 
     def pack(self) -> list[float]:
         return [float(self.pose[0]), float(self.pose[1]), 0.0, float(self.pose[2]),
-                *map(float, self.mean), *map(float, self.cov[_IU]), *map(float, self.u)]
+                *map(float, self.mean), *upper(self.cov), *map(float, self.u)]
 
     @classmethod
     def unpack(cls, state: FloatArray, half_width: float) -> Shared | None:
@@ -82,9 +81,7 @@ class Shared:
         bound = half_width + MARGIN_M
         if max(abs(s[0]), abs(s[1]), abs(s[4]), abs(s[5])) > bound or np.hypot(s[6], s[7]) > MAX_SPEED_MPS:
             return None
-        cov = np.zeros((4, 4))
-        cov[_IU] = s[8:18]
-        cov = cov + np.triu(cov, 1).T
+        cov = from_upper(s[8:18], 4)
         w = np.linalg.eigvalsh(cov)
         if w[0] < MIN_VAR or w[-1] > MAX_VAR:
             return None
