@@ -80,6 +80,11 @@ class Run:
                                      start_new_session=True, text=True)
         self.output = ""
 
+    def inject(self, *args: str, timeout_s: float = 30.0) -> subprocess.CompletedProcess[str]:
+        """`camnet inject RUN_ID ...` against this run."""
+        return subprocess.run([sys.executable, "-m", "camnet", "inject", self.run_dir.name, *args,
+                               "--runs-dir", str(self.runs_dir)], capture_output=True, text=True, timeout=timeout_s)
+
     @property
     def run_dir(self) -> Path:
         dirs = [p for p in self.runs_dir.iterdir() if (p / "run.json").exists()]

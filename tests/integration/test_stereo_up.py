@@ -5,8 +5,6 @@ run goes on; and the stereo experiments' --mode up against --mode sim."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -21,18 +19,13 @@ ENTITIES = {"/world/targets/t1", "/world/robots/c1", "/world/robots/c1/view", "/
             "/metrics/stereo/own_error/c1", "/metrics/stereo/team_error/c2", "/mesh/age_s/c1/c2", "/events"}
 
 
-def inject(run, *args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "camnet", "inject", run.run_dir.name, *args,
-                           "--runs-dir", str(run.runs_dir)], capture_output=True, text=True, timeout=30)
-
-
 def test_cameras_over_processes_share_estimates_and_survive_a_removal_and_a_kill(start):
     events = '[{t_s = 3.0, action = "remove", robot = "c3"}, {t_s = 5.0, action = "kill", robot = "c2"}]'
     run = start("--duration", "8", "--set", f"events={events}", config=CONFIG)
     run.wait_for(lambda: run.started(), 30, "the world clock to start")
-    refused = inject(run, "add", "c9", "--at", "1,1,0")
+    refused = run.inject("add", "c9", "--at", "1,1,0")
     assert refused.returncode == 2 and "not available in a stereo run" in refused.stderr
-    cut = inject(run, "cut", "c1", "c2")
+    cut = run.inject("cut", "c1", "c2")
     assert cut.returncode == 0, cut.stderr
     rc = run.finish(timeout_s=60)
     assert rc == 0, run.output

@@ -5,8 +5,6 @@ the run goes on."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -23,18 +21,13 @@ ENTITIES = {"/world/targets/t1", "/world/robots/r1", "/world/robots/r1/fov", "/w
             "/mesh/age_s/r1/r2", "/events"}
 
 
-def inject(run, *args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "camnet", "inject", run.run_dir.name, *args,
-                           "--runs-dir", str(run.runs_dir)], capture_output=True, text=True, timeout=30)
-
-
 def test_trackers_over_processes_share_estimates_and_survive_a_removal_and_a_kill(start):
     events = '[{t_s = 4.0, action = "remove", robot = "r3"}, {t_s = 7.0, action = "kill", robot = "r2"}]'
     run = start("--duration", "10", "--set", "run.time_scale=1", "--set", f"events={events}", config=CONFIG)
     run.wait_for(lambda: run.started(), 30, "the world clock to start")
-    refused = inject(run, "add", "r9", "--at", "1,1,0")
+    refused = run.inject("add", "r9", "--at", "1,1,0")
     assert refused.returncode == 2 and "not available in a tracking run" in refused.stderr
-    cut = inject(run, "cut", "r1", "r2")
+    cut = run.inject("cut", "r1", "r2")
     assert cut.returncode == 0, cut.stderr
     rc = run.finish(timeout_s=60)
     assert rc == 0, run.output

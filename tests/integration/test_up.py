@@ -88,8 +88,7 @@ def test_signal_stops_every_process_within_5_s(start, sig, group):
 
 def inject(run: Run, *args: str) -> float:
     t0 = time.monotonic()
-    out = subprocess.run([sys.executable, "-m", "camnet", "inject", run.run_dir.name, *args,
-                          "--runs-dir", str(run.runs_dir)], capture_output=True, text=True, timeout=20)
+    out = run.inject(*args, timeout_s=20)
     assert out.returncode == 0, out.stderr
     return t0
 
@@ -155,8 +154,7 @@ def test_robots_join_while_running(start):
     run.wait_for(lambda: world_event("added", "r4", 2), 20, "r4 to join from [[events]], twice")
     inject(run, "add", "r5", "--at", "0.5,1.9,0.7")
     run.wait_for(lambda: world_event("added", "r5"), 10, "r5 to join from camnet inject")
-    bad = subprocess.run([sys.executable, "-m", "camnet", "inject", run.run_dir.name, "add", "r7", "--at", "1,2",
-                          "--runs-dir", str(run.runs_dir)], capture_output=True, text=True, timeout=20)
+    bad = run.inject("add", "r7", "--at", "1,2", timeout_s=20)
     assert bad.returncode == 2 and "at: List should have at least 3 items" in bad.stderr
     inject(run, "add", "r6", "--at", "1,1,0.6")
     run.wait_for(lambda: world_event("refused", "r6"), 10, "r6 to be refused (every slot taken)")
