@@ -5,8 +5,8 @@ world clock, in the world process of `camnet up` and in `camnet sim` alike
 loop is `world_sim.lockstep`).
 
 Image k (world time k dt): every camera moves toward the pose it last asked
-for (`stereo_drive`), its position at most `stereo.travel` per image (a grid
-heuristic's: `stereo.grid_edge`; the
+for (`stereo_drive`), its position at most the longest step a method takes
+per image (`stereo.travel`, or a grid heuristic's `stereo.grid_edge`; the
 kinematics of `world_sim.kinematics.integrator_step`; it turns to the asked
 rotation at once, a gimbal), held where it is when its request for this
 image is late; the targets move; each camera gets a `stereo_sense`
@@ -33,7 +33,6 @@ import numpy as np
 import numpy.typing as npt
 import zenoh
 
-from agents.stereo.agent import GRIDS
 from agents.stereo.camera import estimates_from, pose_body, pose_from, start_pose
 from agents.stereo.kf import CHI2_3_95
 from camnet.stereo_config import StereoConfig
@@ -121,11 +120,13 @@ class StereoReferee:
     def late_controls(self) -> int:
         return sum(map(len, self.late.values()))
 
-    def reach(self, robot: str) -> float:
-        """How far the world moves a camera per image: the travel bound, or a
-        grid heuristic's edge (§VI-C's lattice steps)."""
+    @property
+    def reach(self) -> float:
+        """How far the world moves a camera per image: the longest step a
+        method takes (Algorithm 1 and the baselines at most `travel`, a grid
+        heuristic its `grid_edge`); each method bounds its own."""
         s = self.cfg.stereo
-        return (s.grid_edge if self.cfg.method(robot) in GRIDS else s.travel) * (1 + 1e-9)
+        return max(s.travel, s.grid_edge) * (1 + 1e-9)
 
     def _sense(self, robot: str) -> bytes:
         r, R = self.poses[robot]
@@ -184,7 +185,7 @@ class StereoReferee:
                 continue  # held where it is
             r, R = self.poses[rid]
             r_want, R_want = self.wanted[rid]
-            self.poses[rid] = (integrator_step(r, r_want, max_speed_mps=self.reach(rid) / s.dt, dt_s=s.dt), R_want)
+            self.poses[rid] = (integrator_step(r, r_want, max_speed_mps=self.reach / s.dt, dt_s=s.dt), R_want)
         self.world.step()
         self.k += 1
         self.truth[self.k] = self.world.targets.copy()
