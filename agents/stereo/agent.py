@@ -196,9 +196,7 @@ class StereoAgent:
             Rn = look_at(n, np.array([xs[s][0], xs[s][1], n[2]]))  # turning about the vertical only
             if not all(rig.in_view(Rn.T @ (x - n)) for x in xs):
                 continue
-            p = Rn.T @ (xs[s] - n)
-            Sigma = rig.covariance(Rn, rig.jacobian_at(p), Q)
-            value = float(np.trace(np.linalg.inv(np.linalg.inv(covs[s]) + np.linalg.inv(Sigma))))
+            value = NbvPotential(rig, Rn, Q, covs[s]).h(Rn.T @ (xs[s] - n))  # (14): the trace of (8) from n
             if best is None or value < best[0]:
                 best = (value, n, Rn)
         if best is not None:

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from agents.stereo.kf import fused_covariance
 from agents.stereo.rig import StereoRig
 
 FloatArray = npt.NDArray[np.float64]
@@ -33,9 +34,7 @@ class NbvPotential:
 
     def xi(self, p: FloatArray) -> FloatArray:
         """(8) at relative position p."""
-        M = np.linalg.inv(self.prior) + np.linalg.inv(self.sigma(p))
-        X = np.linalg.inv(M)
-        return 0.5 * (X + X.T)
+        return fused_covariance(self.prior, self.sigma(p))
 
     def h(self, p: FloatArray) -> float:
         """(14)."""
