@@ -1,7 +1,7 @@
 """The end of a stereo run, from its run folder (the same for `camnet up`
 and `camnet sim`): summary.json, stereo.png, and the printed summary.
 
-Per camera, from the world's scores: images, the final mean localization
+Per camera, from the world's rows: images taken and scored, the final mean localization
 error and covariance trace of its own estimates and of its team estimates,
 the own estimates' mean NEES over the last quarter of the run and whether
 that says the filter diverged (above the chi-square 95 % point, as the
@@ -47,7 +47,8 @@ def stereo_summary(run_dir: Path, cfg: StereoConfig) -> dict[str, Any]:
         path = camera_path(rows, rid)
         robots[rid] = {
             "method": cfg.method(rid),
-            "images": len(nees) + 1,
+            "images": len(path) + 1,  # image 0 at the start, then one per step it was in the world
+            "images_scored": len(nees),  # a late reply's estimates are not scored
             "final_error": last(f"own_error/{rid}"), "final_trace": last(f"own_trace/{rid}"),
             "final_team_error": last(f"team_error/{rid}"), "final_team_trace": last(f"team_trace/{rid}"),
             "tail_nees": tail, "diverged": bool(tail > CHI2_3_95),
