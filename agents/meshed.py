@@ -6,8 +6,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from agents.coverage.agent import TickOutput
-from mesh.node import MeshNode
+from camnet.agents.coverage.agent import TickOutput
+from camnet.mesh.node import MeshNode
 
 
 class Meshed:

@@ -17,19 +17,19 @@ import time
 
 import numpy as np
 import zenoh
+from camnet.agents.coverage.agent import CoverageAgent
+from camnet.agents.stereo.camera import StereoCamera
+from camnet.agents.tracking.tracker import TrackerAgent
+from camnet.mesh import wire
+from camnet.mesh.clock import ClockSync
+from camnet.mesh.roster import slots_from_body
+from camnet.world_sim.world import environment_from_config
 
-from agents.coverage.agent import CoverageAgent
-from agents.stereo.camera import StereoCamera
-from agents.tracking.tracker import TrackerAgent
 from camnet.config import Config, load_config
 from camnet.proc import Guard, log, open_client, process_parser, stop_event, subscribe_into
 from camnet.stereo_config import StereoConfig
 from camnet.tracking_config import TrackingConfig
 from camnet.zenoh_conf import Keys
-from mesh import wire
-from mesh.clock import ClockSync
-from mesh.roster import slots_from_body
-from world_sim.world import environment_from_config
 
 
 def run(
@@ -165,7 +165,7 @@ def run(
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = process_parser("python -m agents.process")
+    p = process_parser("python -m camnet.agents.process")
     p.add_argument("--robot", required=True)
     p.add_argument("--controls", default="", help="a robot added at run time: the components it moves")
     p.add_argument("--joined", type=int, default=0, help="a robot added at run time: the roster version it joined at")

@@ -34,13 +34,14 @@ import psutil
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from agents.coverage.circular import CircularCamera  # noqa: E402
-from agents.coverage.models import CoverageModel  # noqa: E402
-from agents.coverage.rectangular import RectCamera  # noqa: E402
-from agents.coverage.sixdof import PanTiltCamera  # noqa: E402
+from camnet.agents.coverage.circular import CircularCamera  # noqa: E402
+from camnet.agents.coverage.models import CoverageModel  # noqa: E402
+from camnet.agents.coverage.rectangular import RectCamera  # noqa: E402
+from camnet.agents.coverage.sixdof import PanTiltCamera  # noqa: E402
+from camnet.world_sim.environment import Environment, sample_grid  # noqa: E402
+
 from camnet.runfolder import read_metrics  # noqa: E402
 from camnet.zenoh_conf import free_loopback_endpoint  # noqa: E402
-from world_sim.environment import Environment, sample_grid  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "backbone.json"
 CAM = CircularCamera(a=1e-5, b_m=0.1, half_angle_rad=math.radians(35), w_m2=1e-5)
@@ -97,7 +98,7 @@ def bench_controller() -> list[dict]:
 SUBSCRIBER = r"""
 import sys, time, zenoh
 from camnet.zenoh_conf import session_config
-from mesh import wire
+from camnet.mesh import wire
 endpoint, n = sys.argv[1], int(sys.argv[2])
 drops = wire.DropCounter()
 lat = []
@@ -122,9 +123,9 @@ def bench_latency(n_frames: int = 2000, rate_hz: float = 200.0) -> dict:
     frame's time field carries CLOCK_MONOTONIC at send (shared by processes);
     the subscriber decodes and validates it, as an agent does."""
     import zenoh
+    from camnet.mesh import wire
 
     from camnet.zenoh_conf import session_config
-    from mesh import wire
 
     endpoint = free_loopback_endpoint()
     env = {**os.environ, "PYTHONPATH": str(ROOT)}

@@ -13,13 +13,13 @@ from typing import TYPE_CHECKING, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from agents.coverage.circular import CircularCamera
-from agents.coverage.models import CoverageModel
-from agents.coverage.rectangular import RectCamera
-from agents.coverage.sixdof import PanTiltCamera
-from mesh.links import LinkParams
-from mesh.node import MeshNode
-from mesh.roster import FREE
+from camnet.agents.coverage.circular import CircularCamera
+from camnet.agents.coverage.models import CoverageModel
+from camnet.agents.coverage.rectangular import RectCamera
+from camnet.agents.coverage.sixdof import PanTiltCamera
+from camnet.mesh.links import LinkParams
+from camnet.mesh.node import MeshNode
+from camnet.mesh.roster import FREE
 
 if TYPE_CHECKING:
     from camnet.stereo_config import StereoConfig
@@ -524,6 +524,19 @@ class Config(TeamMixin, _Strict):
         for t in robot.ties:
             state[STATE_COMPONENTS.index(t.component)] = t.g(state[STATE_COMPONENTS.index(t.follows)])
         return state
+
+
+def shipped_config(name: str) -> Path:
+    """A scenario file that ships with camnet (configs/NAME): inside the
+    installed package (camnet/configs/), or in the checkout's configs/ for an
+    editable install."""
+    import camnet
+
+    package = Path(camnet.__file__).resolve().parent
+    for folder in (package / "configs", package.parent / "configs"):
+        if (folder / name).is_file():
+            return folder / name
+    raise ConfigError(f"{name}: not among the configs shipped with camnet (looked in {package / 'configs'})")
 
 
 def _format(err: ValidationError, source: str) -> str:

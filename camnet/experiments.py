@@ -20,16 +20,14 @@ from typing import Any
 
 import numpy as np
 
-from agents.coverage.models import covered_fraction
-from camnet.config import Config, load_config
+from camnet.agents.coverage.models import covered_fraction
+from camnet.config import Config, load_config, shipped_config
 from camnet.recorder import STATE_METRICS
 from camnet.runfolder import new_experiment_dir, read_metrics, write_summary
 from camnet.stereo_config import StereoConfig
 from camnet.tracking_config import TrackingConfig
-from world_sim.environment import SampledQ, sample_grid
-from world_sim.world import environment_from_config
-
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+from camnet.world_sim.environment import SampledQ, sample_grid
+from camnet.world_sim.world import environment_from_config
 
 
 @dataclass(frozen=True)
@@ -203,7 +201,7 @@ def run_experiment(
         known = [*EXPERIMENTS, *SWEEPS, TEAM_EXPERIMENT, *SETUPS, NOISE_EXPERIMENT, GRID_EXPERIMENT, NBV_TEAM]
         raise ValueError(f"unknown experiment {name!r}; one of: {', '.join(known)}")
     exp = EXPERIMENTS[name]
-    base = load_config(CONFIGS / exp.config, exp.quick if quick else None)
+    base = load_config(shipped_config(exp.config), exp.quick if quick else None)
     n_trials = trials or (exp.quick_trials if quick else exp.trials)
     exp_dir = new_experiment_dir(runs_root, name, quick)
     (exp_dir / "trials").mkdir()

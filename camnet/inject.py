@@ -16,9 +16,9 @@ from pathlib import Path
 import zenoh
 
 from camnet.config import STEPPED_EVENTS, Config, load_config
+from camnet.mesh import wire
 from camnet.runfolder import find_run_dir
 from camnet.zenoh_conf import Keys, session_config
-from mesh import wire
 
 ACTIONS = ("kill", "freeze", "remove", "add", "cut", "restore", "partition", "heal")
 

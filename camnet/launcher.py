@@ -24,6 +24,7 @@ from pathlib import Path
 import zenoh
 
 from camnet.config import Config
+from camnet.mesh import wire
 from camnet.proc import LAUNCHER_PID_ENV, stop_event, subscribe_into
 from camnet.report import report
 from camnet.runfolder import create_run_dir, new_run_id
@@ -35,7 +36,6 @@ from camnet.zenoh_conf import (
     free_loopback_endpoint,
     session_config,
 )
-from mesh import wire
 
 STOP_GRACE_S = 1.5  # per group; three groups stay inside the 5 s bound
 
@@ -134,9 +134,9 @@ class Launcher:
         if grpc_port is not None and self.viewer:
             self.spawn_native_viewer(grpc_port)
         for rid in self.cfg.roster:
-            self.spawn(f"agent-{rid}", "agent", "agents.process", "--config", cfgp, "--robot", rid)
+            self.spawn(f"agent-{rid}", "agent", "camnet.agents.process", "--config", cfgp, "--robot", rid)
         urls = self.spawn_vehicles() if isinstance(self.cfg, Config) else {}
-        self.spawn("world", "world", "world_sim.process", "--config", cfgp,
+        self.spawn("world", "world", "camnet.world_sim.process", "--config", cfgp,
                    *[arg for rid, url in urls.items() for arg in ("--vehicle-url", f"{rid}={url}")])
         self.write_info()
 
@@ -151,7 +151,8 @@ class Launcher:
             if robot.vehicle.kind != "sitl":
                 continue
             port_file = self.run_dir / "vehicles" / f"{robot.id}.port"
-            self.spawn(f"vehicle-{robot.id}", "vehicle", "vehicle_links.sitl_quad", "--listen", "tcp:127.0.0.1:0",
+            self.spawn(f"vehicle-{robot.id}", "vehicle", "camnet.vehicle_links.sitl_quad",
+                       "--listen", "tcp:127.0.0.1:0",
                        "--port-file", str(port_file), "--sysid", str(k + 1), "--speedup", str(self.cfg.run.time_scale),
                        "--param", f"WPNAV_SPEED={speed}", "--param", f"WPNAV_SPEED_UP={speed}",
                        "--param", f"WPNAV_SPEED_DN={speed}", zenoh=False)
@@ -187,7 +188,7 @@ class Launcher:
                 old.proc.wait()
             self.check_children(publish_event)  # report the old process before its entry is replaced
             args = ["--config", str(self.run_dir / "config.toml"), "--robot", robot, "--joined", str(joined)]
-            child = self.spawn(f"agent-{robot}", "agent", "agents.process", *args, *(
+            child = self.spawn(f"agent-{robot}", "agent", "camnet.agents.process", *args, *(
                 ["--controls", controls] if controls else []))
             say(f"{robot} joined: agent process pid {child.proc.pid}")
             self.write_info()

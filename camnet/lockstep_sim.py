@@ -14,17 +14,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from agents.stereo.camera import StereoCamera
-from agents.tracking.tracker import TrackerAgent
+from camnet.agents.stereo.camera import StereoCamera
+from camnet.agents.tracking.tracker import TrackerAgent
+from camnet.mesh import wire
 from camnet.proc import Guard
 from camnet.recorder import Recorder, recorder_for
 from camnet.simrun import open_sim_run
 from camnet.stereo_config import StereoConfig
 from camnet.tracking_config import TrackingConfig
-from mesh import wire
-from world_sim.lockstep import Referee
-from world_sim.stereo_process import StereoReferee
-from world_sim.tracking_process import Referee as TrackingReferee
+from camnet.world_sim.lockstep import Referee
+from camnet.world_sim.stereo_process import StereoReferee
+from camnet.world_sim.tracking_process import Referee as TrackingReferee
 
 
 @dataclass

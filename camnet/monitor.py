@@ -17,6 +17,7 @@ import rerun as rr
 import zenoh
 
 from camnet.config import Config, load_config
+from camnet.mesh import wire
 from camnet.proc import (
     Guard,
     log,
@@ -30,7 +31,6 @@ from camnet.recorder import recorder_for
 from camnet.stereo_config import StereoConfig
 from camnet.tracking_config import TrackingConfig
 from camnet.zenoh_conf import Keys
-from mesh import wire
 
 NAME = "monitor"
 DRAIN_S = 0.5  # how long a stopping monitor keeps recording what is queued

@@ -16,7 +16,7 @@ import numpy as np  # noqa: E402
 from camnet.config import Config  # noqa: E402
 from camnet.recorder import STATE_METRICS, robot_color  # noqa: E402
 from camnet.runfolder import read_metrics  # noqa: E402
-from world_sim.world import environment_from_config  # noqa: E402
+from camnet.world_sim.world import environment_from_config  # noqa: E402
 
 
 def save(fig: Any, out: Path) -> Path:

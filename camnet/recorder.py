@@ -39,9 +39,9 @@ from camnet.blueprint import (
     default_blueprint,
 )
 from camnet.config import Config
+from camnet.mesh.wire import Message
 from camnet.runfolder import RunFiles
-from mesh.wire import Message
-from world_sim.environment import Environment
+from camnet.world_sim.environment import Environment
 
 PALETTE = [
     (230, 25, 75), (60, 180, 75), (0, 130, 200), (245, 130, 48), (145, 30, 180),
@@ -67,7 +67,7 @@ def recorder_for(cfg: Any, run_dir: Path, rec: rr.RecordingStream) -> Recorder:
     from camnet.stereo_recorder import StereoRecorder
     from camnet.tracking_config import TrackingConfig
     from camnet.tracking_recorder import TrackingRecorder
-    from world_sim.world import environment_from_config
+    from camnet.world_sim.world import environment_from_config
 
     if isinstance(cfg, TrackingConfig):
         return TrackingRecorder(cfg, run_dir, rec)

@@ -14,15 +14,15 @@ from typing import Any
 import numpy as np
 import rerun as rr
 
-from agents.coverage.agent import CoverageAgent
+from camnet.agents.coverage.agent import CoverageAgent
 from camnet.config import Config, EventCfg, RobotCfg
+from camnet.mesh import wire
 from camnet.recorder import Recorder, recorder_for
 from camnet.report import report
 from camnet.runfolder import create_run_dir, new_run_id, stage_summary
 from camnet.stereo_config import StereoConfig
 from camnet.tracking_config import TrackingConfig
-from mesh import wire
-from world_sim.world import World
+from camnet.world_sim.world import World
 
 
 @dataclass

@@ -19,8 +19,8 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field, create_model, model_validator
 
-from agents.stereo.agent import GRIDS, METHODS, StereoParams
-from agents.stereo.team import MAX_SHARED_TARGETS
+from camnet.agents.stereo.agent import GRIDS, METHODS, StereoParams
+from camnet.agents.stereo.team import MAX_SHARED_TARGETS
 from camnet.config import ROBOT_ID, EventCfg, MeshCfg, RunCfg, SteppedTeam, ZenohCfg, _Strict
 
 NOT_CONFIGURED = ("start",)  # per camera in [[robots]]

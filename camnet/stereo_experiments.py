@@ -31,15 +31,15 @@ from typing import Any
 
 import numpy as np
 
-from agents.stereo.agent import METHODS, StereoParams
-from agents.stereo.kf import CHI2_3_95, tail_mean
-from agents.stereo.noise import NoiseModel, raw_covariance
-from agents.stereo.sim import NbvRun, run_nbv
+from camnet.agents.stereo.agent import METHODS, StereoParams
+from camnet.agents.stereo.kf import CHI2_3_95, tail_mean
+from camnet.agents.stereo.noise import NoiseModel, raw_covariance
+from camnet.agents.stereo.sim import NbvRun, run_nbv
 from camnet.experiments import mean_std
 from camnet.runfolder import new_experiment_dir, write_summary
 from camnet.stereo_config import StereoConfig
-from world_sim.stereo import Distortion, StereoWorld, target_name, training_set
-from world_sim.stereo import make_world as stereo_world
+from camnet.world_sim.stereo import Distortion, StereoWorld, target_name, training_set
+from camnet.world_sim.stereo import make_world as stereo_world
 
 COLORS = {"supremum": "tab:red", "centroid": "tab:blue", "straight": "tab:green", "circle": "tab:purple"}
 
@@ -454,7 +454,7 @@ def plot(setup: Setup, runs: dict[str, list[NbvRun]], out_dir: Path) -> Path:
 
 
 TEAM_EXPERIMENT = "nbv-team"
-TEAM_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "stereo_team.toml"
+TEAM_CONFIG = "stereo_team.toml"
 TEAM_ARMS = {  # arm -> (cameras, objective)
     "1 camera": (["c1"], "own"),
     "3 cameras, own objective": (["c1", "c2", "c3"], "own"),
@@ -467,13 +467,13 @@ TEAM_COLORS = {"1 camera": "tab:grey", "3 cameras, own objective": "tab:orange",
 def team_config(arm: str, seed: int, images: int) -> StereoConfig:
     """configs/stereo_team.toml with the arm's cameras and objective, in
     lockstep, `images` moves."""
-    from camnet.config import load_config
+    from camnet.config import load_config, shipped_config
 
     cameras, objective = TEAM_ARMS[arm]
-    base = load_config(TEAM_CONFIG)
+    base = load_config(shipped_config(TEAM_CONFIG))
     assert isinstance(base, StereoConfig)
     robots = [r.model_dump() for r in base.robots if r.id in cameras]
-    cfg = load_config(TEAM_CONFIG, {"run.seed": seed, "run.duration_s": images * base.dt,
+    cfg = load_config(shipped_config(TEAM_CONFIG), {"run.seed": seed, "run.duration_s": images * base.dt,
                                     "run.time_scale": UP_TIME_SCALE / 4, "stereo.objective": objective,
                                     "stereo.lockstep": True, "robots": robots})
     assert isinstance(cfg, StereoConfig)
@@ -483,7 +483,7 @@ def team_config(arm: str, seed: int, images: int) -> StereoConfig:
 def team_series_sim(cfg: StereoConfig) -> dict[str, list[float]]:
     """c1's scores per image in camnet sim: own and team error, trace, in95."""
     from camnet.lockstep_sim import LockstepSim
-    from world_sim.stereo_process import StereoReferee
+    from camnet.world_sim.stereo_process import StereoReferee
 
     sim = LockstepSim(cfg)
     sim.start()

@@ -26,12 +26,12 @@ import rerun as rr
 import rerun.blueprint as rrb
 from scipy.spatial.transform import Rotation
 
-from agents.stereo.camera import ESTIMATE_NAMES
+from camnet.agents.stereo.camera import ESTIMATE_NAMES
 from camnet.blueprint import WORLD, layout, series
+from camnet.mesh.wire import Message
 from camnet.recorder import STATE_METRICS, Recorder, robot_color
 from camnet.stereo_config import StereoConfig
 from camnet.tracking_recorder import LANDMARK_RGB, TARGET_RGB, TRAIL
-from mesh.wire import Message
 
 STEREO = "metrics/stereo"
 SERIES = ("own_error", "team_error", "own_trace", "team_trace", "own_nees", "seen")

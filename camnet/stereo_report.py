@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.stereo.kf import CHI2_3_95, tail_mean
+from camnet.agents.stereo.kf import CHI2_3_95, tail_mean
 from camnet.runfolder import read_metrics, write_summary
 from camnet.stereo_config import StereoConfig
 from camnet.tracking_report import world_series

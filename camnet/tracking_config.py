@@ -17,7 +17,7 @@ from typing import Any, Literal
 
 from pydantic import Field, create_model, model_validator
 
-from agents.tracking.params import TrackingParams
+from camnet.agents.tracking.params import TrackingParams
 from camnet.config import ROBOT_ID, EventCfg, MeshCfg, RunCfg, SteppedTeam, ZenohCfg, _Strict
 
 NOT_CONFIGURED = ("robot_start", "steps")  # per robot in [[robots]]; from run.duration_s

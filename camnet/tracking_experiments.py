@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from agents.tracking.sim import TrackingParams, TrackingRun, run_tracking
+from camnet.agents.tracking.sim import TrackingParams, TrackingRun, run_tracking
 from camnet.experiments import mean_std
 from camnet.runfolder import new_experiment_dir, write_summary
 
@@ -217,15 +217,15 @@ TEAM_ARMS = {  # arm -> (robots, objective)
     "3 trackers, own P_d": (["r1", "r2", "r3"], "own"),
     "3 trackers, team P_d": (["r1", "r2", "r3"], "team"),
 }
-TEAM_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "tracking_team.toml"
+TEAM_CONFIG = "tracking_team.toml"
 
 
 def team_scenario(arm: str, seed: int, p: TrackingParams) -> TrackingConfig:
     """An arm of visibility-team on configs/tracking_team.toml's mesh and starts."""
-    from camnet.config import load_config
+    from camnet.config import load_config, shipped_config
 
     ids, objective = TEAM_ARMS[arm]
-    base = load_config(TEAM_CONFIG)
+    base = load_config(shipped_config(TEAM_CONFIG))
     robots = [r.model_dump() for r in base.robots if r.id in ids]
     cfg = scenario(p, robots, seed, f"team-{len(ids)}-{objective}-s{seed}", objective=objective,
                    time_scale=base.run.time_scale)

@@ -25,9 +25,9 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from camnet.blueprint import WORLD, layout, series
+from camnet.mesh.wire import Message
 from camnet.recorder import STATE_METRICS, Recorder, robot_color
 from camnet.tracking_config import TrackingConfig
-from mesh.wire import Message
 
 TRACKING = "metrics/tracking"
 TARGET_RGB = (20, 20, 20)

@@ -12,12 +12,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
-
-from mesh import wire
-from mesh.links import LinkEmulator, LinkParams
-from mesh.selection import DeterministicSelector, Selector, importance, make_selector
-from mesh.table import StateTable
-from mesh.tdma import TdmaSchedule
+from camnet.mesh import wire
+from camnet.mesh.links import LinkEmulator, LinkParams
+from camnet.mesh.selection import DeterministicSelector, Selector, importance, make_selector
+from camnet.mesh.table import StateTable
+from camnet.mesh.tdma import TdmaSchedule
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -1,7 +1,7 @@
 """A SITL-style quadrotor endpoint: one process per vehicle that speaks
 MAVLink 2 like ArduPilot Copter in SITL, around `QuadAutopilot`.
 
-    python -m vehicle_links.sitl_quad --listen tcp:127.0.0.1:5760 --sysid 1
+    python -m camnet.vehicle_links.sitl_quad --listen tcp:127.0.0.1:5760 --sysid 1
 
 `--listen tcp:HOST:PORT` serves one ground station over TCP (ArduPilot's
 5760 + 10 per instance); `udp:HOST:PORT` listens for UDP and answers the
@@ -40,9 +40,8 @@ from pathlib import Path
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
+from camnet.vehicle_links.quad import MODE_NAMES, MODES, PX4_MODE_NAMES, PX4_MODES, QuadAutopilot, Result  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
-
-from vehicle_links.quad import MODE_NAMES, MODES, PX4_MODE_NAMES, PX4_MODES, QuadAutopilot, Result  # noqa: E402
 
 mav = mavutil.mavlink
 PHYSICS_DT_S = 0.02  # 50 Hz: the position loop of a small copter
@@ -324,7 +323,7 @@ def open_listener(listen: str, sysid: int) -> tuple[Any, str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m vehicle_links.sitl_quad", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog="python -m camnet.vehicle_links.sitl_quad", description=__doc__.split("\n")[0])
     p.add_argument("--listen", default="tcp:127.0.0.1:5760", help="tcp:HOST:PORT or udp:HOST:PORT (port 0: free)")
     p.add_argument("--sysid", type=int, default=1)
     p.add_argument("--flavor", choices=["ardupilot", "px4"], default="ardupilot",

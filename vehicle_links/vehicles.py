@@ -16,13 +16,12 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 import numpy.typing as npt
-
-from vehicle_links.frames import LocalFrame
-from vehicle_links.quad import QuadAutopilot
-from vehicle_links.status import VehicleStatus
+from camnet.vehicle_links.frames import LocalFrame
+from camnet.vehicle_links.quad import QuadAutopilot
+from camnet.vehicle_links.status import VehicleStatus
 
 if TYPE_CHECKING:
-    from vehicle_links.mavlink_link import MavlinkVehicle
+    from camnet.vehicle_links.mavlink_link import MavlinkVehicle
 
 FloatArray = npt.NDArray[np.float64]
 QUAD_DT_S = 0.02  # the in-process quad's integration step (as the endpoint's)

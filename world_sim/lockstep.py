@@ -22,12 +22,12 @@ from collections.abc import Mapping
 from typing import Any, Protocol
 
 import zenoh
+from camnet.mesh import wire
 
 from camnet.config import SteppedTeam
 from camnet.proc import Guard, log, subscribe_into, wait_for_team, watch_liveliness
 from camnet.proc import drain as drain_queue
 from camnet.zenoh_conf import Keys
-from mesh import wire
 
 NAME = "world"
 LOCKSTEP_TIMEOUT_S = 5.0  # with lockstep, the longest the world waits for a robot's reply [s wall]

@@ -15,6 +15,9 @@ import time
 
 import numpy as np
 import zenoh
+from camnet.mesh import wire
+from camnet.world_sim import stereo_process, tracking_process
+from camnet.world_sim.world import World
 
 from camnet.config import Config, EventCfg, RobotCfg, load_config
 from camnet.proc import (
@@ -31,9 +34,6 @@ from camnet.proc import drain as drain_queue
 from camnet.stereo_config import StereoConfig
 from camnet.tracking_config import TrackingConfig
 from camnet.zenoh_conf import Keys
-from mesh import wire
-from world_sim import stereo_process, tracking_process
-from world_sim.world import World
 
 NAME = "world"
 
@@ -41,9 +41,9 @@ NAME = "world"
 def linked_vehicle_factory(cfg: Config, urls: dict[str, str]):  # type: ignore[no-untyped-def]
     """Vehicles for `camnet up`: a MAVLink adapter thread for each robot on a
     SITL endpoint (its URL from the launcher) or an external autopilot."""
-    from vehicle_links.frames import LocalFrame
-    from vehicle_links.mavlink_link import LinkSettings, MavlinkVehicle
-    from vehicle_links.vehicles import LinkedVehicle
+    from camnet.vehicle_links.frames import LocalFrame
+    from camnet.vehicle_links.mavlink_link import LinkSettings, MavlinkVehicle
+    from camnet.vehicle_links.vehicles import LinkedVehicle
 
     def make(robot: RobotCfg) -> LinkedVehicle | None:
         v = robot.vehicle
@@ -274,7 +274,7 @@ def execute(ev: EventCfg, world: World, ctl: zenoh.Publisher, leave, add) -> Non
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = process_parser("python -m world_sim.process")
+    p = process_parser("python -m camnet.world_sim.process")
     p.add_argument("--vehicle-url", action="append", default=[], metavar="ROBOT=URL",
                    help="where the SITL endpoint of ROBOT listens (camnet up passes these)")
     a = p.parse_args(argv)

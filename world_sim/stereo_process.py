@@ -32,14 +32,14 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 import zenoh
+from camnet.agents.stereo.camera import estimates_from, pose_body, pose_from, start_pose
+from camnet.agents.stereo.kf import CHI2_3_95
+from camnet.mesh import wire
+from camnet.world_sim.kinematics import integrator_step
+from camnet.world_sim.lockstep import serve
+from camnet.world_sim.stereo import Distortion, StereoWorld, make_world, target_name
 
-from agents.stereo.camera import estimates_from, pose_body, pose_from, start_pose
-from agents.stereo.kf import CHI2_3_95
 from camnet.stereo_config import StereoConfig
-from mesh import wire
-from world_sim.kinematics import integrator_step
-from world_sim.lockstep import serve
-from world_sim.stereo import Distortion, StereoWorld, make_world, target_name
 
 FloatArray = npt.NDArray[np.float64]
 NAME = "world"

@@ -28,9 +28,8 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-
-from agents.tracking.models import Phi_t, Q_t, in_sector, propagate_robot, range_bearing
-from agents.tracking.params import TrackingParams
+from camnet.agents.tracking.models import Phi_t, Q_t, in_sector, propagate_robot, range_bearing
+from camnet.agents.tracking.params import TrackingParams
 
 FloatArray = npt.NDArray[np.float64]
 

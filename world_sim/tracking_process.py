@@ -29,11 +29,11 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 import zenoh
+from camnet.mesh import wire
+from camnet.world_sim.lockstep import serve
+from camnet.world_sim.tracking import TrackingWorld, sense_body
 
 from camnet.tracking_config import TrackingConfig
-from mesh import wire
-from world_sim.lockstep import serve
-from world_sim.tracking import TrackingWorld, sense_body
 
 FloatArray = npt.NDArray[np.float64]
 NAME = "world"

@@ -12,14 +12,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
+from camnet.mesh.roster import Roster
+from camnet.vehicle_links.frames import LocalFrame
+from camnet.vehicle_links.status import VehicleStatus
+from camnet.vehicle_links.vehicles import QuadVehicle, Vehicle
+from camnet.world_sim.environment import Bump, Environment, Raster, SampledQ, sample_grid
+from camnet.world_sim.kinematics import integrator_step, yaw_step
 
 from camnet.config import Config, RobotCfg
-from mesh.roster import Roster
-from vehicle_links.frames import LocalFrame
-from vehicle_links.status import VehicleStatus
-from vehicle_links.vehicles import QuadVehicle, Vehicle
-from world_sim.environment import Bump, Environment, Raster, SampledQ, sample_grid
-from world_sim.kinematics import integrator_step, yaw_step
 
 FloatArray = npt.NDArray[np.float64]
 ROSTER_RATE_HZ = 1.0  # the slot table is republished this often, and on every change

@@ -12,11 +12,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
+from camnet.agents.coverage.models import CoverageModel, control_step
+from camnet.mesh.node import MeshNode
+from camnet.world_sim.environment import Environment, SampledQ, sample_grid
 
-from agents.coverage.models import CoverageModel, control_step
 from camnet.config import STATE_COMPONENTS, Config, RobotCfg, TieCfg
-from mesh.node import MeshNode
-from world_sim.environment import Environment, SampledQ, sample_grid
 
 FloatArray = npt.NDArray[np.float64]
 

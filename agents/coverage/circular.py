@@ -17,8 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-
-from world_sim.environment import Environment, SampledQ
+from camnet.world_sim.environment import Environment, SampledQ
 
 FloatArray = npt.NDArray[np.float64]
 

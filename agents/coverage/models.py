@@ -11,12 +11,11 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-
-from agents.coverage import circular, rectangular, sixdof
-from agents.coverage.circular import CircularCamera, Gradient
-from agents.coverage.rectangular import RectCamera
-from agents.coverage.sixdof import PanTiltCamera
-from world_sim.environment import Environment, SampledQ
+from camnet.agents.coverage import circular, rectangular, sixdof
+from camnet.agents.coverage.circular import CircularCamera, Gradient
+from camnet.agents.coverage.rectangular import RectCamera
+from camnet.agents.coverage.sixdof import PanTiltCamera
+from camnet.world_sim.environment import Environment, SampledQ
 
 FloatArray = npt.NDArray[np.float64]
 

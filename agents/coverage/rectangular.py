@@ -21,9 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-
-from agents.coverage.circular import Gradient
-from world_sim.environment import BoundarySamples, Environment, SampledQ
+from camnet.agents.coverage.circular import Gradient
+from camnet.world_sim.environment import BoundarySamples, Environment, SampledQ
 
 FloatArray = npt.NDArray[np.float64]
 

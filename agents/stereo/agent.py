@@ -20,12 +20,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
-
-from agents.stereo.flow import Barriers, goal, realize
-from agents.stereo.kf import H, TargetKF
-from agents.stereo.nbv import NbvPotential, centroid, nbv_step, supremum_target
-from agents.stereo.noise import NoiseModel
-from agents.stereo.rig import StereoRig
+from camnet.agents.stereo.flow import Barriers, goal, realize
+from camnet.agents.stereo.kf import H, TargetKF
+from camnet.agents.stereo.nbv import NbvPotential, centroid, nbv_step, supremum_target
+from camnet.agents.stereo.noise import NoiseModel
+from camnet.agents.stereo.rig import StereoRig
 
 FloatArray = npt.NDArray[np.float64]
 METHODS = ("supremum", "centroid", "straight", "circle")

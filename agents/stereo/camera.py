@@ -25,16 +25,16 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+from camnet.agents.coverage.agent import TickOutput
+from camnet.agents.meshed import Meshed
+from camnet.agents.stereo.agent import StereoAgent, look_at
+from camnet.agents.stereo.noise import NoiseModel
+from camnet.agents.stereo.team import Shared, TeamEstimate, team_estimates
+from camnet.agents.tracking.fusion import from_upper, upper
+from camnet.mesh.node import MeshNode
+from camnet.world_sim.stereo import target_name
 
-from agents.coverage.agent import TickOutput
-from agents.meshed import Meshed
-from agents.stereo.agent import StereoAgent, look_at
-from agents.stereo.noise import NoiseModel
-from agents.stereo.team import Shared, TeamEstimate, team_estimates
-from agents.tracking.fusion import from_upper, upper
 from camnet.stereo_config import StereoConfig
-from mesh.node import MeshNode
-from world_sim.stereo import target_name
 
 FloatArray = npt.NDArray[np.float64]
 ROTATION_TOL = 1e-6

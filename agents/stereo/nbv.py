@@ -15,9 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-
-from agents.stereo.kf import fused_covariance
-from agents.stereo.rig import StereoRig
+from camnet.agents.stereo.kf import fused_covariance
+from camnet.agents.stereo.rig import StereoRig
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -9,11 +9,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
-
-from agents.stereo.agent import StereoAgent, StereoParams
-from agents.stereo.kf import H
-from agents.stereo.noise import NoiseModel
-from world_sim.stereo import StereoWorld
+from camnet.agents.stereo.agent import StereoAgent, StereoParams
+from camnet.agents.stereo.kf import H
+from camnet.agents.stereo.noise import NoiseModel
+from camnet.world_sim.stereo import StereoWorld
 
 FloatArray = npt.NDArray[np.float64]
 

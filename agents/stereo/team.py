@@ -56,10 +56,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
-
-from agents.stereo.kf import TargetKF, motion
-from agents.tracking.fusion import covariance_intersection, from_upper, upper
-from mesh.wire import MAX_STATE_DIM
+from camnet.agents.stereo.kf import TargetKF, motion
+from camnet.agents.tracking.fusion import covariance_intersection, from_upper, upper
+from camnet.mesh.wire import MAX_STATE_DIM
 
 FloatArray = npt.NDArray[np.float64]
 PER_TARGET = 18

@@ -13,11 +13,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
-
-from agents.tracking.control import PotentialController, VisibilityController
-from agents.tracking.ekf import JointEKF
-from agents.tracking.models import Phi_t, Q_t
-from agents.tracking.params import TrackingParams
+from camnet.agents.tracking.control import PotentialController, VisibilityController
+from camnet.agents.tracking.ekf import JointEKF
+from camnet.agents.tracking.models import Phi_t, Q_t
+from camnet.agents.tracking.params import TrackingParams
 
 FloatArray = npt.NDArray[np.float64]
 P0 = np.diag([1e-4, 1e-4, 1e-6, 1e-2, 1e-2, 1e-2, 1e-2])  # known start pose; the target at rest near its start

@@ -43,9 +43,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-
-from agents.tracking.models import B_r, wrap
-from agents.tracking.visibility import Fov, p_detect, p_detect_gradient
+from camnet.agents.tracking.models import B_r, wrap
+from camnet.agents.tracking.visibility import Fov, p_detect, p_detect_gradient
 
 FloatArray = npt.NDArray[np.float64]
 

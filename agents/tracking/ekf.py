@@ -17,8 +17,16 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-
-from agents.tracking.models import B_r, Phi_r, Phi_t, Q_t, propagate_robot, range_bearing, range_bearing_jacobians, wrap
+from camnet.agents.tracking.models import (
+    B_r,
+    Phi_r,
+    Phi_t,
+    Q_t,
+    propagate_robot,
+    range_bearing,
+    range_bearing_jacobians,
+    wrap,
+)
 
 FloatArray = npt.NDArray[np.float64]
 N = 7  # joint state size

@@ -7,9 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-
-from agents.tracking.control import ControlBox
-from agents.tracking.visibility import Fov
+from camnet.agents.tracking.control import ControlBox
+from camnet.agents.tracking.visibility import Fov
 
 FloatArray = npt.NDArray[np.float64]
 

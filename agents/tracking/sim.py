@@ -14,10 +14,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
-
-from agents.tracking.agent import TrackingAgent
-from agents.tracking.params import TrackingParams
-from world_sim.tracking import TrackingWorld
+from camnet.agents.tracking.agent import TrackingAgent
+from camnet.agents.tracking.params import TrackingParams
+from camnet.world_sim.tracking import TrackingWorld
 
 __all__ = ["TrackingParams", "TrackingRun", "run_tracking"]
 

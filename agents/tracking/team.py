@@ -44,10 +44,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-
-from agents.tracking.ekf import JointEKF
-from agents.tracking.fusion import covariance_intersection, from_upper, upper
-from agents.tracking.models import Phi_t, Q_t, propagate_robot
+from camnet.agents.tracking.ekf import JointEKF
+from camnet.agents.tracking.fusion import covariance_intersection, from_upper, upper
+from camnet.agents.tracking.models import Phi_t, Q_t, propagate_robot
 
 FloatArray = npt.NDArray[np.float64]
 SHARED_DIM = 20

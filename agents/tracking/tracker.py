@@ -24,16 +24,16 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+from camnet.agents.coverage.agent import TickOutput
+from camnet.agents.meshed import Meshed
+from camnet.agents.tracking.agent import TrackingAgent
+from camnet.agents.tracking.models import B_r
+from camnet.agents.tracking.team import Shared, adopt_if_better, team_estimate, teammate_pose
+from camnet.agents.tracking.visibility import p_detect
+from camnet.mesh.node import MeshNode
+from camnet.world_sim.tracking import sensed_from
 
-from agents.coverage.agent import TickOutput
-from agents.meshed import Meshed
-from agents.tracking.agent import TrackingAgent
-from agents.tracking.models import B_r
-from agents.tracking.team import Shared, adopt_if_better, team_estimate, teammate_pose
-from agents.tracking.visibility import p_detect
 from camnet.tracking_config import TrackingConfig
-from mesh.node import MeshNode
-from world_sim.tracking import sensed_from
 
 FloatArray = npt.NDArray[np.float64]
 COVER_MAX_AGE_STEPS = 5  # a teammate's FoV counts as covering only while its estimate is this fresh

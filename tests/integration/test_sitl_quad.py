@@ -86,7 +86,7 @@ def endpoint(tmp_path):
 
     def _start(*extra: str, listen: str = "tcp:127.0.0.1:0") -> str:
         port_file = tmp_path / f"port{len(procs)}"
-        proc = subprocess.Popen([sys.executable, "-m", "vehicle_links.sitl_quad", "--listen", listen,
+        proc = subprocess.Popen([sys.executable, "-m", "camnet.vehicle_links.sitl_quad", "--listen", listen,
                                  "--sysid", str(SYSID), "--speedup", str(SPEEDUP), "--port-file", str(port_file),
                                  *extra], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         procs.append(proc)
@@ -215,10 +215,10 @@ def test_signing_drops_unsigned_commands(endpoint):
 
 
 def test_bad_arguments_are_refused(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "vehicle_links.sitl_quad", "--listen", "serial:/dev/null"],
+    out = subprocess.run([sys.executable, "-m", "camnet.vehicle_links.sitl_quad", "--listen", "serial:/dev/null"],
                          capture_output=True, text=True, timeout=20)
     assert out.returncode != 0 and "expected tcp:HOST:PORT" in out.stderr
-    out = subprocess.run([sys.executable, "-m", "vehicle_links.sitl_quad", "--param", "NOPE=1"],
+    out = subprocess.run([sys.executable, "-m", "camnet.vehicle_links.sitl_quad", "--param", "NOPE=1"],
                          capture_output=True, text=True, timeout=20)
     assert out.returncode == 2 and "unknown parameter" in out.stderr
     assert not list(Path(tmp_path).iterdir())
@@ -231,7 +231,7 @@ def test_mavproxy_flies_it(endpoint, tmp_path):
     mavproxy = Path(sys.executable).with_name("mavproxy.py")
     if not mavproxy.exists():
         pytest.skip("MAVProxy is not installed (make test installs it)")
-    from vehicle_links.sitl_quad import EARTH_RADIUS_M, HOME
+    from camnet.vehicle_links.sitl_quad import EARTH_RADIUS_M, HOME
 
     url = endpoint("--startup-s", "2")
     lat = HOME[0] + math.degrees(1.0 / EARTH_RADIUS_M)  # 1 m north and 1 m east of home

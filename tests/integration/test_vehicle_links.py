@@ -17,13 +17,13 @@ import time
 from pathlib import Path
 
 import pytest
+from camnet.vehicle_links.frames import LocalFrame
+from camnet.vehicle_links.mavlink_link import LinkSettings, MavlinkVehicle
 from helpers import recorded_entities
 
 from camnet.config import load_config
 from camnet.runfolder import read_events, read_metrics
 from camnet.simrun import run_sim
-from vehicle_links.frames import LocalFrame
-from vehicle_links.mavlink_link import LinkSettings, MavlinkVehicle
 
 pytestmark = pytest.mark.integration
 SITL_CONFIG = "configs/indoor_coverage_sitl.toml"
@@ -77,7 +77,7 @@ def endpoint(tmp_path):
     def _start(*extra: str, listen: str = "tcp:127.0.0.1:0") -> tuple[str, subprocess.Popen]:
         port_file = tmp_path / f"port{len(procs)}"
         log = (tmp_path / f"endpoint{len(procs)}.log").open("w")
-        proc = subprocess.Popen([sys.executable, "-m", "vehicle_links.sitl_quad", "--listen", listen,
+        proc = subprocess.Popen([sys.executable, "-m", "camnet.vehicle_links.sitl_quad", "--listen", listen,
                                  "--speedup", "4", "--startup-s", "2", "--port-file", str(port_file), *extra],
                                 stdout=log, stderr=subprocess.STDOUT)
         log.close()

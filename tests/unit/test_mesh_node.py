@@ -1,11 +1,10 @@
 """State table semantics and multi-hop propagation through MeshNodes."""
 
 import numpy as np
-
-from mesh import wire
-from mesh.links import LinkParams
-from mesh.node import MeshNode
-from mesh.table import StateTable
+from camnet.mesh import wire
+from camnet.mesh.links import LinkParams
+from camnet.mesh.node import MeshNode
+from camnet.mesh.table import StateTable
 
 
 def test_table_keeps_newest_entry_and_ages_out():

@@ -1,17 +1,16 @@
 """Algorithm 2 (deterministic), (34) (probabilistic), flooding, and TDMA slots."""
 
 import numpy as np
-from hypothesis import given
-from hypothesis import strategies as st
-
-from mesh.selection import (
+from camnet.mesh.selection import (
     importance,
     select_deterministic,
     select_flooding,
     select_probabilistic,
     selection_pmf,
 )
-from mesh.tdma import TdmaSchedule
+from camnet.mesh.tdma import TdmaSchedule
+from hypothesis import given
+from hypothesis import strategies as st
 
 
 def line_of_robots(n):

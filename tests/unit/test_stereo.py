@@ -6,12 +6,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from camnet.agents.stereo.flow import Barriers, expm_so3, goal, psi, psi_gradients, realize, skew
+from camnet.agents.stereo.kf import H, TargetKF, fused_covariance, motion
+from camnet.agents.stereo.nbv import NbvPotential, nbv_step
+from camnet.agents.stereo.rig import StereoRig, quantize
 from scipy.linalg import expm
-
-from agents.stereo.flow import Barriers, expm_so3, goal, psi, psi_gradients, realize, skew
-from agents.stereo.kf import H, TargetKF, fused_covariance, motion
-from agents.stereo.nbv import NbvPotential, nbv_step
-from agents.stereo.rig import StereoRig, quantize
 
 RIG = StereoRig.from_fov(1.0, 1024.0, 70.0)  # §V: b = 1, 1024 px, 70 deg
 LEARNED_Q = np.array([[0.1297, 0.1267, -0.0882], [0.1267, 0.1355, -0.0819], [-0.0882, -0.0819, 0.6988]])  # §VI-A
@@ -260,7 +259,7 @@ def test_nbv_static_quick_reproduces_the_papers_claims(tmp_path):
 
 
 def test_noise_model_36_recovers_a_linear_correction_and_the_residual_covariance():
-    from agents.stereo.noise import NoiseModel, features
+    from camnet.agents.stereo.noise import NoiseModel, features
 
     rng = np.random.default_rng(10)
     raw = np.column_stack([rng.uniform(50, 400, 20000), rng.uniform(-400, 40, 20000), rng.uniform(-300, 300, 20000)])
@@ -294,7 +293,7 @@ def test_world_targets_and_sensing():
     """Rings: five targets on circles of the ring radius about their
     centres, each seed its own phase; sensing returns rounded pixels of
     exactly the targets in S."""
-    from world_sim.stereo import StereoWorld
+    from camnet.world_sim.stereo import StereoWorld
 
     w = StereoWorld.rings(RIG, seed=1, radius=1.0, period=40.0, dt=0.1)
     w2 = StereoWorld.rings(RIG, seed=2, radius=1.0, period=40.0, dt=0.1)
@@ -313,7 +312,7 @@ def test_on_the_ground_the_flow_keeps_height_and_turns_about_the_vertical():
     climbs and tilts toward them; the restricted one (the r-gradient's
     vertical part dropped, the SO(3) gradient projected onto rotations
     about world z) keeps the camera's height and tilt and still lowers psi."""
-    from agents.stereo.agent import look_at
+    from camnet.agents.stereo.agent import look_at
 
     r = np.array([-3.0, 0.5, 0.0])
     xs = np.array([[0.2, 0.1, 1.0], [-0.2, -0.3, 1.0], [0.1, 0.3, 1.0]])
@@ -373,9 +372,9 @@ def test_the_barrier_keeps_every_target_in_view_for_a_whole_run(rho):
     """§V's barrier with the printed rho = 100 (and camnet's rho = 1): the
     supremum camera starting 20 b from five targets in the unit cube keeps
     every one in both images at every one of 120 images, for two seeds."""
-    from agents.stereo.agent import StereoParams
-    from agents.stereo.sim import run_nbv
-    from world_sim.stereo import make_world
+    from camnet.agents.stereo.agent import StereoParams
+    from camnet.agents.stereo.sim import run_nbv
+    from camnet.world_sim.stereo import make_world
 
     p = StereoParams(rho=rho, start=(-20.0, 0.0, 0.0))
     for seed in range(2):

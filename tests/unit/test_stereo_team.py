@@ -8,16 +8,16 @@ import json
 
 import numpy as np
 import pytest
+from camnet.agents.stereo.camera import StereoCamera, pose_body
+from camnet.agents.stereo.kf import TargetKF
+from camnet.agents.stereo.sim import run_nbv
+from camnet.agents.stereo.team import MAX_SHARED_TARGETS, Shared, TargetShare, predict, team_estimates
+from camnet.mesh import wire
+from camnet.world_sim.stereo import make_world
 
-from agents.stereo.camera import StereoCamera, pose_body
-from agents.stereo.kf import TargetKF
-from agents.stereo.sim import run_nbv
-from agents.stereo.team import MAX_SHARED_TARGETS, Shared, TargetShare, predict, team_estimates
 from camnet.config import ConfigError, load_config
 from camnet.lockstep_sim import LockstepSim, run_lockstep_sim
 from camnet.stereo_config import StereoConfig
-from mesh import wire
-from world_sim.stereo import make_world
 
 TEAM = "configs/stereo_team.toml"
 
@@ -169,7 +169,7 @@ def test_a_teammates_moving_target_predicted_over_its_age_stays_consistent():
     filter's joint 9-state error moved by the model (5b) with its process
     noise (7): mean NEES at most 3, 95 % of the truths inside the 95 %
     ellipsoid. Without the acceleration terms it does not."""
-    from agents.stereo.kf import CHI2_3_95, motion
+    from camnet.agents.stereo.kf import CHI2_3_95, motion
 
     rng = np.random.default_rng(5)
     kf = TargetKF.start(np.zeros(3), 0.05 * np.eye(3), "accel", 0.1)
@@ -247,7 +247,7 @@ def test_the_world_scores_only_estimates_it_can_believe():
     covariance that is not positive definite (it would score as inside its
     ellipsoid) or a target listed twice is not scored; each is counted and
     published."""
-    from world_sim.stereo_process import StereoReferee
+    from camnet.world_sim.stereo_process import StereoReferee
 
     ref = StereoReferee(team_cfg())
     truth = ref.truth[0]

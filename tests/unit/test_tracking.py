@@ -7,11 +7,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from camnet.agents.tracking.ekf import JointEKF
+from camnet.agents.tracking.models import Phi_t, Q_t, in_sector, propagate_robot, range_bearing, range_bearing_jacobians
+from camnet.agents.tracking.visibility import Fov, p_detect, p_detect_gradient
 from scipy import stats
-
-from agents.tracking.ekf import JointEKF
-from agents.tracking.models import Phi_t, Q_t, in_sector, propagate_robot, range_bearing, range_bearing_jacobians
-from agents.tracking.visibility import Fov, p_detect, p_detect_gradient
 
 SECTOR = Fov(math.pi / 3, 2.5)
 TRIANGLE = Fov(math.pi / 3, 2.5, triangle=True)
@@ -232,7 +231,7 @@ def test_covariance_intersection_counts_the_same_information_once_and_stays_cons
     correlated (they share half their error), naive fusion that assumes
     independence is overconfident (mean NEES well above the dimension)
     while CI is not (Monte Carlo, 4,000 draws)."""
-    from agents.tracking.fusion import covariance_intersection
+    from camnet.agents.tracking.fusion import covariance_intersection
 
     A = np.array([[0.5, 0.1], [0.1, 0.3]])
     a = np.array([1.0, -2.0])
@@ -269,8 +268,8 @@ def test_world_target_path_depends_only_on_the_seed_and_sensing_follows_the_fov(
     """Both methods face the same target: its path does not depend on what
     the robots do; a robot senses the target only when it is in its true
     sector, and the odometry reads the control plus noise of the stated size."""
-    from agents.tracking.params import TrackingParams
-    from world_sim.tracking import TrackingWorld
+    from camnet.agents.tracking.params import TrackingParams
+    from camnet.world_sim.tracking import TrackingWorld
 
     p = TrackingParams()
     a = TrackingWorld(p, 4, {"r1": np.array([-1.5, 0.0, 0.0])})
@@ -291,9 +290,9 @@ def test_alg1_projects_onto_U_instead_of_freezing_at_its_edge():
     full right rate), so the printed loop would return the previous control.
     Projected onto U, the steps reach a control with a much higher P_d, a
     fixed point of the projected step."""
-    from agents.tracking.control import VisibilityController
-    from agents.tracking.models import B_r
-    from agents.tracking.params import TrackingParams
+    from camnet.agents.tracking.control import VisibilityController
+    from camnet.agents.tracking.models import B_r
+    from camnet.agents.tracking.params import TrackingParams
 
     p = TrackingParams()
     ctrl = VisibilityController(p.fov(), p.box(), p.dt)
@@ -321,8 +320,8 @@ def test_pursuit_from_a_lost_state_brings_a_static_target_into_view(distance, be
     (a tight Gaussian on it, P_d below lost_p): the controller pursues, and
     the target is in the FoV within the steps a half turn at the full rate
     plus the straight drive at full speed take, with every control in U."""
-    from agents.tracking.control import VisibilityController
-    from agents.tracking.params import TrackingParams
+    from camnet.agents.tracking.control import VisibilityController
+    from camnet.agents.tracking.params import TrackingParams
 
     p = TrackingParams()
     ctrl = VisibilityController(p.fov(), p.box(), p.dt)
@@ -347,8 +346,8 @@ def test_pursuit_aims_the_incircle_centre_and_backs_up_from_a_close_target():
     """pursue alone, from several bearings: the target ends at the incircle
     centre (where the FoV is widest), not at the apex; a target just behind
     is reached by backing up (v < 0)."""
-    from agents.tracking.control import incircle_center, pursue
-    from agents.tracking.params import TrackingParams
+    from camnet.agents.tracking.control import incircle_center, pursue
+    from camnet.agents.tracking.params import TrackingParams
 
     p = TrackingParams()
     fov, box = p.fov(), p.box()
@@ -367,8 +366,8 @@ def test_the_target_is_reflected_at_the_walls():
     W, each wall negates its velocity component, its speed is kept; with
     noise (a small W, 3,000 steps) it never leaves W and is never pinned on
     a wall."""
-    from agents.tracking.params import TrackingParams
-    from world_sim.tracking import TrackingWorld
+    from camnet.agents.tracking.params import TrackingParams
+    from camnet.world_sim.tracking import TrackingWorld
 
     hw = 5.0
     p = TrackingParams(half_width=hw, target_sigma=1e-9)
@@ -396,8 +395,8 @@ def test_the_target_is_reflected_at_the_walls():
 def test_a_robot_driven_into_a_wall_turns_in_place_and_its_odometry_says_so():
     """A move that would leave W is not made: the robot turns in place, and
     its odometry reads (0, omega) + noise; the free steps read the command."""
-    from agents.tracking.params import TrackingParams
-    from world_sim.tracking import TrackingWorld
+    from camnet.agents.tracking.params import TrackingParams
+    from camnet.world_sim.tracking import TrackingWorld
 
     p = TrackingParams(half_width=3.0)  # smaller than the commanded circle (10 m radius): the walls come often
     hw, u = p.half_width, np.array([3.0, 0.3])
@@ -428,9 +427,8 @@ def test_covariance_intersection_with_different_estimates():
     cross-covariance: P - E[e e^T] is positive semidefinite, both exactly
     (e is linear in the two errors) and by Monte Carlo within its error,
     where fusion that assumes independence is not."""
+    from camnet.agents.tracking.fusion import covariance_intersection
     from scipy.optimize import minimize_scalar
-
-    from agents.tracking.fusion import covariance_intersection
 
     A = np.array([[0.5, 0.1], [0.1, 0.3]])
     B = np.array([[0.2, -0.05], [-0.05, 0.6]])

@@ -8,13 +8,13 @@ import json
 
 import numpy as np
 import pytest
+from camnet.agents.tracking.models import Phi_t, Q_t
+from camnet.agents.tracking.team import Shared, adopt_if_better, predict, team_estimate, teammate_pose
+from camnet.mesh import wire
 
-from agents.tracking.models import Phi_t, Q_t
-from agents.tracking.team import Shared, adopt_if_better, predict, team_estimate, teammate_pose
 from camnet.config import ConfigError, load_config
 from camnet.lockstep_sim import LockstepSim, run_lockstep_sim
 from camnet.tracking_config import TrackingConfig
-from mesh import wire
 
 TEAM = "configs/tracking_team.toml"
 
@@ -98,7 +98,7 @@ def test_the_same_estimate_arriving_twice_changes_nothing():
     m, P, _ = team_estimate(own, [(own, 0.0)], 0.5)
     assert np.allclose(m, own.mean) and np.allclose(P, own.cov)
 
-    from agents.tracking.tracker import TrackerAgent
+    from camnet.agents.tracking.tracker import TrackerAgent
 
     cfg = team_cfg(**{"mesh.link.loss": 0.0})
     results = []
@@ -146,8 +146,8 @@ def test_team_estimate_is_consistent_for_correlated_trackers():
 
 
 def test_a_much_worse_tracker_adopts_the_team_estimate():
-    from agents.tracking.agent import TrackingAgent
-    from agents.tracking.params import TrackingParams
+    from camnet.agents.tracking.agent import TrackingAgent
+    from camnet.agents.tracking.params import TrackingParams
 
     agent = TrackingAgent.create(TrackingParams(), "visibility", np.zeros(3))
     ekf = agent.ekf
@@ -252,7 +252,7 @@ def test_team_gradient_against_finite_differences_of_the_union(triangle, case):
     """dP(S(q) u C)/dq with C a teammate's FoV: the boundary integral with the
     covered parts dropped, against central differences of P(S) + P(C) -
     P(S n C) computed over shapely polygons by area quadrature."""
-    from agents.tracking.visibility import Fov, p_detect_gradient
+    from camnet.agents.tracking.visibility import Fov, p_detect_gradient
 
     fov = Fov(np.pi / 4, 2.5, triangle)
     a = np.array
@@ -284,8 +284,9 @@ def test_one_tracker_on_the_mesh_runs_exactly_as_the_pure_loop():
     mesh node, messages) against `run_tracking` (world and agent called
     directly): the same seed gives the same target path, estimates and
     detections, step for step."""
-    from agents.tracking.params import TrackingParams
-    from agents.tracking.sim import run_tracking
+    from camnet.agents.tracking.params import TrackingParams
+    from camnet.agents.tracking.sim import run_tracking
+
     from camnet.tracking_experiments import single_config
 
     p = TrackingParams(steps=120, target_sigma=0.3)
@@ -318,7 +319,7 @@ def test_team_experiment_quick(tmp_path):
 
 
 def test_readings_that_cannot_be_this_runs_are_dropped_and_leave_the_filter_alone():
-    from agents.tracking.tracker import TrackerAgent
+    from camnet.agents.tracking.tracker import TrackerAgent
 
     cfg = team_cfg()
     a = TrackerAgent.create("r1", cfg)
@@ -350,7 +351,7 @@ def test_a_contradicting_teammate_is_gated_out_of_the_team_estimate():
 def test_a_teammate_at_the_same_pose_leaves_the_own_gradient():
     """Coincident boundaries do not count as covered: the union's boundary
     moves with the own one."""
-    from agents.tracking.visibility import Fov, p_detect_gradient
+    from camnet.agents.tracking.visibility import Fov, p_detect_gradient
 
     fov = Fov(np.pi / 6, 2.5)
     q, mu, Sigma = np.array([0.0, 0.0, 0.1]), np.array([1.4, 0.3]), np.diag([0.3, 0.2])
@@ -359,7 +360,7 @@ def test_a_teammate_at_the_same_pose_leaves_the_own_gradient():
 
 
 def test_teammate_pose_follows_its_control():
-    from agents.tracking.models import propagate_robot
+    from camnet.agents.tracking.models import propagate_robot
 
     s = Shared(np.array([1.0, 2.0, 0.3]), np.zeros(4), np.eye(4), np.array([2.0, 0.4]))
     q = s.pose.copy()

@@ -3,10 +3,9 @@
 import math
 
 import msgpack
+from camnet.mesh import wire
 from hypothesis import given
 from hypothesis import strategies as st
-
-from mesh import wire
 
 
 def good_air():
