@@ -9,7 +9,7 @@ scenario files in configs/ travel as `camnet/configs/*.toml`.
 
 from setuptools import find_packages, setup
 
-FOLDERS = ("agents", "mesh", "vehicle_links", "world_sim")
+FOLDERS = ("agents", "mesh", "runtime", "scenarios", "vehicle_links", "world_sim")
 
 packages = ["camnet", "camnet.configs"]
 for folder in FOLDERS:

@@ -1,13 +1,12 @@
-"""What the stepped scenarios' robots (`TrackerAgent`, `StereoCamera`)
-share: a mesh node, fed air frames and rosters, whose TDMA slot is the
-robot's report time."""
+"""What the robot sides of the stepped scenarios share: a mesh node, fed
+air frames and rosters, whose TDMA slot is the robot's report time."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 
-from camnet.agents.coverage.agent import TickOutput
 from camnet.mesh.node import MeshNode
+from camnet.runtime.sides import TickOutput
 
 
 class Meshed:

@@ -1,180 +1,178 @@
-"""The agent process: one robot's controller and mesh node, over Zenoh.
+"""The agent process: one robot's side (controller, estimator, mesh node)
+over Zenoh.
 
-A thin shell around `CoverageAgent`: Zenoh callbacks only enqueue; this loop
-hands pose measurements and air frames to the agent, keeps a world-clock
-estimate from the world's clock messages, and calls `tick` when the agent
-next has work (its TDMA slot, a delivery, a control step), publishing what it
-returns. It ends when the world clock
-stops, when the robot is removed from the world, or on SIGINT/SIGTERM.
+A thin shell: Zenoh callbacks only enqueue; this loop hands the world's
+readings, air frames, rosters and link requests to the robot, keeps a
+world-clock estimate from the world's clock beacons, and calls `tick` when
+the robot next has work (its TDMA slot, a delivery, a control step),
+publishing what comes back. In a stepped scenario the robot answers each
+reading at once, and a reading is a clock beacon too. It ends when the
+world clock stops, when the robot is removed from the world, or on
+SIGINT/SIGTERM.
 """
 
 from __future__ import annotations
 
 import queue
-import signal
 import threading
 import time
 
-import numpy as np
 import zenoh
-from camnet.agents.coverage.agent import CoverageAgent
-from camnet.agents.stereo.camera import StereoCamera
-from camnet.agents.tracking.tracker import TrackerAgent
+
 from camnet.mesh import wire
 from camnet.mesh.clock import ClockSync
 from camnet.mesh.roster import slots_from_body
-from camnet.world_sim.world import environment_from_config
+from camnet.runtime.bus import Keys
+from camnet.runtime.config import Team
+from camnet.runtime.proc import Guard, log, subscribe_into
+from camnet.runtime.scenario import Scenario
+from camnet.runtime.sides import RobotSide
 
-from camnet.config import Config, load_config
-from camnet.proc import Guard, log, open_client, process_parser, stop_event, subscribe_into
-from camnet.stereo_config import StereoConfig
-from camnet.tracking_config import TrackingConfig
-from camnet.zenoh_conf import Keys
+POLL_S = 0.2  # the longest the loop sleeps without looking at its clock
 
 
-def run(
-    cfg: Config | TrackingConfig | StereoConfig, session: zenoh.Session, robot_id: str, run_id: str,
-    stop: threading.Event, *, controls: str = "", joined: int = 0,
-) -> int:
-    """`joined` > 0: the robot joined the run at that roster version; its
-    agent starts without a slot and takes the one a roster of that version
-    or later gives it (a re-added robot's old slot may belong to another)."""
-    keys = Keys(run_id)
-    name = f"agent {robot_id}"
-    agent: CoverageAgent | TrackerAgent | StereoCamera
-    drive_kind = ""
-    if isinstance(cfg, TrackingConfig):
-        agent, sense_kind, drive_kind, world_dt = TrackerAgent.create(robot_id, cfg), "track_sense", "drive", cfg.dt
-    elif isinstance(cfg, StereoConfig):
-        agent, sense_kind, drive_kind, world_dt = StereoCamera.create(robot_id, cfg), "stereo_sense", \
-            "stereo_drive", cfg.dt
-    else:
-        agent = CoverageAgent.create(cfg.joined_robot(robot_id, controls, joined), cfg, environment_from_config(cfg))
-        sense_kind, world_dt = "sense", cfg.world.dt_s
-    if joined > 0:
-        agent.node.leave_slot(min_version=joined)
-    drops = agent.node.stats.wire_drops
-    inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
-    air_pub = session.declare_publisher(keys.air(robot_id), congestion_control=zenoh.CongestionControl.DROP)
-    cmd_pub = session.declare_publisher(keys.cmd(robot_id))
-    tel_pub = session.declare_publisher(keys.telemetry(robot_id))
-    event_pub = session.declare_publisher(keys.event)
-    subs = [
-        subscribe_into(session, keys.clock, inbox, "clock"),
-        subscribe_into(session, keys.sense(robot_id), inbox, sense_kind),
-        subscribe_into(session, keys.air_all, inbox, "air"),
-        subscribe_into(session, keys.ctl, inbox, "ctl"),
-        subscribe_into(session, keys.roster, inbox, "roster"),
-    ]
-    token = session.liveliness().declare_token(keys.alive("agent", f"{robot_id}/{joined}"))  # one per incarnation
-    slot = agent.node.slot
-    log(name, f"up, slot {slot} of {cfg.n_slots}" if slot >= 0 else "up, waiting for the world's roster to give a slot")
+class AgentProcess:
+    """One robot's process: `run()` it in the process that holds the session."""
 
-    # Clock messages are sync beacons; between them the loop extrapolates the
-    # world clock (at most two world ticks past the last beacon, then it waits
-    # for the world) and wakes at the agent's next slot, delivery or control step.
-    clock = ClockSync(time_scale=cfg.run.time_scale, max_ahead_s=2 * world_dt)
-    guard = Guard(name, drops)
-    now_s = 0.0  # world time of the last tick; never goes back
+    def __init__(self, cfg: Team, scenario: Scenario, robot: RobotSide, robot_id: str, session: zenoh.Session,
+                 run_id: str, stop: threading.Event, *, joined: int = 0) -> None:
+        """`joined` > 0: the robot joined the run at that roster version; it
+        starts without a slot and takes the one a roster of that version or
+        later gives it (a re-added robot's old slot may belong to another)."""
+        self.cfg, self.robot, self.robot_id, self.stop = cfg, robot, robot_id, stop
+        self.codec = scenario.codec()
+        self.stepped = scenario.mode == "stepped"
+        self.sense_kind, self.reply_kind = scenario.SENSE, scenario.REPLY
+        self.name = f"agent {robot_id}"
+        if joined > 0:
+            robot.node.leave_slot(min_version=joined)
+        self.drops = robot.node.stats.wire_drops
+        self.guard = Guard(self.name, self.drops)
+        keys = Keys(run_id)
+        self.inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
+        self.air_pub = session.declare_publisher(keys.air(robot_id), congestion_control=zenoh.CongestionControl.DROP)
+        self.cmd_pub = session.declare_publisher(keys.cmd(robot_id))
+        self.tel_pub = session.declare_publisher(keys.telemetry(robot_id))
+        self.event_pub = session.declare_publisher(keys.event)
+        self.subs = [
+            subscribe_into(session, keys.clock, self.inbox, "clock"),
+            subscribe_into(session, keys.sense(robot_id), self.inbox, self.sense_kind),
+            subscribe_into(session, keys.air_all, self.inbox, "air"),
+            subscribe_into(session, keys.ctl, self.inbox, "ctl"),
+            subscribe_into(session, keys.roster, self.inbox, "roster"),
+        ]
+        self.token = session.liveliness().declare_token(keys.alive("agent", f"{robot_id}/{joined}"))  # per incarnation
+        # Clock messages are sync beacons; between them the loop extrapolates the
+        # world clock (at most two world ticks past the last beacon, then it waits
+        # for the world) and wakes at the robot's next slot, delivery or control step.
+        self.clock = ClockSync(time_scale=cfg.run.time_scale, max_ahead_s=2 * cfg.tick_s)
+        self.now_s = 0.0  # world time of the last tick; never goes back
 
-    def handle(tag: str, key: str, data: bytes) -> str | None:
-        """One queued message; returns why the agent should exit, if it should."""
+    # --- messages in, one method per kind; each returns why to exit, if it should
+
+    def handle(self, tag: str, key: str, data: bytes) -> str | None:
         if tag == "air":
-            est = clock.now(time.monotonic())
-            if est is None:
-                drops.count("before_clock")  # no world time yet to judge the frame by
-            elif not key.endswith("/" + robot_id):
-                agent.on_air(max(est, now_s), data)
-            return None
-        msg = wire.decode(data, drops, expect=tag)
+            return self.on_air(key, data)
+        msg = self.codec.decode(data, self.drops, expect=tag)
         if msg is None:
             return None
-        if tag == "sense" and isinstance(agent, CoverageAgent):
-            agent.on_pose(msg.t_s, np.asarray(msg.body["pose"]))
-        elif tag == sense_kind and not isinstance(agent, CoverageAgent):
-            # the world applies this reply at its next step: answer at once.
-            # The readings are stamped with world time as they leave the world,
-            # so they are a clock beacon too (the own estimate is stamped with
-            # it, and a frame must not be older than what it carries).
-            if msg.src != "world":
-                drops.count("sense_not_from_world")
-                return None
-            clock.beacon(msg.t_s, time.monotonic())
-            reply = agent.answer(msg.t_s, msg.body)
-            if reply is not None:
-                cmd_pub.put(wire.encode(drive_kind, robot_id, msg.t_s, **reply))
-        elif tag == "roster":
-            if msg.src != "world":
-                drops.count("roster_not_from_world")
-                return None
-            before = agent.node.slot
-            agent.on_roster(msg.body["version"], slots_from_body(msg.body))
-            if agent.node.slot != before:
-                log(name, f"t={msg.t_s:.2f}s slot {agent.node.slot} of {cfg.n_slots}")
-        elif tag == "ctl":
-            b = msg.body
-            if b["action"] == "remove" and b["robot"] == robot_id:
-                return "removed from the world"
-            agent.node.apply_ctl(b["action"], b["robot"], b["args"])
-        elif tag == "clock":
-            if not msg.body["running"]:
-                return "world clock stopped"
-            clock.beacon(msg.t_s, time.monotonic())
+        if tag == self.sense_kind:
+            return self.on_sense(msg)
+        return {"roster": self.on_roster, "ctl": self.on_ctl, "clock": self.on_clock}[tag](msg)
+
+    def on_air(self, key: str, data: bytes) -> str | None:
+        est = self.clock.now(time.monotonic())
+        if est is None:
+            self.drops.count("before_clock")  # no world time yet to judge the frame by
+        elif not key.endswith("/" + self.robot_id):
+            self.robot.on_air(max(est, self.now_s), data)
         return None
 
-    def tick(t_s: float) -> None:
-        out = agent.tick(t_s)
+    def on_sense(self, msg: wire.Message) -> str | None:
+        if msg.src != "world":
+            self.drops.count("sense_not_from_world")
+            return None
+        if self.stepped:
+            # the world applies the reply at its next step: answer at once. The
+            # readings are stamped with world time as they leave the world, so
+            # they are a clock beacon too (the own estimate is stamped with it,
+            # and a frame must not be older than what it carries).
+            self.clock.beacon(msg.t_s, time.monotonic())
+        reply = self.robot.on_sense(msg.t_s, msg.body)
+        if reply is not None:
+            self.cmd_pub.put(self.codec.encode(self.reply_kind, self.robot_id, msg.t_s, **reply))
+        return None
+
+    def on_roster(self, msg: wire.Message) -> str | None:
+        if msg.src != "world":
+            self.drops.count("roster_not_from_world")
+            return None
+        before = self.robot.node.slot
+        self.robot.on_roster(msg.body["version"], slots_from_body(msg.body))
+        if self.robot.node.slot != before:
+            log(self.name, f"t={msg.t_s:.2f}s slot {self.robot.node.slot} of {self.cfg.n_slots}")
+        return None
+
+    def on_ctl(self, msg: wire.Message) -> str | None:
+        b = msg.body
+        if b["action"] == "remove" and b["robot"] == self.robot_id:
+            return "removed from the world"
+        self.robot.node.apply_ctl(b["action"], b["robot"], b["args"])
+        return None
+
+    def on_clock(self, msg: wire.Message) -> str | None:
+        if not msg.body["running"]:
+            return "world clock stopped"
+        self.clock.beacon(msg.t_s, time.monotonic())
+        return None
+
+    # --- the robot's own time -------------------------------------------------
+
+    def tick(self, t_s: float) -> None:
+        out = self.robot.tick(t_s)
         if out.air is not None:
-            air_pub.put(out.air)
-        if out.waypoint_m is not None:
-            cmd_pub.put(wire.encode("cmd", robot_id, t_s, waypoint=[float(v) for v in out.waypoint_m]))
+            self.air_pub.put(out.air)
+        if out.cmd is not None:
+            self.cmd_pub.put(self.codec.encode(self.reply_kind, self.robot_id, t_s, **out.cmd))
         if out.telemetry is not None:
-            tel_pub.put(wire.encode("telemetry", robot_id, t_s, values=out.telemetry, heard=out.heard))
+            self.tel_pub.put(wire.encode("telemetry", self.robot_id, t_s, values=out.telemetry, heard=out.heard))
 
-    reason = "stopped"
-    while not stop.is_set():
-        mono = time.monotonic()
-        est = clock.now(mono)
-        # Sleep until the next wake, measured from the later of the estimate
-        # and the last tick: when a beacon moves the estimate back, wait for
-        # it to catch up instead of spinning.
-        wake = None if est is None else agent.next_wake_s(max(est, now_s))
-        timeout = 0.2 if wake is None else min(0.2, clock.wall_until(wake, mono))
+    def run(self) -> int:
+        slot = self.robot.node.slot
+        log(self.name, f"up, slot {slot} of {self.cfg.n_slots}" if slot >= 0
+            else "up, waiting for the world's roster to give a slot")
+        reason = "stopped"
         try:
-            item = inbox.get(timeout=timeout) if timeout > 0 else inbox.get_nowait()
-        except queue.Empty:
-            item = None
-        if item is not None:
-            why = guard(handle, *item)
-            if why is not None:
-                reason = why
-                break
-        est = clock.now(time.monotonic())
-        if est is None or est < now_s or est < agent.next_wake_s(est):
-            continue
-        now_s = est
-        guard(tick, now_s)
-    s = agent.node.stats
-    log(name, f"exiting ({reason}): sent {s.frames_sent} frames, heard {s.frames_heard}, "
-              f"missed {s.missed_slots} slots, dropped {dict(s.link_drops)} by link, {dict(drops.by_reason)} bad")
-    event_pub.put(wire.encode("event", robot_id, now_s, action="exit", robot=robot_id, detail=reason))
-    for sub in subs:
-        sub.undeclare()
-    token.undeclare()
-    return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    p = process_parser("python -m camnet.agents.process")
-    p.add_argument("--robot", required=True)
-    p.add_argument("--controls", default="", help="a robot added at run time: the components it moves")
-    p.add_argument("--joined", type=int, default=0, help="a robot added at run time: the roster version it joined at")
-    a = p.parse_args(argv)
-    cfg = load_config(a.config)
-    stop = stop_event(death_signal=signal.SIGKILL)  # holds no data; may be frozen
-    with open_client(a.endpoint, cfg.zenoh.lease_ms) as session:
-        return run(cfg, session, a.robot, a.run_id, stop, controls=a.controls, joined=a.joined)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+            while not self.stop.is_set():
+                mono = time.monotonic()
+                est = self.clock.now(mono)
+                # Sleep until the next wake, measured from the later of the estimate
+                # and the last tick: when a beacon moves the estimate back, wait for
+                # it to catch up instead of spinning.
+                wake = None if est is None else self.robot.next_wake_s(max(est, self.now_s))
+                timeout = POLL_S if wake is None else min(POLL_S, self.clock.wall_until(wake, mono))
+                try:
+                    item = self.inbox.get(timeout=timeout) if timeout > 0 else self.inbox.get_nowait()
+                except queue.Empty:
+                    item = None
+                if item is not None:
+                    why = self.guard(self.handle, *item)
+                    if why is not None:
+                        reason = why
+                        break
+                est = self.clock.now(time.monotonic())
+                if est is None or est < self.now_s or est < self.robot.next_wake_s(est):
+                    continue
+                self.now_s = est
+                self.guard(self.tick, self.now_s)
+            s = self.robot.node.stats
+            log(self.name, f"exiting ({reason}): sent {s.frames_sent} frames, heard {s.frames_heard}, missed "
+                           f"{s.missed_slots} slots, dropped {dict(s.link_drops)} by link, "
+                           f"{dict(self.drops.by_reason)} bad")
+            self.event_pub.put(wire.encode("event", self.robot_id, self.now_s, action="exit", robot=self.robot_id,
+                                           detail=reason))
+        finally:
+            for sub in self.subs:
+                sub.undeclare()
+            self.token.undeclare()
+        return 0

@@ -35,13 +35,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from camnet.agents.coverage.circular import CircularCamera  # noqa: E402
+from camnet.agents.coverage.environment import Environment, sample_grid  # noqa: E402
 from camnet.agents.coverage.models import CoverageModel  # noqa: E402
 from camnet.agents.coverage.rectangular import RectCamera  # noqa: E402
 from camnet.agents.coverage.sixdof import PanTiltCamera  # noqa: E402
-from camnet.world_sim.environment import Environment, sample_grid  # noqa: E402
-
-from camnet.runfolder import read_metrics  # noqa: E402
-from camnet.zenoh_conf import free_loopback_endpoint  # noqa: E402
+from camnet.runtime.bus import free_loopback_endpoint  # noqa: E402
+from camnet.runtime.runfolder import read_metrics  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "backbone.json"
 CAM = CircularCamera(a=1e-5, b_m=0.1, half_angle_rad=math.radians(35), w_m2=1e-5)
@@ -97,7 +96,7 @@ def bench_controller() -> list[dict]:
 
 SUBSCRIBER = r"""
 import sys, time, zenoh
-from camnet.zenoh_conf import session_config
+from camnet.runtime.bus import session_config
 from camnet.mesh import wire
 endpoint, n = sys.argv[1], int(sys.argv[2])
 drops = wire.DropCounter()
@@ -123,9 +122,9 @@ def bench_latency(n_frames: int = 2000, rate_hz: float = 200.0) -> dict:
     frame's time field carries CLOCK_MONOTONIC at send (shared by processes);
     the subscriber decodes and validates it, as an agent does."""
     import zenoh
-    from camnet.mesh import wire
 
-    from camnet.zenoh_conf import session_config
+    from camnet.mesh import wire
+    from camnet.runtime.bus import session_config
 
     endpoint = free_loopback_endpoint()
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -222,7 +221,7 @@ def run_up(n: int, duration_s: float, sample: bool) -> dict:
         sent = sum(last.get((a, "frames_sent"), 0.0) for a in agents)
         missed = sum(last.get((a, "missed_slots"), 0.0) for a in agents)
         overruns = last.get(("world", "overruns"), float("nan"))
-        from camnet.runfolder import read_events
+        from camnet.runtime.runfolder import read_events
 
         ends = [e for e in read_events(run_dir) if e["source"] == "world" and e["action"] == "end"]
         clock_wall_s = float(ends[0]["detail"].split(" s wall")[0]) if ends else float("nan")
@@ -262,7 +261,7 @@ def bench_stereo(images: int = 40) -> list[dict]:
     supremum method and the straight baseline. The first 5 images (filters
     starting) are left out."""
     from camnet.config import load_config
-    from camnet.lockstep_sim import LockstepSim
+    from camnet.sim import LockstepSim
 
     rows = []
     base = load_config(ROOT / "configs" / "stereo_team.toml")

@@ -8,7 +8,8 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from camnet.config import ConfigError, load_config
+from camnet.registry import load_config
+from camnet.runtime.config import EVENTS, ConfigError
 
 
 def _overrides(pairs: list[str]) -> dict[str, Any]:
@@ -53,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
 
     inj = sub.add_parser("inject", help="inject a failure into a running `camnet up`")
     inj.add_argument("run_id")
-    inj.add_argument("action", choices=["kill", "freeze", "remove", "add", "cut", "restore", "partition", "heal"])
+    inj.add_argument("action", choices=EVENTS)
     inj.add_argument("robot", nargs="?", default="", help="robot id (cut/restore: the first end)")
     inj.add_argument("args", nargs="*", help="cut/restore: the other robot; partition: groups like r1,r2 r3")
     inj.add_argument("--at", help="add: the new robot's start, x,y,z[,yaw,...] [m, rad]")
@@ -61,15 +62,13 @@ def main(argv: list[str] | None = None) -> int:
     inj.add_argument("--runs-dir", type=Path, default=Path("runs"))
 
     ex = sub.add_parser("experiment", help="run one of the papers' experiments (trials, summary, plot)")
-    ex.add_argument("name", help="coverage-corner-cameras | coverage-nonconvex-5 | coverage-heterogeneous | "
-                                 "coverage-indoor-removal | coverage-outdoor-removal | visibility-single | "
-                                 "visibility-aperture | visibility-radius | visibility-team | nbv-static | "
-                                 "nbv-static-2d | nbv-mobile | nbv-noise-model | nbv-grid-heuristic | nbv-team")
+    ex.add_argument("name", nargs="?", help="the experiment (without a name: the list of them)")
     ex.add_argument("--mode", choices=["sim", "up"], default="sim")
     ex.add_argument("--quick", action="store_true", help="a short form (fewer trials, shorter stages)")
     ex.add_argument("--trials", type=int, default=None)
     ex.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
-                    help="visibility-*: set a tracking parameter, e.g. --param target_sigma=0.2 (repeatable)")
+                    help="set a parameter of the experiment's scenario, e.g. --param target_sigma=0.2 (repeatable; "
+                         "the experiments that take it say so in their list)")
     ex.add_argument("--runs-dir", type=Path, default=Path("runs"))
 
     vw = sub.add_parser("view", help="open a run's recording in Rerun (native viewer, or web on 127.0.0.1)")
@@ -89,15 +88,9 @@ def main(argv: list[str] | None = None) -> int:
 
             return run_up(_load(a), runs_root=a.runs_dir, viewer=a.viewer, web_port=a.web_port if a.web else None)
         if a.cmd == "sim":
-            from camnet.config import Config
-            from camnet.lockstep_sim import run_lockstep_sim
-            from camnet.simrun import run_sim
+            from camnet.sim import run_sim
 
-            cfg = _load(a)
-            if not isinstance(cfg, Config):
-                run_lockstep_sim(cfg, runs_root=a.runs_dir)
-            else:
-                run_sim(cfg, runs_root=a.runs_dir)
+            run_sim(_load(a), runs_root=a.runs_dir)
             return 0
         if a.cmd == "inject":
             from camnet.inject import inject
@@ -114,8 +107,11 @@ def main(argv: list[str] | None = None) -> int:
             print(inject(a.run_id, a.action, a.robot, a.args, runs_root=a.runs_dir))
             return 0
         if a.cmd == "experiment":
-            from camnet.experiments import run_experiment
+            from camnet.experiments import listing, run_experiment
 
+            if a.name is None:
+                print(listing())
+                return 0
             run_experiment(a.name, mode=a.mode, quick=a.quick, trials=a.trials, runs_root=a.runs_dir,
                            params=_overrides(a.param))
             return 0

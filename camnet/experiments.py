@@ -1,147 +1,33 @@
-"""`camnet experiment NAME`: a paper's experiment as a command.
+"""`camnet experiment NAME`: one of the papers' experiments as a command.
 
-Each experiment is a scenario config run for several trials with varied
-starts (and seeds), in `camnet sim` (default: virtual time, fast) or
-`camnet up` (distributed, real time). It writes runs/<id>/ with every trial's
-run folder under trials/, summary.json, metrics.csv (one row per trial and
-stage) and a PNG in the style of the paper's figure, and prints the summary.
+The experiments belong to their scenarios (`Scenario.experiments`); this
+module finds one by name and gives it what it runs its trials with
+(`Trials`): the mode (`sim`, in process and virtual time; `up`, distributed
+and real time), the quick form, the number of trials, where the folder goes
+and a way to run a config to its end or to step it by hand. Each writes
+runs/<id>/ with its trials' run folders, summary.json, metrics.csv and a
+plot in the style of the paper's figure, and prints the summary.
 """
 
 from __future__ import annotations
 
-import csv
-import json
 import sys
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from camnet import registry
+from camnet.runtime.config import Team
 
-from camnet.agents.coverage.models import covered_fraction
-from camnet.config import Config, load_config, shipped_config
-from camnet.recorder import STATE_METRICS
-from camnet.runfolder import new_experiment_dir, read_metrics, write_summary
-from camnet.stereo_config import StereoConfig
-from camnet.tracking_config import TrackingConfig
-from camnet.world_sim.environment import SampledQ, sample_grid
-from camnet.world_sim.world import environment_from_config
+MODES = ("sim", "up")
 
 
-@dataclass(frozen=True)
-class Experiment:
-    name: str
-    figure: str
-    config: str
-    trials: int
-    start_jitter_m: float
-    paper: str
-    quick: dict[str, Any] = field(default_factory=dict)
-    quick_trials: int = 2
-    angle_jitter_rad: float = 0.0  # trials also turn every start angle by U(-j, j)
+def _stderr(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
 
 
-def _removals(pairs: list[tuple[float, list[str]]]) -> list[dict[str, Any]]:
-    return [{"t_s": t, "action": "remove", "robot": r} for t, robots in pairs for r in robots]
-
-
-EXPERIMENTS = {
-    e.name: e
-    for e in [
-        Experiment(
-            name="coverage-corner-cameras",
-            figure="Fig. 6",
-            config="corner_cameras.toml",
-            trials=5,
-            start_jitter_m=0.0,
-            angle_jitter_rad=0.2,
-            paper="§V, Fig. 6: four rotate-only cameras in the upper corners of a square room turn their fields "
-                  "of view into it; the cost falls to a very small fraction of its initial value (not zero).",
-            quick={"run.duration_s": 40.0},
-            quick_trials=1,
-        ),
-        Experiment(
-            name="coverage-nonconvex-5",
-            figure="Fig. 7",
-            config="nonconvex_flyers.toml",
-            trials=5,
-            start_jitter_m=0.5,
-            angle_jitter_rad=0.3,
-            paper="§V, Fig. 7: five flyers (x, y, z, yaw) with rectangular FoVs start in an arbitrary "
-                  "configuration over a nonconvex environment and spread out and up until they cover it; "
-                  "the cost decreases (jaggedly, from the discretization).",
-            quick={"run.duration_s": 60.0},
-            quick_trials=1,
-        ),
-        Experiment(
-            name="coverage-heterogeneous",
-            figure="Fig. 8",
-            config="heterogeneous_cameras.toml",
-            trials=5,
-            start_jitter_m=0.0,
-            angle_jitter_rad=0.2,
-            paper="§V, Fig. 8: two fixed cameras in opposite corners rotate about three axes while three "
-                  "6-DOF flyers spread out and up; the team settles covering the environment; the cost "
-                  "decreases.",
-            quick={"run.duration_s": 40.0},
-            quick_trials=1,
-        ),
-        Experiment(
-            name="coverage-indoor-removal",
-            figure="Figs. 10-11",
-            config="indoor_coverage.toml",
-            trials=20,
-            start_jitter_m=0.25,
-            paper="§VII-A, Fig. 11 (mean of 19 runs): the cost falls as three robots converge, rises when one "
-                  "is removed, falls as two re-cover, rises when a second is removed, falls again.",
-            quick={"run.duration_s": 60.0, "events": _removals([(20.0, ["r3"]), (40.0, ["r2"])])},
-        ),
-        Experiment(
-            name="coverage-outdoor-removal",
-            figure="Figs. 12-13",
-            config="outdoor_coverage.toml",
-            trials=10,
-            start_jitter_m=3.0,
-            paper="§VII-B, Fig. 13 (mean of 10 runs): five robots converge; the cost rises when two are "
-                  "removed and falls as three re-cover (several equilibria, large spread); rises when two more "
-                  "leave and falls as the last one moves to view the whole environment.",
-            quick={"run.duration_s": 160.0,
-                   "events": _removals([(60.0, ["r4", "r5"]), (110.0, ["r2", "r3"])])},
-        ),
-    ]
-}
-
-
-def trial_config(base: Config, exp: Experiment, trial: int) -> Config:
-    """Trial k: seed base + k, each start moved by U(-j, j) in x and y."""
-    rng = np.random.default_rng([base.run.seed, 97, trial])
-    data = base.model_dump(mode="python", exclude_none=True)
-    data["run"]["seed"] = base.run.seed + trial
-    data["run"]["name"] = f"{exp.name}-t{trial:02d}"
-    for robot in data["robots"]:
-        if trial > 0:
-            robot["start"][0] += float(rng.uniform(-exp.start_jitter_m, exp.start_jitter_m))
-            robot["start"][1] += float(rng.uniform(-exp.start_jitter_m, exp.start_jitter_m))
-            for k in range(3, len(robot["start"])):
-                robot["start"][k] += float(rng.uniform(-exp.angle_jitter_rad, exp.angle_jitter_rad))
-    return Config.model_validate(data)
-
-
-def _stage_coverage(
-    cfg: Config, grid: SampledQ, rows: list[tuple[float, str, str, float]], t_end: float
-) -> float:
-    """Fraction of Q seen at t_end, from the true states in a trial's metrics."""
-    model = cfg.camera.model_()
-    names = STATE_METRICS[: model.state_dim]
-    values = {name: v for t, src, name, v in rows if src == "world" and t == t_end}
-    states = [[values[f"{a}/{rid}"] for a in names] for rid in cfg.roster
-              if all(f"{a}/{rid}" in values for a in names)]
-    return covered_fraction(model, np.array(states), grid)
-
-
-def up_run_dir(cfg: Config | TrackingConfig | StereoConfig, root: Path) -> Path:
+def up_run_dir(cfg: Team, root: Path) -> Path:
     """`camnet up` of cfg with its run folder under root; that folder."""
     from camnet.launcher import up
 
@@ -153,17 +39,37 @@ def up_run_dir(cfg: Config | TrackingConfig | StereoConfig, root: Path) -> Path:
     return new
 
 
-def _run_trial(cfg: Config, mode: str, root: Path) -> Path:
-    if mode == "sim":
-        from camnet.simrun import run_sim
+@dataclass
+class Trials:
+    """What an experiment runs its trials with (`camnet.runtime.scenario.Trials`)."""
 
-        return Path(run_sim(cfg, runs_root=root, quiet=True)["run_dir"])
-    return up_run_dir(cfg, root)
+    mode: str = "sim"
+    quick: bool = False
+    trials: int | None = None
+    runs_root: Path = Path("runs")
+    params: dict[str, Any] = field(default_factory=dict)
+    progress: Callable[[str], None] = _stderr
+
+    def say(self, text: str) -> None:
+        self.progress(text)
+
+    def run_folder(self, cfg: Team, root: Path) -> Path:
+        if self.mode == "sim":
+            from camnet.sim import run_sim
+
+            return Path(run_sim(cfg, runs_root=root, quiet=True)["run_dir"])
+        return up_run_dir(cfg, root)
+
+    def simulate(self, cfg: Team) -> Any:
+        from camnet.sim import SimRun
+
+        return SimRun(cfg, registry.of(cfg))
 
 
-def mean_std(values: list[float]) -> dict[str, float]:
-    a = np.asarray(values, float)
-    return {"mean": float(a.mean()), "std": float(a.std(ddof=1)) if len(a) > 1 else 0.0}
+def listing() -> str:
+    """Every experiment, with its scenario and the figure it stands beside."""
+    rows = [f"  {name:<26} {scenario.name:<9} {exp.figure}" for name, (scenario, exp) in registry.experiments().items()]
+    return "\n".join(["experiments (camnet experiment NAME [--mode sim|up] [--quick]):", *rows])
 
 
 def run_experiment(
@@ -173,137 +79,17 @@ def run_experiment(
     quick: bool = False,
     trials: int | None = None,
     runs_root: Path = Path("runs"),
-    say: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
+    say: Callable[[str], None] = _stderr,
     params: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    from camnet.stereo_experiments import GRID_EXPERIMENT, NOISE_EXPERIMENT, SETUPS, run_grid, run_noise_model
-    from camnet.stereo_experiments import TEAM_EXPERIMENT as NBV_TEAM
-    from camnet.stereo_experiments import run_experiment as run_stereo
-    from camnet.stereo_experiments import run_team as run_nbv_team
-    from camnet.tracking_experiments import SWEEPS, TEAM_EXPERIMENT, run_sweep, run_team
-
-    if mode not in ("sim", "up"):
-        raise ValueError("--mode is sim or up")
-    if name in SWEEPS:  # Wei et al.'s tracking experiments
-        return run_sweep(name, mode=mode, quick=quick, trials=trials, runs_root=runs_root, say=say, params=params)
-    if name == TEAM_EXPERIMENT:  # several trackers (camnet's extension)
-        return run_team(mode=mode, quick=quick, trials=trials, runs_root=runs_root, say=say, params=params)
-    if params:
-        raise ValueError("--param is for the visibility-* experiments; coverage experiments take their configs")
-    if name in SETUPS:  # Freundlich et al.'s stereo experiments
-        return run_stereo(name, mode=mode, quick=quick, trials=trials, runs_root=runs_root, say=say)
-    if name == NBV_TEAM:  # several stereo cameras (camnet's extension)
-        return run_nbv_team(mode=mode, quick=quick, trials=trials, runs_root=runs_root, say=say)
-    if name in (NOISE_EXPERIMENT, GRID_EXPERIMENT):
-        run = run_noise_model if name == NOISE_EXPERIMENT else run_grid
-        return run(mode=mode, quick=quick, trials=trials, runs_root=runs_root, say=say)
-    if name not in EXPERIMENTS:
-        known = [*EXPERIMENTS, *SWEEPS, TEAM_EXPERIMENT, *SETUPS, NOISE_EXPERIMENT, GRID_EXPERIMENT, NBV_TEAM]
+    """Run experiment `name`; its summary (also in its folder's summary.json)."""
+    if mode not in MODES:
+        raise ValueError(f"--mode is {' or '.join(MODES)}")
+    known = registry.experiments()
+    if name not in known:
         raise ValueError(f"unknown experiment {name!r}; one of: {', '.join(known)}")
-    exp = EXPERIMENTS[name]
-    base = load_config(shipped_config(exp.config), exp.quick if quick else None)
-    n_trials = trials or (exp.quick_trials if quick else exp.trials)
-    exp_dir = new_experiment_dir(runs_root, name, quick)
-    (exp_dir / "trials").mkdir()
-    say(f"experiment {name} ({exp.figure}): {n_trials} trials in {mode} mode -> {exp_dir}")
-    per_trial: list[dict[str, Any]] = []
-    grid = sample_grid(environment_from_config(base), base.world.metrics_grid_m)  # trials share Q
-    wall0 = time.monotonic()
-    for k in range(n_trials):
-        cfg = trial_config(base, exp, k)
-        run_dir = _run_trial(cfg, mode, exp_dir / "trials")
-        stages = json.loads((run_dir / "summary.json").read_text())["stages"]
-        rows = read_metrics(run_dir)
-        for s in stages:
-            s["covered_fraction"] = _stage_coverage(cfg, grid, rows, s["t_end_s"])
-        H = sorted((t, v) for t, src, n, v in rows if src == "world" and n == "H")
-        per_trial.append({"trial": k, "run_dir": str(run_dir), "stages": stages, "H": H})
-        say(f"  trial {k + 1}/{n_trials}: H end/start by stage "
-            + ", ".join(f"{s['H_end_over_start']:.3g}" for s in stages)
-            + f"   ({time.monotonic() - wall0:.0f} s)")
-    summary = summarize(exp, mode, quick, per_trial)
-    summary["experiment_dir"] = str(exp_dir)
-    write_summary(exp_dir, summary)
-    with (exp_dir / "metrics.csv").open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["trial", "stage", "n_robots", "t_start_s", "t_end_s", "H_start", "H_end", "covered_fraction"])
-        for tr in per_trial:
-            for s in tr["stages"]:
-                w.writerow([tr["trial"], s["stage"], s["n_robots"], s["t_start_s"], s["t_end_s"], s["H_start"],
-                            s["H_end"], f"{s['covered_fraction']:.4f}"])
-    summary["plot"] = str(plot_experiment(exp, per_trial, summary, exp_dir))
-    print(format_experiment(summary))
-    return summary
-
-
-def summarize(exp: Experiment, mode: str, quick: bool, per_trial: list[dict[str, Any]]) -> dict[str, Any]:
-    n_stages = min(len(t["stages"]) for t in per_trial)
-    stage = [[t["stages"][k] for t in per_trial] for k in range(n_stages)]
-    falls = all(s["H_end"] < s["H_start"] for t in per_trial for s in t["stages"])
-    rises = all(
-        t["stages"][k + 1]["H_start"] > t["stages"][k]["H_end"] for t in per_trial for k in range(n_stages - 1)
-    )
-    return {
-        "experiment": exp.name,
-        "figure": exp.figure,
-        "mode": mode,
-        "quick": quick,
-        "trials": len(per_trial),
-        "paper": exp.paper,
-        "H_initial": mean_std([t["stages"][0]["H_start"] for t in per_trial]),
-        "H_final": mean_std([t["stages"][-1]["H_end"] for t in per_trial]),
-        "H_stage_start": [mean_std([s["H_start"] for s in st]) for st in stage],
-        "H_stage_end": [mean_std([s["H_end"] for s in st]) for st in stage],
-        "n_robots": [st[0]["n_robots"] for st in stage],
-        "covered_fraction": [mean_std([s["covered_fraction"] for s in st]) for st in stage],
-        "falls_in_every_stage": falls,
-        "rises_at_every_removal": rises,
-        "H_final_over_initial": float(np.mean([t["stages"][-1]["H_end"] / t["stages"][0]["H_start"]
-                                               for t in per_trial])),
-        "converged": falls and rises,
-    }
-
-
-def format_experiment(s: dict[str, Any]) -> str:
-    lines = [f"{s['experiment']} ({s['figure']}), {s['trials']} trials, {s['mode']} mode"
-             + (" (quick)" if s["quick"] else "")]
-    lines.append("  stage  robots        H_start (mean ± std)          H_end (mean ± std)   covered")
-    for k, (a, b, c) in enumerate(zip(s["H_stage_start"], s["H_stage_end"], s["covered_fraction"])):
-        lines.append(f"  {k + 1:>5}  {s['n_robots'][k]:>6}   {a['mean']:.4e} ± {a['std']:.1e}"
-                     f"   {b['mean']:.4e} ± {b['std']:.1e}   {100 * c['mean']:5.1f} %")
-    lines.append(f"  falls in every stage: {s['falls_in_every_stage']};"
-                 f" rises at every removal: {s['rises_at_every_removal']}")
-    lines.append(f"  paper: {s['paper']}")
-    lines.append(f"  summary: {s['experiment_dir']}/summary.json   plot: {s.get('plot', '')}")
-    return "\n".join(lines)
-
-
-def plot_experiment(exp: Experiment, per_trial: list[dict[str, Any]], summary: dict[str, Any], out_dir: Path) -> Path:
-    """Mean H over the trials with a one-std band and the stage ends with
-    error bars, in the style of Figs. 11 and 13."""
-    from camnet.plots import plt, save
-
-    t_end = min(t["H"][-1][0] for t in per_trial)
-    grid = np.linspace(0.0, t_end, 400)
-    series = np.array([np.interp(grid, [p[0] for p in t["H"]], [p[1] for p in t["H"]]) for t in per_trial])
-    mean, std = series.mean(axis=0), series.std(axis=0)
-    fig, ax = plt.subplots(figsize=(9, 4.5), constrained_layout=True)
-    ax.fill_between(grid, mean - std, mean + std, color="tab:blue", alpha=0.2, label="± 1 std")
-    ax.plot(grid, mean, color="tab:blue", lw=1.8, label=f"mean of {len(per_trial)} trials")
-    ends = [np.mean([t["stages"][k]["t_end_s"] for t in per_trial]) for k in range(len(summary["H_stage_end"]))]
-    ax.errorbar(ends, [s["mean"] for s in summary["H_stage_end"]], yerr=[s["std"] for s in summary["H_stage_end"]],
-                fmt="o", color="black", capsize=4, label="stage end")
-    for st in per_trial[0]["stages"][1:]:
-        ax.axvline(st["t_start_s"], color="grey", ls="--", lw=1)
-    for k, n in enumerate(summary["n_robots"]):
-        st = per_trial[0]["stages"][k]
-        ax.annotate(f"{n} robot{'s' if n != 1 else ''}", xy=((st["t_start_s"] + st["t_end_s"]) / 2, 1.0),
-                    xycoords=("data", "axes fraction"), ha="center", va="top")
-    ax.set_xlabel("world time [s]")
-    ax.set_ylabel("coverage cost H (6)")
-    ax.set_title(f"{exp.name}: cf. {exp.figure} of Schwager et al.")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="upper right", fontsize=8)
-    return save(fig, out_dir / f"{exp.name}.png")
-
-
+    _, exp = known[name]
+    if params and not exp.takes_params:
+        takers = [n for n, (_, e) in known.items() if e.takes_params]
+        raise ValueError(f"--param: {name} takes none (the experiments that do: {', '.join(takers)})")
+    return exp.run(Trials(mode, quick, trials, runs_root, dict(params or {}), say))

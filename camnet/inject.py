@@ -15,12 +15,13 @@ from pathlib import Path
 
 import zenoh
 
-from camnet.config import STEPPED_EVENTS, Config, load_config
 from camnet.mesh import wire
-from camnet.runfolder import find_run_dir
-from camnet.zenoh_conf import Keys, session_config
+from camnet.registry import load_config
+from camnet.runtime.bus import Keys, session_config
+from camnet.runtime.config import EVENTS
+from camnet.runtime.runfolder import find_run_dir
 
-ACTIONS = ("kill", "freeze", "remove", "add", "cut", "restore", "partition", "heal")
+ACTIONS = EVENTS
 
 
 def inject(run_id: str, action: str, robot: str, args: list[str], *, runs_root: Path = Path("runs")) -> str:
@@ -31,10 +32,7 @@ def inject(run_id: str, action: str, robot: str, args: list[str], *, runs_root: 
     if info.get("mode") != "up":
         raise ValueError(f"run {run_id} was a `camnet sim` run; inject works on a running `camnet up`")
     cfg = load_config(run_dir / "config.toml")
-    if not isinstance(cfg, Config) and action not in STEPPED_EVENTS:
-        raise ValueError(f"{action} is not available in a {cfg.scenario} run (one of {', '.join(STEPPED_EVENTS)})")
-    if action == "add" and isinstance(cfg, Config):  # the world decides, but a malformed request is refused here
-        cfg.added_robot(robot, args)
+    cfg.check_request(action, robot, args)  # the world decides, but what cannot be done is refused here
     keys = Keys(run_id)
     with zenoh.open(session_config(mode="client", endpoint=info["endpoint"])) as s:
         s.put(keys.ctl, wire.encode("ctl", "inject", 0.0, action=action, robot=robot, args=args))

@@ -1,7 +1,8 @@
 """`camnet up`: start a run's processes, supervise them, stop them all.
 
-Order: the Zenoh router, then the monitor, one agent per robot and the world
-(each a fresh `python -m` subprocess with its own Zenoh session). The launcher
+Order: the Zenoh router, then the monitor, one agent per robot, the
+scenario's SITL vehicle endpoints and the world (each a fresh `python -m`
+subprocess with its own Zenoh session; `camnet.roles`). The launcher
 opens its own session only after the initial processes are started. It
 executes kill/freeze requests (from [[events]] or `camnet inject`), reports a
 process that dies unexpectedly with its exit code and last log lines, and on
@@ -23,21 +24,17 @@ from pathlib import Path
 
 import zenoh
 
-from camnet.config import Config
+from camnet import registry
 from camnet.mesh import wire
-from camnet.proc import LAUNCHER_PID_ENV, stop_event, subscribe_into
 from camnet.report import report
-from camnet.runfolder import create_run_dir, new_run_id
-from camnet.stereo_config import StereoConfig
-from camnet.tracking_config import TrackingConfig
-from camnet.zenoh_conf import (
-    Keys,
-    endpoint_host_port,
-    free_loopback_endpoint,
-    session_config,
-)
+from camnet.runtime.bus import Keys, endpoint_host_port, free_loopback_endpoint, session_config
+from camnet.runtime.config import Team
+from camnet.runtime.proc import LAUNCHER_PID_ENV, stop_event, subscribe_into
+from camnet.runtime.runfolder import create_run_dir, new_run_id
+from camnet.runtime.scenario import Scenario
 
 STOP_GRACE_S = 1.5  # per group; three groups stay inside the 5 s bound
+PROGRESS_S = 10.0  # how often the terminal hears how the run goes [s wall]
 
 
 def say(text: str) -> None:
@@ -64,7 +61,8 @@ class Child:
 
 @dataclass
 class Launcher:
-    cfg: Config | TrackingConfig | StereoConfig
+    cfg: Team
+    scenario: Scenario
     run_id: str
     run_dir: Path
     endpoint: str
@@ -74,6 +72,7 @@ class Launcher:
     joined: set[tuple[str, int]] = field(default_factory=set)  # (robot, roster version) spawned for
 
     def spawn(self, name: str, role: str, module: str, *args: str, zenoh: bool = True) -> Child:
+        """`python -m module [--run-id R --endpoint E] args`, its output in logs/<name>.log."""
         log_path = self.run_dir / "logs" / f"{name.replace(' ', '_')}.log"
         fh = log_path.open("ab")  # a robot added again after it left appends to its log
         run_args = ["--run-id", self.run_id, "--endpoint", self.endpoint] if zenoh else []
@@ -128,35 +127,33 @@ class Launcher:
         if self.web_port is not None or self.viewer:
             grpc_port = endpoint_host_port(free_loopback_endpoint())[1]
             mon_args += ["--grpc-port", str(grpc_port)]
-        self.spawn("monitor", "monitor", "camnet.monitor", *mon_args)
+        self.spawn("monitor", "monitor", "camnet.roles", "monitor", *mon_args)
         if grpc_port is not None and self.web_port is not None:
             self.spawn_web_viewer(grpc_port)
         if grpc_port is not None and self.viewer:
             self.spawn_native_viewer(grpc_port)
         for rid in self.cfg.roster:
-            self.spawn(f"agent-{rid}", "agent", "camnet.agents.process", "--config", cfgp, "--robot", rid)
-        urls = self.spawn_vehicles() if isinstance(self.cfg, Config) else {}
-        self.spawn("world", "world", "camnet.world_sim.process", "--config", cfgp,
+            self.spawn(f"agent-{rid}", "agent", "camnet.roles", "agent", "--config", cfgp, "--robot", rid)
+        urls = self.spawn_vehicles()
+        self.spawn("world", "world", "camnet.roles", "world", "--config", cfgp,
                    *[arg for rid, url in urls.items() for arg in ("--vehicle-url", f"{rid}={url}")])
         self.write_info()
 
     def spawn_vehicles(self) -> dict[str, str]:
-        """A SITL quadrotor endpoint per robot whose vehicle is `sitl`, each on
-        a free loopback port (reported in a port file), system id = its slot + 1,
-        its speed limits those of [vehicle], its clock at the run's time scale."""
+        """The scenario's SITL quadrotor endpoints (`Scenario.endpoints`), each
+        on a free loopback port (reported in a port file), its clock at the
+        run's time scale; their URLs by robot."""
         pending = {}
-        (self.run_dir / "vehicles").mkdir(exist_ok=True)
-        speed = f"{100.0 * self.cfg.vehicle.max_speed_mps:.1f}"
-        for k, robot in enumerate(self.cfg.robots):
-            if robot.vehicle.kind != "sitl":
-                continue
-            port_file = self.run_dir / "vehicles" / f"{robot.id}.port"
-            self.spawn(f"vehicle-{robot.id}", "vehicle", "camnet.vehicle_links.sitl_quad",
-                       "--listen", "tcp:127.0.0.1:0",
-                       "--port-file", str(port_file), "--sysid", str(k + 1), "--speedup", str(self.cfg.run.time_scale),
-                       "--param", f"WPNAV_SPEED={speed}", "--param", f"WPNAV_SPEED_UP={speed}",
-                       "--param", f"WPNAV_SPEED_DN={speed}", zenoh=False)
-            pending[robot.id] = port_file
+        endpoints = self.scenario.endpoints(self.cfg)
+        if endpoints:
+            (self.run_dir / "vehicles").mkdir(exist_ok=True)
+        for ep in endpoints:
+            port_file = self.run_dir / "vehicles" / f"{ep.robot}.port"
+            params = [arg for name, value in ep.params.items() for arg in ("--param", f"{name}={value:.1f}")]
+            self.spawn(f"vehicle-{ep.robot}", "vehicle", "camnet.vehicle_links.sitl_quad",
+                       "--listen", "tcp:127.0.0.1:0", "--port-file", str(port_file), "--sysid", str(ep.sysid),
+                       "--speedup", str(self.cfg.run.time_scale), *params, zenoh=False)
+            pending[ep.robot] = port_file
         urls = {}
         deadline = time.monotonic() + 15.0
         for rid, port_file in pending.items():
@@ -188,7 +185,7 @@ class Launcher:
                 old.proc.wait()
             self.check_children(publish_event)  # report the old process before its entry is replaced
             args = ["--config", str(self.run_dir / "config.toml"), "--robot", robot, "--joined", str(joined)]
-            child = self.spawn(f"agent-{robot}", "agent", "camnet.agents.process", *args, *(
+            child = self.spawn(f"agent-{robot}", "agent", "camnet.roles", "agent", *args, *(
                 ["--controls", controls] if controls else []))
             say(f"{robot} joined: agent process pid {child.proc.pid}")
             self.write_info()
@@ -272,14 +269,13 @@ def wait_for_port(endpoint: str, *, timeout_s: float, proc: subprocess.Popen[byt
     raise RuntimeError(f"the Zenoh router did not listen on {endpoint} within {timeout_s:.0f} s")
 
 
-def up(cfg: Config | TrackingConfig | StereoConfig, *, runs_root: Path = Path("runs"), viewer: bool = False,
-       web_port: int | None = None) -> int:
+def up(cfg: Team, *, runs_root: Path = Path("runs"), viewer: bool = False, web_port: int | None = None) -> int:
     """Run the scenario distributed, in real time scaled by run.time_scale."""
     stop = stop_event()
     run_id = new_run_id(cfg.run.name)
     run_dir = create_run_dir(cfg, run_id, runs_root)
     endpoint = cfg.zenoh.router_endpoint or free_loopback_endpoint()
-    launcher = Launcher(cfg, run_id, run_dir, endpoint, viewer=viewer, web_port=web_port)
+    launcher = Launcher(cfg, registry.of(cfg), run_id, run_dir, endpoint, viewer=viewer, web_port=web_port)
     wall_s = cfg.run.duration_s / cfg.run.time_scale
     say(f"run {run_id}: {len(cfg.roster)} robots, {cfg.run.duration_s:.0f} s of world time "
         f"(about {wall_s:.0f} s wall), router {endpoint}")
@@ -335,15 +331,10 @@ def supervise(launcher: Launcher, stop) -> int:  # type: ignore[no-untyped-def]
                     continue
                 if tag == "world":
                     now_s = msg.t_s
-                    if time.monotonic() - last_progress > 10.0:
+                    if time.monotonic() - last_progress > PROGRESS_S:
                         last_progress = time.monotonic()
-                        H, n = msg.body["metrics"].get("H"), msg.body["metrics"].get("n_robots")
-                        beta = msg.body["metrics"].get("team_beta_pct")
-                        if isinstance(H, float) and isinstance(n, float):
-                            say(f"t = {now_s:6.1f} / {cfg.run.duration_s:.0f} s   robots {n:.0f}   H = {H:.4e}")
-                        elif isinstance(beta, float) and isinstance(n, float):
-                            say(f"t = {now_s:6.1f} / {cfg.run.duration_s:.0f} s   trackers {n:.0f}   "
-                                f"team beta = {beta:.1f} %")
+                        say(f"t = {now_s:6.1f} / {cfg.run.duration_s:.0f} s   "
+                            + launcher.scenario.progress(msg.body["metrics"]))
                 elif tag == "roster" and msg.src == "world":
                     launcher.spawn_joined(msg.body["members"], publish_event)
                 elif tag == "ctl" and msg.body["action"] in ("kill", "freeze"):

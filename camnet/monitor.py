@@ -16,21 +16,11 @@ from pathlib import Path
 import rerun as rr
 import zenoh
 
-from camnet.config import Config, load_config
 from camnet.mesh import wire
-from camnet.proc import (
-    Guard,
-    log,
-    open_client,
-    process_parser,
-    stop_event,
-    subscribe_into,
-    watch_liveliness,
-)
-from camnet.recorder import recorder_for
-from camnet.stereo_config import StereoConfig
-from camnet.tracking_config import TrackingConfig
-from camnet.zenoh_conf import Keys
+from camnet.runtime.bus import Keys
+from camnet.runtime.config import Team
+from camnet.runtime.proc import Guard, log, subscribe_into, watch_liveliness
+from camnet.runtime.scenario import Scenario
 
 NAME = "monitor"
 DRAIN_S = 0.5  # how long a stopping monitor keeps recording what is queued
@@ -48,84 +38,67 @@ def open_recording(run_id: str, run_dir: Path, *, grpc_port: int | None) -> rr.R
     return rec
 
 
-def run(
-    cfg: Config | TrackingConfig | StereoConfig,
-    session: zenoh.Session,
-    run_id: str,
-    run_dir: Path,
-    stop: threading.Event,
-    *,
-    grpc_port: int | None = None,
-) -> int:
-    keys = Keys(run_id)
-    rec = open_recording(run_id, run_dir, grpc_port=grpc_port)
-    recorder = recorder_for(cfg, run_dir, rec)
-    drops = wire.DropCounter()
-    inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
-    subs = [
-        subscribe_into(session, keys.world, inbox, "world"),
-        subscribe_into(session, keys.vehicle, inbox, "vehicle"),
-        subscribe_into(session, keys.telemetry_all, inbox, "telemetry"),
-        subscribe_into(session, keys.event, inbox, "event"),
-        subscribe_into(session, keys.ctl, inbox, "ctl"),
-        watch_liveliness(session, keys.alive_all, inbox),
-    ]
-    token = session.liveliness().declare_token(keys.alive("monitor"))
-    log(NAME, f"recording to {run_dir / 'recording.rrd'}")
-    now_s = 0.0
-    guard = Guard(NAME, drops)
+class Monitor:
+    """The run's recorder fed from Zenoh: `run()` it in the process that holds the session."""
 
-    def handle(tag: str, key: str, data: bytes) -> None:
-        nonlocal now_s
+    def __init__(self, cfg: Team, scenario: Scenario, session: zenoh.Session, run_id: str, run_dir: Path,
+                 stop: threading.Event, *, grpc_port: int | None = None) -> None:
+        self.stop = stop
+        keys = Keys(run_id)
+        self.rec = open_recording(run_id, run_dir, grpc_port=grpc_port)
+        self.recorder = scenario.recorder(cfg, run_dir, self.rec)
+        self.run_dir = run_dir
+        self.drops = wire.DropCounter()
+        self.guard = Guard(NAME, self.drops)
+        self.inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
+        self.subs = [
+            subscribe_into(session, keys.world, self.inbox, "world"),
+            subscribe_into(session, keys.vehicle, self.inbox, "vehicle"),
+            subscribe_into(session, keys.telemetry_all, self.inbox, "telemetry"),
+            subscribe_into(session, keys.event, self.inbox, "event"),
+            subscribe_into(session, keys.ctl, self.inbox, "ctl"),
+            watch_liveliness(session, keys.alive_all, self.inbox),
+        ]
+        self.token = session.liveliness().declare_token(keys.alive("monitor"))
+        self.now_s = 0.0  # the latest world time seen
+
+    def handle(self, tag: str, key: str, data: bytes) -> None:
         if tag == "alive":
             who = "/".join(key.split("/")[3:])
-            recorder.event(now_s, NAME, "joined" if data == b"+" else "gone", who)
+            self.recorder.event(self.now_s, NAME, "joined" if data == b"+" else "gone", who)
             return
-        msg = wire.decode(data, drops, expect=tag)
+        msg = wire.decode(data, self.drops, expect=tag)
         if msg is None:
             return
         if tag == "ctl":  # a request, stamped when the monitor saw it
             b = msg.body
-            recorder.event(now_s, msg.src, b["action"], b["robot"], " ".join(b["args"]))
+            self.recorder.event(self.now_s, msg.src, b["action"], b["robot"], " ".join(b["args"]))
             return
-        now_s = max(now_s, msg.t_s)
-        recorder.on_message(msg)
+        self.now_s = max(self.now_s, msg.t_s)
+        self.recorder.on_message(msg)
 
-    try:
-        while not stop.is_set():
-            try:
-                item = inbox.get(timeout=0.2)
-            except queue.Empty:
-                recorder.flush_if_due()
-                continue
-            guard(handle, *item)
-        # Stopping: record what already arrived, within a bound.
-        deadline = time.monotonic() + DRAIN_S
-        while time.monotonic() < deadline:
-            try:
-                guard(handle, *inbox.get_nowait())
-            except queue.Empty:
-                break
-    finally:
-        for sub in subs:
-            sub.undeclare()
-        token.undeclare()
-        recorder.close()
-        rec.flush()
-        log(NAME, f"closed recording ({drops.total} bad messages dropped)")
-    return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    p = process_parser("python -m camnet.monitor")
-    p.add_argument("--run-dir", type=Path, required=True)
-    p.add_argument("--grpc-port", type=int, default=None)
-    a = p.parse_args(argv)
-    cfg = load_config(a.config)
-    stop = stop_event()
-    with open_client(a.endpoint, cfg.zenoh.lease_ms) as session:
-        return run(cfg, session, a.run_id, a.run_dir, stop, grpc_port=a.grpc_port)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+    def run(self) -> int:
+        log(NAME, f"recording to {self.run_dir / 'recording.rrd'}")
+        try:
+            while not self.stop.is_set():
+                try:
+                    item = self.inbox.get(timeout=0.2)
+                except queue.Empty:
+                    self.recorder.flush_if_due()
+                    continue
+                self.guard(self.handle, *item)
+            # Stopping: record what already arrived, within a bound.
+            deadline = time.monotonic() + DRAIN_S
+            while time.monotonic() < deadline:
+                try:
+                    self.guard(self.handle, *self.inbox.get_nowait())
+                except queue.Empty:
+                    break
+        finally:
+            for sub in self.subs:
+                sub.undeclare()
+            self.token.undeclare()
+            self.recorder.close()
+            self.rec.flush()
+            log(NAME, f"closed recording ({self.drops.total} bad messages dropped)")
+        return 0

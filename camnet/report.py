@@ -1,50 +1,23 @@
-"""The end-of-run report, the same for `camnet up` and `camnet sim`: stage
-summary, plot, and where the recording and run folder are."""
+"""The end-of-run report, the same for `camnet up` and `camnet sim`: the
+scenario's summary and plot, and where the recording and run folder are."""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
-from camnet.config import Config
-from camnet.runfolder import format_summary, stage_summary
-from camnet.stereo_config import StereoConfig
-from camnet.tracking_config import TrackingConfig
-
-
-def summary_of(cfg: TrackingConfig | StereoConfig, run_dir: Path) -> dict:  # type: ignore[type-arg]
-    """A stepped scenario's summary (also written to summary.json)."""
-    if isinstance(cfg, TrackingConfig):
-        from camnet.tracking_report import tracking_summary
-
-        return tracking_summary(run_dir, cfg)
-    from camnet.stereo_report import stereo_summary
-
-    return stereo_summary(run_dir, cfg)
+from camnet import registry
+from camnet.runtime.config import Team
 
 
-def report(cfg: Config | TrackingConfig | StereoConfig, run_dir: Path) -> dict:  # type: ignore[type-arg]
-    """The end-of-run summary, plot and pointers, for either run mode."""
-    if isinstance(cfg, TrackingConfig):
-        from camnet.tracking_report import format_tracking_summary, plot_tracking
-
-        summary = summary_of(cfg, run_dir)
-        print(format_tracking_summary(summary))
-        draw = plot_tracking
-    elif isinstance(cfg, StereoConfig):
-        from camnet.stereo_report import format_stereo_summary, plot_stereo
-
-        summary = summary_of(cfg, run_dir)
-        print(format_stereo_summary(summary))
-        draw = plot_stereo  # type: ignore[assignment]
-    else:
-        from camnet.plots import plot_coverage
-
-        summary = stage_summary(run_dir)
-        print(format_summary(summary))
-        draw = plot_coverage  # type: ignore[assignment]
+def report(cfg: Team, run_dir: Path) -> dict[str, Any]:
+    """The end-of-run summary (printed, and written to summary.json), the
+    plot and pointers, for either run mode."""
+    scenario = registry.of(cfg)
+    summary = scenario.summarize(cfg, run_dir)
+    print(scenario.format_summary(summary))
     try:
-        plot = draw(run_dir, cfg, summary)  # type: ignore[arg-type]
-        print(f"plot:      {plot}")
+        print(f"plot:      {scenario.plot(run_dir, cfg, summary)}")
     except (OSError, ValueError) as err:
         print(f"plot:      not drawn ({err})")
     rrd = run_dir / "recording.rrd"

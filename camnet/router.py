@@ -6,8 +6,8 @@ import argparse
 
 import zenoh
 
-from camnet.proc import log, stop_event
-from camnet.zenoh_conf import session_config
+from camnet.runtime.bus import session_config
+from camnet.runtime.proc import log, stop_event
 
 
 def run(endpoint: str, lease_ms: int) -> int:

@@ -15,8 +15,8 @@ import sys
 from pathlib import Path
 from urllib.parse import quote
 
-from camnet.runfolder import find_run_dir
-from camnet.zenoh_conf import endpoint_host_port, free_loopback_endpoint
+from camnet.runtime.bus import endpoint_host_port, free_loopback_endpoint
+from camnet.runtime.runfolder import find_run_dir
 
 
 def rerun_binary() -> str:

@@ -18,15 +18,15 @@ from playwright.sync_api import sync_playwright  # noqa: E402
 
 from camnet.browser import CHROMIUM, CHROMIUM_ARGS, VIEWPORT, colour_pixels, served, settle  # noqa: E402
 from camnet.config import load_config  # noqa: E402
-from camnet.recorder import Q_OUTLINE  # noqa: E402
-from camnet.simrun import run_sim  # noqa: E402
+from camnet.runtime.recorder import Q_OUTLINE  # noqa: E402
+from camnet.sim import run_sim  # noqa: E402
 
 
 def main(which: str = "coverage") -> None:
     with tempfile.TemporaryDirectory() as tmp:
         if which in ("tracking", "stereo"):
-            from camnet.lockstep_sim import run_lockstep_sim
-            from camnet.recorder import PALETTE
+            from camnet.runtime.recorder import PALETTE
+            from camnet.sim import run_lockstep_sim
 
             name, overrides = ("tracking_team", {"run.duration_s": 30.0}) if which == "tracking" else \
                 ("stereo_team", {})

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
+
 from camnet.mesh import wire
 from camnet.mesh.links import LinkEmulator, LinkParams
 from camnet.mesh.selection import DeterministicSelector, Selector, importance, make_selector

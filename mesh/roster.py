@@ -41,9 +41,14 @@ class Roster:
             raise ValueError(f"{len(robots)} robots do not fit {n_slots} TDMA slots")
         return cls(n_slots, hold_s, {k: Member(k, rid, 0, "") for k, rid in enumerate(robots)})
 
+    def member_of(self, robot: str) -> Member | None:
+        """`robot`'s entry (None: it holds no slot)."""
+        return next((m for m in self.members.values() if m.robot == robot), None)
+
     def joined_of(self, robot: str) -> int | None:
         """The roster version at which `robot` took its slot (None: no slot)."""
-        return next((m.joined for m in self.members.values() if m.robot == robot), None)
+        m = self.member_of(robot)
+        return None if m is None else m.joined
 
     def slot_of(self, robot: str) -> int | None:
         return next((m.slot for m in self.members.values() if m.robot == robot), None)

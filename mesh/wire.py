@@ -21,7 +21,7 @@ SCHEMA_VERSION = 1
 MAX_MESSAGE_BYTES = 64 * 1024
 MAX_ID_CHARS = 64
 MAX_ENTRIES = 256
-MAX_STATE_DIM = 147  # a stereo camera's: position + 8 targets x 18 (agents.stereo.team); a tracker's is 20
+MAX_STATE_DIM = 147  # the longest state a robot shares (a position, then what its scenario puts in)
 MAX_TEXT_CHARS = 4096
 MAX_TIME_S = 1e7  # world clock bound (about 115 days): later times are not real
 MAX_FRAME = 10**9
@@ -55,7 +55,7 @@ class DropCounter:
 # --- validators: each returns the value or raises Invalid -------------------
 
 
-def _finite(x: Any) -> float:
+def finite(x: Any) -> float:
     if isinstance(x, bool) or not isinstance(x, (int, float)):
         raise Invalid("type")
     if not math.isfinite(x):
@@ -63,48 +63,48 @@ def _finite(x: Any) -> float:
     return float(x)
 
 
-def _int(x: Any) -> int:
+def integer(x: Any) -> int:
     if isinstance(x, bool) or not isinstance(x, int):
         raise Invalid("type")
     return x
 
 
-def _time(x: Any) -> float:
-    t = _finite(x)
+def time_s(x: Any) -> float:
+    t = finite(x)
     if not 0.0 <= t <= MAX_TIME_S:
         raise Invalid("range")
     return t
 
 
-def _frame(x: Any) -> int:
-    f = _int(x)
+def frame(x: Any) -> int:
+    f = integer(x)
     if not 0 <= f <= MAX_FRAME:
         raise Invalid("range")
     return f
 
 
-def _ident(x: Any) -> str:
+def ident(x: Any) -> str:
     if not isinstance(x, str) or not 0 < len(x) <= MAX_ID_CHARS:
         raise Invalid("type")
     return x
 
 
-def _text(x: Any) -> str:
+def text(x: Any) -> str:
     if not isinstance(x, str) or len(x) > MAX_TEXT_CHARS:
         raise Invalid("type")
     return x
 
 
-def _vector(lo: int, hi: int) -> Callable[[Any], list[float]]:
+def vector(lo: int, hi: int) -> Callable[[Any], list[float]]:
     def check(x: Any) -> list[float]:
         if not isinstance(x, list) or not lo <= len(x) <= hi:
             raise Invalid("size")
-        return [_finite(v) for v in x]
+        return [finite(v) for v in x]
 
     return check
 
 
-def _list_of(item: Callable[[Any], Any], hi: int) -> Callable[[Any], list[Any]]:
+def list_of(item: Callable[[Any], Any], hi: int) -> Callable[[Any], list[Any]]:
     def check(x: Any) -> list[Any]:
         if not isinstance(x, list) or len(x) > hi:
             raise Invalid("size")
@@ -113,11 +113,11 @@ def _list_of(item: Callable[[Any], Any], hi: int) -> Callable[[Any], list[Any]]:
     return check
 
 
-def _map_of(value: Callable[[Any], Any], hi: int = MAX_ENTRIES) -> Callable[[Any], dict[str, Any]]:
+def map_of(value: Callable[[Any], Any], hi: int = MAX_ENTRIES) -> Callable[[Any], dict[str, Any]]:
     def check(x: Any) -> dict[str, Any]:
         if not isinstance(x, dict) or len(x) > hi:
             raise Invalid("size")
-        return {_ident(k): value(v) for k, v in x.items()}
+        return {ident(k): value(v) for k, v in x.items()}
 
     return check
 
@@ -125,25 +125,25 @@ def _map_of(value: Callable[[Any], Any], hi: int = MAX_ENTRIES) -> Callable[[Any
 def _entry(x: Any) -> tuple[str, float, list[float]]:
     if not isinstance(x, list) or len(x) != 3:
         raise Invalid("type")
-    return _ident(x[0]), _time(x[1]), _vector(MIN_STATE_DIM, MAX_STATE_DIM)(x[2])
+    return ident(x[0]), time_s(x[1]), vector(MIN_STATE_DIM, MAX_STATE_DIM)(x[2])
 
 
-def _any_scalar_map(x: Any, depth: int = 0) -> dict[str, Any]:
+def any_scalar_map(x: Any, depth: int = 0) -> dict[str, Any]:
     """Free-form numeric map (telemetry): str keys, finite numbers, or one
     level of nested maps of numbers."""
     if not isinstance(x, dict) or len(x) > MAX_ENTRIES or depth > 1:
         raise Invalid("size")
     out: dict[str, Any] = {}
     for k, v in x.items():
-        out[_ident(k)] = _any_scalar_map(v, depth + 1) if isinstance(v, dict) else _finite(v)
+        out[ident(k)] = any_scalar_map(v, depth + 1) if isinstance(v, dict) else finite(v)
     return out
 
 
-_pose = _vector(MIN_STATE_DIM, MAX_STATE_DIM)
+state = vector(MIN_STATE_DIM, MAX_STATE_DIM)
 
 
-def _count(x: Any) -> int:
-    n = _int(x)
+def count(x: Any) -> int:
+    n = integer(x)
     if not 0 <= n <= MAX_FRAME:
         raise Invalid("range")
     return n
@@ -156,10 +156,10 @@ def _member(x: Any) -> tuple[int, str, int, str]:
     """[slot, robot, joined, controls] of a roster message."""
     if not isinstance(x, list) or len(x) != 4:
         raise Invalid("type")
-    robot = _ident(x[1])
+    robot = ident(x[1])
     if not ROBOT_ID.fullmatch(robot):
         raise Invalid("robot_id")
-    return _count(x[0]), robot, _count(x[2]), _text(x[3])
+    return count(x[0]), robot, count(x[2]), text(x[3])
 
 
 def _vehicle(x: Any) -> dict[str, Any]:
@@ -169,10 +169,10 @@ def _vehicle(x: Any) -> dict[str, Any]:
     armed = x.get("armed")
     if not isinstance(armed, bool):
         raise Invalid("type")
-    return {"phase": _text(x["phase"]), "mode": _text(x["mode"]), "armed": armed,
-            "hb_age_s": _finite(x["hb_age_s"]), "position": _vector(0, 3)(x["position"]),
-            "setpoint": _vector(0, 3)(x["setpoint"]), "error": _text(x["error"]),
-            "battery_pct": _finite(x["battery_pct"]), "sensors_healthy": bool(x["sensors_healthy"])}
+    return {"phase": text(x["phase"]), "mode": text(x["mode"]), "armed": armed,
+            "hb_age_s": finite(x["hb_age_s"]), "position": vector(0, 3)(x["position"]),
+            "setpoint": vector(0, 3)(x["setpoint"]), "error": text(x["error"]),
+            "battery_pct": finite(x["battery_pct"]), "sensors_healthy": bool(x["sensors_healthy"])}
 
 
 def _roster_consistent(body: dict[str, Any]) -> None:
@@ -184,21 +184,12 @@ def _roster_consistent(body: dict[str, Any]) -> None:
         raise Invalid("roster")
 
 
-def _reading(x: Any) -> list[float]:
-    """A target reading: [] (not in view) or [range >= 0, bearing]."""
-    v = _list_of(_finite, 2)(x)
-    if len(v) not in (0, 2) or (v and v[0] < 0):
-        raise Invalid("size")
-    return v
-
-
-def _indexed(n: int) -> Callable[[Any], list[float]]:
-    """[index >= 0 (an integer), then n - 1 numbers]: a landmark's reading, a stereo target's pixels or
-    estimate."""
-    vector = _vector(n, n)
+def indexed(n: int) -> Callable[[Any], list[float]]:
+    """[index >= 0 (an integer), then n - 1 numbers]: a reading or an estimate of the item with that index."""
+    check_vector = vector(n, n)
 
     def check(x: Any) -> list[float]:
-        v = vector(x)
+        v = check_vector(x)
         if v[0] < 0 or v[0] != int(v[0]):
             raise Invalid("range")
         return v
@@ -206,84 +197,104 @@ def _indexed(n: int) -> Callable[[Any], list[float]]:
     return check
 
 
-# required fields per kind; optional ones (with their default) in OPTIONAL
-SCHEMAS: dict[str, dict[str, Callable[[Any], Any]]] = {
-    "air": {"frame": _frame, "entries": _list_of(_entry, MAX_ENTRIES)},
-    "sense": {"pose": _pose},
-    "cmd": {"waypoint": _pose},
-    "clock": {"running": lambda x: bool(x) if isinstance(x, bool) else _int(x)},
-    "telemetry": {"values": _any_scalar_map, "heard": _list_of(_ident, MAX_ENTRIES)},
-    "world": {
-        "robots": _map_of(_pose),
-        "metrics": _any_scalar_map,
-    },
-    "event": {"action": _ident, "robot": _text, "detail": _text},
-    "ctl": {"action": _ident, "robot": _text, "args": _list_of(_text, MAX_ENTRIES)},
-    "vehicle": {"vehicles": _map_of(_vehicle)},
-    "roster": {"version": _count, "n_slots": _count, "members": _list_of(_member, MAX_ENTRIES)},
-    # tracking (Wei et al.): a robot's readings of step k, and its control for step k + 1
-    "track_sense": {"step": _count, "odometry": _vector(2, 2), "target": _reading,
-                    "landmarks": _list_of(_indexed(3), MAX_ENTRIES)},
-    "drive": {"step": _count, "u": _vector(2, 2), "estimate": _vector(0, 5)},
-    # stereo (Freundlich et al.): image k's pose (position, R row-major) and pixels [target, x_L, x_R, y];
-    # the pose of image k + 1 and the estimates after image k [target, x, y, z, covariance upper triangle]
-    "stereo_sense": {"step": _count, "pose": _vector(12, 12), "pixels": _list_of(_indexed(4), MAX_ENTRIES)},
-    "stereo_drive": {"step": _count, "pose": _vector(12, 12), "estimates": _list_of(_indexed(10), MAX_ENTRIES),
-                     "team": _list_of(_indexed(10), MAX_ENTRIES)},
+Check = Callable[[Any], Any]
+
+
+@dataclass(frozen=True)
+class Kind:
+    """A message kind's schema: each required field's check, the optional
+    fields' checks with their defaults, and a check across the fields run
+    after each passed its own."""
+
+    fields: Mapping[str, Check]
+    optional: Mapping[str, tuple[Check, Any]] = field(default_factory=dict)
+    consistent: Callable[[dict[str, Any]], None] | None = None
+
+
+# The kinds every run uses; a scenario adds its own (its world's readings and its robots' replies) in a Codec.
+BASE_KINDS: dict[str, Kind] = {
+    "air": Kind({"frame": frame, "entries": list_of(_entry, MAX_ENTRIES)}),
+    "clock": Kind({"running": lambda x: bool(x) if isinstance(x, bool) else integer(x)}),
+    "telemetry": Kind({"values": any_scalar_map, "heard": list_of(ident, MAX_ENTRIES)}),
+    # truth and scores: each robot's state, the run's metrics, and targets' (x, y[, z][, ...]) where there are any
+    "world": Kind({"robots": map_of(state), "metrics": any_scalar_map},
+                  optional={"targets": (map_of(vector(2, 4)), {})}),
+    "event": Kind({"action": ident, "robot": text, "detail": text}),
+    "ctl": Kind({"action": ident, "robot": text, "args": list_of(text, MAX_ENTRIES)}),
+    "vehicle": Kind({"vehicles": map_of(_vehicle)}),
+    "roster": Kind({"version": count, "n_slots": count, "members": list_of(_member, MAX_ENTRIES)},
+                   consistent=_roster_consistent),
 }
-OPTIONAL: dict[str, dict[str, tuple[Callable[[Any], Any], Any]]] = {
-    "world": {"targets": (_map_of(_vector(2, 4)), {})},  # tracking (x, y, vx, vy); stereo (x, y, z)
-}
-# checks across the fields of a kind, after each field passed its own
-CONSISTENT: dict[str, Callable[[dict[str, Any]], None]] = {"roster": _roster_consistent}
+
+
+class Codec:
+    """Encodes and validates the messages of one run: the base kinds and
+    the scenario's own (`kinds`, by name)."""
+
+    def __init__(self, kinds: Mapping[str, Kind] | None = None) -> None:
+        clash = set(kinds or {}) & set(BASE_KINDS)
+        if clash:
+            raise ValueError(f"message kinds {sorted(clash)} are camnet's own")
+        self.kinds: dict[str, Kind] = {**BASE_KINDS, **(kinds or {})}
+
+    def encode(self, kind: str, src: str, t_s: float, **body: Any) -> bytes:
+        """Pack a message. Raises ValueError on an unknown kind; the body is
+        not validated here (`decode` does that at every receiver)."""
+        if kind not in self.kinds:
+            raise ValueError(f"unknown message kind {kind!r}")
+        msg = {"v": SCHEMA_VERSION, "k": kind, "src": src, "t": float(t_s), **body}
+        data: bytes = msgpack.packb(msg, use_bin_type=True)
+        return data
+
+    def decode(self, data: bytes, drops: DropCounter, *, expect: str | None = None) -> Message | None:
+        """Unpack and validate; on any fault count the reason and return None."""
+        if len(data) > MAX_MESSAGE_BYTES:
+            drops.count("oversized")
+            return None
+        try:
+            raw = msgpack.unpackb(data, raw=False, strict_map_key=True, max_bin_len=0, max_ext_len=0)
+        except Exception:  # msgpack raises a family of errors on malformed input
+            drops.count("malformed")
+            return None
+        if not isinstance(raw, dict):
+            drops.count("malformed")
+            return None
+        if raw.get("v") != SCHEMA_VERSION:
+            drops.count("version")
+            return None
+        kind = raw.get("k")
+        schema = self.kinds.get(kind) if isinstance(kind, str) else None
+        if schema is None or (expect is not None and kind != expect):
+            drops.count("kind")
+            return None
+        try:
+            src = ident(raw.get("src"))
+            t_s = time_s(raw.get("t"))
+            body = {name: check(raw[name]) for name, check in schema.fields.items()}
+            for name, (check, default) in schema.optional.items():
+                body[name] = check(raw[name]) if name in raw else default
+            if schema.consistent is not None:
+                schema.consistent(body)
+        except KeyError:
+            drops.count("missing")
+            return None
+        except Invalid as err:
+            drops.count(str(err))
+            return None
+        except (TypeError, ValueError, RecursionError):
+            drops.count("type")
+            return None
+        return Message(kind=kind, src=src, t_s=t_s, body=body)
+
+
+BASE = Codec()
 
 
 def encode(kind: str, src: str, t_s: float, **body: Any) -> bytes:
-    """Pack a message. Raises ValueError on an unknown kind; the body is not
-    validated here (`decode` does that at every receiver)."""
-    if kind not in SCHEMAS:
-        raise ValueError(f"unknown message kind {kind!r}")
-    msg = {"v": SCHEMA_VERSION, "k": kind, "src": src, "t": float(t_s), **body}
-    data: bytes = msgpack.packb(msg, use_bin_type=True)
-    return data
+    """A message of a base kind (`Codec.encode`)."""
+    return BASE.encode(kind, src, t_s, **body)
 
 
 def decode(data: bytes, drops: DropCounter, *, expect: str | None = None) -> Message | None:
-    """Unpack and validate; on any fault count the reason and return None."""
-    if len(data) > MAX_MESSAGE_BYTES:
-        drops.count("oversized")
-        return None
-    try:
-        raw = msgpack.unpackb(data, raw=False, strict_map_key=True, max_bin_len=0, max_ext_len=0)
-    except Exception:  # msgpack raises a family of errors on malformed input
-        drops.count("malformed")
-        return None
-    if not isinstance(raw, dict):
-        drops.count("malformed")
-        return None
-    if raw.get("v") != SCHEMA_VERSION:
-        drops.count("version")
-        return None
-    kind = raw.get("k")
-    schema = SCHEMAS.get(kind) if isinstance(kind, str) else None
-    if schema is None or (expect is not None and kind != expect):
-        drops.count("kind")
-        return None
-    try:
-        src = _ident(raw.get("src"))
-        t_s = _time(raw.get("t"))
-        body = {name: check(raw[name]) for name, check in schema.items()}
-        for name, (check, default) in OPTIONAL.get(kind, {}).items():
-            body[name] = check(raw[name]) if name in raw else default
-        if kind in CONSISTENT:
-            CONSISTENT[kind](body)
-    except KeyError:
-        drops.count("missing")
-        return None
-    except Invalid as err:
-        drops.count(str(err))
-        return None
-    except (TypeError, ValueError, RecursionError):
-        drops.count("type")
-        return None
-    return Message(kind=kind, src=src, t_s=t_s, body=body)
+    """A message of a base kind, validated (`Codec.decode`)."""
+    return BASE.decode(data, drops, expect=expect)

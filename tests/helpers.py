@@ -14,7 +14,7 @@ import numpy as np
 import psutil
 from rerun.chunk import RrdReader
 
-from camnet.runfolder import read_events, read_metrics
+from camnet.runtime.runfolder import read_events, read_metrics
 
 SHORT_EVENTS = [
     {"t_s": 20.0, "action": "remove", "robot": "r3"},

@@ -36,9 +36,10 @@ import numpy as np
 import numpy.typing as npt
 
 os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
 from camnet.vehicle_links.frames import LocalFrame  # noqa: E402
 from camnet.vehicle_links.status import VehicleStatus  # noqa: E402
-from pymavlink import mavutil  # noqa: E402
 
 mav = mavutil.mavlink
 FloatArray = npt.NDArray[np.float64]

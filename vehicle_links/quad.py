@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
+
 from camnet.vehicle_links.frames import wrap_pi
 
 FloatArray = npt.NDArray[np.float64]

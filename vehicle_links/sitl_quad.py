@@ -40,8 +40,9 @@ from pathlib import Path
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
-from camnet.vehicle_links.quad import MODE_NAMES, MODES, PX4_MODE_NAMES, PX4_MODES, QuadAutopilot, Result  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
+
+from camnet.vehicle_links.quad import MODE_NAMES, MODES, PX4_MODE_NAMES, PX4_MODES, QuadAutopilot, Result  # noqa: E402
 
 mav = mavutil.mavlink
 PHYSICS_DT_S = 0.02  # 50 Hz: the position loop of a small copter
@@ -361,7 +362,7 @@ def main(argv: list[str] | None = None) -> int:
         tmp.write_text(bound + "\n")
         tmp.replace(a.port_file)  # whoever waits for it never reads half a line
     log(f"sysid {a.sysid} ({a.flavor}) listening on {bound}, x{a.speedup} time, ready after {a.startup_s:.1f} s")
-    from camnet.proc import stop_event
+    from camnet.runtime.proc import stop_event
 
     stop = stop_event(death_signal=signal.SIGKILL)  # SIGTERM/SIGINT, or the launcher gone
     ep = Endpoint(conn, a.sysid, ap)

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 import numpy.typing as npt
+
 from camnet.vehicle_links.frames import LocalFrame
 from camnet.vehicle_links.quad import QuadAutopilot
 from camnet.vehicle_links.status import VehicleStatus

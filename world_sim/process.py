@@ -1,293 +1,273 @@
-"""The world-sim process: owns truth and the clock of a `camnet up` run.
+"""The world process of `camnet up`: a scenario's world side served on the
+world clock over Zenoh.
 
-Publishes the world clock every tick, own-pose measurements to each robot,
-and truth plus H for the monitor; takes waypoints from the agents; executes
-the config's [[events]] on its clock; sees agents join and leave through
-their liveliness tokens (a robot whose process is gone leaves the world).
+It owns the clock and the TDMA roster. It waits until every robot's agent
+and the monitor are up (and the world side is ready: its vehicles fly),
+then ticks: the config's [[events]] at their times, the world side's
+observations out (readings to each robot on `sense/<id>`, truth and scores
+on `world`, vehicles on `vehicle`, a `clock` beacon), robots' replies in
+(`cmd/<id>`). Agents that join and leave are seen through their liveliness
+tokens (a robot whose process is gone leaves the world); `remove` and
+`add` requests come on `ctl`. The world side's mode (`camnet.runtime.sides`)
+decides when a tick publishes: a clock-driven world publishes what it
+observes at t and then moves; a stepped one moves when its step is due
+(waiting for every reply in lockstep) and publishes the new readings.
 """
 
 from __future__ import annotations
 
+import math
 import queue
-import signal
 import threading
 import time
 
-import numpy as np
 import zenoh
-from camnet.mesh import wire
-from camnet.world_sim import stereo_process, tracking_process
-from camnet.world_sim.world import World
 
-from camnet.config import Config, EventCfg, RobotCfg, load_config
-from camnet.proc import (
-    Guard,
-    log,
-    open_client,
-    process_parser,
-    stop_event,
-    subscribe_into,
-    wait_for_team,
-    watch_liveliness,
-)
-from camnet.proc import drain as drain_queue
-from camnet.stereo_config import StereoConfig
-from camnet.tracking_config import TrackingConfig
-from camnet.zenoh_conf import Keys
+from camnet.mesh import wire
+from camnet.runtime.bus import Keys
+from camnet.runtime.config import EventCfg, Team
+from camnet.runtime.proc import Guard, drain, log, subscribe_into, watch_liveliness
+from camnet.runtime.scenario import Scenario
+from camnet.runtime.sides import Notice, Observation, WorldSide
 
 NAME = "world"
+ROSTER_RATE_HZ = 1.0  # the slot table is republished this often, and on every change
+LOCKSTEP_TIMEOUT_S = 5.0  # with lockstep, the longest the world waits for a robot's reply [s wall]
+VEHICLE_NOTE_S = 5.0  # while waiting for vehicles, how often the log says so [s wall]
 
 
-def linked_vehicle_factory(cfg: Config, urls: dict[str, str]):  # type: ignore[no-untyped-def]
-    """Vehicles for `camnet up`: a MAVLink adapter thread for each robot on a
-    SITL endpoint (its URL from the launcher) or an external autopilot."""
-    from camnet.vehicle_links.frames import LocalFrame
-    from camnet.vehicle_links.mavlink_link import LinkSettings, MavlinkVehicle
-    from camnet.vehicle_links.vehicles import LinkedVehicle
+class WorldProcess:
+    """One run's world: `run()` it in the process that holds the session."""
 
-    def make(robot: RobotCfg) -> LinkedVehicle | None:
-        v = robot.vehicle
-        if v.kind == "integrator":
-            return None
-        url = urls.get(robot.id, "") if v.kind == "sitl" else v.url
-        if not url:
-            raise ValueError(f"robot {robot.id}: no URL for its {v.kind} vehicle")
-        origin = cfg.origin_enu(robot)
-        dim = cfg.camera.state_dim
-        settings = LinkSettings(
-            url=url, frame=LocalFrame(origin), takeoff_alt_m=cfg.start_state(robot)[2] - origin[2],
-            sysid=v.sysid, flavor=v.flavor, setpoint_hz=v.setpoint_hz, heartbeat_timeout_s=v.heartbeat_timeout_s,
-            ready_timeout_s=v.ready_timeout_s, on_failure=v.on_failure,
-            signing_key=bytes.fromhex(v.signing_key) if v.signing_key else None,
-            use_yaw=dim >= 4 and cfg.actuated_mask(robot)[3],
-            start_enu=tuple(float(v) for v in cfg.start_state(robot)[:3]))
-        link = MavlinkVehicle(robot.id, settings)
-        link.start()
-        log(NAME, f"{robot.id}: MAVLink vehicle at {url} (origin {origin} ENU, takeoff to "
-                  f"{settings.takeoff_alt_m:.2f} m)")
-        return LinkedVehicle(link)
+    def __init__(self, cfg: Team, scenario: Scenario, side: WorldSide, session: zenoh.Session, run_id: str,
+                 stop: threading.Event, *, start_timeout_s: float = 30.0, vehicle_timeout_s: float = 120.0) -> None:
+        self.cfg, self.side, self.session, self.stop = cfg, side, session, stop
+        self.codec = scenario.codec()
+        self.sense_kind, self.reply_kind = scenario.SENSE, scenario.REPLY
+        self.keys = Keys(run_id)
+        self.start_timeout_s, self.vehicle_timeout_s = start_timeout_s, vehicle_timeout_s
+        self.inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
+        self.drops = wire.DropCounter()
+        self.guard = Guard(NAME, self.drops)
+        self.pub = {name: session.declare_publisher(k) for name, k in [
+            ("clock", self.keys.clock), ("world", self.keys.world), ("event", self.keys.event),
+            ("ctl", self.keys.ctl), ("roster", self.keys.roster), ("vehicle", self.keys.vehicle)]}
+        self.sense: dict[str, zenoh.Publisher] = {}
+        self.token = session.liveliness().declare_token(self.keys.alive("world"))
+        self.subs = [subscribe_into(session, self.keys.cmd_all, self.inbox, self.reply_kind),
+                     subscribe_into(session, self.keys.ctl, self.inbox, "ctl"),
+                     watch_liveliness(session, self.keys.alive_all, self.inbox)]
+        self.alive: set[str] = set()  # robots whose agent process is up
+        self.monitor_up = False
+        self.roster_sent = -1
+        self.overruns = 0
 
-    return make
+    # --- messages in, one method per kind -----------------------------------
 
-
-def vehicle_body(st) -> dict:  # type: ignore[no-untyped-def, type-arg]
-    """A VehicleStatus as the `vehicle` message carries it."""
-    return {"phase": st.phase, "mode": st.mode, "armed": bool(st.armed),
-            "hb_age_s": st.heartbeat_age_s if np.isfinite(st.heartbeat_age_s) else -1.0,
-            "position": [] if st.position_enu is None else [float(v) for v in st.position_enu],
-            "setpoint": [] if st.setpoint_enu is None else [float(v) for v in st.setpoint_enu],
-            "error": st.error[:500], "battery_pct": float(st.battery_pct),
-            "sensors_healthy": bool(st.sensors_healthy)}
-
-
-def run(
-    cfg: Config, session: zenoh.Session, run_id: str, stop: threading.Event, *, start_timeout_s: float = 30.0,
-    vehicle_urls: dict[str, str] | None = None, vehicle_timeout_s: float = 120.0,
-) -> int:
-    keys = Keys(run_id)
-    inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
-    world = World(cfg, np.random.default_rng([cfg.run.seed, 0]),
-                  vehicle_factory=linked_vehicle_factory(cfg, vehicle_urls or {}))
-    try:
-        return _run(cfg, session, keys, inbox, world, stop, start_timeout_s, vehicle_timeout_s)
-    finally:
-        world.close()
-
-
-def _run(cfg, session, keys, inbox, world, stop, start_timeout_s, vehicle_timeout_s) -> int:  # type: ignore[no-untyped-def]
-    drops = wire.DropCounter()
-    pub = {name: session.declare_publisher(k) for name, k in
-           [("clock", keys.clock), ("world", keys.world), ("event", keys.event), ("ctl", keys.ctl),
-            ("roster", keys.roster), ("vehicle", keys.vehicle)]}
-    sense: dict[str, zenoh.Publisher] = {}
-    roster_sent = -1
-
-    def publish_roster(force: bool = False) -> None:
-        """The slot table: on every change, and periodically (`force`) so a
-        node that missed one, or joined late, catches up."""
-        nonlocal roster_sent
-        if force or world.roster.version != roster_sent:
-            roster_sent = world.roster.version
-            pub["roster"].put(wire.encode("roster", NAME, world.t_s, **world.roster.body()))
-    token = session.liveliness().declare_token(keys.alive("world"))
-    subs = [
-        subscribe_into(session, keys.cmd_all, inbox, "cmd"),
-        subscribe_into(session, keys.ctl, inbox, "ctl"),
-        watch_liveliness(session, keys.alive_all, inbox),
-    ]
-
-    def event(action: str, robot: str = "", detail: str = "") -> None:
-        pub["event"].put(wire.encode("event", NAME, world.t_s, action=action, robot=robot, detail=detail))
-
-    def leave(robot: str, why: str) -> None:
-        if any(w.id == robot for w in world.waiting):
-            event("refused", robot, f"{why} while waiting for a TDMA slot")
-        if world.remove(robot):
-            event("left", robot, why)
-            log(NAME, f"t={world.t_s:.2f}s {robot} left the world ({why})")
-            publish_roster()
-
-    def joined(robot: RobotCfg, slot: int) -> None:
-        at = ", ".join(f"{v:.2f}" for v in world.bodies[robot.id].pos_m[:3])
-        event("added", robot.id, f"slot {slot} at ({at})")
-        log(NAME, f"t={world.t_s:.2f}s {robot.id} joined in slot {slot} at ({at})")
-        publish_roster()
-
-    def add(robot_id: str, args: list[str]) -> None:
-        try:
-            robot = cfg.added_robot(robot_id, args)
-            slot = world.add(robot)
-        except ValueError as err:
-            event("refused", robot_id, str(err))
-            log(NAME, f"t={world.t_s:.2f}s add {robot_id} refused: {err}")
-            return
-        if slot is None:
-            event("waiting", robot_id, "for a TDMA slot to come free")
-        else:
-            joined(robot, slot)
-
-    def watch_vehicles(seen: dict[str, tuple[str, str, bool]]) -> None:
-        """Events when a vehicle's phase, mode or armed state changes; a
-        vehicle lost or failed takes its robot out of the world."""
-        present = world.vehicle_status()
-        for key, rid, st in [(r, r, s) for r, s in present.items()] + [
-                (f"{r} (left)", r, s) for r, s in world.departed_status().items()]:
-            now = (st.phase, st.mode, st.armed)
-            if seen.get(key) != now:
-                seen[key] = now
-                detail = f"{st.phase}, {st.mode}, {'armed' if st.armed else 'disarmed'}"
-                event("vehicle", rid, detail + (f": {st.error}" if st.error else ""))
-                log(NAME, f"t={world.t_s:.2f}s {rid} vehicle {detail}" + (f": {st.error}" if st.error else ""))
-            if (st.phase in ("lost", "failed") or st.failed) and rid in present:
-                leave(rid, f"vehicle {st.phase}: {st.error}")
-
-    guard = Guard(NAME, drops)
-    alive_agents: set[str] = set()
-    monitor_up = False
-
-    def handle(tag: str, key: str, data: bytes) -> None:
-        nonlocal monitor_up
+    def handle(self, tag: str, key: str, data: bytes) -> None:
         if tag == "alive":
-            role, name, incarnation = Keys.parse_alive(key)
-            if role == "agent":
-                if data == b"+":
-                    alive_agents.add(name)
-                    publish_roster(force=True)  # a joining agent learns its slot at once
-                else:
-                    alive_agents.discard(name)
-                    # only the process of the robot's current incarnation can take it out
-                    if world.roster.joined_of(name) in (None, incarnation):
-                        leave(name, "lost")
-            elif role == "monitor":
-                monitor_up = data == b"+"
+            self.on_alive(key, data == b"+")
             return
-        msg = wire.decode(data, drops, expect=tag)
+        msg = self.codec.decode(data, self.drops, expect=tag)
         if msg is None:
             return
-        if tag == "cmd" and msg.src in world.bodies and key.rsplit("/", 1)[-1] == msg.src:
-            world.set_waypoint(msg.src, np.asarray(msg.body["waypoint"]))
-        elif tag == "ctl" and msg.body["action"] == "remove" and msg.src != "scenario":
-            leave(msg.body["robot"], "removed")  # the world's own [[events]] remove is done in `execute`
-        elif tag == "ctl" and msg.body["action"] == "add" and msg.src != "scenario":
-            add(msg.body["robot"], msg.body["args"])  # the world's own [[events]] add is done in `execute`
+        if tag == self.reply_kind:
+            self.on_reply(key, msg)
+        elif tag == "ctl":
+            self.on_ctl(msg)
 
-    def drain() -> None:
-        drain_queue(inbox, guard, handle)
+    def on_alive(self, key: str, up: bool) -> None:
+        role, name, incarnation = Keys.parse_alive(key)
+        if role == "monitor":
+            self.monitor_up = up
+        elif role == "agent" and up:
+            self.alive.add(name)
+            self.publish_roster(force=True)  # a joining agent learns its slot at once
+        elif role == "agent":
+            self.alive.discard(name)
+            # only the process of the robot's current incarnation can take it out
+            joined = self.side.roster.joined_of(name) if self.side.roster is not None else 0
+            if joined in (None, incarnation):
+                self.leave(name, "lost")
 
-    wait_for_team(NAME, cfg.roster, alive_agents, lambda: monitor_up, drain, stop, start_timeout_s)
-    # Vehicles take off to their starts before the clock runs.
-    deadline = time.monotonic() + vehicle_timeout_s
-    last_note, seen = 0.0, {}
-    while not stop.is_set() and time.monotonic() < deadline:
-        drain()
-        status = world.vehicle_status()
-        phases = {rid: st.phase for rid, st in status.items()}
-        watch_vehicles(seen)
-        if all(st.phase in ("flying", "failed", "lost", "landing", "landed") or st.failed for st in status.values()):
-            break
-        if time.monotonic() - last_note > 5.0:
-            last_note = time.monotonic()
-            log(NAME, "waiting for vehicles: " + ", ".join(f"{r} {p}" for r, p in sorted(phases.items())))
-        time.sleep(0.1)
-    watch_vehicles(seen)
-    event("start", "", f"seed {cfg.run.seed}, {len(cfg.roster)} robots, time x{cfg.run.time_scale}")
-    log(NAME, f"clock started: {cfg.run.duration_s:.0f} s of world time at x{cfg.run.time_scale}")
+    def on_reply(self, key: str, msg: wire.Message) -> None:
+        if key.rsplit("/", 1)[-1] == msg.src:  # a robot answers for itself only
+            self.side.on_reply(msg.src, msg.body)
 
-    pending = sorted(cfg.events, key=lambda e: e.t_s)
-    n_steps = int(round(cfg.run.duration_s / cfg.world.dt_s))
-    wall0 = time.monotonic()
-    overruns = 0
-    for _ in range(n_steps + 1):
-        if stop.is_set():
-            break
-        lag = wall0 + world.t_s / cfg.run.time_scale - time.monotonic()
+    def on_ctl(self, msg: wire.Message) -> None:
+        if msg.src == "scenario":
+            return  # the world's own [[events]] were done in `execute`
+        if msg.body["action"] == "remove":
+            self.leave(msg.body["robot"], "removed")
+        elif msg.body["action"] == "add":
+            self.add(msg.body["robot"], msg.body["args"])
+
+    def drain(self) -> None:
+        drain(self.inbox, self.guard, self.handle)
+
+    # --- what the world does ------------------------------------------------
+
+    def event(self, action: str, robot: str = "", detail: str = "") -> None:
+        self.pub["event"].put(wire.encode("event", NAME, self.side.t_s, action=action, robot=robot, detail=detail))
+
+    def notify(self, notices: list[Notice]) -> None:
+        for n in notices:
+            self.event(n.action, n.robot, n.detail)
+            log(NAME, f"t={self.side.t_s:.2f}s {n.robot} {n.action}" + (f": {n.detail}" if n.detail else ""))
+            if n.action in ("added", "left"):
+                self.publish_roster()
+            if n.action == "left":
+                self.sense.pop(n.robot, None)
+
+    def leave(self, robot: str, why: str) -> None:
+        self.notify(self.side.remove(robot, why))
+
+    def add(self, robot: str, args: list[str]) -> None:
+        self.notify(self.side.add(robot, args))
+
+    def execute(self, ev: EventCfg) -> None:
+        """A scripted event at its time: the world acts on removals and adds
+        itself; the launcher acts on kill/freeze, the agents on link changes
+        (via ctl)."""
+        self.pub["ctl"].put(wire.encode("ctl", "scenario", self.side.t_s, action=ev.action, robot=ev.robot,
+                                        args=ev.ctl_args()))
+        if ev.action == "remove":
+            self.leave(ev.robot, "removed")
+        elif ev.action == "add":
+            self.add(ev.robot, ev.ctl_args())
+
+    def watch(self) -> None:
+        notices, leaving = self.side.watch()
+        self.notify(notices)
+        for robot, why in leaving:
+            self.leave(robot, why)
+
+    def publish_roster(self, force: bool = False) -> None:
+        """The slot table: on every change, and when `force`d (periodically,
+        so a node that missed one, or joined late, catches up)."""
+        roster = self.side.roster
+        if roster is not None and (force or roster.version != self.roster_sent):
+            self.roster_sent = roster.version
+            self.pub["roster"].put(wire.encode("roster", NAME, self.side.t_s, **roster.body()))
+
+    def roster_due(self) -> bool:
+        """True on the tick where the once-a-second republication (keyed to t = 0) falls."""
+        t, dt = self.side.t_s, self.side.dt_s
+        return t < dt / 2 or math.floor(t * ROSTER_RATE_HZ + 1e-9) > math.floor((t - dt) * ROSTER_RATE_HZ + 1e-9)
+
+    def publish(self, obs: Observation) -> None:
+        """An observation out: roster, readings, the clock beacon, then the monitor's messages."""
+        self.notify(obs.notices)
+        self.publish_roster(force=self.roster_due())
+        for robot, body in obs.senses.items():
+            if robot not in self.sense:
+                self.sense[robot] = self.session.declare_publisher(self.keys.sense(robot))
+            self.sense[robot].put(self.codec.encode(self.sense_kind, NAME, obs.t_s, **body))
+        self.pub["clock"].put(wire.encode("clock", NAME, obs.t_s, running=True))
+        if obs.vehicles:
+            self.pub["vehicle"].put(wire.encode("vehicle", NAME, obs.t_s, vehicles=obs.vehicles))
+        if obs.world is not None:
+            world = {**obs.world, "metrics": {**obs.world["metrics"], "overruns": float(self.overruns)}}
+            self.pub["world"].put(wire.encode("world", NAME, obs.t_s, **world))
+
+    # --- the run ------------------------------------------------------------
+
+    def wait_for_team(self) -> None:
+        """Until every start-roster robot's agent and the monitor are alive,
+        so the clock starts with everyone listening (at most `start_timeout_s`)."""
+        deadline = time.monotonic() + self.start_timeout_s
+        while not self.stop.is_set() and time.monotonic() < deadline:
+            self.drain()
+            if self.alive >= set(self.cfg.roster) and self.monitor_up:
+                break
+            time.sleep(0.02)
+        missing = set(self.cfg.roster) - self.alive
+        if missing:
+            log(NAME, f"starting without {sorted(missing)} (not alive after {self.start_timeout_s:.0f} s)")
+
+    def wait_until_ready(self) -> None:
+        """Until the world side may start its clock (its vehicles fly), at most `vehicle_timeout_s`."""
+        deadline = time.monotonic() + self.vehicle_timeout_s
+        last_note = 0.0
+        while not self.stop.is_set() and time.monotonic() < deadline:
+            self.drain()
+            self.watch()
+            ready, waiting_for = self.side.ready()
+            if ready:
+                break
+            if time.monotonic() - last_note > VEHICLE_NOTE_S:
+                last_note = time.monotonic()
+                log(NAME, waiting_for)
+            time.sleep(0.1)
+        self.watch()
+
+    def pace(self, t_s: float, wall0: float) -> float:
+        """Sleep until world time t_s is due; a tick late by more than one
+        tick lets world time slip against the wall rather than catch up in
+        a burst, which would jump every agent's clock over its TDMA slot.
+        Returns the (moved) wall time of world time 0."""
+        scale = self.cfg.run.time_scale
+        lag = wall0 + t_s / scale - time.monotonic()
         if lag > 0:
-            stop.wait(lag)
-        elif lag < -cfg.world.dt_s / cfg.run.time_scale:
-            # Late by more than a tick: let world time slip against the wall
-            # rather than catch up in a burst of ticks, which would jump every
-            # agent's clock over its TDMA slot.
-            overruns += 1
+            self.stop.wait(lag)
+        elif lag < -self.side.dt_s / scale:
+            self.overruns += 1
             wall0 -= lag
-        drain()
-        while pending and pending[0].t_s <= world.t_s + 1e-9:
-            execute(pending.pop(0), world, pub["ctl"], leave, add)
-        for robot, slot in world.admit_waiting():
-            joined(robot, slot)
-        t = world.t_s
-        publish_roster(force=world.roster_due())
-        if world.pose_due():
-            for rid in world.present:
-                if rid not in sense:
-                    sense[rid] = session.declare_publisher(keys.sense(rid))
-                sense[rid].put(wire.encode("sense", NAME, t, pose=[float(v) for v in world.sense_pose(rid)]))
-        pub["clock"].put(wire.encode("clock", NAME, t, running=True))
-        watch_vehicles(seen)
-        if world.metrics_due():
-            vehicles = world.vehicle_status()
-            if vehicles:
-                pub["vehicle"].put(wire.encode("vehicle", NAME, t, vehicles={r: vehicle_body(st)
-                                                                          for r, st in vehicles.items()}))
-            robots = {rid: [float(v) for v in p] for rid, p in world.truth().items()}
-            metrics = {"H": world.coverage_H(), "n_robots": float(len(robots)), "overruns": float(overruns)}
-            pub["world"].put(wire.encode("world", NAME, t, robots=robots, metrics=metrics))
-        world.step()
-    pub["clock"].put(wire.encode("clock", NAME, world.t_s, running=False))
-    event("end", "", f"{time.monotonic() - wall0:.1f} s wall, {overruns} overruns, {drops.total} bad messages")
-    log(NAME, f"clock stopped at t={world.t_s:.2f}s ({overruns} ticks late, {dict(drops.by_reason)} dropped)")
-    time.sleep(0.2)  # let the last messages leave before the session closes
-    for s in subs:
-        s.undeclare()
-    token.undeclare()
-    return 0
+        return wall0
 
+    def wait_for_replies(self) -> None:
+        deadline = time.monotonic() + LOCKSTEP_TIMEOUT_S
+        while not self.stop.is_set() and time.monotonic() < deadline and self.side.awaiting():
+            time.sleep(0.001)
+            self.drain()
 
-def execute(ev: EventCfg, world: World, ctl: zenoh.Publisher, leave, add) -> None:  # type: ignore[no-untyped-def]
-    """A scripted event at its time: the world acts on removals and adds
-    itself; the launcher acts on kill/freeze, the agents on link changes
-    (via ctl)."""
-    ctl.put(wire.encode("ctl", "scenario", world.t_s, action=ev.action, robot=ev.robot, args=ev.ctl_args()))
-    if ev.action == "remove":
-        leave(ev.robot, "removed")
-    elif ev.action == "add":
-        add(ev.robot, ev.ctl_args())
+    def run(self) -> int:
+        side, scale = self.side, self.cfg.run.time_scale
+        try:
+            self.wait_for_team()
+            self.wait_until_ready()
+            self.event("start", "", f"seed {self.cfg.run.seed}, {len(self.cfg.roster)} robots, time x{scale}")
+            log(NAME, f"clock started: {side.ticks} ticks of {side.dt_s} s ({self.cfg.run.duration_s:.0f} s of "
+                      f"world time) at x{scale}")
+            pending = sorted(self.cfg.events, key=lambda e: e.t_s)
+            start = side.start()
+            if start.senses or start.world is not None:
+                self.publish(start)
+            wall0 = time.monotonic()
+            for _ in range(side.ticks):
+                if self.stop.is_set():
+                    break
+                # a clock-driven world publishes at t, a stepped one at its next step
+                wall0 = self.pace(side.t_s + (side.dt_s if side.mode == "stepped" else 0.0), wall0)
+                self.drain()
+                if side.lockstep:
+                    self.wait_for_replies()
+                while pending and pending[0].t_s <= side.t_s + 1e-9:
+                    self.execute(pending.pop(0))
+                self.watch()
+                if side.mode == "clock":
+                    self.publish(side.observe())
+                    side.advance()
+                else:
+                    self.publish(side.advance())
+            if side.mode == "stepped":  # the last replies and estimates
+                time.sleep(min(0.5, 2 * side.dt_s / scale))
+                self.drain()
+            self.finish(wall0)
+        finally:
+            for s in self.subs:
+                s.undeclare()
+            self.token.undeclare()
+        return 0
 
+    def finish(self, wall0: float) -> None:
+        self.pub["clock"].put(wire.encode("clock", NAME, self.side.t_s, running=False))
+        note, lines = self.side.end_notes()
+        self.event("end", "", f"{time.monotonic() - wall0:.1f} s wall, {self.overruns} overruns, "
+                              + (f"{note}, " if note else "") + f"{self.drops.total} bad messages")
+        log(NAME, f"clock stopped at t={self.side.t_s:.2f}s ({self.overruns} ticks late, "
+                  f"{dict(self.drops.by_reason)} dropped)")
+        for line in lines:
+            log(NAME, line)
+        time.sleep(0.2)  # let the last messages leave before the session closes
 
-def main(argv: list[str] | None = None) -> int:
-    p = process_parser("python -m camnet.world_sim.process")
-    p.add_argument("--vehicle-url", action="append", default=[], metavar="ROBOT=URL",
-                   help="where the SITL endpoint of ROBOT listens (camnet up passes these)")
-    a = p.parse_args(argv)
-    cfg = load_config(a.config)
-    urls = dict(pair.split("=", 1) for pair in a.vehicle_url)
-    stop = stop_event(death_signal=signal.SIGKILL)  # holds no data; may be frozen
-    with open_client(a.endpoint, cfg.zenoh.lease_ms) as session:
-        if isinstance(cfg, TrackingConfig):
-            return tracking_process.run(cfg, session, a.run_id, stop)
-        if isinstance(cfg, StereoConfig):
-            return stereo_process.run(cfg, session, a.run_id, stop)
-        return run(cfg, session, a.run_id, stop, vehicle_urls=urls)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

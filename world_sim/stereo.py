@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
+
 from camnet.agents.stereo.rig import StereoRig, quantize
 
 FloatArray = npt.NDArray[np.float64]

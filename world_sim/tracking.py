@@ -22,12 +22,11 @@ The walls of W (the paper does not say what happens there):
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+
 from camnet.agents.tracking.models import Phi_t, Q_t, in_sector, propagate_robot, range_bearing
 from camnet.agents.tracking.params import TrackingParams
 
@@ -100,17 +99,3 @@ class TrackingWorld:
         z_l = {int(i): range_bearing(q, self.landmarks[i]) + self._rb_sd * rng.standard_normal(2)
                for i in near if in_sector(q, self.landmarks[i], p.alpha, p.gamma)}
         return Sensed(odometry, z_t, z_l)
-
-
-def sense_body(step: int, s: Sensed) -> dict[str, Any]:
-    """A robot's readings as the `track_sense` message carries them."""
-    return {"step": step, "odometry": [float(v) for v in s.odometry],
-            "target": [] if s.target is None else [float(v) for v in s.target],
-            "landmarks": [[float(i), float(z[0]), float(z[1])] for i, z in sorted(s.landmarks.items())]}
-
-
-def sensed_from(body: Mapping[str, Any]) -> tuple[int, FloatArray, FloatArray | None, dict[int, FloatArray]]:
-    """(step, odometry, target reading or None, landmark index -> reading) of a `track_sense` body."""
-    target = body["target"]
-    return (int(body["step"]), np.asarray(body["odometry"], float), np.asarray(target, float) if target else None,
-            {int(r[0]): np.array(r[1:], float) for r in body["landmarks"]})

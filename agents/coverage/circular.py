@@ -17,7 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from camnet.world_sim.environment import Environment, SampledQ
+
+from camnet.agents.coverage.environment import Environment, SampledQ
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -8,16 +8,37 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
+
 from camnet.agents.coverage import circular, rectangular, sixdof
 from camnet.agents.coverage.circular import CircularCamera, Gradient
+from camnet.agents.coverage.environment import Environment, SampledQ
 from camnet.agents.coverage.rectangular import RectCamera
 from camnet.agents.coverage.sixdof import PanTiltCamera
-from camnet.world_sim.environment import Environment, SampledQ
 
 FloatArray = npt.NDArray[np.float64]
+
+
+class Tie(Protocol):
+    """A component held on a curve of another, y = g(x) (§IV-C)."""
+
+    def g(self, x: float) -> float: ...
+
+    def dg(self, x: float) -> float: ...
+
+
+def constrained_gradient(dH_dp: FloatArray, ties: list[tuple[int, int, Tie]], state: FloatArray) -> FloatArray:
+    """(32): dH_cnstr/dx = dH/dx + dH/dy dg/dx for each tie y = g(x); the
+    tied y's own entry is dropped (it is not a free variable)."""
+    out = np.asarray(dH_dp, float).copy()
+    for y, x, tie in ties:
+        out[x] += dH_dp[y] * tie.dg(float(state[x]))
+    for y, _, _ in ties:
+        out[y] = 0.0
+    return out
 
 
 @dataclass(frozen=True)

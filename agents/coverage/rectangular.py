@@ -21,8 +21,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+
 from camnet.agents.coverage.circular import Gradient
-from camnet.world_sim.environment import BoundarySamples, Environment, SampledQ
+from camnet.agents.coverage.environment import BoundarySamples, Environment, SampledQ
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -19,9 +19,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+
 from camnet.agents.coverage.circular import Gradient
+from camnet.agents.coverage.environment import Environment, SampledQ
 from camnet.agents.coverage.rectangular import TwoAngleOptics
-from camnet.world_sim.environment import Environment, SampledQ
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
+
 from camnet.agents.stereo.flow import Barriers, goal, realize
 from camnet.agents.stereo.kf import H, TargetKF
 from camnet.agents.stereo.nbv import NbvPotential, centroid, nbv_step, supremum_target

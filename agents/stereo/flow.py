@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+
 from camnet.agents.stereo.rig import StereoRig
 
 FloatArray = npt.NDArray[np.float64]

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+
 from camnet.agents.stereo.kf import fused_covariance
 from camnet.agents.stereo.rig import StereoRig
 

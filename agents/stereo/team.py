@@ -56,6 +56,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
+
 from camnet.agents.stereo.kf import TargetKF, motion
 from camnet.agents.tracking.fusion import covariance_intersection, from_upper, upper
 from camnet.mesh.wire import MAX_STATE_DIM

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
+
 from camnet.agents.tracking.control import PotentialController, VisibilityController
 from camnet.agents.tracking.ekf import JointEKF
 from camnet.agents.tracking.models import Phi_t, Q_t

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+
 from camnet.agents.tracking.models import B_r, wrap
 from camnet.agents.tracking.visibility import Fov, p_detect, p_detect_gradient
 

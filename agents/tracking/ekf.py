@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+
 from camnet.agents.tracking.models import (
     B_r,
     Phi_r,

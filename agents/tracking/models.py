@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 import numpy.typing as npt
+
 from camnet.world_sim.kinematics import wrap_pi
 
 FloatArray = npt.NDArray[np.float64]

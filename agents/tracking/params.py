@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+
 from camnet.agents.tracking.control import ControlBox
 from camnet.agents.tracking.visibility import Fov
 

@@ -44,6 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+
 from camnet.agents.tracking.ekf import JointEKF
 from camnet.agents.tracking.fusion import covariance_intersection, from_upper, upper
 from camnet.agents.tracking.models import Phi_t, Q_t, propagate_robot

@@ -18,8 +18,8 @@ from rerun.chunk import RrdReader
 
 from camnet.browser import CHROMIUM, CHROMIUM_ARGS, VIEWPORT, colour_pixels, served, settle
 from camnet.config import load_config
-from camnet.recorder import H_LINE, Q_OUTLINE, robot_color
-from camnet.simrun import run_sim
+from camnet.runtime.recorder import H_LINE, Q_OUTLINE, robot_color
+from camnet.sim import run_sim
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 

@@ -11,8 +11,8 @@ import pytest
 from helpers import check_tables_drop, left_times, recorded_entities
 
 from camnet.config import load_config
-from camnet.lockstep_sim import LockstepSim
-from camnet.runfolder import read_metrics
+from camnet.runtime.runfolder import read_metrics
+from camnet.sim import LockstepSim
 
 pytestmark = pytest.mark.integration
 CONFIG = "configs/tracking_team.toml"
@@ -71,7 +71,7 @@ def test_visibility_experiment_in_up_mode_matches_sim_mode(tmp_path):
     (each run a `camnet up` of one tracker) against the same in sim mode:
     same seeds, so the same target paths; beta and the first loss agree
     within what a late control (held for one step) can change."""
-    from camnet.tracking_experiments import run_sweep
+    from camnet.scenarios.tracking.experiments import run_sweep
 
     up = run_sweep("visibility-aperture", mode="up", quick=True, trials=1, runs_root=tmp_path, say=lambda s: None)
     sim = run_sweep("visibility-aperture", mode="sim", quick=True, trials=1, runs_root=tmp_path, say=lambda s: None)

@@ -25,7 +25,7 @@ from helpers import (
 )
 
 from camnet.config import load_config
-from camnet.runfolder import read_events, read_metrics
+from camnet.runtime.runfolder import read_events, read_metrics
 
 pytestmark = pytest.mark.integration
 ENTITIES = {"/world/environment", "/world/robots/r1", "/world/robots/r1/fov", "/world/robots/r1/cone",
@@ -99,7 +99,7 @@ def test_garbage_injections_and_world_crash(start):
     ends the run."""
     import zenoh
 
-    from camnet.zenoh_conf import Keys, session_config
+    from camnet.runtime.bus import Keys, session_config
 
     run = start("--duration", "600")
     run.wait_for(lambda: run.started(), 30, "the world clock to start")

@@ -17,13 +17,13 @@ import time
 from pathlib import Path
 
 import pytest
-from camnet.vehicle_links.frames import LocalFrame
-from camnet.vehicle_links.mavlink_link import LinkSettings, MavlinkVehicle
 from helpers import recorded_entities
 
 from camnet.config import load_config
-from camnet.runfolder import read_events, read_metrics
-from camnet.simrun import run_sim
+from camnet.runtime.runfolder import read_events, read_metrics
+from camnet.sim import run_sim
+from camnet.vehicle_links.frames import LocalFrame
+from camnet.vehicle_links.mavlink_link import LinkSettings, MavlinkVehicle
 
 pytestmark = pytest.mark.integration
 SITL_CONFIG = "configs/indoor_coverage_sitl.toml"

@@ -7,10 +7,11 @@ import math
 
 import numpy as np
 import pytest
-from camnet.agents.coverage.circular import CircularCamera, control_step, coverage_gradient
-from camnet.world_sim.environment import Environment, sample_grid
 from helpers import central_differences
 from matplotlib.path import Path as MplPath
+
+from camnet.agents.coverage.circular import CircularCamera, control_step, coverage_gradient
+from camnet.agents.coverage.environment import Environment, sample_grid
 
 # An L-shaped (nonconvex) Q [m].
 L_SHAPE = np.array([[0, 0], [3, 0], [3, 1.2], [1.4, 1.2], [1.4, 2.4], [0, 2.4]], float)
@@ -152,7 +153,7 @@ def test_gradient_with_a_gaussian_importance_bump():
     """Theorem 1 holds for any phi(q): with a Gaussian bump (and phi = 1
     under it), against finite differences of the reference H weighted by its
     own phi."""
-    from camnet.world_sim.environment import Bump
+    from camnet.agents.coverage.environment import Bump
 
     env = Environment(polygons=(L_SHAPE,), phi=(1.0,),
                       bumps=(Bump(center_m=BUMP["center"], sigma_m=BUMP["sigma"], peak=BUMP["peak"]),))

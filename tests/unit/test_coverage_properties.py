@@ -9,14 +9,15 @@ import math
 
 import numpy as np
 import shapely
-from camnet.agents.coverage.circular import CircularCamera
-from camnet.agents.coverage.models import CoverageModel
-from camnet.agents.coverage.rectangular import RectCamera
-from camnet.world_sim.environment import Environment, sample_grid
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from shapely import affinity
 from shapely.geometry import Point, Polygon, box
+
+from camnet.agents.coverage.circular import CircularCamera
+from camnet.agents.coverage.environment import Environment, sample_grid
+from camnet.agents.coverage.models import CoverageModel
+from camnet.agents.coverage.rectangular import RectCamera
 
 ENV = Environment(polygons=(np.array([[0, 0], [3, 0], [3, 1.2], [1.4, 1.2], [1.4, 2.4], [0, 2.4]], float),),
                   phi=(1.0,))

@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
-from camnet.world_sim.environment import Bump, Environment, Raster, sample_grid
-from camnet.world_sim.world import environment_from_config
 
+from camnet.agents.coverage.environment import Bump, Environment, Raster, sample_grid
 from camnet.config import ConfigError, load_config
+from camnet.scenarios.coverage.world import environment_from_config
 
 SQUARE = np.array([[0, 0], [4, 0], [4, 4], [0, 4]], float)
 HOLE = np.array([[1, 1], [2, 1], [2, 2], [1, 2]], float)

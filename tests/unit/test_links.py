@@ -4,9 +4,10 @@ determinism, partitions block exactly the cut pairs, range cutoff, bursts."""
 import math
 
 import numpy as np
-from camnet.mesh.links import LinkEmulator, LinkParams
 from hypothesis import given
 from hypothesis import strategies as st
+
+from camnet.mesh.links import LinkEmulator, LinkParams
 
 
 def drops(em, frames, sender="a", receiver="b", distance=1.0):

@@ -1,6 +1,7 @@
 """State table semantics and multi-hop propagation through MeshNodes."""
 
 import numpy as np
+
 from camnet.mesh import wire
 from camnet.mesh.links import LinkParams
 from camnet.mesh.node import MeshNode

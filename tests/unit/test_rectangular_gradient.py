@@ -8,10 +8,11 @@ import math
 
 import numpy as np
 import pytest
-from camnet.agents.coverage.rectangular import RectCamera, coverage_gradient
-from camnet.world_sim.environment import Environment, sample_grid
 from helpers import central_differences
 from matplotlib.path import Path as MplPath
+
+from camnet.agents.coverage.environment import Environment, sample_grid
+from camnet.agents.coverage.rectangular import RectCamera, coverage_gradient
 
 OUTER = np.array([[0, 0], [3.2, 0], [3.2, 2.6], [0, 2.6]], float)
 HOLE = np.array([[1.3, 1.0], [2.0, 1.0], [2.0, 1.6], [1.3, 1.6]], float)
@@ -91,9 +92,8 @@ def test_chain_rule_32_for_a_tied_component(setup, poly):
     """§IV-C, (32): with yaw held on the curve psi = g(x), the derivative of
     H_cnstr(x) = H(x, y, z, g(x)) by central differences matches
     dH/dx + dH/dpsi g'(x) from Theorem 3; the tied yaw has no entry of its own."""
-    from camnet.agents.coverage.agent import constrained_gradient
-
     from camnet.config import TieCfg
+    from camnet.scenarios.coverage.robot import constrained_gradient
 
     env, grid, H = setup
     tie = TieCfg(component="yaw", follows="x", poly=poly)

@@ -3,6 +3,7 @@ form, and how a mesh node adopts it."""
 
 import numpy as np
 import pytest
+
 from camnet.mesh import wire
 from camnet.mesh.links import LinkParams
 from camnet.mesh.node import MeshNode
@@ -90,9 +91,8 @@ def test_roster_robot_ids_are_config_ids():
 
 
 def test_a_robot_removed_while_waiting_for_a_slot_never_joins():
-    from camnet.world_sim.world import World
-
     from camnet.config import load_config
+    from camnet.scenarios.coverage.world import World
 
     cfg = load_config("configs/indoor_coverage.toml", {"events": [], "mesh.slots": 3})
     world = World(cfg, np.random.default_rng(0))

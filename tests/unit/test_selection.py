@@ -1,6 +1,9 @@
 """Algorithm 2 (deterministic), (34) (probabilistic), flooding, and TDMA slots."""
 
 import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+
 from camnet.mesh.selection import (
     importance,
     select_deterministic,
@@ -9,8 +12,6 @@ from camnet.mesh.selection import (
     selection_pmf,
 )
 from camnet.mesh.tdma import TdmaSchedule
-from hypothesis import given
-from hypothesis import strategies as st
 
 
 def line_of_robots(n):

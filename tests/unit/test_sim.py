@@ -8,7 +8,7 @@ import pytest
 from helpers import SHORT_EVENTS, check_stages, check_tables_drop, recorded_entities
 
 from camnet.config import load_config
-from camnet.simrun import run_sim
+from camnet.sim import run_sim
 
 ENTITIES = {"/world/environment", "/world/robots/r1", "/world/robots/r1/fov", "/world/robots/r1/cone",
             "/world/links/r1", "/metrics/team/H", "/metrics/robots/grad_norm/r1", "/mesh/age_s/r1/r2", "/events"}
@@ -54,7 +54,7 @@ def test_partition_isolates_groups(tmp_path):
     events = [{"t_s": 5.0, "action": "partition", "args": ["r1", "r2,r3"]}]
     cfg = short_config(**{"run.duration_s": 12.0, "events": events, "mesh.link.model": "perfect"})
     run_dir = Path(run_sim(cfg, runs_root=tmp_path, quiet=True)["run_dir"])
-    from camnet.runfolder import read_metrics
+    from camnet.runtime.runfolder import read_metrics
 
     rows = read_metrics(run_dir)
     late = 5.0 + cfg.mesh.staleness_s + 2 * cfg.mesh.frame_s(len(cfg.roster))
@@ -67,7 +67,7 @@ def test_partition_isolates_groups(tmp_path):
 def test_every_selection_policy_spreads_states_and_converges(tmp_path, selection):
     cfg = short_config(**{"run.duration_s": 15.0, "events": [], "mesh.selection": selection})
     run_dir = Path(run_sim(cfg, runs_root=tmp_path, quiet=True)["run_dir"])
-    from camnet.runfolder import read_metrics
+    from camnet.runtime.runfolder import read_metrics
 
     rows = read_metrics(run_dir)
     H = [v for _, src, name, v in rows if src == "world" and name == "H"]
@@ -87,7 +87,7 @@ def test_outdoor_rectangular_fov_stages(tmp_path):
     stages = check_stages(run_dir, 3)
     assert [s["n_robots"] for s in stages] == [5, 3, 1]
     assert stages[0]["H_end_over_start"] < 0.5
-    from camnet.runfolder import read_metrics
+    from camnet.runtime.runfolder import read_metrics
 
     rows = read_metrics(run_dir)
     z_last = [v for _, src, name, v in rows if src == "world" and name == "z_m/r1"][-1]
@@ -130,7 +130,7 @@ def test_heterogeneous_team_moves_only_what_it_controls(tmp_path):
     cfg = load_config("configs/outdoor_coverage.toml", {"run.duration_s": 40.0, "events": [], "robots": robots,
                                                          "mesh.entry_airtime_s": 0.25 / 12})
     run_dir = Path(run_sim(cfg, runs_root=tmp_path, quiet=True)["run_dir"])
-    from camnet.runfolder import read_metrics
+    from camnet.runtime.runfolder import read_metrics
 
     rows = read_metrics(run_dir)
 
@@ -159,7 +159,7 @@ def test_tied_component_stays_on_its_curve(tmp_path):
     ]
     cfg = load_config("configs/indoor_coverage.toml", {"run.duration_s": 30.0, "events": [], "robots": robots})
     run_dir = Path(run_sim(cfg, runs_root=tmp_path, quiet=True)["run_dir"])
-    from camnet.runfolder import read_metrics
+    from camnet.runtime.runfolder import read_metrics
 
     rows = read_metrics(run_dir)
 
@@ -182,7 +182,7 @@ def test_corner_cameras_quick(tmp_path):
     s = run_experiment("coverage-corner-cameras", quick=True, runs_root=tmp_path, say=lambda _: None)
     assert s["falls_in_every_stage"] and s["H_final_over_initial"] < 1e-3
     assert s["covered_fraction"][0]["mean"] > 0.97
-    from camnet.runfolder import read_metrics
+    from camnet.runtime.runfolder import read_metrics
 
     trial = next((Path(s["experiment_dir"]) / "trials").iterdir())
     xs = {v for _, src, n, v in read_metrics(trial) if src == "world" and n == "x_m/c2"}
@@ -195,7 +195,7 @@ def test_nonconvex_flyers_and_heterogeneous_team_quick(tmp_path):
     cameras stay in their corners while the team lowers H and sees most of
     the room."""
     from camnet.experiments import run_experiment
-    from camnet.runfolder import read_metrics
+    from camnet.runtime.runfolder import read_metrics
 
     s7 = run_experiment("coverage-nonconvex-5", quick=True, runs_root=tmp_path, say=lambda _: None)
     assert s7["falls_in_every_stage"] and s7["H_final_over_initial"] < 1e-3
@@ -228,7 +228,7 @@ def test_repeated_add_and_remove_never_stalls_the_mesh(tmp_path):
     other robot comes to hold its state, nobody misses a slot, and the team
     re-covers: H falls in every stage, drops when a camera joins and rises
     when one leaves."""
-    from camnet.runfolder import read_events, read_metrics
+    from camnet.runtime.runfolder import read_events, read_metrics
 
     cfg = load_config("configs/indoor_coverage.toml",
                       {"run.duration_s": 75.0, "events": ADD_REMOVE, "mesh.slots": 3})

@@ -9,10 +9,11 @@ import math
 
 import numpy as np
 import pytest
-from camnet.agents.coverage.sixdof import PanTiltCamera, coverage_gradient, rotation, vertices
-from camnet.world_sim.environment import Environment, sample_grid
 from helpers import central_differences
 from matplotlib.path import Path as MplPath
+
+from camnet.agents.coverage.environment import Environment, sample_grid
+from camnet.agents.coverage.sixdof import PanTiltCamera, coverage_gradient, rotation, vertices
 
 OUTER = np.array([[0, 0], [3.2, 0], [3.2, 2.6], [0, 2.6]], float)
 HOLE = np.array([[1.3, 1.0], [2.0, 1.0], [2.0, 1.6], [1.3, 1.6]], float)

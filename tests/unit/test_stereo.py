@@ -6,11 +6,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.linalg import expm
+
 from camnet.agents.stereo.flow import Barriers, expm_so3, goal, psi, psi_gradients, realize, skew
 from camnet.agents.stereo.kf import H, TargetKF, fused_covariance, motion
 from camnet.agents.stereo.nbv import NbvPotential, nbv_step
 from camnet.agents.stereo.rig import StereoRig, quantize
-from scipy.linalg import expm
 
 RIG = StereoRig.from_fov(1.0, 1024.0, 70.0)  # §V: b = 1, 1024 px, 70 deg
 LEARNED_Q = np.array([[0.1297, 0.1267, -0.0882], [0.1267, 0.1355, -0.0819], [-0.0882, -0.0819, 0.6988]])  # §VI-A
@@ -357,7 +358,7 @@ def test_nbv_trace_ends_below_the_square_grid_and_not_above_the_triangular(tmp_p
     grid's (the paper: "extremely poorly") and not above the triangular
     grid's by more than 10 % (the paper: NBV slightly better. Here it is 11 %
     lower on these 20 trials, but the two are level over 40: README)."""
-    from camnet.stereo_experiments import run_grid
+    from camnet.scenarios.stereo.experiments import run_grid
 
     s = run_grid(trials=20, runs_root=tmp_path, say=lambda _: None)
     trace = {m: r["final_trace_m2"]["mean"] for m, r in s["methods"].items()}
@@ -373,7 +374,7 @@ def test_the_barrier_keeps_every_target_in_view_for_a_whole_run(rho):
     supremum camera starting 20 b from five targets in the unit cube keeps
     every one in both images at every one of 120 images, for two seeds."""
     from camnet.agents.stereo.agent import StereoParams
-    from camnet.agents.stereo.sim import run_nbv
+    from camnet.scenarios.stereo.single import run_nbv
     from camnet.world_sim.stereo import make_world
 
     p = StereoParams(rho=rho, start=(-20.0, 0.0, 0.0))

@@ -8,16 +8,16 @@ import json
 
 import numpy as np
 import pytest
-from camnet.agents.stereo.camera import StereoCamera, pose_body
-from camnet.agents.stereo.kf import TargetKF
-from camnet.agents.stereo.sim import run_nbv
-from camnet.agents.stereo.team import MAX_SHARED_TARGETS, Shared, TargetShare, predict, team_estimates
-from camnet.mesh import wire
-from camnet.world_sim.stereo import make_world
 
+from camnet.agents.stereo.kf import TargetKF
+from camnet.agents.stereo.team import MAX_SHARED_TARGETS, Shared, TargetShare, predict, team_estimates
 from camnet.config import ConfigError, load_config
-from camnet.lockstep_sim import LockstepSim, run_lockstep_sim
-from camnet.stereo_config import StereoConfig
+from camnet.mesh import wire
+from camnet.scenarios.stereo.config import StereoConfig
+from camnet.scenarios.stereo.robot import StereoCamera, pose_body
+from camnet.scenarios.stereo.single import run_nbv
+from camnet.sim import LockstepSim, run_lockstep_sim
+from camnet.world_sim.stereo import make_world
 
 TEAM = "configs/stereo_team.toml"
 
@@ -247,7 +247,7 @@ def test_the_world_scores_only_estimates_it_can_believe():
     covariance that is not positive definite (it would score as inside its
     ellipsoid) or a target listed twice is not scored; each is counted and
     published."""
-    from camnet.world_sim.stereo_process import StereoReferee
+    from camnet.scenarios.stereo.world import StereoReferee
 
     ref = StereoReferee(team_cfg())
     truth = ref.truth[0]
@@ -300,7 +300,7 @@ def test_team_run_writes_its_folder(tmp_path):
     sides)."""
     from helpers import recorded_entities
 
-    from camnet.runfolder import read_metrics
+    from camnet.runtime.runfolder import read_metrics
 
     cfg = team_cfg(**{"run.duration_s": 3.0})
     summary = run_lockstep_sim(cfg, runs_root=tmp_path, quiet=True)

@@ -7,10 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy import stats
+
 from camnet.agents.tracking.ekf import JointEKF
 from camnet.agents.tracking.models import Phi_t, Q_t, in_sector, propagate_robot, range_bearing, range_bearing_jacobians
 from camnet.agents.tracking.visibility import Fov, p_detect, p_detect_gradient
-from scipy import stats
 
 SECTOR = Fov(math.pi / 3, 2.5)
 TRIANGLE = Fov(math.pi / 3, 2.5, triangle=True)
@@ -427,8 +428,9 @@ def test_covariance_intersection_with_different_estimates():
     cross-covariance: P - E[e e^T] is positive semidefinite, both exactly
     (e is linear in the two errors) and by Monte Carlo within its error,
     where fusion that assumes independence is not."""
-    from camnet.agents.tracking.fusion import covariance_intersection
     from scipy.optimize import minimize_scalar
+
+    from camnet.agents.tracking.fusion import covariance_intersection
 
     A = np.array([[0.5, 0.1], [0.1, 0.3]])
     B = np.array([[0.2, -0.05], [-0.05, 0.6]])

@@ -8,13 +8,13 @@ import json
 
 import numpy as np
 import pytest
+
 from camnet.agents.tracking.models import Phi_t, Q_t
 from camnet.agents.tracking.team import Shared, adopt_if_better, predict, team_estimate, teammate_pose
-from camnet.mesh import wire
-
 from camnet.config import ConfigError, load_config
-from camnet.lockstep_sim import LockstepSim, run_lockstep_sim
-from camnet.tracking_config import TrackingConfig
+from camnet.mesh import wire
+from camnet.scenarios.tracking.config import TrackingConfig
+from camnet.sim import LockstepSim, run_lockstep_sim
 
 TEAM = "configs/tracking_team.toml"
 
@@ -98,7 +98,7 @@ def test_the_same_estimate_arriving_twice_changes_nothing():
     m, P, _ = team_estimate(own, [(own, 0.0)], 0.5)
     assert np.allclose(m, own.mean) and np.allclose(P, own.cov)
 
-    from camnet.agents.tracking.tracker import TrackerAgent
+    from camnet.scenarios.tracking.robot import TrackerAgent
 
     cfg = team_cfg(**{"mesh.link.loss": 0.0})
     results = []
@@ -189,7 +189,7 @@ def test_team_run_writes_its_folder(tmp_path):
     """The run folder of camnet sim on the team config; the team's
     detections recomputed from the per-robot rows (any robot measured the
     target) agree with the world's."""
-    from camnet.runfolder import read_metrics
+    from camnet.runtime.runfolder import read_metrics
 
     cfg = team_cfg(**{"run.duration_s": 10.0})
     summary = run_lockstep_sim(cfg, runs_root=tmp_path, quiet=True)
@@ -285,9 +285,8 @@ def test_one_tracker_on_the_mesh_runs_exactly_as_the_pure_loop():
     directly): the same seed gives the same target path, estimates and
     detections, step for step."""
     from camnet.agents.tracking.params import TrackingParams
-    from camnet.agents.tracking.sim import run_tracking
-
-    from camnet.tracking_experiments import single_config
+    from camnet.scenarios.tracking.experiments import single_config
+    from camnet.scenarios.tracking.single import run_tracking
 
     p = TrackingParams(steps=120, target_sigma=0.3)
     for method in ("visibility", "potential"):
@@ -319,7 +318,7 @@ def test_team_experiment_quick(tmp_path):
 
 
 def test_readings_that_cannot_be_this_runs_are_dropped_and_leave_the_filter_alone():
-    from camnet.agents.tracking.tracker import TrackerAgent
+    from camnet.scenarios.tracking.robot import TrackerAgent
 
     cfg = team_cfg()
     a = TrackerAgent.create("r1", cfg)

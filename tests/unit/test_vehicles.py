@@ -6,12 +6,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from camnet.config import load_config
+from camnet.sim import run_sim
 from camnet.vehicle_links.frames import LocalFrame
 from camnet.vehicle_links.quad import QuadAutopilot, Result
 from camnet.vehicle_links.vehicles import QUAD_DT_S, QuadVehicle
-
-from camnet.config import load_config
-from camnet.simrun import run_sim
 
 
 def test_enu_ned_by_hand_and_round_trip():

@@ -3,9 +3,10 @@
 import math
 
 import msgpack
-from camnet.mesh import wire
 from hypothesis import given
 from hypothesis import strategies as st
+
+from camnet.mesh import wire
 
 
 def good_air():

@@ -1,0 +1,91 @@
+"""How camnet processes reach each other: Zenoh session configs, and the
+run's key expressions.
+
+Zenoh's defaults bind every interface and find peers by multicast scouting;
+camnet turns both off and uses explicit endpoints (127.0.0.1 unless a config
+says otherwise), with a short transport lease so a frozen process is noticed
+in about a second.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+
+import zenoh
+
+
+def session_config(*, mode: str, endpoint: str, lease_ms: int = 1000) -> zenoh.Config:
+    """A router listens on `endpoint`; a client connects to it."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("scouting/gossip/enabled", "false")
+    conf.insert_json5("listen/endpoints", json.dumps([endpoint] if mode == "router" else []))
+    conf.insert_json5("connect/endpoints", json.dumps([] if mode == "router" else [endpoint]))
+    conf.insert_json5("transport/link/tx/lease", str(lease_ms))
+    conf.insert_json5("transport/link/tx/keep_alive", "4")
+    conf.insert_json5("adminspace/enabled", "false")
+    return conf
+
+
+def open_client(endpoint: str, lease_ms: int) -> zenoh.Session:
+    """A client session to the run's router (use it in a `with` block)."""
+    return zenoh.open(session_config(mode="client", endpoint=endpoint, lease_ms=lease_ms))
+
+
+def free_loopback_endpoint() -> str:
+    """A TCP endpoint on 127.0.0.1 with a port the kernel just handed out."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    return f"tcp/127.0.0.1:{port}"
+
+
+def endpoint_host_port(endpoint: str) -> tuple[str, int]:
+    proto, _, addr = endpoint.partition("/")
+    host, _, port = addr.rpartition(":")
+    if proto != "tcp" or not host or not port.isdigit():
+        raise ValueError(f"expected an endpoint like tcp/127.0.0.1:7447, got {endpoint!r}")
+    return host, int(port)
+
+
+class Keys:
+    """Key expressions of one run, all under camnet/<run_id>/."""
+
+    def __init__(self, run_id: str) -> None:
+        self.root = f"camnet/{run_id}"
+        self.clock = f"{self.root}/clock"
+        self.air_all = f"{self.root}/air/*"
+        self.cmd_all = f"{self.root}/cmd/*"
+        self.telemetry_all = f"{self.root}/telemetry/*"
+        self.world = f"{self.root}/world"
+        self.event = f"{self.root}/event"
+        self.ctl = f"{self.root}/ctl"
+        self.roster = f"{self.root}/roster"
+        self.vehicle = f"{self.root}/vehicle"
+        self.alive_all = f"{self.root}/alive/**"
+
+    def air(self, robot: str) -> str:
+        return f"{self.root}/air/{robot}"
+
+    def sense(self, robot: str) -> str:
+        return f"{self.root}/sense/{robot}"
+
+    def cmd(self, robot: str) -> str:
+        return f"{self.root}/cmd/{robot}"
+
+    def telemetry(self, robot: str) -> str:
+        return f"{self.root}/telemetry/{robot}"
+
+    def alive(self, role: str, name: str = "") -> str:
+        return f"{self.root}/alive/{role}" + (f"/{name}" if name else "")
+
+    @staticmethod
+    def parse_alive(key: str) -> tuple[str, str, int]:
+        """(role, name, incarnation) of a liveliness key camnet/<run>/alive/<role>[/<name>[/<joined>]]
+        (incarnation 0 where it has none)."""
+        parts = key.split("/")
+        name = parts[4] if len(parts) > 4 else ""
+        incarnation = int(parts[5]) if len(parts) > 5 and parts[5].isdigit() else 0
+        return parts[3], name, incarnation

@@ -1,0 +1,294 @@
+"""The config types every scenario shares, and how a config file is read.
+
+A scenario's config is one frozen pydantic model (`Team` plus the scenario's
+own tables) loaded from a TOML file; pydantic does the validation, so an
+unknown or misspelled key, a wrong type or an out-of-range value is an error
+that names the key and the file. Which model a file selects is the
+registry's business (`camnet.registry.load_config`); this module only knows
+the shared parts: [run], [mesh], [zenoh], [[events]] and the team's TDMA
+slot table.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Any, Literal, TypeVar
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from camnet.mesh.links import LinkParams
+from camnet.mesh.node import MeshNode
+from camnet.mesh.roster import FREE
+
+ROBOT_ID = r"^[A-Za-z0-9_-]{1,32}$"
+LINK_EVENTS = ("cut", "restore", "partition", "heal")  # carried out by every agent's link emulator
+ROBOT_EVENTS = ("remove", "kill", "freeze", "cut", "restore")  # name a robot of the team
+EVENTS = ("remove", "kill", "freeze", "add", *LINK_EVENTS)
+
+
+class ConfigError(ValueError):
+    """A config file that cannot be used; the message names file and key."""
+
+
+class Strict(BaseModel):
+    """Frozen, and an unknown key is an error."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class RunCfg(Strict):
+    name: str = "run"
+    seed: int = 0
+    duration_s: float = Field(60.0, gt=0)
+    time_scale: float = Field(1.0, gt=0, description="world seconds per wall second in `camnet up`")
+
+
+class LinkCfg(Strict):
+    model: Literal["perfect", "bernoulli", "range", "gilbert_elliott"] = "perfect"
+    loss: float = Field(0.0, ge=0, le=1)
+    range_m: float = Field(math.inf, gt=0)
+    ge_p_good_bad: float = Field(0.05, ge=0, le=1)
+    ge_p_bad_good: float = Field(0.3, ge=0, le=1)
+    ge_loss_good: float = Field(0.0, ge=0, le=1)
+    ge_loss_bad: float = Field(0.8, ge=0, le=1)
+    latency_s: float = Field(0.0, ge=0)
+    jitter_s: float = Field(0.0, ge=0)
+
+    def params(self) -> LinkParams:
+        return LinkParams(**self.model_dump())
+
+
+class MeshCfg(Strict):
+    slots: int | None = Field(None, ge=1, description="TDMA slots per frame; default: the robots plus one per "
+                              "[[events]] add")
+    selection: Literal["deterministic", "probabilistic", "flooding"] = "deterministic"
+    slot_len: int = Field(3, ge=1, description="gamma: state estimates per slot (flooding: n)")
+    entry_airtime_s: float = Field(0.04, gt=0, description="air time of one state estimate [s; world clock]")
+    staleness_s: float = Field(2.0, gt=0)
+    link: LinkCfg = LinkCfg()
+
+    def slot_entries(self, n_robots: int) -> int:
+        """gamma: simple flooding sends the whole table, so its slot is n long (§VI-A)."""
+        return n_robots if self.selection == "flooding" else self.slot_len
+
+    def frame_s(self, n_robots: int) -> float:
+        """TDMA frame length [s]: n slots of gamma estimates each."""
+        return n_robots * self.slot_entries(n_robots) * self.entry_airtime_s
+
+
+class ZenohCfg(Strict):
+    router_endpoint: str = Field("", description="tcp/127.0.0.1:PORT; empty picks a free port")
+    lease_ms: int = Field(1000, ge=100)
+
+
+class EventCfg(Strict):
+    """Something that happens to the run at world time t_s: a robot removed,
+    killed, frozen or added, a link cut or restored, a partition or a heal."""
+
+    t_s: float = Field(ge=0)
+    action: Literal["remove", "kill", "freeze", "cut", "restore", "partition", "heal", "add"]
+    robot: str = ""
+    args: list[str] = []
+    at: list[float] | None = Field(None, min_length=3, max_length=6, description="add: the new robot's start")
+    controls: list[Literal["x", "y", "z", "yaw", "pan", "tilt"]] | None = Field(
+        None, description="add: what the new robot moves (default all)")
+
+    def ctl_args(self) -> list[str]:
+        """The args of this event's ctl request (an add's start and controls)."""
+        if self.action != "add" or self.at is None:
+            return list(self.args)
+        return [f"at={','.join(repr(v) for v in self.at)}"] + (
+            [f"controls={','.join(self.controls)}"] if self.controls else [])
+
+
+class Team:
+    """What the runtime (launcher, world, agents, monitor, sim runner) needs
+    of any scenario's config: `scenario`, `run`, `robots` (each with an
+    `id`), `events`, `mesh` and `zenoh`; the TDMA slot table they imply; and
+    which events and run-time requests the scenario takes.
+
+    A scenario's config model derives from `Team` and `Strict`."""
+
+    scenario: str
+    run: RunCfg
+    robots: list[Any]
+    events: list[EventCfg]
+    mesh: MeshCfg
+    zenoh: ZenohCfg
+
+    EVENTS: tuple[str, ...] = EVENTS  # the [[events]] actions (and `camnet inject` requests) the scenario takes
+
+    @property
+    def tick_s(self) -> float:
+        """The world clock's tick [s]: the world publishes and moves this often."""
+        raise NotImplementedError
+
+    @property
+    def roster(self) -> list[str]:
+        """The robots at the start, in slot order."""
+        return [r.id for r in self.robots]
+
+    @property
+    def all_robot_ids(self) -> list[str]:
+        """The start roster, then robots [[events]] add, each once."""
+        out = self.roster
+        for ev in self.events:
+            if ev.action == "add" and ev.robot not in out:
+                out.append(ev.robot)
+        return out
+
+    @property
+    def n_slots(self) -> int:
+        """TDMA slots per frame (fixed for the run: the frame does not change
+        length when the team does)."""
+        if self.mesh.slots is not None:
+            return self.mesh.slots
+        return len(self.robots) + sum(ev.action == "add" for ev in self.events)
+
+    def initial_slots(self) -> list[str]:
+        """Owner per TDMA slot at the start: the roster in order, then free slots."""
+        return self.roster + [FREE] * (self.n_slots - len(self.robots))
+
+    def mesh_node(self, robot_id: str) -> MeshNode:
+        """A robot's mesh node as [mesh] configures it, from the config's slot
+        table (a robot added later gets its slot from the world's roster)."""
+        m = self.mesh
+        return MeshNode.create(robot_id, self.initial_slots(), selection=m.selection,
+                               slot_len=m.slot_entries(self.n_slots), frame_s=m.frame_s(self.n_slots),
+                               staleness_s=m.staleness_s, link=m.link.params(), seed=self.run.seed)
+
+    def check_events(self) -> None:
+        """Raise ValueError for an event the scenario does not take, one that
+        names a robot the team never has, or fewer TDMA slots than robots."""
+        ids = self.roster
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"robot ids must be unique: {ids}")
+        for ev in self.events:
+            if ev.action not in self.EVENTS:
+                raise ValueError(f"event at t_s={ev.t_s}: {ev.action!r} is not available in a {self.scenario} "
+                                 f"scenario (one of {', '.join(self.EVENTS)})")
+            if ev.action in ROBOT_EVENTS and ev.robot not in self.all_robot_ids:
+                raise ValueError(f"event at t_s={ev.t_s} names unknown robot {ev.robot!r}")
+        if self.mesh.slots is not None and self.mesh.slots < len(self.robots):
+            raise ValueError(f"mesh.slots = {self.mesh.slots} is fewer than the {len(self.robots)} robots")
+
+    def check_request(self, action: str, robot: str, args: list[str]) -> None:
+        """Raise ValueError, with the reason, for a run-time request
+        (`camnet inject`) this scenario cannot carry out."""
+        if action not in self.EVENTS:
+            raise ValueError(f"{action} is not available in a {self.scenario} run (one of {', '.join(self.EVENTS)})")
+        if action == "add":
+            self.added_robot(robot, args)
+
+    def added_robot(self, robot_id: str, args: list[str]) -> Any:
+        """The robot an `add` request brings; raises ValueError naming what
+        is wrong (scenarios without joins refuse every add)."""
+        raise ValueError(f"add is not available in a {self.scenario} run")
+
+
+class SteppedTeam(Team):
+    """What the configs of stepped scenarios share: the scenario's own table
+    (`section`, named like the scenario) with `dt`, `method` and `lockstep`;
+    robots with an optional own `method`; the run's length in steps; events
+    without joins."""
+
+    EVENTS = tuple(e for e in EVENTS if e != "add")
+
+    @property
+    def section(self) -> Any:
+        return getattr(self, self.scenario)
+
+    @property
+    def dt(self) -> float:
+        return float(self.section.dt)
+
+    @property
+    def tick_s(self) -> float:
+        return self.dt
+
+    @property
+    def steps(self) -> int:
+        return int(round(self.run.duration_s / self.dt))
+
+    def robot(self, robot_id: str) -> Any:
+        for r in self.robots:
+            if r.id == robot_id:
+                return r
+        raise KeyError(f"robot {robot_id!r} is not in the config (roster {self.roster})")
+
+    def method(self, robot_id: str) -> str:
+        return str(self.robot(robot_id).method or self.section.method)
+
+    def check_team(self, step: str) -> None:
+        """Raise ValueError for what no stepped run can use: `check_events`,
+        and a run shorter than one `step`."""
+        self.check_events()
+        if self.steps < 1:
+            raise ValueError(f"run.duration_s = {self.run.duration_s} is shorter than one {step} "
+                             f"({self.scenario}.dt = {self.dt})")
+
+
+def format_error(err: ValidationError, source: str) -> str:
+    """pydantic's errors as lines `key: message` under the file's name."""
+    lines = [f"{source}: invalid config"]
+    for e in err.errors():
+        key = ".".join(str(p) for p in e["loc"]) or "(top level)"
+        msg = "unknown key" if e["type"] == "extra_forbidden" else e["msg"]
+        lines.append(f"  {key}: {msg}")
+    return "\n".join(lines)
+
+
+def set_key(data: dict[str, Any], dotted: str, value: Any) -> None:
+    """Apply an override like 'run.duration_s' = 30 to raw config data."""
+    node = data
+    *parents, leaf = dotted.split(".")
+    for p in parents:
+        node = node.setdefault(p, {})
+        if not isinstance(node, dict):
+            raise ConfigError(f"override {dotted!r}: {p!r} is not a table")
+    node[leaf] = value
+
+
+def read_toml(path: str | Path, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """A config file's raw data with dotted-key overrides applied."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such config file") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{path}: not valid TOML: {err}") from None
+    for key, value in (overrides or {}).items():
+        set_key(data, key, value)
+    return data
+
+
+M = TypeVar("M", bound=BaseModel)
+
+
+def parse(model: type[M], data: dict[str, Any], source: str = "<config>") -> M:
+    """Validate raw config data as `model`; ConfigError names file and keys."""
+    try:
+        return model.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(format_error(err, source)) from None
+
+
+def load(model: type[M], path: str | Path, overrides: dict[str, Any] | None = None) -> M:
+    """Read a TOML file as `model` (a scenario that knows its own model)."""
+    return parse(model, read_toml(path, overrides), str(path))
+
+
+def shipped_config(name: str) -> Path:
+    """A scenario file that ships with camnet (configs/NAME): inside the
+    installed package (camnet/configs/), or in the checkout's configs/ for an
+    editable install."""
+    import camnet
+
+    package = Path(camnet.__file__).resolve().parent
+    for folder in (package / "configs", package.parent / "configs"):
+        if (folder / name).is_file():
+            return folder / name
+    raise ConfigError(f"{name}: not among the configs shipped with camnet (looked in {package / 'configs'})")
