@@ -260,8 +260,7 @@ def bench_stereo(images: int = 40) -> list[dict]:
     team objective: fusion of two teammates' estimates each image), the
     supremum method and the straight baseline. The first 5 images (filters
     starting) are left out."""
-    from camnet.config import load_config
-    from camnet.sim import LockstepSim
+    from camnet.registry import load_config
 
     rows = []
     base = load_config(ROOT / "configs" / "stereo_team.toml")

@@ -1,8 +1,8 @@
 """Every process `camnet up` starts, by role:
 
-    python -m camnet.roles world   --config C --run-id R --endpoint E [--vehicle-url ROBOT=URL ...]
-    python -m camnet.roles agent   --config C --run-id R --endpoint E --robot ID [--controls X,Y] [--joined V]
-    python -m camnet.roles monitor --config C --run-id R --endpoint E --run-dir D [--grpc-port P]
+    python -m camnet.roles --run-id R --endpoint E world   --config C [--vehicle-url ROBOT=URL ...]
+    python -m camnet.roles --run-id R --endpoint E agent   --config C --robot ID [--controls X,Y] [--joined V]
+    python -m camnet.roles --run-id R --endpoint E monitor --config C --run-dir D [--grpc-port P]
 
 Each reads the run folder's resolved config, finds its scenario in the
 registry, opens its own Zenoh client session and runs the scenario's side
@@ -23,6 +23,8 @@ from camnet.runtime.proc import stop_event
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m camnet.roles", description="A process of a `camnet up` run.")
+    p.add_argument("--run-id", required=True)
+    p.add_argument("--endpoint", required=True, help="the run's Zenoh router, e.g. tcp/127.0.0.1:7447")
     roles = p.add_subparsers(dest="role", required=True)
     world = roles.add_parser("world", help="the world: truth, clock, roster")
     world.add_argument("--vehicle-url", action="append", default=[], metavar="ROBOT=URL",
@@ -37,8 +39,6 @@ def parser() -> argparse.ArgumentParser:
     monitor.add_argument("--grpc-port", type=int, default=None)
     for sp in (world, agent, monitor):
         sp.add_argument("--config", type=Path, required=True, help="the run folder's resolved config.toml")
-        sp.add_argument("--run-id", required=True)
-        sp.add_argument("--endpoint", required=True, help="the run's Zenoh router, e.g. tcp/127.0.0.1:7447")
     return p
 
 

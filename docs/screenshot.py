@@ -17,7 +17,7 @@ sys.path.insert(0, str(ROOT))
 from playwright.sync_api import sync_playwright  # noqa: E402
 
 from camnet.browser import CHROMIUM, CHROMIUM_ARGS, VIEWPORT, colour_pixels, served, settle  # noqa: E402
-from camnet.config import load_config  # noqa: E402
+from camnet.registry import load_config  # noqa: E402
 from camnet.runtime.recorder import Q_OUTLINE  # noqa: E402
 from camnet.sim import run_sim  # noqa: E402
 
@@ -26,12 +26,11 @@ def main(which: str = "coverage") -> None:
     with tempfile.TemporaryDirectory() as tmp:
         if which in ("tracking", "stereo"):
             from camnet.runtime.recorder import PALETTE
-            from camnet.sim import run_lockstep_sim
 
             name, overrides = ("tracking_team", {"run.duration_s": 30.0}) if which == "tracking" else \
                 ("stereo_team", {})
             cfg = load_config(ROOT / "configs" / f"{name}.toml", overrides)
-            run_dir = Path(run_lockstep_sim(cfg, runs_root=Path(tmp), quiet=True)["run_dir"])
+            run_dir = Path(run_sim(cfg, runs_root=Path(tmp), quiet=True)["run_dir"])
             out, color = ROOT / "docs" / "experiments" / f"{name.replace('_', '-')}-rerun.png", PALETTE[0]
         else:
             cfg = load_config(ROOT / "configs" / "indoor_coverage.toml")

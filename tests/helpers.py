@@ -14,12 +14,19 @@ import numpy as np
 import psutil
 from rerun.chunk import RrdReader
 
+from camnet import registry
 from camnet.runtime.runfolder import read_events, read_metrics
+from camnet.sim import SimRun
 
 SHORT_EVENTS = [
     {"t_s": 20.0, "action": "remove", "robot": "r3"},
     {"t_s": 40.0, "action": "remove", "robot": "r2"},
 ]
+
+
+def simulate(cfg) -> SimRun:
+    """cfg as an in-process run to step by hand (`start`, `tick`), no recording."""
+    return SimRun(cfg, registry.of(cfg))
 
 
 def recorded_entities(rrd: Path) -> set[str]:

@@ -17,8 +17,9 @@ import pytest
 from rerun.chunk import RrdReader
 
 from camnet.browser import CHROMIUM, CHROMIUM_ARGS, VIEWPORT, colour_pixels, served, settle
-from camnet.config import load_config
-from camnet.runtime.recorder import H_LINE, Q_OUTLINE, robot_color
+from camnet.registry import load_config
+from camnet.runtime.recorder import robot_color
+from camnet.scenarios.coverage.recorder import H_LINE, Q_OUTLINE
 from camnet.sim import run_sim
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from helpers import check_tables_drop, left_times, recorded_entities
 
-from camnet.config import load_config
+from camnet.registry import load_config
 from camnet.runtime.runfolder import read_metrics
 
 pytestmark = pytest.mark.integration
@@ -64,7 +64,7 @@ def test_stereo_experiment_in_up_mode_matches_sim_mode(tmp_path):
     """`camnet experiment nbv-static-2d --mode up --quick --trials 1` (each
     run a `camnet up` of one camera in lockstep) gives the figures of the
     same in sim mode: the same targets, images and poses."""
-    from camnet.scenarios.stereo.experiments import run_experiment
+    from camnet.experiments import run_experiment
 
     up = run_experiment("nbv-static-2d", mode="up", quick=True, trials=1, runs_root=tmp_path, say=lambda s: None)
     sim = run_experiment("nbv-static-2d", mode="sim", quick=True, trials=1, runs_root=tmp_path, say=lambda s: None)

@@ -8,11 +8,10 @@ import json
 
 import numpy as np
 import pytest
-from helpers import check_tables_drop, left_times, recorded_entities
+from helpers import check_tables_drop, left_times, recorded_entities, simulate
 
-from camnet.config import load_config
+from camnet.registry import load_config
 from camnet.runtime.runfolder import read_metrics
-from camnet.sim import LockstepSim
 
 pytestmark = pytest.mark.integration
 CONFIG = "configs/tracking_team.toml"
@@ -52,12 +51,12 @@ def test_trackers_over_processes_share_estimates_and_survive_a_removal_and_a_kil
     # camnet sim draws for the seed.
     rows = read_metrics(run.run_dir)
     up_x = [v for _, src, name, v in sorted(rows) if src == "world" and name == "target_x_m/t1"]
-    sim = LockstepSim(cfg)
+    sim = simulate(cfg)
     sim.start()
     sim_x = []
     for _ in range(cfg.steps):
-        sim.step()
-        sim_x.append(sim.ref.world.target[0])
+        sim.tick()
+        sim_x.append(sim.world.world.target[0])
     assert len(up_x) == 50 and np.allclose(up_x, sim_x, atol=1e-9)
     # the trackers heard each other: r1 held r2's and r3's estimates while they were there
     ages = {name for _, src, name, _ in rows if src == "r1" and name.startswith("age/")}
@@ -71,10 +70,10 @@ def test_visibility_experiment_in_up_mode_matches_sim_mode(tmp_path):
     (each run a `camnet up` of one tracker) against the same in sim mode:
     same seeds, so the same target paths; beta and the first loss agree
     within what a late control (held for one step) can change."""
-    from camnet.scenarios.tracking.experiments import run_sweep
+    from camnet.experiments import run_experiment
 
-    up = run_sweep("visibility-aperture", mode="up", quick=True, trials=1, runs_root=tmp_path, say=lambda s: None)
-    sim = run_sweep("visibility-aperture", mode="sim", quick=True, trials=1, runs_root=tmp_path, say=lambda s: None)
+    up = run_experiment("visibility-aperture", mode="up", quick=True, trials=1, runs_root=tmp_path, say=lambda s: None)
+    sim = run_experiment("visibility-aperture", mode="sim", quick=True, trials=1, runs_root=tmp_path, say=lambda s: None)
     assert up["mode"] == "up" and len(up["settings"]) == 2
     for a, b in zip(up["settings"], sim["settings"]):
         for m in ("visibility", "potential"):

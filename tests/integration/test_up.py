@@ -24,7 +24,7 @@ from helpers import (
     recorded_entities,
 )
 
-from camnet.config import load_config
+from camnet.registry import load_config
 from camnet.runtime.runfolder import read_events, read_metrics
 
 pytestmark = pytest.mark.integration

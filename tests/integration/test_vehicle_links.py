@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 from helpers import recorded_entities
 
-from camnet.config import load_config
+from camnet.registry import load_config
 from camnet.runtime.runfolder import read_events, read_metrics
 from camnet.sim import run_sim
 from camnet.vehicle_links.frames import LocalFrame

@@ -4,7 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from camnet.config import ConfigError, load_config
+from camnet.registry import load_config
+from camnet.runtime.config import ConfigError
 
 CONFIGS = sorted(Path("configs").glob("*.toml"))
 

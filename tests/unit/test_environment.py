@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from camnet.agents.coverage.environment import Bump, Environment, Raster, sample_grid
-from camnet.config import ConfigError, load_config
-from camnet.scenarios.coverage.world import environment_from_config
+from camnet.registry import load_config
+from camnet.runtime.config import ConfigError
 
 SQUARE = np.array([[0, 0], [4, 0], [4, 4], [0, 4]], float)
 HOLE = np.array([[1, 1], [2, 1], [2, 2], [1, 2]], float)
@@ -36,7 +36,7 @@ def test_importance_from_config(tmp_path):
         "world.environment.bumps": [{"center": [1.5, 1.0], "sigma_m": 0.3, "peak": 5.0}],
         "world.environment.raster": {"values": [[1.0, 2.0]], "origin": [0.0, 0.0], "cell_m": 1.0},
     })
-    env = environment_from_config(cfg)
+    env = cfg.environment()
     assert env.phi_at(np.array([[1.5, 0.5]]))[0] == pytest.approx(1.0 + 2.0 + 5.0 * np.exp(-0.25 / 0.18))
     with pytest.raises(ConfigError, match="rectangular"):
         load_config("configs/indoor_coverage.toml",

@@ -92,8 +92,8 @@ def test_chain_rule_32_for_a_tied_component(setup, poly):
     """§IV-C, (32): with yaw held on the curve psi = g(x), the derivative of
     H_cnstr(x) = H(x, y, z, g(x)) by central differences matches
     dH/dx + dH/dpsi g'(x) from Theorem 3; the tied yaw has no entry of its own."""
-    from camnet.config import TieCfg
-    from camnet.scenarios.coverage.robot import constrained_gradient
+    from camnet.agents.coverage.models import constrained_gradient
+    from camnet.scenarios.coverage.config import TieCfg
 
     env, grid, H = setup
     tie = TieCfg(component="yaw", follows="x", poly=poly)

@@ -91,7 +91,7 @@ def test_roster_robot_ids_are_config_ids():
 
 
 def test_a_robot_removed_while_waiting_for_a_slot_never_joins():
-    from camnet.config import load_config
+    from camnet.registry import load_config
     from camnet.scenarios.coverage.world import World
 
     cfg = load_config("configs/indoor_coverage.toml", {"events": [], "mesh.slots": 3})

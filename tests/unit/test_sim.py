@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from helpers import SHORT_EVENTS, check_stages, check_tables_drop, recorded_entities
 
-from camnet.config import load_config
+from camnet.registry import load_config
 from camnet.sim import run_sim
 
 ENTITIES = {"/world/environment", "/world/robots/r1", "/world/robots/r1/fov", "/world/robots/r1/cone",

@@ -358,9 +358,9 @@ def test_nbv_trace_ends_below_the_square_grid_and_not_above_the_triangular(tmp_p
     grid's (the paper: "extremely poorly") and not above the triangular
     grid's by more than 10 % (the paper: NBV slightly better. Here it is 11 %
     lower on these 20 trials, but the two are level over 40: README)."""
-    from camnet.scenarios.stereo.experiments import run_grid
+    from camnet.experiments import run_experiment
 
-    s = run_grid(trials=20, runs_root=tmp_path, say=lambda _: None)
+    s = run_experiment("nbv-grid-heuristic", trials=20, runs_root=tmp_path, say=lambda _: None)
     trace = {m: r["final_trace_m2"]["mean"] for m, r in s["methods"].items()}
     travel = {m: r["travel_m"]["mean"] for m, r in s["methods"].items()}
     assert travel["supremum"] <= min(travel["grid-square"], travel["grid-triangle"])

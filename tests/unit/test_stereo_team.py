@@ -8,15 +8,18 @@ import json
 
 import numpy as np
 import pytest
+from helpers import simulate
 
 from camnet.agents.stereo.kf import TargetKF
 from camnet.agents.stereo.team import MAX_SHARED_TARGETS, Shared, TargetShare, predict, team_estimates
-from camnet.config import ConfigError, load_config
 from camnet.mesh import wire
+from camnet.registry import load_config
+from camnet.runtime.config import ConfigError
 from camnet.scenarios.stereo.config import StereoConfig
-from camnet.scenarios.stereo.robot import StereoCamera, pose_body
+from camnet.scenarios.stereo.messages import CODEC, pose_body
+from camnet.scenarios.stereo.robot import StereoCamera
 from camnet.scenarios.stereo.single import run_nbv
-from camnet.sim import LockstepSim, run_lockstep_sim
+from camnet.sim import run_sim
 from camnet.world_sim.stereo import make_world
 
 TEAM = "configs/stereo_team.toml"
@@ -49,16 +52,16 @@ def test_stereo_config_is_checked_key_by_key():
 def test_stereo_messages_are_validated():
     drops = wire.DropCounter()
     pose = pose_body(np.zeros(3), np.eye(3))
-    ok = wire.decode(wire.encode("stereo_sense", "world", 1.0, step=3, pose=pose, pixels=[[0.0, 10.0, 2.0, -4.0]]),
+    ok = CODEC.decode(CODEC.encode("stereo_sense", "world", 1.0, step=3, pose=pose, pixels=[[0.0, 10.0, 2.0, -4.0]]),
                      drops)
     assert ok is not None and ok.body["pixels"] == [[0.0, 10.0, 2.0, -4.0]]
     for body in [{"step": 3, "pose": pose[:9], "pixels": []},  # not a pose
                  {"step": 3, "pose": pose, "pixels": [[-1.0, 1.0, 0.0, 0.0]]},  # no such target
                  {"step": 3, "pose": pose, "pixels": [[0.5, 1.0, 0.0, 0.0]]},
                  {"step": 3, "pose": pose, "pixels": [[0.0, float("nan"), 0.0, 0.0]]}]:
-        assert wire.decode(wire.encode("stereo_sense", "world", 1.0, **body), drops) is None
+        assert CODEC.decode(CODEC.encode("stereo_sense", "world", 1.0, **body), drops) is None
     assert drops.total == 4
-    assert wire.decode(wire.encode("stereo_drive", "c1", 1.0, step=1, pose=pose, estimates=[[0.0] * 9], team=[]),
+    assert CODEC.decode(CODEC.encode("stereo_drive", "c1", 1.0, step=1, pose=pose, estimates=[[0.0] * 9], team=[]),
                        drops) is None
 
 
@@ -141,12 +144,12 @@ def test_a_frame_heard_twice_changes_no_team_estimate():
     recomputed from it: c2 hearing c1's frame a second time (relayed, or
     the same frame again) fuses c1's estimate once, not twice."""
     cfg = team_cfg(**{"mesh.link.loss": 0.0})
-    sim = LockstepSim(cfg)
+    sim = simulate(cfg)
     sim.start()
     for _ in range(3):
-        sim.step()
-    c1, c2 = sim.agents["c1"], sim.agents["c2"]
-    t = sim.ref.t_s
+        sim.tick()
+    c1, c2 = sim.robots["c1"], sim.robots["c2"]
+    t = sim.world.t_s
     frame = None
     tau = t
     while frame is None:
@@ -206,14 +209,14 @@ def test_one_camera_on_the_mesh_runs_exactly_as_the_pure_loop():
         cfg = team_cfg(**{"run.seed": 4, "run.duration_s": 3.0, "stereo.method": method,
                           "robots": [{"id": "c1", "start": [-15.0, 0.0, 0.0], "look": look}]})
         pure = run_nbv(cfg.params("c1"), method, make_world("static", p.rig(), 4, n=5, dt=p.dt), cfg.steps + 1)
-        sim = LockstepSim(cfg)
+        sim = simulate(cfg)
         sim.start()
-        poses = [sim.ref.poses["c1"][0].copy()]
+        poses = [sim.world.poses["c1"][0].copy()]
         for _ in range(cfg.steps):
-            sim.step()
-            poses.append(sim.ref.poses["c1"][0].copy())
+            sim.tick()
+            poses.append(sim.world.poses["c1"][0].copy())
         assert np.allclose(np.array(poses), np.array(pure.poses), atol=1e-12, rtol=0)
-        own = sim.ref.scores["c1"]["own"]  # of the last image: its estimates came with the reply
+        own = sim.world.scores["c1"]["own"]  # of the last image: its estimates came with the reply
         assert own.error == pytest.approx(pure.error[-1], rel=1e-9)
 
 
@@ -221,7 +224,7 @@ def test_readings_that_cannot_be_this_runs_are_dropped():
     cfg = team_cfg()
     cam = StereoCamera.create("c1", cfg)
     good = {"step": 0, "pose": pose_body(np.array([-15.0, 0, 0]), np.eye(3)), "pixels": [[0.0, 30.0, 20.0, 1.0]]}
-    assert cam.answer(0.0, good) is not None
+    assert cam.on_sense(0.0, good) is not None
     skew = np.eye(3)
     skew[0, 1] = 0.1
     for body, reason in [(good, "sense_step_not_new"),
@@ -230,16 +233,16 @@ def test_readings_that_cannot_be_this_runs_are_dropped():
                          ({**good, "step": 1, "pixels": [[0.0, 600.0, 20.0, 1.0]]}, "sense_pixels_off_image"),
                          ({**good, "step": 1, "pixels": [[0.0, 30.0, 20.0, 1.0], [0.0, 31.0, 20.0, 1.0]]},
                           "sense_duplicate_target")]:
-        assert cam.answer(0.1, body) is None
+        assert cam.on_sense(0.1, body) is None
         assert cam.node.stats.wire_drops.by_reason[reason] == 1
     assert set(cam.core.kfs) == {0}
-    assert cam.answer(0.1, {**good, "step": 1, "pixels": [[1.0, 20.0, 20.0, 1.0]]}) is not None  # no disparity
+    assert cam.on_sense(0.1, {**good, "step": 1, "pixels": [[1.0, 20.0, 20.0, 1.0]]}) is not None  # no disparity
     assert cam.no_disparity == 1 and set(cam.core.kfs) == {0}
     # the bounds are half the image plus rounding, and the run's calibration error
-    assert cam.answer(0.2, {**good, "step": 2, "pixels": [[0.0, 30.0, 20.0, 520.0]]}) is None  # y off the image
+    assert cam.on_sense(0.2, {**good, "step": 2, "pixels": [[0.0, 30.0, 20.0, 520.0]]}) is None  # y off the image
     assert cam.node.stats.wire_drops.by_reason["sense_pixels_off_image"] == 2
     skewed = StereoCamera.create("c1", team_cfg(**{"stereo.distortion": [0.0, 1.0, 0.02]}))
-    assert skewed.answer(0.0, {**good, "pixels": [[0.0, 30.0, 20.0, 520.0]]}) is not None  # within its skew
+    assert skewed.on_sense(0.0, {**good, "pixels": [[0.0, 30.0, 20.0, 520.0]]}) is not None  # within its skew
 
 
 def test_the_world_scores_only_estimates_it_can_believe():
@@ -254,16 +257,17 @@ def test_the_world_scores_only_estimates_it_can_believe():
     pose = pose_body(np.array([-15.0, 0, 0]), np.eye(3))
     far = [0.0, *(truth[0] + 100.0), -1.0, 0.0, 0.0, -1.0, 0.0, -1.0]  # 173 b off, covariance -I
     good = [1.0, *truth[1], 1.0, 0.0, 0.0, 1.0, 0.0, 1.0]
-    ref.on_drive("c1", {"step": 0, "pose": pose, "estimates": [far, good], "team": [good, good]})
+    ref.on_reply("c1", {"step": 0, "pose": pose, "estimates": [far, good], "team": [good, good]})
     assert ref.rejected == {"drive_not_a_covariance": 1, "drive_duplicate_target": 1}
     own = ref.scores["c1"]["own"]
     assert own.targets == 1 and own.error == pytest.approx(0.0) and "team" not in ref.scores["c1"]
     skew = np.eye(3)
     skew[0, 1] = 0.1
-    ref.on_drive("c2", {"step": 0, "pose": pose_body(np.zeros(3), skew), "estimates": [], "team": []})
+    ref.on_reply("c2", {"step": 0, "pose": pose_body(np.zeros(3), skew), "estimates": [], "team": []})
     assert ref.rejected["drive_pose_not_a_rotation"] == 1 and "c2" not in ref.wanted
     _, world = ref.step()
-    assert wire.decode(world, wire.DropCounter()).body["metrics"]["rejected_drives"] == 3
+    assert wire.decode(wire.encode("world", "world", ref.t_s, **world), wire.DropCounter()).body["metrics"][
+        "rejected_drives"] == 3
 
 
 def test_a_camera_that_sees_nothing_knows_the_targets_through_the_mesh():
@@ -276,17 +280,17 @@ def test_a_camera_that_sees_nothing_knows_the_targets_through_the_mesh():
     seen = {}
     for loss in (0.0, 1.0):
         cfg = team_cfg(**{"run.duration_s": 4.0, "robots": robots, "mesh.link.loss": loss})
-        sim = LockstepSim(cfg)
+        sim = simulate(cfg)
         sim.start()
         first_team, first_seen = None, None
         for k in range(cfg.steps):
-            sim.step()
-            c2 = sim.agents["c2"]
+            sim.tick()
+            c2 = sim.robots["c2"]
             if first_team is None and c2.team and len(c2.team) == 5:
                 first_team = k
-                errs = [np.linalg.norm(e.mean - sim.ref.world.targets[i]) for i, e in c2.team.items()]
+                errs = [np.linalg.norm(e.mean - sim.world.world.targets[i]) for i, e in c2.team.items()]
                 assert not c2.core.kfs and max(errs) < 1.0
-            if first_seen is None and sim.ref.seen["c2"] > 0:
+            if first_seen is None and sim.world.seen["c2"] > 0:
                 first_seen = k
         seen[loss] = (first_team, first_seen)
     assert seen[0.0][0] is not None and seen[0.0][0] < 5 and seen[0.0][1] is not None
@@ -303,7 +307,7 @@ def test_team_run_writes_its_folder(tmp_path):
     from camnet.runtime.runfolder import read_metrics
 
     cfg = team_cfg(**{"run.duration_s": 3.0})
-    summary = run_lockstep_sim(cfg, runs_root=tmp_path, quiet=True)
+    summary = run_sim(cfg, runs_root=tmp_path, quiet=True)
     run_dir = tmp_path / summary["run_id"]
     on_disk = json.loads((run_dir / "summary.json").read_text())
     assert set(on_disk["robots"]) == {"c1", "c2", "c3"} and on_disk["late_replies"] == 0

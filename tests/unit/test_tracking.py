@@ -261,7 +261,7 @@ def test_tracking_experiment_parameters_are_checked(tmp_path):
         run_experiment("visibility-single", quick=True, runs_root=tmp_path, params={"sigma": 0.2})
     with pytest.raises(ValueError, match="expected a float"):
         run_experiment("visibility-single", quick=True, runs_root=tmp_path, params={"target_sigma": "fast"})
-    with pytest.raises(ValueError, match="for the visibility"):
+    with pytest.raises(ValueError, match="coverage-corner-cameras takes none"):
         run_experiment("coverage-corner-cameras", quick=True, runs_root=tmp_path, params={"gain": 1.0})
 
 

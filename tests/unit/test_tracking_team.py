@@ -8,13 +8,16 @@ import json
 
 import numpy as np
 import pytest
+from helpers import simulate
 
 from camnet.agents.tracking.models import Phi_t, Q_t
 from camnet.agents.tracking.team import Shared, adopt_if_better, predict, team_estimate, teammate_pose
-from camnet.config import ConfigError, load_config
 from camnet.mesh import wire
+from camnet.registry import load_config
+from camnet.runtime.config import ConfigError
 from camnet.scenarios.tracking.config import TrackingConfig
-from camnet.sim import LockstepSim, run_lockstep_sim
+from camnet.scenarios.tracking.messages import CODEC
+from camnet.sim import run_sim
 
 TEAM = "configs/tracking_team.toml"
 
@@ -43,19 +46,19 @@ def test_tracking_config_is_checked_key_by_key():
 
 def test_tracking_messages_are_validated():
     drops = wire.DropCounter()
-    ok = wire.encode("track_sense", "world", 1.0, step=5, odometry=[1.0, 0.1], target=[2.0, 0.3],
+    ok = CODEC.encode("track_sense", "world", 1.0, step=5, odometry=[1.0, 0.1], target=[2.0, 0.3],
                      landmarks=[[3.0, 2.2, -0.1]])
-    assert wire.decode(ok, drops).body["landmarks"] == [[3.0, 2.2, -0.1]]
-    bad = [wire.encode("track_sense", "world", 1.0, step=5, odometry=[1.0], target=[], landmarks=[]),
-           wire.encode("track_sense", "world", 1.0, step=5, odometry=[1.0, 0.0], target=[], landmarks=[[-1.0, 1, 1]]),
-           wire.encode("drive", "r1", 1.0, step=-1, u=[0.0, 0.0], estimate=[]),
-           wire.encode("drive", "r1", 1.0, step=1, u=[float("nan"), 0.0], estimate=[])]
+    assert CODEC.decode(ok, drops).body["landmarks"] == [[3.0, 2.2, -0.1]]
+    bad = [CODEC.encode("track_sense", "world", 1.0, step=5, odometry=[1.0], target=[], landmarks=[]),
+           CODEC.encode("track_sense", "world", 1.0, step=5, odometry=[1.0, 0.0], target=[], landmarks=[[-1.0, 1, 1]]),
+           CODEC.encode("drive", "r1", 1.0, step=-1, u=[0.0, 0.0], estimate=[]),
+           CODEC.encode("drive", "r1", 1.0, step=1, u=[float("nan"), 0.0], estimate=[])]
     for data in bad:
-        assert wire.decode(data, drops) is None
-    assert drops.total == len(bad)
+        assert CODEC.decode(data, drops) is None
+    assert drops.total == len(bad) and "kind" not in drops.by_reason
     for target in ([1.0], [-1.0, 0.2], [1.0, 2.0, 3.0]):  # one number, a negative range, three
-        assert wire.decode(wire.encode("track_sense", "world", 1.0, step=5, odometry=[1.0, 0.0], target=target,
-                                       landmarks=[]), wire.DropCounter()) is None
+        assert CODEC.decode(CODEC.encode("track_sense", "world", 1.0, step=5, odometry=[1.0, 0.0], target=target,
+                                         landmarks=[]), wire.DropCounter()) is None
     world = wire.decode(wire.encode("world", "world", 0.0, robots={}, metrics={}), drops)
     assert world.body["targets"] == {}  # optional field, defaulted
 
@@ -104,7 +107,7 @@ def test_the_same_estimate_arriving_twice_changes_nothing():
     results = []
     for copies in (1, 2):
         a, b = TrackerAgent.create("r1", cfg), TrackerAgent.create("r2", cfg)
-        b.on_sense(0.0, 0, np.zeros(2), None, {})
+        b.on_readings(0.0, 0, np.zeros(2), None, {})
         b.core.ekf.q[3:5] += 0.7  # b holds a different estimate
         b.node.table.set_own(0.0, np.array(Shared.of(b.core.ekf, np.zeros(2)).pack()))
         frame = b.node.maybe_transmit(b.next_wake_s(0.0))
@@ -112,7 +115,7 @@ def test_the_same_estimate_arriving_twice_changes_nothing():
         for _ in range(copies):
             a.on_air(0.1, frame)
             a.tick(0.2)
-        u = a.on_sense(0.2, 1, np.zeros(2), None, {})
+        u = a.on_readings(0.2, 1, np.zeros(2), None, {})
         results.append((u, a.core.ekf.q.copy(), a.team_trace, a.node.stats.frames_heard))
     (u1, q1, t1, n1), (u2, q2, t2, n2) = results
     assert (n1, n2) == (1, 2)
@@ -172,14 +175,14 @@ def test_a_tracker_far_from_the_target_follows_it_through_the_mesh():
     for loss in (0.0, 1.0):
         cfg = team_cfg(**{"run.duration_s": 16.0, "robots": robots, "mesh.link.loss": loss,
                           "tracking.objective": "own"})
-        sim = LockstepSim(cfg)
+        sim = simulate(cfg)
         sim.start()
         e = []
         for _ in range(cfg.steps):
-            sim.step()
-            est = sim.agents["r3"].estimate()
-            e.append(np.hypot(est[0] - sim.ref.world.target[0], est[1] - sim.ref.world.target[1]))
-        errs[loss] = (e, sim.agents["r3"].adopted, sim.agents["r3"].node.stats.frames_heard)
+            sim.tick()
+            est = sim.robots["r3"].estimate()
+            e.append(np.hypot(est[0] - sim.world.world.target[0], est[1] - sim.world.world.target[1]))
+        errs[loss] = (e, sim.robots["r3"].adopted, sim.robots["r3"].node.stats.frames_heard)
     shared, alone = errs[0.0], errs[1.0]
     assert shared[2] > 0 and alone[2] == 0 and shared[1] > 0 and alone[1] == 0
     assert np.mean(shared[0][-20:]) < 1.0 and np.mean(alone[0][-20:]) > 2.0
@@ -192,7 +195,7 @@ def test_team_run_writes_its_folder(tmp_path):
     from camnet.runtime.runfolder import read_metrics
 
     cfg = team_cfg(**{"run.duration_s": 10.0})
-    summary = run_lockstep_sim(cfg, runs_root=tmp_path, quiet=True)
+    summary = run_sim(cfg, runs_root=tmp_path, quiet=True)
     run_dir = tmp_path / summary["run_id"]
     on_disk = json.loads((run_dir / "summary.json").read_text())
     assert on_disk["steps"] == 50 and set(on_disk["robots"]) == {"r1", "r2", "r3"}
@@ -291,13 +294,13 @@ def test_one_tracker_on_the_mesh_runs_exactly_as_the_pure_loop():
     p = TrackingParams(steps=120, target_sigma=0.3)
     for method in ("visibility", "potential"):
         pure = run_tracking(p, method, seed=4)
-        sim = LockstepSim(single_config(p, method, 4, "x"))
+        sim = simulate(single_config(p, method, 4, "x"))
         sim.start()
         for k in range(p.steps):
-            sim.step()
-            assert np.allclose(sim.ref.world.target, pure.target[k], atol=1e-12)
-            assert np.allclose(sim.agents["r1"].core.ekf.q, pure.estimate[k], atol=1e-9)
-        assert sim.ref.detections["r1"] == sum(pure.detected)
+            sim.tick()
+            assert np.allclose(sim.world.world.target, pure.target[k], atol=1e-12)
+            assert np.allclose(sim.robots["r1"].core.ekf.q, pure.estimate[k], atol=1e-9)
+        assert sim.world.detections["r1"] == sum(pure.detected)
 
 
 def test_team_experiment_quick(tmp_path):
@@ -322,18 +325,18 @@ def test_readings_that_cannot_be_this_runs_are_dropped_and_leave_the_filter_alon
 
     cfg = team_cfg()
     a = TrackerAgent.create("r1", cfg)
-    assert a.on_sense(0.0, 0, np.zeros(2), None, {}) is not None
-    assert a.on_sense(0.2, 1, np.array([1.0, 0.1]), None, {}) is not None
+    assert a.on_readings(0.0, 0, np.zeros(2), None, {}) is not None
+    assert a.on_readings(0.2, 1, np.array([1.0, 0.1]), None, {}) is not None
     q, P = a.core.ekf.q.copy(), a.core.ekf.P.copy()
     for step, odo, target, lms, reason in [
             (1, np.array([1.0, 0.1]), None, {}, "sense_step_not_new"),
             (2, np.array([1e300, 0.0]), None, {}, "sense_odometry_range"),
             (2, np.array([1.0, 0.1]), None, {10_000: np.array([1.0, 0.0])}, "sense_landmark_index"),
             (2, np.array([1.0, 0.1]), np.array([40.0, 0.0]), {}, "sense_range")]:
-        assert a.on_sense(0.4, step, odo, target, lms) is None
+        assert a.on_readings(0.4, step, odo, target, lms) is None
         assert a.node.stats.wire_drops.by_reason[reason] == 1
         assert np.array_equal(a.core.ekf.q, q) and np.array_equal(a.core.ekf.P, P)
-    assert a.on_sense(0.4, 2, np.array([1.0, 0.1]), None, {}) is not None  # the next good step goes on
+    assert a.on_readings(0.4, 2, np.array([1.0, 0.1]), None, {}) is not None  # the next good step goes on
 
 
 def test_a_contradicting_teammate_is_gated_out_of_the_team_estimate():

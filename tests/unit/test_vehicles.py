@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from camnet.config import load_config
+from camnet.registry import load_config
 from camnet.sim import run_sim
 from camnet.vehicle_links.frames import LocalFrame
 from camnet.vehicle_links.quad import QuadAutopilot, Result

@@ -25,7 +25,7 @@ def test_round_trip():
 def test_random_bytes_never_raise(data):
     drops = wire.DropCounter()
     msg = wire.decode(data, drops)
-    assert msg is None or msg.kind in wire.SCHEMAS
+    assert msg is None or msg.kind in wire.BASE.kinds
     assert (msg is None) == (drops.total == 1)
 
 
@@ -71,6 +71,26 @@ def test_expected_kind_enforced():
     drops = wire.DropCounter()
     assert wire.decode(wire.encode("clock", "world", 0.0, running=True), drops, expect="air") is None
     assert drops.by_reason["kind"] == 1
+
+
+def test_a_scenario_kind_decodes_with_its_codec_only():
+    """A scenario's message kinds extend the base ones in its Codec; the base
+    codec drops them as an unknown kind, and no scenario may redefine a base kind."""
+    codec = wire.Codec({"ping": wire.Kind({"n": wire.count})})
+    data = codec.encode("ping", "r1", 0.5, n=3)
+    assert codec.decode(data, wire.DropCounter()).body == {"n": 3}
+    assert codec.decode(wire.encode("clock", "world", 0.0, running=True), wire.DropCounter()) is not None
+    drops = wire.DropCounter()
+    assert wire.decode(data, drops) is None and drops.by_reason["kind"] == 1
+    assert reason_for(codec.encode("ping", "r1", 0.5, n=-1)) == "kind"  # the base codec never looks inside
+    bad = wire.DropCounter()
+    assert codec.decode(codec.encode("ping", "r1", 0.5, n=-1), bad) is None and bad.by_reason["range"] == 1
+    try:
+        wire.Codec({"air": wire.Kind({})})
+    except ValueError as err:
+        assert "camnet's own" in str(err)
+    else:
+        raise AssertionError("a scenario redefined a base kind")
 
 
 def test_deeply_nested_telemetry_is_dropped_not_raised():
