@@ -255,12 +255,14 @@ def bench_capacity(ns: tuple[int, ...] = (3, 6, 12, 18, 24, 32, 40)) -> list[dic
 
 
 def bench_stereo(images: int = 40) -> list[dict]:
-    """StereoCamera.answer per image in camnet sim of configs/stereo_team.toml
+    """StereoCamera.on_sense per image in camnet sim of configs/stereo_team.toml
     (static targets 15 b away), for 1 to 8 targets, one camera or three (the
     team objective: fusion of two teammates' estimates each image), the
     supremum method and the straight baseline. The first 5 images (filters
     starting) are left out."""
+    from camnet import registry
     from camnet.registry import load_config
+    from camnet.sim import SimRun
 
     rows = []
     base = load_config(ROOT / "configs" / "stereo_team.toml")
@@ -271,10 +273,10 @@ def bench_stereo(images: int = 40) -> list[dict]:
                 cfg = load_config(ROOT / "configs" / "stereo_team.toml", {
                     "stereo.n_targets": n, "stereo.method": method, "run.duration_s": images * base.dt,
                     "robots": robots, "mesh.link.loss": 0.0})
-                sim = LockstepSim(cfg)
+                sim = SimRun(cfg, registry.of(cfg))
                 times: list[float] = []
-                agent = sim.agents["c1"]
-                answer = agent.answer
+                agent = sim.robots["c1"]
+                answer = agent.on_sense
 
                 def timed(t_s, body, answer=answer, times=times):
                     t0 = time.perf_counter()
@@ -282,10 +284,10 @@ def bench_stereo(images: int = 40) -> list[dict]:
                     times.append(time.perf_counter() - t0)
                     return out
 
-                agent.answer = timed  # type: ignore[method-assign]
+                agent.on_sense = timed  # type: ignore[method-assign]
                 sim.start()
                 for _ in range(cfg.steps):
-                    sim.step()
+                    sim.tick()
                 ms = np.array(times[5:]) * 1e3
                 rows.append({"method": method, "cameras": cameras, "targets": n, "median_ms": float(np.median(ms)),
                              "p95_ms": float(np.percentile(ms, 95))})

@@ -72,8 +72,9 @@ def test_visibility_experiment_in_up_mode_matches_sim_mode(tmp_path):
     within what a late control (held for one step) can change."""
     from camnet.experiments import run_experiment
 
-    up = run_experiment("visibility-aperture", mode="up", quick=True, trials=1, runs_root=tmp_path, say=lambda s: None)
-    sim = run_experiment("visibility-aperture", mode="sim", quick=True, trials=1, runs_root=tmp_path, say=lambda s: None)
+    quiet = {"quick": True, "trials": 1, "runs_root": tmp_path, "say": lambda s: None}
+    up = run_experiment("visibility-aperture", mode="up", **quiet)
+    sim = run_experiment("visibility-aperture", mode="sim", **quiet)
     assert up["mode"] == "up" and len(up["settings"]) == 2
     for a, b in zip(up["settings"], sim["settings"]):
         for m in ("visibility", "potential"):
