@@ -32,12 +32,12 @@ def _load(a: argparse.Namespace):  # type: ignore[no-untyped-def]
     return load_config(a.config, overrides)
 
 
-def main(argv: list[str] | None = None) -> int:
+def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="camnet", description="Distributed multi-agent runtime for camera networks.")
     sub = p.add_subparsers(dest="cmd", required=True)
 
     def with_config(sp: argparse.ArgumentParser) -> None:
-        sp.add_argument("config", type=Path, help="scenario file, e.g. configs/indoor_coverage.toml")
+        sp.add_argument("config", type=Path, help="a scenario file (TOML), e.g. one of the shipped configs/*.toml")
         sp.add_argument("--duration", type=float, help="world seconds to run (overrides run.duration_s)")
         sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a config key, e.g. --set run.time_scale=4 (repeatable)")
@@ -81,49 +81,68 @@ def main(argv: list[str] | None = None) -> int:
     rt = sub.add_parser("router", help="run a standalone camnet Zenoh router (multi-host runs)")
     rt.add_argument("--endpoint", default="tcp/127.0.0.1:7447")
 
-    a = p.parse_args(argv)
+    return p
+
+
+def _up(a: argparse.Namespace) -> int:
+    from camnet.launcher import up
+
+    return up(_load(a), runs_root=a.runs_dir, viewer=a.viewer, web_port=a.web_port if a.web else None)
+
+
+def _sim(a: argparse.Namespace) -> int:
+    from camnet.sim import run_sim
+
+    run_sim(_load(a), runs_root=a.runs_dir)
+    return 0
+
+
+def _inject(a: argparse.Namespace) -> int:
+    from camnet.inject import inject
+
+    if a.action == "partition" and a.robot:
+        a.args = [a.robot, *a.args]
+        a.robot = ""
+    if a.action == "add":
+        if not a.robot or a.at is None:
+            raise ValueError("add needs a robot id and --at x,y,z, e.g. camnet inject RUN add r4 --at 1,1,2")
+        a.args = [f"at={a.at}"] + ([f"controls={a.controls}"] if a.controls else [])
+    elif a.at is not None or a.controls is not None:
+        raise ValueError("--at and --controls go with add")
+    print(inject(a.run_id, a.action, a.robot, a.args, runs_root=a.runs_dir))
+    return 0
+
+
+def _experiment(a: argparse.Namespace) -> int:
+    from camnet.experiments import listing, run_experiment
+
+    if a.name is None:
+        print(listing())
+        return 0
+    run_experiment(a.name, mode=a.mode, quick=a.quick, trials=a.trials, runs_root=a.runs_dir,
+                   params=_overrides(a.param))
+    return 0
+
+
+def _view(a: argparse.Namespace) -> int:
+    from camnet.view import view
+
+    return view(a.run_id, runs_root=a.runs_dir, web=a.web, web_port=a.web_port)
+
+
+def _router(a: argparse.Namespace) -> int:
+    from camnet.router import run
+
+    return run(a.endpoint, 1000)
+
+
+COMMANDS = {"up": _up, "sim": _sim, "inject": _inject, "experiment": _experiment, "view": _view, "router": _router}
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = parser().parse_args(argv)
     try:
-        if a.cmd == "up":
-            from camnet.launcher import up as run_up
-
-            return run_up(_load(a), runs_root=a.runs_dir, viewer=a.viewer, web_port=a.web_port if a.web else None)
-        if a.cmd == "sim":
-            from camnet.sim import run_sim
-
-            run_sim(_load(a), runs_root=a.runs_dir)
-            return 0
-        if a.cmd == "inject":
-            from camnet.inject import inject
-
-            if a.action == "partition" and a.robot:
-                a.args = [a.robot, *a.args]
-                a.robot = ""
-            if a.action == "add":
-                if not a.robot or a.at is None:
-                    raise ValueError("add needs a robot id and --at x,y,z, e.g. camnet inject RUN add r4 --at 1,1,2")
-                a.args = [f"at={a.at}"] + ([f"controls={a.controls}"] if a.controls else [])
-            elif a.at is not None or a.controls is not None:
-                raise ValueError("--at and --controls go with add")
-            print(inject(a.run_id, a.action, a.robot, a.args, runs_root=a.runs_dir))
-            return 0
-        if a.cmd == "experiment":
-            from camnet.experiments import listing, run_experiment
-
-            if a.name is None:
-                print(listing())
-                return 0
-            run_experiment(a.name, mode=a.mode, quick=a.quick, trials=a.trials, runs_root=a.runs_dir,
-                           params=_overrides(a.param))
-            return 0
-        if a.cmd == "view":
-            from camnet.view import view
-
-            return view(a.run_id, runs_root=a.runs_dir, web=a.web, web_port=a.web_port)
-        if a.cmd == "router":
-            from camnet.router import run as run_router
-
-            return run_router(a.endpoint, 1000)
+        return COMMANDS[a.cmd](a)
     except (ConfigError, FileNotFoundError, ValueError) as err:
         print(f"camnet: {err}", file=sys.stderr)
         return 2
-    return 2

@@ -68,7 +68,8 @@ class Trials:
 
 def listing() -> str:
     """Every experiment, with its scenario and the figure it stands beside."""
-    rows = [f"  {name:<26} {scenario.name:<9} {exp.figure}" for name, (scenario, exp) in registry.experiments().items()]
+    rows = [f"  {name:<26} {scenario.name:<9} {exp.figure}" + ("   (takes --param)" if exp.takes_params else "")
+            for name, (scenario, exp) in registry.experiments().items()]
     return "\n".join(["experiments (camnet experiment NAME [--mode sim|up] [--quick]):", *rows])
 
 

@@ -18,6 +18,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -293,29 +294,67 @@ def up(cfg: Team, *, runs_root: Path = Path("runs"), viewer: bool = False, web_p
     return rc
 
 
-def supervise(launcher: Launcher, stop) -> int:  # type: ignore[no-untyped-def]
-    cfg = launcher.cfg
-    keys = Keys(launcher.run_id)
-    inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
-    drops = wire.DropCounter()
-    now_s = 0.0
-    with zenoh.open(session_config(mode="client", endpoint=launcher.endpoint, lease_ms=cfg.zenoh.lease_ms)) as s:
-        event_pub = s.declare_publisher(keys.event)
+class Supervisor:
+    """The launcher's own session once the run's processes are up: it
+    carries out kill and freeze requests, starts the agents of robots that
+    join, reports how the run goes and what the world does to the team, and
+    ends with the world's clock (or a child that the run cannot do without)."""
 
-        def publish_event(action: str, robot: str = "", detail: str = "") -> None:
-            event_pub.put(wire.encode("event", "launcher", now_s, action=action, robot=robot, detail=detail))
+    def __init__(self, launcher: Launcher, session: zenoh.Session, stop: threading.Event) -> None:
+        self.launcher, self.stop = launcher, stop
+        keys = Keys(launcher.run_id)
+        self.inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
+        self.drops = wire.DropCounter()
+        self.now_s = 0.0  # the latest world time seen
+        self.last_progress = time.monotonic()
+        self.event_pub = session.declare_publisher(keys.event)
+        self.subs = [subscribe_into(session, keys.ctl, self.inbox, "ctl"),
+                     subscribe_into(session, keys.event, self.inbox, "event"),
+                     subscribe_into(session, keys.world, self.inbox, "world"),
+                     subscribe_into(session, keys.roster, self.inbox, "roster")]
+        self.ended = False
 
-        subs = [
-            subscribe_into(s, keys.ctl, inbox, "ctl"),
-            subscribe_into(s, keys.event, inbox, "event"),
-            subscribe_into(s, keys.world, inbox, "world"),
-            subscribe_into(s, keys.roster, inbox, "roster"),
-        ]
-        last_progress = time.monotonic()
-        rc = 0
+    def publish_event(self, action: str, robot: str = "", detail: str = "") -> None:
+        self.event_pub.put(wire.encode("event", "launcher", self.now_s, action=action, robot=robot, detail=detail))
+
+    # --- messages in, one method per kind ---------------------------------------
+
+    def on_world(self, msg: wire.Message) -> None:
+        self.now_s = msg.t_s
+        if time.monotonic() - self.last_progress > PROGRESS_S:
+            self.last_progress = time.monotonic()
+            say(f"t = {self.now_s:6.1f} / {self.launcher.cfg.run.duration_s:.0f} s   "
+                + self.launcher.scenario.progress(msg.body["metrics"]))
+
+    def on_roster(self, msg: wire.Message) -> None:
+        if msg.src == "world":
+            self.launcher.spawn_joined(msg.body["members"], self.publish_event)
+
+    def on_ctl(self, msg: wire.Message) -> None:
+        action, robot = msg.body["action"], msg.body["robot"]
+        if action in ("kill", "freeze"):
+            what = self.launcher.signal_robot(robot, action)
+            say(f"{action} {robot}: {what}")
+            self.publish_event(action, robot, what)
+
+    def on_event(self, msg: wire.Message) -> None:
+        if msg.src != "world":
+            return
+        b = msg.body
+        if b["action"] in ("left", "added", "refused", "waiting"):
+            say(f"t = {msg.t_s:6.1f} s   {b['robot']} {b['action']} ({b['detail']})")
+        elif b["action"] == "end":
+            say(f"world clock ended: {b['detail']}")
+            self.ended = True
+
+    # --- the run ------------------------------------------------------------------
+
+    def run(self) -> int:
+        handlers = {"world": self.on_world, "roster": self.on_roster, "ctl": self.on_ctl, "event": self.on_event}
+        launcher, rc = self.launcher, 0
         try:
-            while not stop.is_set():
-                fatal = launcher.check_children(publish_event)
+            while not self.stop.is_set() and not self.ended:
+                fatal = launcher.check_children(self.publish_event)
                 if fatal:
                     say(f"stopping the run: {', '.join(c.name for c in fatal)} is gone")
                     rc = 1
@@ -323,41 +362,28 @@ def supervise(launcher: Launcher, stop) -> int:  # type: ignore[no-untyped-def]
                 if launcher.children["world"].proc.poll() == 0:
                     break  # the world finished; its end event may still be in flight
                 try:
-                    tag, _, data = inbox.get(timeout=0.1)
+                    tag, _, data = self.inbox.get(timeout=0.1)
                 except queue.Empty:
                     continue
-                msg = wire.decode(data, drops, expect=tag)
-                if msg is None:
-                    continue
-                if tag == "world":
-                    now_s = msg.t_s
-                    if time.monotonic() - last_progress > PROGRESS_S:
-                        last_progress = time.monotonic()
-                        say(f"t = {now_s:6.1f} / {cfg.run.duration_s:.0f} s   "
-                            + launcher.scenario.progress(msg.body["metrics"]))
-                elif tag == "roster" and msg.src == "world":
-                    launcher.spawn_joined(msg.body["members"], publish_event)
-                elif tag == "ctl" and msg.body["action"] in ("kill", "freeze"):
-                    what = launcher.signal_robot(msg.body["robot"], msg.body["action"])
-                    say(f"{msg.body['action']} {msg.body['robot']}: {what}")
-                    publish_event(msg.body["action"], msg.body["robot"], what)
-                elif tag == "event" and msg.src == "world":
-                    if msg.body["action"] in ("left", "added", "refused", "waiting"):
-                        say(f"t = {msg.t_s:6.1f} s   {msg.body['robot']} {msg.body['action']} "
-                            f"({msg.body['detail']})")
-                    elif msg.body["action"] == "end":
-                        say(f"world clock ended: {msg.body['detail']}")
-                        break
-            if stop.is_set():
+                msg = wire.decode(data, self.drops, expect=tag)
+                if msg is not None:
+                    handlers[tag](msg)
+            if self.stop.is_set():
                 say("interrupted: stopping every process")
             # at the end of the clock, give agents a moment to exit on their own
-            deadline = time.monotonic() + (0.0 if stop.is_set() else 1.0)
+            deadline = time.monotonic() + (0.0 if self.stop.is_set() else 1.0)
             while time.monotonic() < deadline and any(
-                c.proc.poll() is None for c in launcher.children.values() if c.role == "agent" and not c.frozen
-            ):
+                    c.proc.poll() is None for c in launcher.children.values() if c.role == "agent" and not c.frozen):
                 time.sleep(0.05)
-            launcher.check_children(publish_event)
+            launcher.check_children(self.publish_event)
         finally:
-            for sub in subs:
+            for sub in self.subs:
                 sub.undeclare()
-    return rc
+        return rc
+
+
+def supervise(launcher: Launcher, stop: threading.Event) -> int:
+    """Watch the run from the launcher's own session until it ends; its exit code."""
+    conf = session_config(mode="client", endpoint=launcher.endpoint, lease_ms=launcher.cfg.zenoh.lease_ms)
+    with zenoh.open(conf) as session:
+        return Supervisor(launcher, session, stop).run()

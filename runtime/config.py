@@ -281,14 +281,12 @@ def load(model: type[M], path: str | Path, overrides: dict[str, Any] | None = No
     return parse(model, read_toml(path, overrides), str(path))
 
 
-def shipped_config(name: str) -> Path:
-    """A scenario file that ships with camnet (configs/NAME): inside the
-    installed package (camnet/configs/), or in the checkout's configs/ for an
-    editable install."""
-    import camnet
+SHIPPED = Path(__file__).resolve().parents[1] / "configs"  # camnet/configs/ installed, configs/ in a checkout
 
-    package = Path(camnet.__file__).resolve().parent
-    for folder in (package / "configs", package.parent / "configs"):
-        if (folder / name).is_file():
-            return folder / name
-    raise ConfigError(f"{name}: not among the configs shipped with camnet (looked in {package / 'configs'})")
+
+def shipped_config(name: str) -> Path:
+    """A scenario file that ships with camnet (configs/NAME), installed or in the checkout."""
+    path = SHIPPED / name
+    if not path.is_file():
+        raise ConfigError(f"{name}: not among the configs shipped with camnet (in {SHIPPED})")
+    return path

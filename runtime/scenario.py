@@ -1,4 +1,4 @@
-"""The scenario interface: what one scenario (coverage, tracking, stereo, ...)
+"""The scenario interface: what one scenario (a package under scenarios/)
 gives the runtime, behind one small class.
 
 A scenario is one package under `scenarios/` whose `SCENARIO` is an

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from camnet.world_sim.kinematics import wrap_pi
+from camnet.runtime.angles import wrap_pi
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -15,7 +15,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from camnet.world_sim.kinematics import wrap_pi
+from camnet.runtime.angles import wrap_pi
 
 FloatArray = npt.NDArray[np.float64]
 wrap = wrap_pi  # angles in (-pi, pi]
