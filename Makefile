@@ -5,7 +5,13 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-fast bench browser clean
+.PHONY: demo test test-fast test-experiments bench browser clean
+
+# Two pytest workers (this machine's two cores): the integration tests run one
+# at a time on one of them (tests/conftest.py), the in-process tests on the other;
+# one BLAS thread each, so the two workers do not oversubscribe the cores.
+WORKERS ?= 2
+PYTEST := OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q -n $(WORKERS) --dist loadgroup
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -31,12 +37,17 @@ browser:
 	    apt-get update -qq >/dev/null && apt-get install -y -qq chromium >/dev/null 2>&1; } || \
 	  echo "note: chromium is not installed and could not be; the browser test will be skipped"
 
+# The unit, sim and integration tiers (under five minutes here); the papers'
+# experiments in their quick forms are `make test-experiments` (CI runs both).
 test: $(STAMP) browser
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -q
+	$(PYTEST) tests/unit tests/sim tests/integration
 
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q tests/unit
+	$(PYTEST) tests/unit
+
+test-experiments: $(STAMP)
+	$(PYTEST) tests/experiments
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_backbone.py

@@ -53,8 +53,8 @@ def Q_t(dt: float, sigma: float) -> FloatArray:
 
 def range_bearing(q_r: FloatArray, x: FloatArray) -> FloatArray:
     """(5)-(6) without noise: distance and bearing of point x from the robot."""
-    d = np.asarray(x, float)[:2] - np.asarray(q_r, float)[:2]
-    return np.array([math.hypot(d[0], d[1]), wrap(math.atan2(d[1], d[0]) - float(q_r[2]))])
+    dx, dy = float(x[0]) - float(q_r[0]), float(x[1]) - float(q_r[1])  # scalars: this is called per landmark
+    return np.array([math.hypot(dx, dy), wrap(math.atan2(dy, dx) - float(q_r[2]))])
 
 
 def range_bearing_jacobians(q_r: FloatArray, x: FloatArray) -> tuple[FloatArray, FloatArray]:

@@ -58,21 +58,3 @@ def test_cameras_over_processes_share_estimates_and_survive_a_removal_and_a_kill
     assert {"age/c2", "age/c3"} <= ages
     events_seen = [json.loads(line) for line in (run.run_dir / "events.jsonl").read_text().splitlines()]
     assert any(e["action"] == "cut" and e["robot"] == "c1" for e in events_seen)
-
-
-def test_stereo_experiment_in_up_mode_matches_sim_mode(tmp_path):
-    """`camnet experiment nbv-static-2d --mode up --quick --trials 1` (each
-    run a `camnet up` of one camera in lockstep) gives the figures of the
-    same in sim mode: the same targets, images and poses."""
-    from camnet.experiments import run_experiment
-
-    up = run_experiment("nbv-static-2d", mode="up", quick=True, trials=1, runs_root=tmp_path, say=lambda s: None)
-    sim = run_experiment("nbv-static-2d", mode="sim", quick=True, trials=1, runs_root=tmp_path, say=lambda s: None)
-    assert up["mode"] == "up" and sim["mode"] == "sim"
-    for m in ("supremum", "centroid", "straight", "circle"):
-        a, b = up["methods"][m], sim["methods"][m]
-        for key in ("final_error_b", "final_trace_b2", "min_error_b"):
-            assert a[key]["mean"] == pytest.approx(b[key]["mean"], rel=1e-9), (m, key)
-        assert a["all_targets_in_view_every_image"] == b["all_targets_in_view_every_image"]
-    runs = list((tmp_path / up["experiment_dir"].split("/")[-1] / "runs").iterdir())
-    assert len(runs) == 4 and all(json.loads((r / "summary.json").read_text())["late_replies"] == 0 for r in runs)

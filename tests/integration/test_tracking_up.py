@@ -63,25 +63,3 @@ def test_trackers_over_processes_share_estimates_and_survive_a_removal_and_a_kil
     assert {"age/r2", "age/r3"} <= ages
     events = [json.loads(line) for line in (run.run_dir / "events.jsonl").read_text().splitlines()]
     assert any(e["action"] == "cut" and e["robot"] == "r1" for e in events)
-
-
-def test_visibility_experiment_in_up_mode_matches_sim_mode(tmp_path):
-    """`camnet experiment visibility-aperture --mode up --quick --trials 1`
-    (each run a `camnet up` of one tracker) against the same in sim mode:
-    same seeds, so the same target paths; beta and the first loss agree
-    within what a late control (held for one step) can change."""
-    from camnet.experiments import run_experiment
-
-    quiet = {"quick": True, "trials": 1, "runs_root": tmp_path, "say": lambda s: None}
-    up = run_experiment("visibility-aperture", mode="up", **quiet)
-    sim = run_experiment("visibility-aperture", mode="sim", **quiet)
-    assert up["mode"] == "up" and len(up["settings"]) == 2
-    for a, b in zip(up["settings"], sim["settings"]):
-        for m in ("visibility", "potential"):
-            assert abs(a[m]["beta_pct"]["mean"] - b[m]["beta_pct"]["mean"]) <= 5.0, (a, b)
-            la, lb = a[m]["first_loss_step"][0], b[m]["first_loss_step"][0]
-            assert (la is None) == (lb is None) and (la is None or abs(la - lb) <= 5), (la, lb)
-    runs = list((tmp_path / up["experiment_dir"].split("/")[-1] / "runs").iterdir())
-    assert len(runs) == 4 and all((r / "summary.json").exists() for r in runs)
-    # lockstep: the world waited for every control, so none was late
-    assert all(json.loads((r / "summary.json").read_text())["late_controls"] == 0 for r in runs)

@@ -30,16 +30,30 @@ class ReferenceH:
         keep = MplPath(OUTER).contains_points(pts) & ~MplPath(HOLE).contains_points(pts)
         self.q = pts[keep]
 
-    def __call__(self, states: np.ndarray) -> float:
-        pixels_per_area = np.full(len(self.q), 1.0 / CAM.w_m2)
+    def pixels(self, s: np.ndarray) -> np.ndarray:
+        """One camera's pixels per area (3) at every point, 0 where it does not see."""
+        cx, cy, z, psi = s
         t1, t2 = math.tan(CAM.half_angles_rad[0]), math.tan(CAM.half_angles_rad[1])
-        for cx, cy, z, psi in states:
-            dx, dy = self.q[:, 0] - cx, self.q[:, 1] - cy
-            along = math.cos(psi) * dx + math.sin(psi) * dy  # the camera's first image axis
-            across = -math.sin(psi) * dx + math.cos(psi) * dy
-            seen = (np.abs(along) <= z * t1) & (np.abs(across) <= z * t2)
-            pixels_per_area[seen] += 1.0 / (CAM.a * (CAM.b_m - z) ** 2)
+        dx, dy = self.q[:, 0] - cx, self.q[:, 1] - cy
+        along = math.cos(psi) * dx + math.sin(psi) * dy  # the camera's first image axis
+        across = -math.sin(psi) * dx + math.cos(psi) * dy
+        seen = (np.abs(along) <= z * t1) & (np.abs(across) <= z * t2)
+        return np.where(seen, 1.0 / (CAM.a * (CAM.b_m - z) ** 2), 0.0)
+
+    def __call__(self, states: np.ndarray) -> float:
+        pixels_per_area = 1.0 / CAM.w_m2 + sum(self.pixels(s) for s in states)
         return float(np.sum(1.0 / pixels_per_area) * FINE_M**2)
+
+    def around(self, states: np.ndarray, i: int):
+        """H as a function of the states when only robot i's differs from
+        `states`: the others' pixels summed once."""
+        others = 1.0 / CAM.w_m2 + sum(self.pixels(s) for j, s in enumerate(states) if j != i)
+
+        def H(moved: np.ndarray) -> float:
+            assert np.array_equal(np.delete(moved, i, axis=0), np.delete(states, i, axis=0))
+            return float(np.sum(1.0 / (others + self.pixels(moved[i]))) * FINE_M**2)
+
+        return H
 
 
 @pytest.fixture(scope="module")
@@ -67,7 +81,7 @@ def test_theorem3_matches_finite_differences(setup, states):
     for i in range(len(states)):
         g = coverage_gradient(states[i], np.delete(states, i, axis=0), env=env, grid=grid, cam=CAM,
                               edge_spacing_m=0.002).dH_dp
-        fd = central_differences(H, states, i, [STEP["xy"], STEP["xy"], STEP["z"], STEP["psi"]])
+        fd = central_differences(H.around(states, i), states, i, [STEP["xy"], STEP["xy"], STEP["z"], STEP["psi"]])
         # Relative error, per block of like units: position (m) and yaw (rad).
         pos_err = np.linalg.norm(g[:3] - fd[:3]) / np.linalg.norm(fd[:3])
         yaw_err = abs(g[3] - fd[3]) / max(abs(fd[3]), 0.05 * np.linalg.norm(fd[:3]))

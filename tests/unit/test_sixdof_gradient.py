@@ -39,15 +39,30 @@ class ReferenceH:
         pts = pts[MplPath(OUTER).contains_points(pts) & ~MplPath(HOLE).contains_points(pts)]
         self.q3 = np.column_stack([pts, np.zeros(len(pts))])
 
+    def pixels(self, s):
+        """One camera's pixels per area (3) at every point, 0 where it does not see."""
+        out = np.zeros(len(self.q3))
+        ray = (self.q3 - s[:3]) @ reference_rotation(*s[3:6]).T
+        seen = ((ray[:, 2] > 0) & (np.abs(np.arctan2(ray[:, 1], ray[:, 2])) <= T1)
+                & (np.abs(np.arctan2(ray[:, 0], ray[:, 2])) <= T2))
+        slant = np.linalg.norm(self.q3[seen] - s[:3], axis=1)
+        out[seen] = 1.0 / (CAM.a * (CAM.b_m - slant) ** 2)
+        return out
+
     def __call__(self, states):
-        pixels_per_area = np.full(len(self.q3), 1.0 / CAM.w_m2)
-        for s in states:
-            ray = (self.q3 - s[:3]) @ reference_rotation(*s[3:6]).T
-            seen = ((ray[:, 2] > 0) & (np.abs(np.arctan2(ray[:, 1], ray[:, 2])) <= T1)
-                    & (np.abs(np.arctan2(ray[:, 0], ray[:, 2])) <= T2))
-            slant = np.linalg.norm(self.q3[seen] - s[:3], axis=1)
-            pixels_per_area[seen] += 1.0 / (CAM.a * (CAM.b_m - slant) ** 2)
+        pixels_per_area = 1.0 / CAM.w_m2 + sum(self.pixels(s) for s in states)
         return float(np.sum(1.0 / pixels_per_area) * FINE_M**2)
+
+    def around(self, states, i):
+        """H as a function of the states when only robot i's differs from
+        `states`: the others' pixels summed once."""
+        others = 1.0 / CAM.w_m2 + sum(self.pixels(s) for j, s in enumerate(states) if j != i)
+
+        def H(moved):
+            assert np.array_equal(np.delete(moved, i, axis=0), np.delete(states, i, axis=0))
+            return float(np.sum(1.0 / (others + self.pixels(moved[i]))) * FINE_M**2)
+
+        return H
 
 
 @pytest.fixture(scope="module")
@@ -83,7 +98,7 @@ def test_theorem4_matches_finite_differences(setup, states):
     for i in range(len(states)):
         g = coverage_gradient(states[i], np.delete(states, i, axis=0), env=env, grid=grid, cam=CAM,
                               edge_spacing_m=0.002).dH_dp
-        fd = central_differences(H, states, i, [0.01] * 3 + [0.005] * 3)
+        fd = central_differences(H.around(states, i), states, i, [0.01] * 3 + [0.005] * 3)
         pos_err = np.linalg.norm(g[:3] - fd[:3]) / np.linalg.norm(fd[:3])
         ang_err = np.linalg.norm(g[3:] - fd[3:]) / max(np.linalg.norm(fd[3:]), 0.05 * np.linalg.norm(fd[:3]))
         assert pos_err < 0.05 and ang_err < 0.05, (i, g, fd, pos_err, ang_err)

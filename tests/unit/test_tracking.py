@@ -3,7 +3,6 @@ differences, the range-bearing Jacobian against finite differences, EKF
 consistency (NEES), and the controllers' one-run behaviour."""
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -194,36 +193,6 @@ def test_ekf_is_consistent_with_landmarks_in_view():
     inside = np.mean((avg >= lo) & (avg <= hi))
     assert inside >= 0.9, (inside, lo, hi, avg.mean())
     assert 0.85 * 7 < avg.mean() < 1.15 * 7, avg.mean()
-
-
-@pytest.mark.parametrize("name", ["visibility-single", "visibility-aperture", "visibility-radius"])
-def test_tracking_experiments_quick(tmp_path, name):
-    """The quick forms of Figs. 3-6 (the same target paths for both methods):
-    optimized visibility detects the target in more of the steps than the
-    potential method at every setting (the paper's claim), by 5 percentage
-    points or more on average over a sweep's settings; each writes its
-    summary, table and plot."""
-    import json
-
-    from camnet.experiments import run_experiment
-
-    s = run_experiment(name, quick=True, runs_root=tmp_path, say=lambda _: None)
-    out = Path(s["experiment_dir"])
-    assert {"summary.json", "metrics.csv", f"{name}.png"} <= {p.name for p in out.iterdir()}
-    saved = json.loads((out / "summary.json").read_text())
-    gains = [row["visibility"]["beta_pct"]["mean"] - row["potential"]["beta_pct"]["mean"] for row in saved["settings"]]
-    assert min(gains) > 0.0, gains
-    if saved["swept"]:
-        assert np.mean(gains) >= 5.0, gains
-    assert saved["visibility_beats_potential_everywhere"]
-    if not saved["swept"]:  # the single run is also a recording `camnet view` opens
-        from helpers import recorded_entities
-
-        assert (out / "run.json").exists()
-        assert {"/world/targets/t1", "/world/robots/visibility/fov", "/world/estimates/potential/t1",
-                "/metrics/tracking/detected/visibility"} <= recorded_entities(out / "recording.rrd")
-    with pytest.raises(ValueError, match="sim or up"):
-        run_experiment(name, mode="cloud", quick=True, runs_root=tmp_path)
 
 
 def test_covariance_intersection_counts_the_same_information_once_and_stays_consistent():

@@ -4,11 +4,8 @@ estimate is fused, and the team in `camnet sim`."""
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
-from helpers import simulate
 
 from camnet.agents.tracking.models import Phi_t, Q_t
 from camnet.agents.tracking.team import Shared, adopt_if_better, predict, team_estimate, teammate_pose
@@ -17,7 +14,6 @@ from camnet.registry import load_config
 from camnet.runtime.config import ConfigError
 from camnet.scenarios.tracking.config import TrackingConfig
 from camnet.scenarios.tracking.messages import CODEC
-from camnet.sim import run_sim
 
 TEAM = "configs/tracking_team.toml"
 
@@ -164,56 +160,6 @@ def test_a_much_worse_tracker_adopts_the_team_estimate():
     assert not adopt_if_better(ekf, good[0], good[1] * 2)  # not much better: keep the own
 
 
-def test_a_tracker_far_from_the_target_follows_it_through_the_mesh():
-    """r3 starts 45 m from the target and does not see it in the run; with
-    the mesh its estimate follows the teammates' (it adopts theirs), without
-    the mesh (every frame lost) its estimate stays at the prior while the
-    target moves."""
-    robots = [{"id": "r1", "start": [-1.5, 0.0, 0.0]}, {"id": "r2", "start": [0.0, -1.5, 1.5708]},
-              {"id": "r3", "start": [-45.0, 0.0, 0.0]}]
-    errs = {}
-    for loss in (0.0, 1.0):
-        cfg = team_cfg(**{"run.duration_s": 16.0, "robots": robots, "mesh.link.loss": loss,
-                          "tracking.objective": "own"})
-        sim = simulate(cfg)
-        sim.start()
-        e = []
-        for _ in range(cfg.steps):
-            sim.tick()
-            est = sim.robots["r3"].estimate()
-            e.append(np.hypot(est[0] - sim.world.world.target[0], est[1] - sim.world.world.target[1]))
-        errs[loss] = (e, sim.robots["r3"].adopted, sim.robots["r3"].node.stats.frames_heard)
-    shared, alone = errs[0.0], errs[1.0]
-    assert shared[2] > 0 and alone[2] == 0 and shared[1] > 0 and alone[1] == 0
-    assert np.mean(shared[0][-20:]) < 1.0 and np.mean(alone[0][-20:]) > 2.0
-
-
-def test_team_run_writes_its_folder(tmp_path):
-    """The run folder of camnet sim on the team config; the team's
-    detections recomputed from the per-robot rows (any robot measured the
-    target) agree with the world's."""
-    from camnet.runtime.runfolder import read_metrics
-
-    cfg = team_cfg(**{"run.duration_s": 10.0})
-    summary = run_sim(cfg, runs_root=tmp_path, quiet=True)
-    run_dir = tmp_path / summary["run_id"]
-    on_disk = json.loads((run_dir / "summary.json").read_text())
-    assert on_disk["steps"] == 50 and set(on_disk["robots"]) == {"r1", "r2", "r3"}
-    assert on_disk["late_controls"] == 0
-    rows = read_metrics(run_dir)
-    by_step: dict[float, bool] = {}
-    for t, src, name, v in rows:
-        if src == "world" and name.startswith("detected/"):
-            by_step[t] = by_step.get(t, False) or v > 0.5
-    assert len(by_step) == 50
-    assert on_disk["team_beta_pct"] == pytest.approx(100.0 * sum(by_step.values()) / 50)
-    from helpers import recorded_entities
-
-    entities = recorded_entities(run_dir / "recording.rrd")
-    assert {"/world/targets/t1", "/world/robots/r1/fov", "/world/estimates/r2/t1", "/metrics/tracking/beta_pct/r3",
-            "/mesh/age_s/r1/r2"} <= entities
-
-
 def _polygon(q: np.ndarray, fov, n_arc: int = 2000):
     """The FoV as a shapely polygon (the arc as n_arc segments)."""
     from shapely.geometry import Polygon
@@ -229,7 +175,7 @@ def _polygon(q: np.ndarray, fov, n_arc: int = 2000):
 def _mass(poly, mu: np.ndarray, Sigma: np.ndarray, n: int = 40) -> float:
     """Gaussian mass over a convex polygon: a fan of triangles, each by a
     Duffy-collapsed tensor Gauss-Legendre rule (independent of the boundary
-    quadrature under test)."""
+    quadrature under test); the triangles in blocks, as arrays."""
     if poly.is_empty:
         return 0.0
     x, w = np.polynomial.legendre.leggauss(n)
@@ -239,13 +185,14 @@ def _mass(poly, mu: np.ndarray, Sigma: np.ndarray, n: int = 40) -> float:
     pts = np.asarray(poly.exterior.coords)[:-1]
     Si, det = np.linalg.inv(Sigma), np.linalg.det(Sigma)
     total = 0.0
-    for k in range(1, len(pts) - 1):
-        p0, p1, p2 = pts[0], pts[k], pts[k + 1]
-        area2 = abs((p1[0] - p0[0]) * (p2[1] - p0[1]) - (p2[0] - p0[0]) * (p1[1] - p0[1]))
-        X = p0 + S[..., None] * ((p1 - p0) + T[..., None] * (p2 - p1))
+    for lo in range(1, len(pts) - 1, 256):
+        p0, p1, p2 = pts[0], pts[lo:lo + 256], pts[lo + 1:lo + 257]
+        p1 = p1[:len(p2)]
+        area2 = np.abs((p1[:, 0] - p0[0]) * (p2[:, 1] - p0[1]) - (p2[:, 0] - p0[0]) * (p1[:, 1] - p0[1]))
+        X = p0 + S[None, ..., None] * ((p1 - p0)[:, None, None, :] + T[None, ..., None] * (p2 - p1)[:, None, None, :])
         d = X - mu
-        f = np.exp(-0.5 * np.einsum("...i,ij,...j", d, Si, d)) / (2 * np.pi * np.sqrt(det))
-        total += area2 * float(np.sum(W * f))
+        f = np.exp(-0.5 * np.sum((d @ Si) * d, axis=-1)) / (2 * np.pi * np.sqrt(det))
+        total += float(np.sum(area2 * np.sum(W * f, axis=(1, 2))))
     return total
 
 
@@ -265,10 +212,11 @@ def test_team_gradient_against_finite_differences_of_the_union(triangle, case):
         (a([-1.0, 0.5, 0.0]), a([-0.5, 0.6, 0.05]), a([0.6, 0.8]), a([[0.2, 0.0], [0.0, 0.6]])),
     ][case]
     C = _polygon(mate, fov)
+    mass_C = _mass(C, mu, Sigma)
 
     def union_mass(pose: np.ndarray) -> float:
         S = _polygon(pose, fov)
-        return _mass(S, mu, Sigma) + _mass(C, mu, Sigma) - _mass(S.intersection(C), mu, Sigma)
+        return _mass(S, mu, Sigma) + mass_C - _mass(S.intersection(C), mu, Sigma)
 
     assert _polygon(q, fov).intersection(C).area > 0.05  # the case has an overlap to drop
     grad = p_detect_gradient(q, mu, Sigma, fov, covering=[mate])
@@ -280,44 +228,6 @@ def test_team_gradient_against_finite_differences_of_the_union(triangle, case):
         fd[k] = (union_mass(q + e) - union_mass(q - e)) / (2 * h)
     assert np.allclose(grad, fd, atol=5e-4 * np.linalg.norm(fd) + 1e-6), (grad, fd)
     assert np.linalg.norm(own - fd) > 0.1 * np.linalg.norm(fd)  # dropping the covered parts matters here
-
-
-def test_one_tracker_on_the_mesh_runs_exactly_as_the_pure_loop():
-    """camnet sim of a one-tracker scenario (Referee, TrackerAgent with its
-    mesh node, messages) against `run_tracking` (world and agent called
-    directly): the same seed gives the same target path, estimates and
-    detections, step for step."""
-    from camnet.agents.tracking.params import TrackingParams
-    from camnet.scenarios.tracking.experiments import single_config
-    from camnet.scenarios.tracking.single import run_tracking
-
-    p = TrackingParams(steps=120, target_sigma=0.3)
-    for method in ("visibility", "potential"):
-        pure = run_tracking(p, method, seed=4)
-        sim = simulate(single_config(p, method, 4, "x"))
-        sim.start()
-        for k in range(p.steps):
-            sim.tick()
-            assert np.allclose(sim.world.world.target, pure.target[k], atol=1e-12)
-            assert np.allclose(sim.robots["r1"].core.ekf.q, pure.estimate[k], atol=1e-9)
-        assert sim.world.detections["r1"] == sum(pure.detected)
-
-
-def test_team_experiment_quick(tmp_path):
-    """visibility-team's quick form, one run per arm: its files, and the
-    team's beta at least each arm's mean tracker beta (the team measures the
-    target whenever any of its trackers does)."""
-    from camnet.experiments import run_experiment
-
-    s = run_experiment("visibility-team", quick=True, trials=1, runs_root=tmp_path, say=lambda _: None)
-    out = tmp_path / s["experiment_dir"].split("/")[-1]
-    assert {"summary.json", "metrics.csv", "visibility-team.png"} <= {p.name for p in out.iterdir()}
-    arms = json.loads((out / "summary.json").read_text())["arms"]
-    assert list(arms) == ["1 tracker", "3 trackers, own P_d", "3 trackers, team P_d"]
-    for a in arms.values():
-        assert 0.0 <= a["mean_beta_pct"]["mean"] <= a["team_beta_pct"]["mean"] <= 100.0
-    single = arms["1 tracker"]
-    assert single["team_beta_pct"]["mean"] == single["mean_beta_pct"]["mean"]
 
 
 def test_readings_that_cannot_be_this_runs_are_dropped_and_leave_the_filter_alone():

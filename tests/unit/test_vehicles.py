@@ -2,13 +2,10 @@
 autopilot and dynamics, and a coverage run flown by it in `camnet sim`."""
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from camnet.registry import load_config
-from camnet.sim import run_sim
 from camnet.vehicle_links.frames import LocalFrame
 from camnet.vehicle_links.quad import QuadAutopilot, Result
 from camnet.vehicle_links.vehicles import QUAD_DT_S, QuadVehicle
@@ -87,24 +84,6 @@ def test_autopilot_arming_modes_takeoff_and_landing():
     assert np.hypot(ap.pos[0], ap.pos[1]) < 0.35 and ap.pos[2] == 0.0
     assert ap.arm() == Result.FAILED and "not armable" in ap.texts[-1][1], "RTL is not a mode to arm in"
     assert ap.set_mode("GUIDED") == Result.ACCEPTED and ap.arm() == Result.ACCEPTED
-
-
-def test_coverage_flown_by_the_quad_dynamics_matches_the_integrator(tmp_path):
-    """Issue 6's comparison in virtual time: the indoor experiment with every
-    robot on the SITL quadrotor's dynamics reaches H within 10 % of the same
-    run on world_sim's integrator, and a removal works as it does there."""
-    events = [{"t_s": 30.0, "action": "remove", "robot": "r3"}]
-    base = load_config("configs/indoor_coverage.toml", {"run.duration_s": 50.0, "events": events})
-    sitl = load_config("configs/indoor_coverage_sitl.toml", {"run.duration_s": 50.0, "events": events})
-    assert {r.vehicle.kind for r in sitl.robots} == {"sitl"}
-    H = {}
-    for name, cfg in (("integrator", base), ("sitl", sitl)):
-        summary = run_sim(cfg, runs_root=tmp_path / name, quiet=True)
-        H[name] = [s["H_end"] for s in summary["stages"]]
-        assert Path(summary["run_dir"], "summary.json").exists()
-    assert len(H["sitl"]) == len(H["integrator"]) == 2
-    for a, b in zip(H["sitl"], H["integrator"]):
-        assert abs(a - b) / b < 0.10, H
 
 
 def test_px4_offboard_needs_a_setpoint_stream():

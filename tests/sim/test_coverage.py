@@ -1,4 +1,7 @@
-"""`camnet sim`: the indoor scenario in virtual time, deterministic for a seed."""
+"""Coverage runs in `camnet sim` (virtual time, one process): stages,
+removals and joins, the mesh's policies and partitions, the rectangular and
+heterogeneous teams, ties, the quad dynamics against the integrator, and
+the run folder; deterministic for a seed."""
 
 import json
 from pathlib import Path
@@ -95,28 +98,6 @@ def test_outdoor_rectangular_fov_stages(tmp_path):
     assert any(name == "link_drops" and v > 0 for _, _, name, v in rows), "the radio range cut some frames"
 
 
-@pytest.mark.parametrize("name", ["coverage-indoor-removal", "coverage-outdoor-removal"])
-def test_removal_experiments_quick(tmp_path, name):
-    """The experiment commands in their quick form: the summary holds what
-    the issue names, and the paper's qualitative claim (Figs. 11, 13): H falls
-    in every stage and rises at every removal, in every trial."""
-    import json
-
-    from camnet.experiments import run_experiment
-
-    summary = run_experiment(name, quick=True, runs_root=tmp_path, say=lambda s: None)
-    exp_dir = Path(summary["experiment_dir"])
-    on_disk = json.loads((exp_dir / "summary.json").read_text())
-    for key in ("H_initial", "H_final", "H_stage_end", "converged", "trials", "covered_fraction"):
-        assert key in on_disk
-    assert on_disk["trials"] == 2 and len(on_disk["H_stage_end"]) == 3
-    assert on_disk["converged"] and on_disk["falls_in_every_stage"] and on_disk["rises_at_every_removal"]
-    assert on_disk["H_final"]["mean"] > on_disk["H_stage_end"][0]["mean"], "fewer robots cover worse"
-    assert all(0.0 < c["mean"] <= 1.0 for c in on_disk["covered_fraction"])
-    assert (exp_dir / f"{name}.png").stat().st_size > 10_000
-    assert len((exp_dir / "metrics.csv").read_text().splitlines()) == 1 + 2 * 3
-
-
 def test_heterogeneous_team_moves_only_what_it_controls(tmp_path):
     """§IV-C: a translate-only flyer keeps its yaw, a fixed-altitude one its
     z, a yaw-only mount its position; the team still lowers H (the masked
@@ -171,42 +152,6 @@ def test_tied_component_stays_on_its_curve(tmp_path):
     assert abs(x[-1] - x[0]) > 0.1, "the tied camera moves along its cable"
     H = series("H")
     assert H[-1] < 0.8 * H[0]
-
-
-def test_corner_cameras_quick(tmp_path):
-    """Fig. 6 in short: four rotate-only 6-DOF cameras in the corners of a
-    square room; H falls to a very small fraction of its start, the cameras
-    never leave their corners, and together they see nearly all of the room."""
-    from camnet.experiments import run_experiment
-
-    s = run_experiment("coverage-corner-cameras", quick=True, runs_root=tmp_path, say=lambda _: None)
-    assert s["falls_in_every_stage"] and s["H_final_over_initial"] < 1e-3
-    assert s["covered_fraction"][0]["mean"] > 0.97
-    from camnet.runtime.runfolder import read_metrics
-
-    trial = next((Path(s["experiment_dir"]) / "trials").iterdir())
-    xs = {v for _, src, n, v in read_metrics(trial) if src == "world" and n == "x_m/c2"}
-    assert xs == {6.0}
-
-
-def test_nonconvex_flyers_and_heterogeneous_team_quick(tmp_path):
-    """Figs. 7 and 8 in short: yaw flyers over the nonconvex L cover it and
-    H falls by orders of magnitude; in the heterogeneous team the fixed
-    cameras stay in their corners while the team lowers H and sees most of
-    the room."""
-    from camnet.experiments import run_experiment
-    from camnet.runtime.runfolder import read_metrics
-
-    s7 = run_experiment("coverage-nonconvex-5", quick=True, runs_root=tmp_path, say=lambda _: None)
-    assert s7["falls_in_every_stage"] and s7["H_final_over_initial"] < 1e-3
-    assert s7["covered_fraction"][0]["mean"] > 0.99
-    s8 = run_experiment("coverage-heterogeneous", quick=True, runs_root=tmp_path, say=lambda _: None)
-    assert s8["falls_in_every_stage"] and s8["H_final_over_initial"] < 0.1
-    assert s8["covered_fraction"][0]["mean"] > 0.9
-    trial = next((Path(s8["experiment_dir"]) / "trials").iterdir())
-    rows = read_metrics(trial)
-    assert {v for _, src, n, v in rows if src == "world" and n == "x_m/fixed2"} == {8.0}
-    assert len({round(v, 3) for _, src, n, v in rows if src == "world" and n == "x_m/fly1"}) > 5
 
 
 ADD_REMOVE = [
@@ -264,3 +209,21 @@ def test_repeated_add_and_remove_never_stalls_the_mesh(tmp_path):
             assert nxt["H_start"] < prev["H_end"], "a camera that joins lowers H"
         elif nxt["n_robots"] < prev["n_robots"]:
             assert nxt["H_start"] > prev["H_end"], "a camera that leaves raises H"
+
+
+def test_coverage_flown_by_the_quad_dynamics_matches_the_integrator(tmp_path):
+    """Issue 6's comparison in virtual time: the indoor experiment with every
+    robot on the SITL quadrotor's dynamics reaches H within 10 % of the same
+    run on world_sim's integrator, and a removal works as it does there."""
+    events = [{"t_s": 30.0, "action": "remove", "robot": "r3"}]
+    base = load_config("configs/indoor_coverage.toml", {"run.duration_s": 50.0, "events": events})
+    sitl = load_config("configs/indoor_coverage_sitl.toml", {"run.duration_s": 50.0, "events": events})
+    assert {r.vehicle.kind for r in sitl.robots} == {"sitl"}
+    H = {}
+    for name, cfg in (("integrator", base), ("sitl", sitl)):
+        summary = run_sim(cfg, runs_root=tmp_path / name, quiet=True)
+        H[name] = [s["H_end"] for s in summary["stages"]]
+        assert Path(summary["run_dir"], "summary.json").exists()
+    assert len(H["sitl"]) == len(H["integrator"]) == 2
+    for a, b in zip(H["sitl"], H["integrator"]):
+        assert abs(a - b) / b < 0.10, H

@@ -1,0 +1,99 @@
+"""Freundlich et al.'s experiments in their quick forms: the straight
+baseline stops and its filter diverges while the NBV methods keep every
+target in view and end below it; the learned noise model keeps the filter
+consistent; NBV against the grid heuristics (`camnet experiment nbv-*`)."""
+
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def test_nbv_static_quick_reproduces_the_papers_claims(tmp_path):
+    """Fig. 5's claims in a short form (start 15 b away, 220 images, 3
+    simulations): straight stops at the FoV's edge, and from then on its
+    error improves no more while its trace keeps shrinking (the filter
+    trusts the same biased, quantized view); the barrier keeps every target
+    in view at every image for supremum and centroid, which end with a
+    lower error than straight. (They do not keep reducing it to the end:
+    the barrier holds them about 4 b from the targets, where their error
+    levels off too.)"""
+    import json
+
+    from camnet.experiments import run_experiment
+
+    s = run_experiment("nbv-static", quick=True, runs_root=tmp_path, say=lambda _: None)
+    out = tmp_path / s["experiment_dir"].split("/")[-1]
+    assert {"summary.json", "metrics.csv", "nbv-static.png"} <= {p.name for p in out.iterdir()}
+    m = json.loads((out / "summary.json").read_text())["methods"]
+    for nbv in ("supremum", "centroid"):
+        assert m[nbv]["all_targets_in_view_every_image"] == s["simulations"]
+    rows = np.genfromtxt(out / "metrics.csv", delimiter=",", names=True, dtype=None, encoding=None)
+
+    def series(method, sim, name):
+        return rows[(rows["method"] == method) & (rows["simulation"] == sim)][name]
+
+    for sim in range(s["simulations"]):
+        err, tr = series("straight", sim, "mean_error_b"), series("straight", sim, "mean_trace_b2")
+        pos = np.column_stack([series("straight", sim, f"camera_{a}_b") for a in "xyz"])
+        moving = np.flatnonzero(np.any(np.diff(pos, axis=0) != 0, axis=1))
+        stop = int(moving[-1]) + 1  # the image from which straight stays put
+        assert stop < len(err) - 40, "straight should stop well before the end"
+        assert tr[-1] < 0.5 * tr[stop], (sim, tr[stop], tr[-1])
+        assert err[stop:].min() > 0.8 * err[stop], (sim, err[stop], err[stop:].min())
+        for nbv in ("supremum", "centroid"):
+            assert series(nbv, sim, "mean_error_b")[-1] < err[-1], (nbv, sim)
+
+
+def test_noise_model_quick_keeps_the_filter_consistent(tmp_path):
+    """Figs. 10-11 in a short form: the correction removes the training
+    residuals' mean, and with corrected pixels and the learned Q the truth
+    lies in the filter's 95 % ellipsoid for most targets, with raw pixels
+    and the raw residuals' covariance for few."""
+    from camnet.experiments import run_experiment
+
+    s = run_experiment("nbv-noise-model", quick=True, runs_root=tmp_path, say=lambda _: None)
+    assert max(abs(v) for v in s["raw_residual_mean_px"]) > 0.5  # the calibration error biases raw pixels
+    assert max(abs(v) for v in s["corrected_residual_mean_px"]) < 0.05
+    raw, cor = s["arms"]["raw pixels, Q_uc"], s["arms"]["corrected pixels, learned Q"]
+    assert cor["in_95_pct_ellipsoid"] >= 70.0 and raw["in_95_pct_ellipsoid"] <= 30.0, (raw, cor)
+    assert cor["final_error_b"]["mean"] < raw["final_error_b"]["mean"]
+
+
+def test_grid_heuristics_move_along_their_lattice_and_keep_targets_in_view(tmp_path):
+    """§VI-C: every move of a grid heuristic is one lattice step (0.25 m;
+    four directions on the square grid, six on the triangular), and the
+    quick experiment writes its files with every target in view."""
+    import json
+
+    from camnet.experiments import run_experiment
+
+    s = run_experiment("nbv-grid-heuristic", quick=True, runs_root=tmp_path, say=lambda _: None)
+    out = tmp_path / s["experiment_dir"].split("/")[-1]
+    rows = np.genfromtxt(out / "metrics.csv", delimiter=",", names=True, dtype=None, encoding=None)
+    for grid, n_dirs in (("grid-square", 4), ("grid-triangle", 6)):
+        dirs = set()
+        for trial in range(s["trials"]):
+            sel = rows[(rows["method"] == grid) & (rows["trial"] == trial)]
+            steps = np.diff(np.column_stack([sel["camera_x_m"], sel["camera_y_m"]]), axis=0)
+            assert np.allclose(np.linalg.norm(steps, axis=1), 0.25, atol=1e-4)
+            dirs |= {round(float(np.degrees(np.arctan2(dy, dx)))) % 360 for dx, dy in steps}
+        assert dirs <= ({0, 90, 180, 270} if n_dirs == 4 else {0, 60, 120, 180, 240, 300}), dirs
+    m = json.loads((out / "summary.json").read_text())["methods"]
+    assert all(r["all_targets_in_view_every_image"] == s["trials"] for r in m.values()), m
+
+
+def test_nbv_trace_ends_below_the_square_grid_and_not_above_the_triangular(tmp_path):
+    """§VI-C, Fig. 15b, 20 trials as in the paper, NBV travelling no further
+    than the grid heuristics: NBV's final trace is well below the square
+    grid's (the paper: "extremely poorly") and not above the triangular
+    grid's by more than 10 % (the paper: NBV slightly better. Here it is 11 %
+    lower on these 20 trials, but the two are level over 40: README)."""
+    from camnet.experiments import run_experiment
+
+    s = run_experiment("nbv-grid-heuristic", trials=20, runs_root=tmp_path, say=lambda _: None)
+    trace = {m: r["final_trace_m2"]["mean"] for m, r in s["methods"].items()}
+    travel = {m: r["travel_m"]["mean"] for m, r in s["methods"].items()}
+    assert travel["supremum"] <= min(travel["grid-square"], travel["grid-triangle"])
+    assert trace["supremum"] < 0.7 * trace["grid-square"]
+    assert trace["supremum"] <= 1.1 * trace["grid-triangle"]
