@@ -5,13 +5,13 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-fast test-experiments bench browser clean
+.PHONY: demo test test-fast test-long bench browser clean
 
-# Two pytest workers (this machine's two cores): the integration tests run one
-# at a time on one of them (tests/conftest.py), the in-process tests on the other;
-# one BLAS thread each, so the two workers do not oversubscribe the cores.
+# Two pytest workers per tier (this machine's two cores), one BLAS thread each.
 WORKERS ?= 2
-PYTEST := OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q -n $(WORKERS) --dist loadgroup
+THREADS := OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
+PYTEST_ARGS := -m pytest -q -n $(WORKERS) --dist loadgroup
+PYTEST := $(THREADS) $(BIN)/python $(PYTEST_ARGS)
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -37,20 +37,29 @@ browser:
 	    apt-get update -qq >/dev/null && apt-get install -y -qq chromium >/dev/null 2>&1; } || \
 	  echo "note: chromium is not installed and could not be; the browser test will be skipped"
 
-# The unit, sim and integration tiers (under five minutes here); the papers'
-# experiments in their quick forms are `make test-experiments` (CI runs both).
-test: $(STAMP) browser
+# The unit, sim and integration tiers (under five minutes here); the long tier
+# (the papers' experiments in their quick forms, the viewer in a real browser)
+# is `make test-long`. CI runs both.
+#
+# In two steps: first what only computes (the unit and sim tiers, and the
+# install test), on both cores; then the processes, where the tests marked
+# realtime (a team that must keep real time: tests/conftest.py) run one at a
+# time on one worker beside the light ones (vehicle endpoints) on the other.
+# Run together, the computing would make the real-time teams late.
+test: $(STAMP)
 	$(BIN)/ruff check .
-	$(PYTEST) tests/unit tests/sim tests/integration
+	$(PYTEST) -p no:cacheprovider --basetemp=.pytest_tmp/compute tests/unit tests/sim \
+	    tests/integration/test_install.py
+	$(PYTEST) --basetemp=.pytest_tmp/processes tests/integration --ignore=tests/integration/test_install.py
 
 test-fast: $(STAMP)
 	$(PYTEST) tests/unit
 
-test-experiments: $(STAMP)
+test-long: $(STAMP) browser
 	$(PYTEST) tests/experiments
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_backbone.py
 
 clean:
-	rm -rf $(VENV) runs .pytest_cache
+	rm -rf $(VENV) runs .pytest_cache .pytest_tmp

@@ -3,18 +3,21 @@
 tests/unit/         pure functions and small classes against the papers' equations; no sockets, fast
 tests/sim/          whole runs in one process (`camnet sim`, SimRun), no sockets
 tests/integration/  real processes on loopback, scouting off, stopped with signals
-tests/experiments/  the papers' experiments in their quick forms (`make test-experiments`)
+tests/experiments/  the long tier (`make test-long`): the papers' experiments in their quick
+                    forms, and the viewer in a real browser
 
-Each test gets its tier's marker. Under pytest-xdist (`make test`), the
-integration tests run one at a time on one worker (their processes keep
-real time, and two such runs at once on two cores would starve each other),
-while the other worker takes the in-process tests.
+Each test gets its tier's marker. The tests marked `realtime` (a team of
+processes that must keep real time: late replies, start-up within a bound,
+stopping within 5 s) are the ones `make test` runs one at a time at normal
+priority, beside everything else at low priority; under pytest-xdist they
+share one worker (an xdist group), so two of them never share the cores.
 """
 
 import os
 from pathlib import Path
 
 import pytest
+from helpers import Run
 from hypothesis import settings
 
 settings.register_profile("camnet", deadline=None, max_examples=60)
@@ -29,5 +32,26 @@ def pytest_collection_modifyitems(config, items):
         if tier not in TIERS:
             continue
         item.add_marker(getattr(pytest.mark, "experiment" if tier == "experiments" else tier))
-        if tier == "integration":
-            item.add_marker(pytest.mark.xdist_group("processes"))
+        if item.get_closest_marker("realtime"):
+            item.add_marker(pytest.mark.xdist_group("realtime"))
+
+
+@pytest.fixture
+def start(tmp_path):
+    """`camnet up` runs in the test's folder; every process of each is gone at the end."""
+    runs: list[Run] = []
+
+    def _start(*args: str, config: str = "configs/indoor_coverage.toml") -> Run:
+        run = Run(tmp_path / f"runs{len(runs)}", *args, config=config)
+        runs.append(run)
+        return run
+
+    yield _start
+    for run in runs:
+        if run.proc.poll() is None:
+            run.kill_all()
+            run.proc.wait()
+        left = run.survivors()
+        for p in left:
+            p.kill()
+        assert not left, f"processes left behind: {left}"

@@ -95,11 +95,14 @@ class Barriers:
         """(32)-(35): the penalty's gradients in r and on SO(3). With p_i =
         R^T (x_i - r) and c_i = d penalty_i / d p_i: grad_r = -(rho / n) R
         sum c_i (35), grad_R = (rho / n) sum (p_i c_i^T - c_i p_i^T) / 2 (34)."""
-        n = max(len(xs), 1)
         if len(xs) == 0:
             return np.zeros(3), np.zeros((3, 3))
         P = (np.asarray(xs, float) - r) @ R  # rows p_i
-        gp = -1.0 / self.phis(P) ** 2  # g'(phi) = -1 / phi^2
+        return self._gradients(R, P, self.phis(P), len(xs))
+
+    def _gradients(self, R: FloatArray, P: FloatArray, phis: FloatArray, n: int) -> tuple[FloatArray, FloatArray]:
+        """`gradients` from the targets' relative positions P and their phis (as `realize` has them)."""
+        gp = -1.0 / phis**2  # g'(phi) = -1 / phi^2
         C = np.einsum("ij,ijk->ik", gp, self.dphi_dp(P))  # rows c_i
         k = self.rho / n
         return -k * R @ C.sum(axis=0), 0.5 * k * (P.T @ C - C.T @ P)
@@ -108,7 +111,10 @@ class Barriers:
         """Every target strictly in S: all phi > 0 and in front (the squared
         (29c) also admits points behind the camera)."""
         P = (np.asarray(xs, float) - r) @ R
-        return bool(np.all(self.phis(P) > 0) and np.all(P[:, 2] > self.rig.b * self.rig.f / self.rig.w))
+        return self._feasible(P, self.phis(P))
+
+    def _feasible(self, P: FloatArray, phis: FloatArray) -> bool:
+        return bool(np.all(phis > 0) and np.all(P[:, 2] > self.rig.b * self.rig.f / self.rig.w))
 
 
 def planar(g_r: FloatArray, g_R: FloatArray, R: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -128,12 +134,19 @@ def realize(r: FloatArray, R: FloatArray, r_star: FloatArray, z_hat: FloatArray,
     would leave D (28) is halved until it does not. `on_ground`: the flow
     restricted by `planar`."""
     r, R = np.asarray(r, float).copy(), np.asarray(R, float).copy()
+    xs = np.asarray(xs, float)
     travelled = 0.0
+    # each pose's relative target positions and phis serve its feasibility check and the next step's
+    # barrier gradients (computed once: the same numbers as computing them twice)
+    P = (xs - r) @ R
+    ph = barriers.phis(P)
     for _ in range(max_steps):
-        if psi(r, R, r_star, z_hat) < tol or travelled >= max_travel - 1e-12:
-            break
-        g_r, g_R = psi_gradients(r, R, r_star, z_hat)
-        b_r, b_R = barriers.gradients(r, R, xs)
+        a = R.T @ z_hat
+        if float(np.sum((r - r_star) ** 2) + np.sum((a - E[2]) ** 2)) < tol or travelled >= max_travel - 1e-12:
+            break  # psi (22) below tol
+        v = a - E[2]
+        g_r, g_R = 2.0 * (r - r_star), np.outer(a, v) - np.outer(v, z_hat @ R)  # psi_gradients
+        b_r, b_R = barriers._gradients(R, P, ph, len(xs)) if len(xs) else (np.zeros(3), np.zeros((3, 3)))
         g_r, g_R = g_r + b_r, g_R + b_R
         if on_ground:
             g_r, g_R = planar(g_r, g_R, R)
@@ -144,11 +157,13 @@ def realize(r: FloatArray, R: FloatArray, r_star: FloatArray, z_hat: FloatArray,
             if travelled + n > max_travel:
                 step_r *= (max_travel - travelled) / n
             r1, R1 = r + step_r, R @ expm_so3(-h * g_R)
-            if barriers.feasible(r1, R1, xs):
+            P1 = (xs - r1) @ R1
+            ph1 = barriers.phis(P1)
+            if barriers._feasible(P1, ph1):
                 break
             h /= 2.0
             if h < 1e-12:
                 return r, R  # no step keeps every target in view: stay
         travelled += float(np.linalg.norm(r1 - r))
-        r, R = r1, R1
+        r, R, P, ph = r1, R1, P1, ph1
     return r, R

@@ -175,10 +175,14 @@ def _sigma_min(Sigma: FloatArray) -> float:
 
 def gaussian(x: FloatArray, mu: FloatArray, Sigma: FloatArray) -> FloatArray:
     """The normalized 2-D Gaussian density (25) at points x (m, 2)."""
+    return _density(x, mu, np.linalg.inv(Sigma), 2.0 * math.pi * math.sqrt(np.linalg.det(Sigma)))
+
+
+def _density(x: FloatArray, mu: FloatArray, Si: FloatArray, norm: float) -> FloatArray:
+    """`gaussian` with Sigma's inverse and 2 pi sqrt(det Sigma) given (computed once per call of a caller)."""
     d = np.asarray(x, float) - np.asarray(mu, float)
-    Si = np.linalg.inv(Sigma)
     m = np.einsum("ij,jk,ik->i", d, Si, d)
-    return np.exp(-0.5 * m) / (2.0 * math.pi * math.sqrt(np.linalg.det(Sigma)))
+    return np.exp(-0.5 * m) / norm
 
 
 def p_detect(q_r: FloatArray, mu: FloatArray, Sigma: FloatArray, fov: Fov) -> float:
@@ -217,8 +221,9 @@ def p_detect_gradient(q_r: FloatArray, mu: FloatArray, Sigma: FloatArray, fov: F
         pieces = _uncovered_edges(q_r, fov, _sigma_min(Sigma), covered)
     else:
         pieces = _edges(q_r, fov, _sigma_min(Sigma))
+    Si, norm = np.linalg.inv(Sigma), 2.0 * math.pi * math.sqrt(np.linalg.det(Sigma))
     for pts, n, w in pieces:
-        fw = gaussian(pts, mu, Sigma) * w
+        fw = _density(pts, mu, Si, norm) * w
         grad[0] += float(np.sum(fw * n[:, 0]))
         grad[1] += float(np.sum(fw * n[:, 1]))
         rel = pts - xr

@@ -27,10 +27,13 @@ def test_a_wheel_claims_one_import_name_and_runs_an_experiment_outside_the_check
     assert "camnet/configs/indoor_coverage.toml" in names and "camnet/scenarios/stereo/world.py" in names
 
     venv = tmp_path / "venv"
-    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=120)
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True, timeout=120)
     python = venv / "bin" / "python"
-    subprocess.run([str(python), "-m", "pip", "install", "--quiet", "--no-deps", "--no-index", str(wheel)],
-                   check=True, timeout=180)
+    prefix = subprocess.run([str(python), "-c", "import sys; print(sys.prefix)"], capture_output=True, text=True,
+                            check=True).stdout.strip()
+    # this environment's pip, into the new one (--ignore-installed: else it would uninstall this one's camnet)
+    subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-index", "--ignore-installed",
+                    "--prefix", prefix, str(wheel)], check=True, timeout=180)
     # the dependencies from this environment, as a plain path entry (its editable camnet is not activated)
     site = Path(subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
                                capture_output=True, text=True, check=True).stdout.strip())
@@ -42,7 +45,7 @@ def test_a_wheel_claims_one_import_name_and_runs_an_experiment_outside_the_check
                            cwd=elsewhere, env=env, capture_output=True, text=True, timeout=60)
     assert where.returncode == 0 and where.stdout.startswith(str(site)), (where.stdout, where.stderr)
 
-    out = subprocess.run([str(venv / "bin" / "camnet"), "experiment", "coverage-indoor-removal", "--quick",
+    out = subprocess.run([str(python), "-m", "camnet", "experiment", "coverage-indoor-removal", "--quick",
                           "--runs-dir", "runs"], cwd=elsewhere, env=env, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     (summary,) = (elsewhere / "runs").glob("*/summary.json")

@@ -13,7 +13,7 @@ from helpers import check_tables_drop, left_times, recorded_entities
 from camnet.registry import load_config
 from camnet.runtime.runfolder import read_metrics
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.realtime]
 CONFIG = "configs/stereo_team.toml"
 ENTITIES = {"/world/targets/t1", "/world/robots/c1", "/world/robots/c1/view", "/world/estimates/c1/t2",
             "/metrics/stereo/own_error/c1", "/metrics/stereo/team_error/c2", "/mesh/age_s/c1/c2", "/events"}
@@ -21,7 +21,10 @@ ENTITIES = {"/world/targets/t1", "/world/robots/c1", "/world/robots/c1/view", "/
 
 def test_cameras_over_processes_share_estimates_and_survive_a_removal_and_a_kill(start):
     events = '[{t_s = 3.0, action = "remove", robot = "c3"}, {t_s = 5.0, action = "kill", robot = "c2"}]'
-    run = start("--duration", "8", "--set", f"events={events}", config=CONFIG)
+    # the straight baseline at half real time: the runtime is under test, not Algorithm 1's cost (three NBV
+    # cameras need about 0.3 s of CPU per 0.1 s image here, more than two cores give in real time)
+    run = start("--duration", "8", "--set", 'stereo.method="straight"', "--set", "run.time_scale=0.5",
+                "--set", f"events={events}", config=CONFIG)
     run.wait_for(lambda: run.started(), 30, "the world clock to start")
     refused = run.inject("add", "c9", "--at", "1,1,0")
     assert refused.returncode == 2 and "not available in a stereo run" in refused.stderr

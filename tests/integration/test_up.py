@@ -27,7 +27,7 @@ from helpers import (
 from camnet.registry import load_config
 from camnet.runtime.runfolder import read_events, read_metrics
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.realtime]
 ENTITIES = {"/world/environment", "/world/robots/r1", "/world/robots/r1/fov", "/world/robots/r1/cone",
             "/world/links/r1", "/metrics/team/H", "/metrics/robots/grad_norm/r1", "/mesh/age_s/r1/r2", "/events"}
 
@@ -142,8 +142,8 @@ def test_robots_join_while_running(start):
     and added again gets a new process; nothing is left behind."""
     events = ('[{t_s = 8.0, action = "remove", robot = "r3"}, '
               '{t_s = 12.0, action = "add", robot = "r4", at = [3.0, 1.8, 0.6]}, '
-              '{t_s = 16.0, action = "remove", robot = "r4"}, '  # and at once back, in another slot
-              '{t_s = 16.0, action = "add", robot = "r4", at = [2.8, 1.6, 0.7]}]')
+              '{t_s = 20.0, action = "remove", robot = "r4"}, '  # and at once back, in another slot
+              '{t_s = 20.0, action = "add", robot = "r4", at = [2.8, 1.6, 0.7]}]')
     run = start("--duration", "60", "--set", "run.time_scale=4", "--set", "mesh.slots=4", "--set", f"events={events}")
     run.wait_for(lambda: run.started(), 30, "the world clock to start")
 

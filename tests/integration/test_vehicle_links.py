@@ -6,7 +6,6 @@ Everything listens on 127.0.0.1, port 0; every process is stopped.
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import socket
@@ -17,54 +16,12 @@ import time
 from pathlib import Path
 
 import pytest
-from helpers import recorded_entities
 
-from camnet.registry import load_config
-from camnet.runtime.runfolder import read_events, read_metrics
-from camnet.sim import run_sim
 from camnet.vehicle_links.frames import LocalFrame
 from camnet.vehicle_links.mavlink_link import LinkSettings, MavlinkVehicle
 
 pytestmark = pytest.mark.integration
 SITL_CONFIG = "configs/indoor_coverage_sitl.toml"
-
-
-def test_indoor_coverage_flown_by_three_sitl_endpoints(start, tmp_path):
-    """Three SITL endpoints fly the indoor experiment: H within 10 % of the
-    same run on world_sim kinematics; a removal lands its vehicle, a killed
-    endpoint takes its robot out; the monitor has each vehicle's state."""
-    events = '[{t_s = 20.0, action = "remove", robot = "r3"}]'
-    run = start("--duration", "40", "--set", "run.time_scale=2", "--set", f"events={events}", config=SITL_CONFIG)
-    run.wait_for(lambda: run.started(), 60, "the vehicles to take off and the clock to start")
-    run.wait_for(lambda: any(e["action"] == "left" and e["robot"] == "r3" for e in read_events(run.run_dir)),
-                 40, "r3 to be removed")
-    victim = run.info()["pids"]["vehicle-r2"]
-    time.sleep(2.0)
-    os.kill(victim, signal.SIGKILL)
-    t_kill = time.monotonic()
-    run.wait_for(lambda: any(e["action"] == "left" and e["robot"] == "r2" for e in read_events(run.run_dir)),
-                 10, "r2 to leave when its endpoint dies")
-    assert time.monotonic() - t_kill < 5.0
-    rc = run.finish(timeout_s=60)
-    assert rc == 0, run.output
-
-    left = {e["robot"]: e["detail"] for e in read_events(run.run_dir) if e["action"] == "left"}
-    assert left["r3"] == "removed" and "vehicle lost" in left["r2"], left
-    vehicle_events = [e for e in read_events(run.run_dir) if e["action"] == "vehicle"]
-    assert any(e["robot"] == "r1" and e["detail"].startswith("flying, GUIDED, armed") for e in vehicle_events)
-    assert any(e["robot"] == "r3" and e["detail"].startswith("landing") for e in vehicle_events), \
-        "a removed robot's vehicle is landed"
-    rows = read_metrics(run.run_dir)
-    err = [v for _, src, name, v in rows if src == "r1" and name == "vehicle_setpoint_error_m"]
-    assert err and max(err[len(err) // 2:]) < 0.5, "r1 keeps close to its setpoints"
-    assert {"/vehicles/r1", "/metrics/vehicles/heartbeat_age_s/r1", "/world/robots/r1/setpoint"} <= \
-        recorded_entities(run.run_dir / "recording.rrd")
-
-    base = load_config("configs/indoor_coverage.toml", {"run.duration_s": 40.0, "events": [
-        {"t_s": 20.0, "action": "remove", "robot": "r3"}]})
-    kinematic = run_sim(base, runs_root=tmp_path / "kinematic", quiet=True)["stages"][0]["H_end"]
-    flown = json.loads((run.run_dir / "summary.json").read_text())["stages"][0]["H_end"]
-    assert abs(flown - kinematic) / kinematic < 0.10, (flown, kinematic)
 
 
 # --- the adapter alone, against one endpoint ---------------------------------

@@ -29,15 +29,22 @@ def sim_run(tmp_path_factory):
     return Path(summary["run_dir"])
 
 
+# the tests on one shared run go to one xdist worker, so the run is made once
+SHARED_RUN = pytest.mark.xdist_group("indoor_sim_run")
+
+
+@SHARED_RUN
 def test_stages_lower_cost_and_removals_raise_it(sim_run):
     check_stages(sim_run, 3)
 
 
+@SHARED_RUN
 def test_tables_drop_removed_robots_within_staleness(sim_run):
     cfg = short_config()
     check_tables_drop(sim_run, cfg.mesh.staleness_s, cfg.mesh.frame_s(len(cfg.roster)))
 
 
+@SHARED_RUN
 def test_recording_reads_back_with_rerun(sim_run):
     assert ENTITIES <= recorded_entities(sim_run / "recording.rrd")
 
@@ -77,25 +84,6 @@ def test_every_selection_policy_spreads_states_and_converges(tmp_path, selection
     assert H[-1] < 0.8 * H[0]
     final_neighbours = {src: v for _, src, name, v in rows if name == "neighbours"}
     assert final_neighbours == {"r1": 2.0, "r2": 2.0, "r3": 2.0}
-
-
-def test_outdoor_rectangular_fov_stages(tmp_path):
-    """§VII-B in short: five (x, y, z, yaw) flyers over the nonconvex field,
-    states over a range-limited TDMA mesh; H falls in each stage and rises
-    when robots leave; the last robot climbs to take in the field."""
-    events = [{"t_s": 60.0, "action": "remove", "robot": r} for r in ("r4", "r5")] + [
-        {"t_s": 110.0, "action": "remove", "robot": r} for r in ("r2", "r3")]
-    cfg = load_config("configs/outdoor_coverage.toml", {"run.duration_s": 160.0, "events": events})
-    run_dir = Path(run_sim(cfg, runs_root=tmp_path, quiet=True)["run_dir"])
-    stages = check_stages(run_dir, 3)
-    assert [s["n_robots"] for s in stages] == [5, 3, 1]
-    assert stages[0]["H_end_over_start"] < 0.5
-    from camnet.runtime.runfolder import read_metrics
-
-    rows = read_metrics(run_dir)
-    z_last = [v for _, src, name, v in rows if src == "world" and name == "z_m/r1"][-1]
-    assert z_last > 45.0
-    assert any(name == "link_drops" and v > 0 for _, _, name, v in rows), "the radio range cut some frames"
 
 
 def test_heterogeneous_team_moves_only_what_it_controls(tmp_path):
@@ -209,21 +197,3 @@ def test_repeated_add_and_remove_never_stalls_the_mesh(tmp_path):
             assert nxt["H_start"] < prev["H_end"], "a camera that joins lowers H"
         elif nxt["n_robots"] < prev["n_robots"]:
             assert nxt["H_start"] > prev["H_end"], "a camera that leaves raises H"
-
-
-def test_coverage_flown_by_the_quad_dynamics_matches_the_integrator(tmp_path):
-    """Issue 6's comparison in virtual time: the indoor experiment with every
-    robot on the SITL quadrotor's dynamics reaches H within 10 % of the same
-    run on world_sim's integrator, and a removal works as it does there."""
-    events = [{"t_s": 30.0, "action": "remove", "robot": "r3"}]
-    base = load_config("configs/indoor_coverage.toml", {"run.duration_s": 50.0, "events": events})
-    sitl = load_config("configs/indoor_coverage_sitl.toml", {"run.duration_s": 50.0, "events": events})
-    assert {r.vehicle.kind for r in sitl.robots} == {"sitl"}
-    H = {}
-    for name, cfg in (("integrator", base), ("sitl", sitl)):
-        summary = run_sim(cfg, runs_root=tmp_path / name, quiet=True)
-        H[name] = [s["H_end"] for s in summary["stages"]]
-        assert Path(summary["run_dir"], "summary.json").exists()
-    assert len(H["sitl"]) == len(H["integrator"]) == 2
-    for a, b in zip(H["sitl"], H["integrator"]):
-        assert abs(a - b) / b < 0.10, H

@@ -99,19 +99,3 @@ def test_team_run_writes_its_folder(tmp_path):
     entities = recorded_entities(run_dir / "recording.rrd")
     assert {"/world/targets/t1", "/world/robots/c1/view", "/world/estimates/c2/t3", "/metrics/stereo/own_error/c3",
             "/metrics/stereo/team_error/c1", "/mesh/age_s/c1/c2"} <= entities
-
-
-@pytest.mark.parametrize("rho", [100.0, 1.0])
-def test_the_barrier_keeps_every_target_in_view_for_a_whole_run(rho):
-    """§V's barrier with the printed rho = 100 (and camnet's rho = 1): the
-    supremum camera starting 20 b from five targets in the unit cube keeps
-    every one in both images at every one of 120 images, for two seeds."""
-    from camnet.agents.stereo.agent import StereoParams
-    from camnet.scenarios.stereo.single import run_nbv
-    from camnet.world_sim.stereo import make_world
-
-    p = StereoParams(rho=rho, start=(-20.0, 0.0, 0.0))
-    for seed in range(2):
-        run = run_nbv(p, "supremum", make_world("static", p.rig(), seed, n=5, dt=p.dt), 120)
-        assert all(run.all_in_view), (seed, run.seen)
-        assert np.linalg.norm(run.poses[-1] - run.poses[0]) > 1.0  # it moved

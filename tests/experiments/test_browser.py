@@ -22,7 +22,7 @@ from camnet.runtime.recorder import robot_color
 from camnet.scenarios.coverage.recorder import H_LINE, Q_OUTLINE
 from camnet.sim import run_sim
 
-pytestmark = [pytest.mark.integration, pytest.mark.slow]
+pytestmark = pytest.mark.slow
 
 
 def require_browser():

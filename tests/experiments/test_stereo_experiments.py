@@ -1,12 +1,13 @@
 """Freundlich et al.'s experiments in their quick forms: the straight
 baseline stops and its filter diverges while the NBV methods keep every
 target in view and end below it; the learned noise model keeps the filter
-consistent; NBV against the grid heuristics (`camnet experiment nbv-*`)."""
-
+consistent; NBV against the grid heuristics (`camnet experiment nbv-*`);
+and §V's barrier keeps every target in view for whole runs."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 
 def test_nbv_static_quick_reproduces_the_papers_claims(tmp_path):
@@ -97,3 +98,19 @@ def test_nbv_trace_ends_below_the_square_grid_and_not_above_the_triangular(tmp_p
     assert travel["supremum"] <= min(travel["grid-square"], travel["grid-triangle"])
     assert trace["supremum"] < 0.7 * trace["grid-square"]
     assert trace["supremum"] <= 1.1 * trace["grid-triangle"]
+
+
+@pytest.mark.parametrize("rho", [100.0, 1.0])
+def test_the_barrier_keeps_every_target_in_view_for_a_whole_run(rho):
+    """§V's barrier with the printed rho = 100 (and camnet's rho = 1): the
+    supremum camera starting 20 b from five targets in the unit cube keeps
+    every one in both images at every one of 120 images, for two seeds."""
+    from camnet.agents.stereo.agent import StereoParams
+    from camnet.scenarios.stereo.single import run_nbv
+    from camnet.world_sim.stereo import make_world
+
+    p = StereoParams(rho=rho, start=(-20.0, 0.0, 0.0))
+    for seed in range(2):
+        run = run_nbv(p, "supremum", make_world("static", p.rig(), seed, n=5, dt=p.dt), 120)
+        assert all(run.all_in_view), (seed, run.seen)
+        assert np.linalg.norm(run.poses[-1] - run.poses[0]) > 1.0  # it moved

@@ -1,13 +1,18 @@
 """Schwager et al.'s experiments in their quick forms: the paper's claims
 (the cost falls in every stage and rises at every removal; the corner
 cameras, the nonconvex flyers and the heterogeneous team cover their rooms)
-reproduced by `camnet experiment NAME --quick`."""
+reproduced by `camnet experiment NAME --quick`; and §VII-B in short in
+`camnet sim`."""
 
 
 import json
 from pathlib import Path
 
 import pytest
+from helpers import check_stages
+
+from camnet.registry import load_config
+from camnet.sim import run_sim
 
 
 @pytest.mark.parametrize("name", ["coverage-indoor-removal", "coverage-outdoor-removal"])
@@ -65,3 +70,22 @@ def test_nonconvex_flyers_and_heterogeneous_team_quick(tmp_path):
     rows = read_metrics(trial)
     assert {v for _, src, n, v in rows if src == "world" and n == "x_m/fixed2"} == {8.0}
     assert len({round(v, 3) for _, src, n, v in rows if src == "world" and n == "x_m/fly1"}) > 5
+
+
+def test_outdoor_rectangular_fov_stages(tmp_path):
+    """§VII-B in short: five (x, y, z, yaw) flyers over the nonconvex field,
+    states over a range-limited TDMA mesh; H falls in each stage and rises
+    when robots leave; the last robot climbs to take in the field."""
+    events = [{"t_s": 60.0, "action": "remove", "robot": r} for r in ("r4", "r5")] + [
+        {"t_s": 110.0, "action": "remove", "robot": r} for r in ("r2", "r3")]
+    cfg = load_config("configs/outdoor_coverage.toml", {"run.duration_s": 160.0, "events": events})
+    run_dir = Path(run_sim(cfg, runs_root=tmp_path, quiet=True)["run_dir"])
+    stages = check_stages(run_dir, 3)
+    assert [s["n_robots"] for s in stages] == [5, 3, 1]
+    assert stages[0]["H_end_over_start"] < 0.5
+    from camnet.runtime.runfolder import read_metrics
+
+    rows = read_metrics(run_dir)
+    z_last = [v for _, src, name, v in rows if src == "world" and name == "z_m/r1"][-1]
+    assert z_last > 45.0
+    assert any(name == "link_drops" and v > 0 for _, _, name, v in rows), "the radio range cut some frames"
