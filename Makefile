@@ -48,6 +48,7 @@ browser:
 # Run together, the computing would make the real-time teams late.
 test: $(STAMP)
 	$(BIN)/ruff check .
+	mkdir -p .pytest_tmp
 	$(PYTEST) -p no:cacheprovider --basetemp=.pytest_tmp/compute tests/unit tests/sim \
 	    tests/integration/test_install.py
 	$(PYTEST) --basetemp=.pytest_tmp/processes tests/integration --ignore=tests/integration/test_install.py
