@@ -335,7 +335,7 @@ def markdown(results: dict) -> str:
                        f"{r['world_overruns']:.0f} | {ag.get('cpu_pct_mean', float('nan')):.1f} | "
                        f"{ag.get('rss_mib_max', float('nan')):.0f} | {wo.get('cpu_pct_mean', float('nan')):.0f} |")
     if "stereo" in results:
-        out.append("\nStereo camera, work per image (`StereoCamera.answer`: filters, team fusion, the method), "
+        out.append("\nStereo camera, work per image (`StereoCamera.on_sense`: filters, team fusion, the method), "
                    "median / p95 ms:\n")
         ns = sorted({r["targets"] for r in results["stereo"]})
         out.append("| method | cameras | " + " | ".join(f"{n} targets" for n in ns) + " |")
