@@ -80,7 +80,7 @@ def format_stereo_summary(s: dict[str, Any]) -> str:
 def plot_stereo(run_dir: Path, cfg: StereoConfig, summary: dict[str, Any]) -> Path:
     """stereo.png: the cameras' paths and the targets from above, and the
     mean error and trace per image (cf. Fig. 5), own and team."""
-    from camnet.runtime.plots import plt, save
+    from camnet.runtime.plots import plt, save, top_view
     from camnet.runtime.recorder import robot_color
 
     rows = read_metrics(run_dir)
@@ -101,12 +101,7 @@ def plot_stereo(run_dir: Path, cfg: StereoConfig, summary: dict[str, Any]) -> Pa
                 s = world_series(rows, f"{kind}_{name}/{rid}")
                 if len(s):
                     axis.semilogy(s[:, 0] / cfg.dt, s[:, 1], style, color=color, lw=1.2, label=f"{rid} {kind}")
-    ax.set_aspect("equal")
-    ax.set_xlabel("x")
-    ax.set_ylabel("y")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(f"{cfg.run.name}: paths from above")
+    top_view(ax, f"{cfg.run.name}: paths from above", unit=None)
     for axis, title in ((ax_e, "mean localization error"), (ax_t, "mean covariance trace")):
         axis.set_xlabel("image")
         axis.set_title(title)

@@ -407,7 +407,7 @@ def plot_sweep(sw: Sweep, values: tuple[float, ...], results: dict[str, dict[flo
                out_dir: Path) -> Path:
     """One run's trajectories (Figs. 3-4), or beta against the setting with
     one-std error bars (Figs. 5-6)."""
-    from camnet.runtime.plots import plt, save
+    from camnet.runtime.plots import plt, save, top_view
 
     if not sw.setting:
         fig, axes = plt.subplots(1, 2, figsize=(11, 5), constrained_layout=True)
@@ -421,12 +421,7 @@ def plot_sweep(sw: Sweep, values: tuple[float, ...], results: dict[str, dict[flo
             if lost:
                 ax.plot(target[lost, 0], target[lost, 1], "x", color="grey", ms=3, label="target not detected")
             first = r.first_loss
-            ax.set_title(f"{m}: beta = {r.beta:.1f} %, first loss at k = {first if first is not None else '-'}")
-            ax.set_aspect("equal")
-            ax.set_xlabel("x [m]")
-            ax.set_ylabel("y [m]")
-            ax.grid(alpha=0.3)
-            ax.legend(fontsize=8)
+            top_view(ax, f"{m}: beta = {r.beta:.1f} %, first loss at k = {first if first is not None else '-'}")
         fig.suptitle(f"{sw.name}: cf. {sw.figure} of Wei et al.")
     else:
         fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)

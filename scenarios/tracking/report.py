@@ -62,7 +62,7 @@ def format_tracking_summary(s: dict[str, Any]) -> str:
 def plot_tracking(run_dir: Path, cfg: TrackingConfig, summary: dict[str, Any]) -> Path:
     """tracking.png: paths from above (cf. Figs. 3-4), and when each tracker
     measured the target."""
-    from camnet.runtime.plots import plt, save
+    from camnet.runtime.plots import plt, save, top_view
     from camnet.runtime.recorder import robot_color
 
     rows = read_metrics(run_dir)
@@ -84,12 +84,7 @@ def plot_tracking(run_dir: Path, cfg: TrackingConfig, summary: dict[str, Any]) -
     if len(team):
         seen = team[team[:, 1] > 0.5, 0]
         ax2.plot(seen, np.full(len(seen), len(cfg.roster)), "|", color="black", ms=10)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(f"{cfg.run.name}: paths")
+    top_view(ax, f"{cfg.run.name}: paths")
     ax2.set_yticks(range(len(cfg.roster) + 1), [*cfg.roster, "team"])
     ax2.set_xlabel("world time [s]")
     ax2.set_title(f"target measured (team beta = {summary['team_beta_pct']:.1f} %)")
