@@ -17,13 +17,16 @@ $(BIN)/python:
 	$(PY) -m venv $(VENV)
 
 # The packages go in with uv (installed into the venv by its pip): the same
-# resolution as pip's, in a quarter of the time (27 s against 100 s here on a
-# fresh clone), which is most of what a first `make test` waits for. Where uv
-# cannot be had, pip does it.
+# resolution as pip's, in a fraction of the time (about 30 s against 100 s
+# here on a fresh clone), which is most of what a first `make test` waits
+# for. Where uv cannot be had, pip does it. --compile-bytecode as pip does:
+# where PYTHONDONTWRITEBYTECODE is set (as here) nothing else writes .pyc,
+# and every process would compile numpy, matplotlib and zenoh's Python as it
+# starts (6 s instead of 3 s to import the report, a stop 2 s late).
 # MAVProxy, the ground station the SITL endpoint is also tested against, is
 # installed without its optional map/video dependencies (vtk, opencv: hundreds
 # of MB it does not need for a console session).
-INSTALL = $(BIN)/python -m uv pip install --quiet --python $(BIN)/python
+INSTALL = $(BIN)/python -m uv pip install --quiet --compile-bytecode --python $(BIN)/python
 $(STAMP): pyproject.toml setup.py | $(BIN)/python
 	$(BIN)/python -m pip install --quiet uv || $(BIN)/python -m pip install --quiet --upgrade pip
 	if $(BIN)/python -m uv --version >/dev/null 2>&1; then \
