@@ -26,23 +26,12 @@ import rerun as rr
 
 from camnet.mesh.wire import Message
 from camnet.runtime.blueprint import EVENTS, MESH_AGE, VEHICLE_METRICS, VEHICLES, WORLD
+from camnet.runtime.palette import LANDMARK_RGB, PALETTE, STATE_METRICS, TARGET_RGB, robot_color  # noqa: F401
 from camnet.runtime.runfolder import RunFiles
 
-PALETTE = [
-    (230, 25, 75), (60, 180, 75), (0, 130, 200), (245, 130, 48), (145, 30, 180),
-    (70, 240, 240), (240, 50, 230), (210, 245, 60), (250, 190, 212), (0, 128, 128),
-]
 TIMELINE = "sim_time"
-STATE_METRICS = ("x_m", "y_m", "z_m", "yaw_rad", "pan_rad", "tilt_rad")  # metrics.csv names per component
-TARGET_RGB = (20, 20, 20)  # a target's truth
-LANDMARK_RGB = (150, 150, 150)  # landmarks, workspace walls, paths
 TRAIL = 150  # positions kept in a moving target's path
 WARN_ACTIONS = ("crashed", "kill", "freeze", "lost", "left", "gone", "cut", "partition")
-
-
-def robot_color(roster: list[str], robot: str) -> tuple[int, int, int]:
-    idx = roster.index(robot) if robot in roster else len(roster)
-    return PALETTE[idx % len(PALETTE)]
 
 
 class Recorder:

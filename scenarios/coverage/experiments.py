@@ -24,7 +24,7 @@ import numpy as np
 from camnet.agents.coverage.environment import SampledQ, sample_grid
 from camnet.agents.coverage.models import covered_fraction
 from camnet.runtime.config import load, shipped_config
-from camnet.runtime.recorder import STATE_METRICS
+from camnet.runtime.palette import STATE_METRICS
 from camnet.runtime.runfolder import new_experiment_dir, read_metrics, write_summary
 from camnet.runtime.scenario import Experiment, Trials, mean_std
 from camnet.scenarios.coverage.config import CoverageConfig

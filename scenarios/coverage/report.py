@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from camnet.runtime.recorder import STATE_METRICS, robot_color
+from camnet.runtime.palette import STATE_METRICS, robot_color
 from camnet.runtime.runfolder import read_events, read_metrics, write_summary
 from camnet.scenarios.coverage.config import CoverageConfig
 

@@ -80,8 +80,8 @@ def format_stereo_summary(s: dict[str, Any]) -> str:
 def plot_stereo(run_dir: Path, cfg: StereoConfig, summary: dict[str, Any]) -> Path:
     """stereo.png: the cameras' paths and the targets from above, and the
     mean error and trace per image (cf. Fig. 5), own and team."""
+    from camnet.runtime.palette import robot_color
     from camnet.runtime.plots import plt, save, top_view
-    from camnet.runtime.recorder import robot_color
 
     rows = read_metrics(run_dir)
     fig, (ax, ax_e, ax_t) = plt.subplots(1, 3, figsize=(15, 4.6), constrained_layout=True)

@@ -62,8 +62,8 @@ def format_tracking_summary(s: dict[str, Any]) -> str:
 def plot_tracking(run_dir: Path, cfg: TrackingConfig, summary: dict[str, Any]) -> Path:
     """tracking.png: paths from above (cf. Figs. 3-4), and when each tracker
     measured the target."""
+    from camnet.runtime.palette import robot_color
     from camnet.runtime.plots import plt, save, top_view
-    from camnet.runtime.recorder import robot_color
 
     rows = read_metrics(run_dir)
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 5), constrained_layout=True,
