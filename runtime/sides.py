@@ -155,6 +155,14 @@ class WorldSide(Protocol):
         """Whether the clock may start (every vehicle flying); what it waits for."""
         ...
 
+    def ready_bound_s(self) -> float:
+        """The longest `ready` may take to become true [s wall]."""
+        ...
+
+    def unready(self) -> list[tuple[str, str]]:
+        """When that wait is over: the robots that are still not ready (robot, why)."""
+        ...
+
     def end_notes(self) -> tuple[str, list[str]]:
         """For the end of the run: a phrase for the `end` event ("", or e.g.
         "4 late replies") and lines for the world's log."""
@@ -193,6 +201,12 @@ class WorldBase:
 
     def ready(self) -> tuple[bool, str]:
         return True, ""
+
+    def ready_bound_s(self) -> float:
+        return 0.0
+
+    def unready(self) -> list[tuple[str, str]]:
+        return []
 
     def end_notes(self) -> tuple[str, list[str]]:
         return "", []

@@ -16,10 +16,16 @@ at altitude, `flying`: SET_POSITION_TARGET_LOCAL_NED streamed at
 `setpoint_hz` (>= 4 Hz, so PX4 stays in OFFBOARD) with the latest waypoint;
 LOCAL_POSITION_NED and ATTITUDE are the robot's state.
 
-A HEARTBEAT silence longer than `heartbeat_timeout_s` is `lost`. A step that
-fails after its retries is handled per `on_failure`: `land`, `hold`
-(ArduPilot LOITER, PX4 AUTO.LOITER), or `retry` the sequence. ENU <-> NED is
-`vehicle_links.frames.LocalFrame`.
+A HEARTBEAT silence longer than `heartbeat_timeout_s` is `lost`; the link
+keeps listening (and reconnecting, over TCP), and a lost vehicle that comes
+back is `recovered` and landed at once: its robot has left the team, and
+nothing else would command it. A step that fails after its retries is
+handled per `on_failure`: `land`, `hold` (ArduPilot BRAKE, which holds
+position and altitude without RC input, where LOITER would descend at the
+pilot's full rate; PX4 AUTO.LOITER), or `retry` the sequence. A failure says
+what was missing (the readiness conditions by name, other systems heard,
+signed traffic camnet cannot sign) and what the vehicle said since the step
+began. ENU <-> NED is `vehicle_links.frames.LocalFrame`.
 """
 
 from __future__ import annotations
@@ -47,7 +53,15 @@ FloatArray = npt.NDArray[np.float64]
 POS_ONLY_MASK = 0xDF8  # SET_POSITION_TARGET_LOCAL_NED: position only (velocity, acceleration, yaw ignored)
 POS_YAW_MASK = 0x9F8  # position and yaw
 EKF_READY = 1 | 2 | 8 | 16 | 32  # attitude, horizontal velocity, horizontal position (rel, abs), vertical position
-ARDUPILOT_MODES = {"GUIDED": 4, "LOITER": 5, "LAND": 9, "RTL": 6, "STABILIZE": 0}
+EKF_FLAG_NAMES = {1: "ATTITUDE", 2: "VELOCITY_HORIZ", 4: "VELOCITY_VERT", 8: "POS_HORIZ_REL", 16: "POS_HORIZ_ABS",
+                  32: "POS_VERT_ABS", 64: "POS_VERT_AGL", 128: "CONST_POS_MODE", 256: "PRED_POS_HORIZ_REL",
+                  512: "PRED_POS_HORIZ_ABS"}
+GPS_FIX_NAMES = {0: "NO_GPS", 1: "NO_FIX", 2: "2D_FIX", 3: "3D_FIX", 4: "DGPS", 5: "RTK_FLOAT", 6: "RTK_FIXED"}
+STATE_NAMES = {0: "UNINIT", 1: "BOOT", 2: "CALIBRATING", 3: "STANDBY", 4: "ACTIVE", 5: "CRITICAL", 6: "EMERGENCY",
+               7: "POWEROFF", 8: "FLIGHT_TERMINATION"}
+ARDUPILOT_MODES = {"GUIDED": 4, "LOITER": 5, "LAND": 9, "RTL": 6, "STABILIZE": 0, "BRAKE": 17}
+HOLD_MODE = {"ardupilot": "BRAKE", "px4": "LOITER"}  # on_failure = "hold": position and altitude, no RC needed
+REACH_MARGIN_S = 10.0  # the flight to the start: climb-out, acceleration, settling within 0.3 m
 PX4_MODES = {"OFFBOARD": 6 << 16, "LOITER": (4 << 16) | (3 << 24), "LAND": (4 << 16) | (6 << 24),
              "RTL": (4 << 16) | (5 << 24), "POSCTL": 3 << 16, "MANUAL": 1 << 16}
 
@@ -72,6 +86,30 @@ class LinkSettings:
     signing_key: bytes | None = None
     use_yaw: bool = False
     start_enu: tuple[float, float, float] | None = None  # flown to after the takeoff, before `flying`
+    speed_mps: float = 0.0  # the vehicle's horizontal speed (WPNAV_SPEED) for the flight to the start; 0: unknown
+
+    def reach_timeout_s(self, distance_m: float) -> float:
+        """How long the flight to the start may take: twice the distance at
+        the configured speed, plus REACH_MARGIN_S (with no speed known,
+        `ready_timeout_s`)."""
+        if self.speed_mps <= 0.0:
+            return self.ready_timeout_s
+        return REACH_MARGIN_S + 2.0 * distance_m / self.speed_mps
+
+    def sequence_bound_s(self) -> float:
+        """The longest the whole sequence (connect to flying at the start)
+        can take with every wait at its bound, every command at its
+        retries, and (`retry`) every round: the world's wait before its
+        clock starts."""
+        command = self.retries * self.command_timeout_s
+        mode = self.retries * (command + 3.0 * self.heartbeat_timeout_s + 1.0) + 1.0
+        arm = self.retries * (command + 2.0) + 2.0 * self.command_timeout_s
+        takeoff_point = self.frame.to_enu(np.array([0.0, 0.0, -self.takeoff_alt_m]))
+        reach = 0.0 if self.start_enu is None else \
+            self.reach_timeout_s(float(np.linalg.norm(np.asarray(self.start_enu) - takeoff_point)))
+        one = 3.0 * self.ready_timeout_s + 5 * command + mode + arm + command + self.ready_timeout_s + reach
+        rounds = self.retries if self.on_failure == "retry" else 1
+        return rounds * one + (rounds - 1) * 2.0
 
 
 @dataclass
@@ -101,6 +139,10 @@ class MavlinkVehicle:
     _setpoint_yaw_enu: float | None = None
     _acks: dict[int, int] = field(default_factory=dict)
     _texts: deque[str] = field(default_factory=lambda: deque(maxlen=8))
+    _text_times: deque[float] = field(default_factory=lambda: deque(maxlen=8))  # monotonic, one per text
+    _phase_since: float = 0.0  # monotonic time the current phase began
+    _foreign_systems: set[int] = field(default_factory=set)  # other systems' heartbeats heard
+    _signed_seen: bool = False  # the vehicle signs what it sends
     _last_gcs_hb: float = 0.0
     foreign: int = 0
     bad: int = 0
@@ -153,6 +195,8 @@ class MavlinkVehicle:
 
     def _set_phase(self, phase: str, error: str = "") -> None:
         with self._lock:
+            if phase != self.phase:
+                self._phase_since = time.monotonic()
             self.phase = phase
             if error:
                 self.error = error
@@ -166,6 +210,11 @@ class MavlinkVehicle:
                     self._connect()
                     self._sequence()
                     self._fly()
+                    if self.phase == "lost":
+                        with self._lock:
+                            self._failed = True
+                        self._recover()
+                    self._serve()
                     return
                 except LinkFailure as err:
                     lost = self.phase == "lost"
@@ -175,6 +224,9 @@ class MavlinkVehicle:
                             self._failed = True
                         if self._stop.is_set() and self._armed and not lost:
                             self._land_now()  # stopped mid-sequence: do not leave it in the air
+                        if lost:
+                            self._recover()
+                        self._serve()
                         return
                     rounds += 1
                     if s.on_failure == "retry" and rounds < s.retries and not self._land.is_set():
@@ -183,6 +235,7 @@ class MavlinkVehicle:
                     with self._lock:
                         self._failed = True
                     self._handle_failure()
+                    self._serve()
                     return
         except Exception as err:  # a bug or an OS error: reported, never silent
             self._set_phase("failed", f"{type(err).__name__}: {err}")
@@ -193,11 +246,64 @@ class MavlinkVehicle:
                 except OSError:
                     pass
 
-    def _connect(self) -> None:
+    def _serve(self) -> None:
+        """After the sequence has ended one way or another, until the link
+        is stopped: keep the link (and camnet's heartbeat) up, so a landing
+        asked for later (the robot removed, the world closing) still reaches
+        a vehicle that is armed; recover one that goes silent again."""
+        while self._conn is not None and not self._stop.is_set():
+            if self._land.is_set() and self._armed and self.phase not in ("landing", "landed"):
+                self._land_now()
+                continue
+            silent = self._eof or (self._hb_mono and
+                                   time.monotonic() - self._hb_mono > self.settings.heartbeat_timeout_s)
+            if silent and self.phase != "lost":
+                self._set_phase("lost", self._silence())
+                with self._lock:
+                    self._failed = True
+                self._recover()
+                continue
+            self._pump(0.1)
+
+    def _recover(self) -> None:
+        """A lost vehicle: keep listening (reconnecting where the link
+        closed) until it is heard again or the link is stopped; one that
+        comes back is landed, since its robot has left the team."""
+        while not self._stop.is_set():
+            if self._eof:
+                self._reconnect()
+                continue
+            before = self._hb_mono
+            self._pump(0.2)
+            if self._hb_mono != before and time.monotonic() - self._hb_mono < self.settings.heartbeat_timeout_s:
+                self._sleep(0.5)  # a heartbeat or two: its mode and armed state as it now is
+                self._set_phase("recovered", f"{self.error}; heard again: landing it")
+                if self._armed:
+                    self._land_now()
+                else:
+                    self._set_phase("landed")
+                return
+
+    def _reconnect(self) -> None:
+        """A fresh connection after the peer closed this one (retried every
+        0.5 s until it opens or the link is stopped)."""
+        try:
+            self._conn.close()
+        except OSError:
+            pass
+        self._conn, self._eof = None, False
+        while not self._stop.is_set() and self._conn is None:
+            try:
+                self._connect(quiet=True)
+            except LinkFailure:
+                self._stop.wait(0.5)
+
+    def _connect(self, quiet: bool = False) -> None:
         if self._conn is not None:
             return
-        self._set_phase("connecting")
-        deadline = time.monotonic() + self.settings.ready_timeout_s
+        if not quiet:
+            self._set_phase("connecting")
+        deadline = time.monotonic() + (0.0 if quiet else self.settings.ready_timeout_s)
         while True:
             try:
                 self._conn = mavutil.mavlink_connection(self.settings.url, source_system=255, retries=0,
@@ -253,12 +359,16 @@ class MavlinkVehicle:
             self.bad += 1
             return
         src = msg.get_srcSystem()
+        header = getattr(msg, "_header", None)
+        if header is not None and header.incompat_flags & mav.MAVLINK_IFLAG_SIGNED:
+            self._signed_seen = True
         if kind == "HEARTBEAT":
             if msg.type == mav.MAV_TYPE_GCS or msg.autopilot == mav.MAV_AUTOPILOT_INVALID:
                 return
             if not self._target_sys:
                 if self.settings.sysid is not None and src != self.settings.sysid:
                     self.foreign += 1
+                    self._foreign_systems.add(src)
                     return
                 self._target_sys, self._target_comp = src, msg.get_srcComponent()
                 self._flavor = self._flavor_of(msg.autopilot)
@@ -299,6 +409,7 @@ class MavlinkVehicle:
         elif kind == "STATUSTEXT":
             with self._lock:
                 self._texts.append(str(msg.text))
+                self._text_times.append(time.monotonic())
 
     def _flavor_of(self, autopilot: int) -> str:
         if self.settings.flavor != "auto":
@@ -325,7 +436,7 @@ class MavlinkVehicle:
                 self._pump(0.05)
             if cmd in self._acks:
                 return self._acks[cmd]
-        raise LinkFailure(f"no COMMAND_ACK for command {cmd} after {self.settings.retries} tries")
+        raise LinkFailure(f"no COMMAND_ACK for command {cmd} after {self.settings.retries} tries" + self._hints())
 
     def _wait(self, what: str, cond, timeout_s: float) -> None:  # type: ignore[no-untyped-def]
         deadline = time.monotonic() + timeout_s
@@ -338,7 +449,8 @@ class MavlinkVehicle:
                 self._set_phase("lost")
                 raise LinkFailure(f"{self._silence()} while waiting for {what}")
             if time.monotonic() > deadline:
-                raise LinkFailure(f"{what}: not within {timeout_s:.0f} s" + self._last_text())
+                raise LinkFailure(f"{what}: not within {timeout_s:.0f} s" + self._missing(what) + self._hints()
+                                  + self._last_text())
             self._pump(0.05)
 
     def _silence(self) -> str:
@@ -347,8 +459,32 @@ class MavlinkVehicle:
         return f"no HEARTBEAT for {self.settings.heartbeat_timeout_s:.0f} s"
 
     def _last_text(self) -> str:
+        """What the vehicle said since the current phase began (at most the
+        last two texts), or nothing: an older text is not the reason."""
         with self._lock:
-            return f" (vehicle says: {self._texts[-1]!r})" if self._texts else ""
+            recent = [t for t, at in zip(self._texts, self._text_times) if at >= self._phase_since][-2:]
+        return f" (vehicle said since: {'; '.join(repr(t) for t in recent)})" if recent else ""
+
+    def _missing(self, what: str) -> str:
+        """Which readiness condition was not met, when waiting for it."""
+        if what == "the vehicle to report ready":
+            missing = self._ready_missing()
+            return f": {'; '.join(missing)}" if missing else ""
+        return ""
+
+    def _hints(self) -> str:
+        """What was seen on the link that explains silence: other systems'
+        heartbeats, or signed traffic camnet does not sign."""
+        out = []
+        if self._foreign_systems and not self._target_sys:
+            heard = ", ".join(str(s) for s in sorted(self._foreign_systems))
+            out.append(f"heard HEARTBEATs from system {heard}, but vehicle.sysid = {self.settings.sysid}: "
+                       f"set vehicle.sysid to the vehicle's SYSID_THISMAV")
+        if self._signed_seen and self.settings.signing_key is None:
+            out.append("the vehicle signs its messages (MAVLink 2 signing) and camnet does not, so it may ignore "
+                       "camnet's: set vehicle.signing_key, or use the autopilot's first serial port, which "
+                       "ArduPilot accepts unsigned messages on")
+        return "".join(f"; {h}" for h in out)
 
     def _set_mode(self, name: str) -> None:
         """Request a mode, confirm it in two successive HEARTBEATs, request
@@ -377,11 +513,25 @@ class MavlinkVehicle:
         raise LinkFailure(f"mode {name} did not hold after {self.settings.retries} requests" + self._last_text())
 
     def _ready(self) -> bool:
+        return not self._ready_missing()
+
+    def _ready_missing(self) -> list[str]:
+        """The readiness conditions not met, each named: system status
+        STANDBY or ACTIVE, (ArduPilot) the EKF's position flags, a 3-D GPS
+        fix where the vehicle reports GPS (0: none at all, e.g. motion capture)."""
+        out = []
         if self._system_status not in (mav.MAV_STATE_STANDBY, mav.MAV_STATE_ACTIVE):
-            return False
-        if self._flavor == "ardupilot" and (self._ekf_flags is None or self._ekf_flags & EKF_READY != EKF_READY):
-            return False
-        return self._gps_fix in (None, 0) or self._gps_fix >= 3  # 0: no GPS at all (e.g. motion capture)
+            out.append(f"system status {STATE_NAMES.get(self._system_status, self._system_status)} "
+                       "(wants STANDBY)")
+        if self._flavor == "ardupilot":
+            if self._ekf_flags is None:
+                out.append("no EKF_STATUS_REPORT")
+            elif self._ekf_flags & EKF_READY != EKF_READY:
+                lacking = [n for bit, n in EKF_FLAG_NAMES.items() if EKF_READY & bit and not self._ekf_flags & bit]
+                out.append(f"EKF flags 0x{self._ekf_flags:x} lack {', '.join(lacking)}")
+        if self._gps_fix not in (None, 0) and self._gps_fix < 3:
+            out.append(f"GPS fix {GPS_FIX_NAMES.get(self._gps_fix, self._gps_fix)} (wants 3D_FIX)")
+        return out
 
     def _sequence(self) -> None:
         s = self.settings
@@ -427,9 +577,11 @@ class MavlinkVehicle:
             with self._lock:
                 self._setpoint_enu = start.copy()
             self._streaming = True
-            self._wait("the robot's start", lambda: self._pos_ned is not None and
+            here = None if self._pos_ned is None else self.settings.frame.to_enu(self._pos_ned)
+            distance = 0.0 if here is None else float(np.linalg.norm(here - start))
+            self._wait(f"the robot's start, {distance:.1f} m away", lambda: self._pos_ned is not None and
                        float(np.linalg.norm(self.settings.frame.to_enu(self._pos_ned) - start)) < 0.3,
-                       s.ready_timeout_s)
+                       s.reach_timeout_s(distance))
         self._set_phase("flying")
         self._streaming = True
 
@@ -490,7 +642,8 @@ class MavlinkVehicle:
             if not self._armed:
                 return
             if self.settings.on_failure == "hold":
-                self._set_mode("LOITER")
+                self._hold_here()  # where it is, should the autopilot read setpoints in its hold mode
+                self._set_mode(HOLD_MODE.get(self._flavor, "LOITER"))
             else:
                 self._land_now()
         except LinkFailure as err:

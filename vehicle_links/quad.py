@@ -1,8 +1,11 @@
 """A quadrotor and its autopilot, as a SITL would simulate them: pure, no I/O.
 
 The autopilot follows ArduPilot Copter where a ground station can tell:
-modes STABILIZE, LOITER, GUIDED, LAND, RTL (Copter's custom-mode numbers), a
-start-up period before the estimator and GPS report ready, pre-arm checks
+modes STABILIZE, LOITER, GUIDED, LAND, RTL, BRAKE (Copter's custom-mode
+numbers; LOITER takes its climb rate from the throttle stick, which without
+RC input sits at its minimum, so it descends at PILOT_SPEED_UP; BRAKE holds
+where it is), a start-up period before the estimator and GPS report ready
+(never with SIM_GPS_DISABLE: no fix, EKF flags 0xa7), pre-arm checks
 that refuse arming with a reason, a disarm when no takeoff follows arming
 within DISARM_DELAY, takeoff only in GUIDED and armed, position targets only
 in GUIDED and in the air, and a mode change requested before the vehicle is
@@ -34,7 +37,7 @@ FloatArray = npt.NDArray[np.float64]
 GRAVITY = 9.80665
 
 # ArduPilot Copter custom modes (the subset simulated).
-MODES = {"STABILIZE": 0, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9}
+MODES = {"STABILIZE": 0, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9, "BRAKE": 17}
 MODE_NAMES = {v: k for k, v in MODES.items()}
 # PX4 (flavor "px4"): custom_mode = main << 16 | sub << 24; OFFBOARD instead of GUIDED.
 PX4_MODES = {"STABILIZE": 1 << 16, "LOITER": (4 << 16) | (3 << 24), "OFFBOARD": 6 << 16,
@@ -57,7 +60,12 @@ DEFAULT_PARAMS: dict[str, float] = {
     "ARMING_CHECK": 1.0,  # 0 skips the pre-arm checks
     "ATC_SLEW_YAW": 6000.0,  # centi-degrees/s
     "SIM_BATT_LOW": 0.0,  # 1: the battery reads below minimum, so pre-arm refuses (a SITL fault to inject)
+    "SIM_GPS_DISABLE": 0.0,  # 1: no GPS fix ever, so the EKF never has a position (ArduPilot SITL's name)
+    "PILOT_SPEED_UP": 250.0,  # cm/s, LOITER's climb rate at full stick
+    "PILOT_SPEED_DN": 0.0,  # cm/s, LOITER's descent at zero stick (0: PILOT_SPEED_UP, as Copter does)
 }
+THROTTLE_MIN_PWM, THROTTLE_MID_PWM, THROTTLE_DEADZONE_PWM = 1000, 1500, 100  # RC channel 3 (THR_DZ)
+EKF_NO_GPS_FLAGS = 0xA7  # attitude, velocities, vertical position, constant-position mode: no horizontal fix
 
 
 class Result:
@@ -97,11 +105,12 @@ class QuadAutopilot:
     last_setpoint_s: float = -math.inf
     armed_time_s: float = 0.0  # drains the simulated battery
     endurance_s: float = 1200.0  # a full battery's armed time
+    throttle_pwm: int = THROTTLE_MIN_PWM  # RC channel 3; no RC input reads as the minimum
 
     # --- what a ground station reads --------------------------------------
 
     def ready(self) -> bool:
-        return self.t_s >= self.startup_s
+        return self.t_s >= self.startup_s and not self.params["SIM_GPS_DISABLE"]
 
     def gps_fix_type(self) -> int:
         """GPS_RAW_INT.fix_type: 1 (no fix) during start-up, then 3 (3-D)."""
@@ -109,8 +118,10 @@ class QuadAutopilot:
 
     def ekf_flags(self) -> int:
         """EKF_STATUS_REPORT.flags: attitude at once; velocity and absolute
-        position once the start-up is over."""
+        position once the start-up is over (without GPS, never: 0xa7)."""
         attitude = 1
+        if self.params["SIM_GPS_DISABLE"] and self.t_s >= self.startup_s:
+            return EKF_NO_GPS_FLAGS
         if not self.ready():
             return attitude
         # ATTITUDE | VELOCITY_HORIZ | VELOCITY_VERT | POS_HORIZ_REL | POS_HORIZ_ABS | POS_VERT_ABS | PRED_POS_HORIZ_*
@@ -196,7 +207,7 @@ class QuadAutopilot:
             return
         self.mode = name
         self.say(6, f"Mode {name}")
-        if name in ("LOITER", "STABILIZE", "GUIDED", "OFFBOARD"):
+        if name in ("LOITER", "STABILIZE", "GUIDED", "OFFBOARD", "BRAKE"):
             self.target = None if self.landed else self.pos.copy()
             self.target_yaw = None
         if name == "RTL":
@@ -286,7 +297,25 @@ class QuadAutopilot:
             return np.array([0.0, 0.0, 0.0]), land_speed
         if self.target is None:
             self.target = self.pos.copy()
+        if self.mode == "LOITER" and self.flavor == "ardupilot":  # the pilot's stick sets the climb rate
+            climb = self.pilot_climb_mps()
+            if climb < 0.0:
+                return np.array([self.target[0], self.target[1], 0.0]), -climb
+            if climb > 0.0:
+                self.target[2] = self.pos[2] - climb  # a step ahead of the copter, held where the stick centres
         return self.target, None
+
+    def pilot_climb_mps(self) -> float:
+        """LOITER's climb rate from RC channel 3 (up positive) [m/s]: zero
+        within the dead zone about mid-stick, full rate at either end."""
+        dz, mid = THROTTLE_DEADZONE_PWM, THROTTLE_MID_PWM
+        off = self.throttle_pwm - mid
+        if abs(off) <= dz:
+            return 0.0
+        up = self.params["PILOT_SPEED_UP"] / 100.0
+        down = self.params["PILOT_SPEED_DN"] / 100.0 or up
+        frac = min((abs(off) - dz) / (mid - THROTTLE_MIN_PWM - dz), 1.0)
+        return frac * (up if off > 0 else -down)
 
     def _fly(self, dt: float, target: FloatArray | None, descent_mps: float | None) -> None:
         p = self.params

@@ -14,7 +14,8 @@ What it does: a 1 Hz HEARTBEAT (quadrotor, ArduPilot, custom mode, armed
 flag, system status); SYS_STATUS, GPS_RAW_INT, EKF_STATUS_REPORT,
 LOCAL_POSITION_NED, GLOBAL_POSITION_INT, ATTITUDE and
 POSITION_TARGET_LOCAL_NED at default rates a client may change with
-SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM; COMMAND_LONG (arm/disarm,
+SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM; RC_CHANNELS_OVERRIDE (the
+throttle, which LOITER climbs by); COMMAND_LONG (arm/disarm,
 takeoff, land, RTL, set mode, set message interval, request message) each
 answered with COMMAND_ACK; SET_MODE; SET_POSITION_TARGET_LOCAL_NED; a
 fly-to point by latitude/longitude (COMMAND_INT DO_REPOSITION, or
@@ -207,6 +208,9 @@ class Endpoint:
                 self.param_value(msg.param_id, list(ap.params).index(msg.param_id))
                 if msg.param_id == "SYSID_THISMAV":
                     log("SYSID_THISMAV changed: takes effect at the next start")
+        elif kind == "RC_CHANNELS_OVERRIDE":  # the throttle stick (LOITER's climb rate); 0 / 65535: released
+            pwm = int(msg.chan3_raw)
+            ap.throttle_pwm = pwm if 1000 <= pwm <= 2000 else 1000
         elif kind == "REQUEST_DATA_STREAM":
             groups = list(STREAM_GROUPS) if msg.req_stream_id == mav.MAV_DATA_STREAM_ALL else [msg.req_stream_id]
             for g in groups:
@@ -381,6 +385,8 @@ def main(argv: list[str] | None = None) -> int:
                 wall0 -= lag  # fell behind (a stopped process): slip, do not burst
     finally:
         log(f"stopping at t={ap.t_s:.1f}s: {dict(ep.dropped)} dropped")
+        log(f"final state: mode {ap.mode}, {'armed' if ap.armed else 'disarmed'}, "
+            f"{'on the ground' if ap.landed else 'in the air'}, altitude {-ap.pos[2]:.2f} m")
         conn.close()
     return 0
 

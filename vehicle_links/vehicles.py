@@ -45,6 +45,10 @@ class Vehicle(Protocol):
         """The vehicle acknowledged a landing (or needs none)."""
         ...
 
+    def ready_bound_s(self) -> float:
+        """The longest it may take to fly at its start [s wall]; 0: at once."""
+        ...
+
     def close(self) -> None: ...
 
 
@@ -91,6 +95,9 @@ class QuadVehicle:
     def landing_confirmed(self) -> bool:
         return True
 
+    def ready_bound_s(self) -> float:
+        return 0.0  # hovering at its start from the first step
+
     def close(self) -> None:
         pass
 
@@ -122,6 +129,9 @@ class LinkedVehicle:
 
     def landing_confirmed(self) -> bool:
         return self.link.landing_confirmed()
+
+    def ready_bound_s(self) -> float:
+        return self.link.settings.sequence_bound_s()
 
     def close(self) -> None:
         self.link.stop()

@@ -40,12 +40,12 @@ class WorldProcess:
     """One run's world: `run()` it in the process that holds the session."""
 
     def __init__(self, cfg: Team, scenario: Scenario, side: WorldSide, session: zenoh.Session, run_id: str,
-                 stop: threading.Event, *, start_timeout_s: float = 30.0, vehicle_timeout_s: float = 120.0) -> None:
+                 stop: threading.Event, *, start_timeout_s: float = 30.0) -> None:
         self.cfg, self.side, self.session, self.stop = cfg, side, session, stop
         self.codec = scenario.codec()
         self.sense_kind, self.reply_kind = scenario.SENSE, scenario.REPLY
         self.keys = Keys(run_id)
-        self.start_timeout_s, self.vehicle_timeout_s = start_timeout_s, vehicle_timeout_s
+        self.start_timeout_s = start_timeout_s
         self.inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
         self.drops = wire.DropCounter()
         self.guard = Guard(NAME, self.drops)
@@ -186,18 +186,28 @@ class WorldProcess:
             log(NAME, f"starting without {sorted(missing)} (not alive after {self.start_timeout_s:.0f} s)")
 
     def wait_until_ready(self) -> None:
-        """Until the world side may start its clock (its vehicles fly), at most `vehicle_timeout_s`."""
-        deadline = time.monotonic() + self.vehicle_timeout_s
+        """Until the world side may start its clock (its vehicles fly), at
+        most the side's `ready_bound_s`; then a robot still not ready leaves
+        with the reason (its vehicle is landed), so the clock never runs with
+        a robot whose vehicle is not flying."""
+        start = time.monotonic()
+        deadline = start + self.side.ready_bound_s()
         last_note = 0.0
-        while not self.stop.is_set() and time.monotonic() < deadline:
+        while not self.stop.is_set():
             self.drain()
             self.watch()
             ready, waiting_for = self.side.ready()
             if ready:
                 break
+            if time.monotonic() >= deadline:
+                for robot, why in self.side.unready():
+                    log(NAME, f"{robot}: {why}; taken out before the clock starts")
+                    self.leave(robot, why)
+                break
             if time.monotonic() - last_note > VEHICLE_NOTE_S:
                 last_note = time.monotonic()
-                log(NAME, waiting_for)
+                log(NAME, f"{waiting_for} ({time.monotonic() - start:.0f} s of at most "
+                          f"{deadline - start:.0f} s)")
             time.sleep(0.1)
         self.watch()
 

@@ -286,7 +286,7 @@ def linked_vehicle_factory(cfg: CoverageConfig, urls: Mapping[str, str]) -> Call
             url=url, frame=LocalFrame(origin), takeoff_alt_m=cfg.start_state(robot)[2] - origin[2],
             sysid=v.sysid, flavor=v.flavor, setpoint_hz=v.setpoint_hz, heartbeat_timeout_s=v.heartbeat_timeout_s,
             ready_timeout_s=v.ready_timeout_s, on_failure=v.on_failure,
-            signing_key=bytes.fromhex(v.signing_key) if v.signing_key else None,
+            signing_key=bytes.fromhex(v.signing_key) if v.signing_key else None, speed_mps=cfg.vehicle.max_speed_mps,
             use_yaw=dim >= 4 and cfg.actuated_mask(robot)[3],
             start_enu=tuple(float(v) for v in cfg.start_state(robot)[:3]))
         link = MavlinkVehicle(robot.id, settings)
@@ -390,6 +390,19 @@ class CoverageWorld(WorldBase):
         if all(st.phase in SETTLED or st.failed for st in status.values()):
             return True, ""
         return False, "waiting for vehicles: " + ", ".join(f"{r} {st.phase}" for r, st in sorted(status.items()))
+
+    def ready_bound_s(self) -> float:
+        """The longest any vehicle's sequence may take (each derived from its
+        per-phase timeouts and the distance to its start)."""
+        bounds = [b.vehicle.ready_bound_s() for b in self.world.bodies.values() if b.vehicle is not None]
+        return max(bounds, default=0.0)
+
+    def unready(self) -> list[tuple[str, str]]:
+        """Robots whose vehicles do not fly yet (robot, why): taken out
+        (and their vehicles landed) when the wait is over."""
+        return [(r, f"vehicle not flying after {self.ready_bound_s():.0f} s (still {st.phase})")
+                for r, st in sorted(self.world.vehicle_status().items())
+                if st.phase not in SETTLED and not st.failed]
 
     def close(self) -> None:
         self.world.close()

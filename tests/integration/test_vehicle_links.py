@@ -239,11 +239,12 @@ def test_on_failure_retry_waits_out_a_slow_start(endpoint):
         v.stop()
 
 
-@pytest.mark.parametrize("policy, mode", [("hold", "LOITER"), ("land", "LAND")])
+@pytest.mark.parametrize("policy, mode", [("hold", "BRAKE"), ("land", "LAND")])
 def test_on_failure_holds_or_lands_an_airborne_vehicle(endpoint, policy, mode):
     """Takeoff that never reaches its altitude in time (a climb limited to
-    2 cm/s): the vehicle is armed and in the air, so the policy holds it
-    (LOITER) or lands it."""
+    2 cm/s): the vehicle is armed and in the air, so the policy holds it or
+    lands it. A hold is BRAKE, which keeps its altitude: LOITER, with no RC
+    throttle, would bring it down at the pilot's full rate."""
     url, _ = endpoint("--param", "WPNAV_SPEED_UP=2")
     v = link(url, on_failure=policy, ready_timeout_s=3.0)
     try:
@@ -253,6 +254,61 @@ def test_on_failure_holds_or_lands_an_airborne_vehicle(endpoint, policy, mode):
         st = v.status()
         assert st.mode == mode and "takeoff altitude" in st.error, (st.phase, st.mode, st.error)
         assert st.failed, "the world takes a failed vehicle's robot out, whatever the policy did next"
+        if policy == "hold":
+            z0 = v.status().position_enu[2]
+            time.sleep(2.0)  # 8 s of simulated time
+            st = v.status()
+            assert st.mode == "BRAKE" and st.armed and st.position_enu[2] == pytest.approx(z0, abs=0.05)
+            v.land()  # the world removes the robot: the link, still up, lands what it holds
+            wait_phase(v, ("landed",), 30)
+            assert not v.status().armed
+    finally:
+        v.stop()
+
+
+def test_a_lost_vehicle_that_comes_back_is_landed(endpoint):
+    """Silent for longer than the heartbeat timeout, then back in GUIDED,
+    armed, hovering: camnet declared it lost (its robot left the team), so
+    the link, still listening, lands it and the endpoint ends on the ground,
+    disarmed."""
+    url, proc = endpoint()
+    v = link(url)
+    try:
+        wait_phase(v, ("flying",), 30)
+        proc.send_signal(signal.SIGSTOP)
+        wait_phase(v, ("lost",), 5)
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGCONT)
+        wait_phase(v, ("recovered", "landing", "landed"), 10)
+        wait_phase(v, ("landed",), 30)
+        st = v.status()
+        assert not st.armed and st.failed and st.position_enu[2] == pytest.approx(0.0, abs=0.05)
+        assert "heard again" in st.error
+    finally:
+        v.stop()
+
+
+def test_a_wrong_system_id_says_which_systems_were_heard(endpoint):
+    url, _ = endpoint("--sysid", "3")
+    v = link(url, sysid=9, ready_timeout_s=3.0, retries=1)
+    try:
+        wait_phase(v, ("failed",), 20)
+        err = v.status().error
+        assert "HEARTBEAT" in err and "system 3" in err and "vehicle.sysid = 9" in err, err
+    finally:
+        v.stop()
+
+
+def test_not_ready_names_the_missing_conditions_not_an_old_text(endpoint):
+    """No GPS: the EKF never has a horizontal position. The failure names
+    the flags that are missing and the fix type, and quotes nothing the
+    vehicle said before the wait began."""
+    url, _ = endpoint("--param", "SIM_GPS_DISABLE=1")
+    v = link(url, ready_timeout_s=3.0, retries=1)
+    try:
+        wait_phase(v, ("failed",), 20)
+        err = v.status().error
+        assert "report ready" in err and "POS_HORIZ_ABS" in err and "GPS fix NO_FIX" in err, err
     finally:
         v.stop()
 
@@ -269,6 +325,8 @@ def test_signing_key_from_config(endpoint):
     unsigned = link(url2, retries=1)
     try:
         wait_phase(unsigned, ("failed",), 20)
-        assert "no COMMAND_ACK" in unsigned.status().error, "an unsigned client is not obeyed"
+        err = unsigned.status().error
+        assert "no COMMAND_ACK" in err, "an unsigned client is not obeyed"
+        assert "signs its messages" in err and "signing_key" in err, err
     finally:
         unsigned.stop()

@@ -103,3 +103,115 @@ def test_px4_offboard_needs_a_setpoint_stream():
     for _ in range(30):  # the stream stops
         ap.step(0.02)
     assert ap.mode == "LOITER" and any("offboard signal lost" in t for _, t in ap.texts)
+
+
+def airborne(alt_m: float = 2.0) -> QuadAutopilot:
+    ap = QuadAutopilot(startup_s=0.0)
+    assert ap.set_mode("GUIDED") == Result.ACCEPTED and ap.arm() == Result.ACCEPTED
+    assert ap.takeoff(alt_m) == Result.ACCEPTED
+    for _ in range(500):
+        ap.step(0.02)
+    assert ap.pos[2] == pytest.approx(-alt_m, abs=0.02)
+    return ap
+
+
+def test_loiter_without_rc_descends_at_the_pilots_full_rate_and_brake_holds():
+    """ArduCopter's LOITER climbs by the throttle stick; with no RC input the
+    stick reads its minimum, so the copter comes down at PILOT_SPEED_UP
+    (PILOT_SPEED_DN = 0) and hits the ground still armed, from 2 m in under
+    2 s. Mid-stick holds; BRAKE holds whatever the stick."""
+    ap = airborne()
+    ap.set_mode("LOITER")
+    t0, fastest = ap.t_s, 0.0
+    while ap.pos[2] < 0.0 and ap.t_s - t0 < 5.0:
+        ap.step(0.02)
+        fastest = max(fastest, ap.vel[2])
+    assert ap.t_s - t0 < 2.0 and ap.landed and ap.armed
+    assert fastest == pytest.approx(ap.params["PILOT_SPEED_UP"] / 100.0, rel=0.1)
+
+    ap = airborne()
+    ap.throttle_pwm = 1500
+    ap.set_mode("LOITER")
+    for _ in range(250):
+        ap.step(0.02)
+    assert ap.pos[2] == pytest.approx(-2.0, abs=0.05), "mid-stick: altitude held"
+
+    ap = airborne()
+    ap.set_mode("BRAKE")
+    for _ in range(500):
+        ap.step(0.02)
+    assert ap.mode == "BRAKE" and ap.pos == pytest.approx([0.0, 0.0, -2.0], abs=0.05)
+    assert not ap.set_target([3.0, 0.0, -2.0]), "BRAKE takes no setpoints"
+
+
+def test_no_gps_never_ready_with_arducopters_flags():
+    ap = QuadAutopilot(startup_s=1.0)
+    ap.params["SIM_GPS_DISABLE"] = 1.0
+    for _ in range(200):
+        ap.step(0.02)
+    assert not ap.ready() and ap.gps_fix_type() == 1 and ap.ekf_flags() == 0xA7
+    assert ap.arm() == Result.FAILED
+
+
+def test_link_names_what_is_missing_and_bounds_the_flight_by_distance():
+    """The adapter's readiness report names each missing condition, and the
+    flight to a start 40 m away at 0.5 m/s is given the time it needs."""
+    from camnet.vehicle_links.mavlink_link import LinkSettings, MavlinkVehicle
+
+    s = LinkSettings(url="tcp:127.0.0.1:1", frame=LocalFrame((0.0, 0.0, 0.0)), takeoff_alt_m=1.0,
+                     start_enu=(40.0, 0.0, 1.0), speed_mps=0.5)
+    v = MavlinkVehicle("r1", s)
+    v._flavor, v._system_status, v._ekf_flags, v._gps_fix = "ardupilot", 3, 0xA7, 1
+    missing = "; ".join(v._ready_missing())
+    assert "POS_HORIZ_REL" in missing and "POS_HORIZ_ABS" in missing and "NO_FIX" in missing
+    assert "ATTITUDE" not in missing and "system status" not in missing
+    v._system_status, v._ekf_flags, v._gps_fix = 2, 0x33F, 3
+    assert v._ready_missing() == ["system status CALIBRATING (wants STANDBY)"]
+    assert s.reach_timeout_s(40.0) >= 40.0 / 0.5 > s.ready_timeout_s
+    assert s.sequence_bound_s() > s.reach_timeout_s(40.0) + 4 * s.ready_timeout_s
+
+
+class StuckVehicle:
+    """A vehicle still waiting until ready: the world must not start its clock with it."""
+
+    landed = False
+
+    def command(self, waypoint_enu, yaw_enu) -> None: ...
+
+    def step(self, dt_s: float) -> None: ...
+
+    def pose(self):
+        return None
+
+    def status(self):
+        from camnet.vehicle_links.status import VehicleStatus
+
+        return VehicleStatus("waiting until ready", "STABILIZE", False, 0.5, None, None, None, "", ())
+
+    def land(self) -> None:
+        self.landed = True
+
+    def landing_confirmed(self) -> bool:
+        return True
+
+    def ready_bound_s(self) -> float:
+        return 42.0
+
+    def close(self) -> None: ...
+
+
+def test_world_waits_its_vehicles_bound_then_takes_out_a_robot_whose_vehicle_does_not_fly():
+    from camnet import registry
+    from camnet.scenarios.coverage.world import CoverageWorld
+
+    cfg = registry.load_config("configs/indoor_coverage_sitl.toml")
+    stuck = {}
+    side = CoverageWorld(cfg, vehicle_factory=lambda robot: stuck.setdefault(robot.id, StuckVehicle()))
+    assert side.ready_bound_s() == 42.0, "the wait is the vehicles' own bound"
+    ready, waiting = side.ready()
+    assert not ready and "waiting until ready" in waiting
+    unready = side.unready()
+    assert [r for r, _ in unready] == sorted(cfg.roster) and "not flying after 42 s" in unready[0][1]
+    for robot, why in unready:
+        assert side.remove(robot, why)[0].action == "left"
+    assert all(v.landed for v in stuck.values()) and side.robots == []
