@@ -48,6 +48,10 @@ def test_indoor_coverage_flown_by_three_sitl_endpoints(start, tmp_path):
     assert any(e["robot"] == "r1" and e["detail"].startswith("flying, GUIDED, armed") for e in vehicle_events)
     assert any(e["robot"] == "r3" and e["detail"].startswith("landing") for e in vehicle_events), \
         "a removed robot's vehicle is landed"
+    for rid in ("r1", "r3"):  # every endpoint still running ends landing or landed, never left flying
+        final = [line for line in (run.run_dir / "logs" / f"vehicle-{rid}.log").read_text().splitlines()
+                 if "final state:" in line]
+        assert final and ("mode LAND" in final[-1] or "disarmed, on the ground" in final[-1]), (rid, final)
     rows = read_metrics(run.run_dir)
     err = [v for _, src, name, v in rows if src == "r1" and name == "vehicle_setpoint_error_m"]
     assert err and max(err[len(err) // 2:]) < 0.5, "r1 keeps close to its setpoints"
