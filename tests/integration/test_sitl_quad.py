@@ -18,6 +18,8 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
+from camnet.vehicle_links.quad import DEFAULT_PARAMS  # noqa: E402
+
 pytestmark = pytest.mark.integration
 mav = mavutil.mavlink
 SPEEDUP = 4.0
@@ -251,7 +253,8 @@ def test_mavproxy_flies_it(endpoint, tmp_path):
             proc.kill()
             proc.wait()
     for seen in ("Detected vehicle", "DO_SET_MODE: ACCEPTED", "COMPONENT_ARM_DISARM: ACCEPTED", "ARMED",
-                 "NAV_TAKEOFF: ACCEPTED", "Mode LAND", "Land complete", "DISARMED", "Received 11 parameters"):
+                 "NAV_TAKEOFF: ACCEPTED", "Mode LAND", "Land complete", "DISARMED",
+                 f"Received {len(DEFAULT_PARAMS)} parameters"):
         assert seen in out, f"{seen!r} not in MAVProxy's output:\n{out[-3000:]}"
     pos = [line for line in out.splitlines() if "LOCAL_POSITION_NED {" in line][-1]
     x = float(pos.split("x : ")[1].split(",")[0])
