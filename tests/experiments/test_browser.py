@@ -71,12 +71,21 @@ def test_recorded_run_in_a_real_browser(tmp_path):
         assert colour_pixels(cost_view, H_LINE, tol=12) > 60, "the H curve is drawn"
 
         # The viewer's own copy: save it from the viewer (Ctrl+S) and compare.
-        page.mouse.click(700, 450)
-        page.keyboard.press("Control+s")
-        with page.expect_download(timeout=30_000) as download:
-            page.get_by_text("click here to download your file").click()
-        saved = tmp_path / "from_viewer.rrd"
-        download.value.save_as(saved)
+        # The served recording streams in after the first frame is drawn, so
+        # a copy saved early may lack the last rows: saved again (at most
+        # five times, 2 s apart) until it holds everything the file holds.
+        expected = rrd_contents(run_dir / "recording.rrd")
+        for attempt in range(5):
+            saved = tmp_path / f"from_viewer_{attempt}.rrd"
+            page.mouse.click(700, 450)
+            page.keyboard.press("Control+s")
+            with page.expect_download(timeout=30_000) as download:
+                page.get_by_text("click here to download your file").click()
+            download.value.save_as(saved)
+            if rrd_contents(saved) == expected:
+                break
+            page.keyboard.press("Escape")
+            page.wait_for_timeout(2000)
         browser.close()
-    assert rrd_contents(saved) == rrd_contents(run_dir / "recording.rrd")
+    assert rrd_contents(saved) == expected
     assert (run_dir / "viewer.png").stat().st_size > 10_000
