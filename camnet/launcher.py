@@ -341,7 +341,7 @@ class Supervisor:
         if msg.src != "world":
             return
         b = msg.body
-        if b["action"] in ("left", "added", "refused", "waiting"):
+        if b["action"] in ("left", "added", "refused", "waiting", "vehicle"):  # vehicles: each phase, mode, arming
             say(f"t = {msg.t_s:6.1f} s   {b['robot']} {b['action']} ({b['detail']})")
         elif b["action"] == "end":
             say(f"world clock ended: {b['detail']}")

@@ -41,6 +41,8 @@ def test_indoor_coverage_flown_by_three_sitl_endpoints(start, tmp_path):
     assert time.monotonic() - t_kill < 5.0
     rc = run.finish(timeout_s=60)
     assert rc == 0, run.output
+    assert "r1 vehicle (waiting for heartbeat" in run.output and "r1 vehicle (flying, GUIDED, armed" in run.output, \
+        "the terminal shows each vehicle's way to the start"
 
     left = {e["robot"]: e["detail"] for e in read_events(run.run_dir) if e["action"] == "left"}
     assert left["r3"] == "removed" and "vehicle lost" in left["r2"], left
