@@ -469,7 +469,9 @@ class MavlinkVehicle:
         """Which readiness condition was not met, when waiting for it."""
         if what == "the vehicle to report ready":
             missing = self._ready_missing()
-            return f": {'; '.join(missing)}" if missing else ""
+            slow = (f" (a vehicle that is only slow: raise vehicle.ready_timeout_s, now "
+                    f"{self.settings.ready_timeout_s:.0f} s; ArduCopter takes about 40 s from boot)")
+            return (f": {'; '.join(missing)}" if missing else "") + slow
         return ""
 
     def _hints(self) -> str:
