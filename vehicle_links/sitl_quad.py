@@ -366,9 +366,13 @@ def main(argv: list[str] | None = None) -> int:
         tmp.write_text(bound + "\n")
         tmp.replace(a.port_file)  # whoever waits for it never reads half a line
     log(f"sysid {a.sysid} ({a.flavor}) listening on {bound}, x{a.speedup} time, ready after {a.startup_s:.1f} s")
-    from camnet.runtime.proc import stop_event
+    from camnet.runtime.proc import LAUNCHER_PID_ENV, stop_event
 
     stop = stop_event(death_signal=signal.SIGKILL)  # SIGTERM/SIGINT, or the launcher gone
+    if LAUNCHER_PID_ENV in os.environ:
+        # Started by `camnet up`: a terminal's Ctrl-C reaches the whole group, and a vehicle must outlive the
+        # world that lands it as it closes, as a real autopilot would; the launcher stops us after the world.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     ep = Endpoint(conn, a.sysid, ap)
     if a.flavor == "px4":
         ep.intervals.pop(mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT, None)  # PX4 reports ESTIMATOR_STATUS instead

@@ -50,10 +50,8 @@ def test_indoor_coverage_flown_by_three_sitl_endpoints(start, tmp_path):
     assert any(e["robot"] == "r1" and e["detail"].startswith("flying, GUIDED, armed") for e in vehicle_events)
     assert any(e["robot"] == "r3" and e["detail"].startswith("landing") for e in vehicle_events), \
         "a removed robot's vehicle is landed"
-    for rid in ("r1", "r3"):  # every endpoint still running ends landing or landed, never left flying
-        final = [line for line in (run.run_dir / "logs" / f"vehicle-{rid}.log").read_text().splitlines()
-                 if "final state:" in line]
-        assert final and ("mode LAND" in final[-1] or "disarmed, on the ground" in final[-1]), (rid, final)
+    states = final_states(run.run_dir, ["r1", "r3"])  # every endpoint still running ends landing or landed
+    assert all("mode LAND" in s or "disarmed, on the ground" in s for s in states.values()), states
     rows = read_metrics(run.run_dir)
     err = [v for _, src, name, v in rows if src == "r1" and name == "vehicle_setpoint_error_m"]
     assert err and max(err[len(err) // 2:]) < 0.5, "r1 keeps close to its setpoints"
@@ -65,6 +63,30 @@ def test_indoor_coverage_flown_by_three_sitl_endpoints(start, tmp_path):
     kinematic = run_sim(base, runs_root=tmp_path / "kinematic", quiet=True)["stages"][0]["H_end"]
     flown = json.loads((run.run_dir / "summary.json").read_text())["stages"][0]["H_end"]
     assert abs(flown - kinematic) / kinematic < 0.10, (flown, kinematic)
+
+
+def final_states(run_dir: Path, robots: list[str]) -> dict[str, str]:
+    """Each SITL endpoint's last word on its vehicle (`final state: ...`)."""
+    out = {}
+    for rid in robots:
+        lines = [line for line in (run_dir / "logs" / f"vehicle-{rid}.log").read_text().splitlines()
+                 if "final state:" in line]
+        out[rid] = lines[-1] if lines else ""
+    return out
+
+
+@pytest.mark.realtime
+def test_ctrl_c_mid_run_leaves_no_vehicle_flying(start):
+    """Ctrl-C (SIGINT to the whole group) while three SITL vehicles fly: the
+    world lands them as it closes, and every endpoint ends in LAND or on
+    the ground, disarmed."""
+    run = start("--duration", "600", "--set", "run.time_scale=2", config=SITL_CONFIG)
+    run.wait_for(lambda: run.started(), 60, "the vehicles to take off and the clock to start")
+    time.sleep(3.0)
+    os.killpg(run.proc.pid, signal.SIGINT)
+    run.finish(timeout_s=30)
+    states = final_states(run.run_dir, ["r1", "r2", "r3"])
+    assert all("mode LAND" in s or "disarmed, on the ground" in s for s in states.values()), states
 
 
 def test_coverage_flown_by_the_quad_dynamics_matches_the_integrator(tmp_path):
