@@ -62,7 +62,7 @@ browser:
 test: $(STAMP)
 	$(BIN)/ruff check .
 	mkdir -p .pytest_tmp
-	$(PYTEST) -p no:cacheprovider --durations=5 --basetemp=.pytest_tmp/compute tests/unit tests/sim \
+	$(PYTEST) -p no:cacheprovider --dist worksteal --durations=5 --basetemp=.pytest_tmp/compute tests/unit tests/sim \
 	    tests/integration/test_install.py
 	$(PYTEST) --durations=5 --basetemp=.pytest_tmp/processes tests/integration --ignore=tests/integration/test_install.py
 

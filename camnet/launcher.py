@@ -11,6 +11,7 @@ the end of the world clock, Ctrl-C or SIGTERM stops every process within 5 s.
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import queue
@@ -313,6 +314,7 @@ class Supervisor:
                      subscribe_into(session, keys.world, self.inbox, "world"),
                      subscribe_into(session, keys.roster, self.inbox, "roster")]
         self.ended = False
+        self.warmed = False
 
     def publish_event(self, action: str, robot: str = "", detail: str = "") -> None:
         self.event_pub.put(wire.encode("event", "launcher", self.now_s, action=action, robot=robot, detail=detail))
@@ -321,6 +323,10 @@ class Supervisor:
 
     def on_world(self, msg: wire.Message) -> None:
         self.now_s = msg.t_s
+        if not self.warmed:  # the clock runs: import the report's plotting now, not in the stop's 5 s
+            self.warmed = True
+            threading.Thread(target=importlib.import_module, args=("camnet.runtime.plots",), daemon=True,
+                             name="warm-report").start()
         if time.monotonic() - self.last_progress > PROGRESS_S:
             self.last_progress = time.monotonic()
             say(f"t = {self.now_s:6.1f} / {self.launcher.cfg.run.duration_s:.0f} s   "

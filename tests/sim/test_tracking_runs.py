@@ -54,19 +54,19 @@ def test_team_run_writes_its_folder(tmp_path):
     target) agree with the world's."""
     from camnet.runtime.runfolder import read_metrics
 
-    cfg = team_cfg(**{"run.duration_s": 10.0})
+    cfg = team_cfg(**{"run.duration_s": 5.0})
     summary = run_sim(cfg, runs_root=tmp_path, quiet=True)
     run_dir = tmp_path / summary["run_id"]
     on_disk = json.loads((run_dir / "summary.json").read_text())
-    assert on_disk["steps"] == 50 and set(on_disk["robots"]) == {"r1", "r2", "r3"}
+    assert on_disk["steps"] == 25 and set(on_disk["robots"]) == {"r1", "r2", "r3"}
     assert on_disk["late_controls"] == 0
     rows = read_metrics(run_dir)
     by_step: dict[float, bool] = {}
     for t, src, name, v in rows:
         if src == "world" and name.startswith("detected/"):
             by_step[t] = by_step.get(t, False) or v > 0.5
-    assert len(by_step) == 50
-    assert on_disk["team_beta_pct"] == pytest.approx(100.0 * sum(by_step.values()) / 50)
+    assert len(by_step) == 25
+    assert on_disk["team_beta_pct"] == pytest.approx(100.0 * sum(by_step.values()) / 25)
     from helpers import recorded_entities
 
     entities = recorded_entities(run_dir / "recording.rrd")
