@@ -209,12 +209,7 @@ class MavlinkVehicle:
                 try:
                     self._connect()
                     self._sequence()
-                    self._fly()
-                    if self.phase == "lost":
-                        with self._lock:
-                            self._failed = True
-                        self._recover()
-                    self._serve()
+                    self._serve()  # flying: streams the waypoints, lands on request, recovers when lost
                     return
                 except LinkFailure as err:
                     lost = self.phase == "lost"
@@ -224,8 +219,6 @@ class MavlinkVehicle:
                             self._failed = True
                         if self._stop.is_set() and self._armed and not lost:
                             self._land_now()  # stopped mid-sequence: do not leave it in the air
-                        if lost:
-                            self._recover()
                         self._serve()
                         return
                     rounds += 1
@@ -247,23 +240,29 @@ class MavlinkVehicle:
                     pass
 
     def _serve(self) -> None:
-        """After the sequence has ended one way or another, until the link
-        is stopped: keep the link (and camnet's heartbeat) up, so a landing
-        asked for later (the robot removed, the world closing) still reaches
-        a vehicle that is armed; recover one that goes silent again."""
-        while self._conn is not None and not self._stop.is_set():
-            if self._land.is_set() and self._armed and self.phase not in ("landing", "landed"):
+        """From `flying` (or however the sequence ended) until the link is
+        stopped: keep the link (and camnet's heartbeat, and the setpoint
+        stream while flying) up, so a landing asked for later (the robot
+        removed, the world closing) still reaches a vehicle that is armed;
+        a vehicle that goes silent is `lost` (its robot leaves) and recovered."""
+        period = min(0.1, 1.0 / max(self.settings.setpoint_hz, 4.0))
+        while self._conn is not None:
+            # the land request before the stop: a world that ends lands what it flies
+            if self._land.is_set() and self._armed and self.phase not in ("landing", "landed", "lost"):
                 self._land_now()
                 continue
+            if self._stop.is_set():
+                return
             silent = self._eof or (self._hb_mono and
                                    time.monotonic() - self._hb_mono > self.settings.heartbeat_timeout_s)
             if silent and self.phase != "lost":
                 self._set_phase("lost", self._silence())
+            if self.phase == "lost":
                 with self._lock:
                     self._failed = True
                 self._recover()
                 continue
-            self._pump(0.1)
+            self._pump(period)  # streams the setpoints while flying
 
     def _recover(self) -> None:
         """A lost vehicle: keep listening (reconnecting where the link
@@ -438,7 +437,10 @@ class MavlinkVehicle:
                 return self._acks[cmd]
         raise LinkFailure(f"no COMMAND_ACK for command {cmd} after {self.settings.retries} tries" + self._hints())
 
-    def _wait(self, what: str, cond, timeout_s: float) -> None:  # type: ignore[no-untyped-def]
+    def _wait(self, what: str, cond, timeout_s: float, explain=None) -> None:  # type: ignore[no-untyped-def]
+        """Until `cond()`, at most `timeout_s`; a timeout says what was
+        awaited, `explain()` (what is missing), the link's hints and what
+        the vehicle said since the phase began."""
         deadline = time.monotonic() + timeout_s
         while not cond():
             if self._stop.is_set():
@@ -449,8 +451,8 @@ class MavlinkVehicle:
                 self._set_phase("lost")
                 raise LinkFailure(f"{self._silence()} while waiting for {what}")
             if time.monotonic() > deadline:
-                raise LinkFailure(f"{what}: not within {timeout_s:.0f} s" + self._missing(what) + self._hints()
-                                  + self._last_text())
+                raise LinkFailure(f"{what}: not within {timeout_s:.0f} s" + (explain() if explain else "")
+                                  + self._hints() + self._last_text())
             self._pump(0.05)
 
     def _silence(self) -> str:
@@ -465,14 +467,13 @@ class MavlinkVehicle:
             recent = [t for t, at in zip(self._texts, self._text_times) if at >= self._phase_since][-2:]
         return f" (vehicle said since: {'; '.join(repr(t) for t in recent)})" if recent else ""
 
-    def _missing(self, what: str) -> str:
-        """Which readiness condition was not met, when waiting for it."""
-        if what == "the vehicle to report ready":
-            missing = self._ready_missing()
-            slow = (f" (a vehicle that is only slow: raise vehicle.ready_timeout_s, now "
-                    f"{self.settings.ready_timeout_s:.0f} s; ArduCopter takes about 40 s from boot)")
-            return (f": {'; '.join(missing)}" if missing else "") + slow
-        return ""
+    def _not_ready(self) -> str:
+        """Which readiness conditions are not met, and what to change if the
+        vehicle is only slow."""
+        missing = self._ready_missing()
+        return (f": {'; '.join(missing)}" if missing else "") + (
+            f" (a vehicle that is only slow: raise vehicle.ready_timeout_s, now {self.settings.ready_timeout_s:.0f} s;"
+            " ArduCopter takes about 40 s from boot)")
 
     def _hints(self) -> str:
         """What was seen on the link that explains silence: other systems'
@@ -544,7 +545,7 @@ class MavlinkVehicle:
                            (mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT, 1.0)):
             self._command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz)  # UNSUPPORTED is fine
         self._set_phase("waiting until ready")
-        self._wait("the vehicle to report ready", self._ready, s.ready_timeout_s)
+        self._wait("the vehicle to report ready", self._ready, s.ready_timeout_s, explain=self._not_ready)
         self._set_phase("setting mode")
         if self._flavor == "px4":  # PX4 takes OFFBOARD only while setpoints already stream
             self._hold_here()
@@ -608,20 +609,6 @@ class MavlinkVehicle:
             0, self._target_sys, self._target_comp, mav.MAV_FRAME_LOCAL_NED,
             POS_YAW_MASK if use_yaw else POS_ONLY_MASK, n, e, d, 0, 0, 0, 0, 0, 0,
             LocalFrame.yaw_to_ned(yaw) if use_yaw else 0.0, 0)
-
-    def _fly(self) -> None:
-        s = self.settings
-        period = 1.0 / max(s.setpoint_hz, 4.0)
-        while True:
-            if self._land.is_set():  # before the stop: a world that ends lands what it flies
-                self._land_now()
-                return
-            if self._stop.is_set():
-                return
-            if self._eof or time.monotonic() - self._hb_mono > s.heartbeat_timeout_s:
-                self._set_phase("lost", self._silence())
-                return
-            self._pump(period)  # streams the setpoints
 
     def _land_now(self) -> None:
         self._set_phase("landing")
