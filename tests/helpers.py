@@ -24,6 +24,13 @@ SHORT_EVENTS = [
 ]
 
 
+def load_as(path: str, cls: type, **overrides):
+    """A config file (with dotted-key overrides), checked to load as `cls`."""
+    cfg = registry.load_config(path, overrides)
+    assert isinstance(cfg, cls), type(cfg)
+    return cfg
+
+
 def simulate(cfg) -> SimRun:
     """cfg as an in-process run to step by hand (`start`, `tick`), no recording."""
     return SimRun(cfg, registry.of(cfg))

@@ -7,12 +7,12 @@ whole run, and the run folder."""
 from __future__ import annotations
 
 import json
+from functools import partial
 
 import numpy as np
 import pytest
-from helpers import simulate
+from helpers import load_as, simulate
 
-from camnet.registry import load_config
 from camnet.scenarios.stereo.config import StereoConfig
 from camnet.scenarios.stereo.single import run_nbv
 from camnet.sim import run_sim
@@ -21,10 +21,7 @@ from camnet.world_sim.stereo import make_world
 TEAM = "configs/stereo_team.toml"
 
 
-def team_cfg(**overrides) -> StereoConfig:
-    cfg = load_config(TEAM, overrides)
-    assert isinstance(cfg, StereoConfig)
-    return cfg
+team_cfg = partial(load_as, TEAM, StereoConfig)  # team_cfg(**overrides) -> StereoConfig
 
 
 def test_one_camera_on_the_mesh_runs_exactly_as_the_pure_loop():

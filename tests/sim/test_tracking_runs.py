@@ -6,22 +6,19 @@ estimates, and the run folder."""
 from __future__ import annotations
 
 import json
+from functools import partial
 
 import numpy as np
 import pytest
-from helpers import simulate
+from helpers import load_as, simulate
 
-from camnet.registry import load_config
 from camnet.scenarios.tracking.config import TrackingConfig
 from camnet.sim import run_sim
 
 TEAM = "configs/tracking_team.toml"
 
 
-def team_cfg(**overrides) -> TrackingConfig:
-    cfg = load_config(TEAM, overrides)
-    assert isinstance(cfg, TrackingConfig)
-    return cfg
+team_cfg = partial(load_as, TEAM, TrackingConfig)  # team_cfg(**overrides) -> TrackingConfig
 
 
 def test_a_tracker_far_from_the_target_follows_it_through_the_mesh():

@@ -4,14 +4,15 @@ the pure loop, and the run folder."""
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 import pytest
-from helpers import simulate
+from helpers import load_as, simulate
 
 from camnet.agents.stereo.kf import TargetKF
 from camnet.agents.stereo.team import MAX_SHARED_TARGETS, Shared, TargetShare, predict, team_estimates
 from camnet.mesh import wire
-from camnet.registry import load_config
 from camnet.runtime.config import ConfigError
 from camnet.scenarios.stereo.config import StereoConfig
 from camnet.scenarios.stereo.messages import CODEC, pose_body
@@ -20,10 +21,7 @@ from camnet.scenarios.stereo.robot import StereoCamera
 TEAM = "configs/stereo_team.toml"
 
 
-def team_cfg(**overrides) -> StereoConfig:
-    cfg = load_config(TEAM, overrides)
-    assert isinstance(cfg, StereoConfig)
-    return cfg
+team_cfg = partial(load_as, TEAM, StereoConfig)  # team_cfg(**overrides) -> StereoConfig
 
 
 def test_stereo_config_is_checked_key_by_key():

@@ -4,8 +4,11 @@ estimate is fused, and the team in `camnet sim`."""
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 import pytest
+from helpers import load_as
 
 from camnet.agents.tracking.models import Phi_t, Q_t
 from camnet.agents.tracking.team import Shared, adopt_if_better, predict, team_estimate, teammate_pose
@@ -18,10 +21,7 @@ from camnet.scenarios.tracking.messages import CODEC
 TEAM = "configs/tracking_team.toml"
 
 
-def team_cfg(**overrides) -> TrackingConfig:
-    cfg = load_config(TEAM, overrides)
-    assert isinstance(cfg, TrackingConfig)
-    return cfg
+team_cfg = partial(load_as, TEAM, TrackingConfig)  # team_cfg(**overrides) -> TrackingConfig
 
 
 def test_tracking_config_is_checked_key_by_key():
