@@ -384,11 +384,16 @@ class CoverageWorld(WorldBase):
                 leaving.append((rid, f"vehicle {st.phase}: {st.error}"))
         return notices, leaving
 
+    def _pending(self) -> dict[str, VehicleStatus]:
+        """Vehicles still on their way to their starts (not flying, not given up)."""
+        return {r: st for r, st in sorted(self.world.vehicle_status().items())
+                if st.phase not in SETTLED and not st.failed}
+
     def ready(self) -> tuple[bool, str]:
         """Vehicles take off to their starts before the clock runs."""
-        status = self.world.vehicle_status()
-        if all(st.phase in SETTLED or st.failed for st in status.values()):
+        if not self._pending():
             return True, ""
+        status = self.world.vehicle_status()
         return False, "waiting for vehicles: " + ", ".join(f"{r} {st.phase}" for r, st in sorted(status.items()))
 
     def ready_bound_s(self) -> float:
@@ -400,9 +405,8 @@ class CoverageWorld(WorldBase):
     def unready(self) -> list[tuple[str, str]]:
         """Robots whose vehicles do not fly yet (robot, why): taken out
         (and their vehicles landed) when the wait is over."""
-        return [(r, f"vehicle not flying after {self.ready_bound_s():.0f} s (still {st.phase})")
-                for r, st in sorted(self.world.vehicle_status().items())
-                if st.phase not in SETTLED and not st.failed]
+        bound = self.ready_bound_s()
+        return [(r, f"vehicle not flying after {bound:.0f} s (still {st.phase})") for r, st in self._pending().items()]
 
     def close(self) -> None:
         self.world.close()
