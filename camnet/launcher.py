@@ -117,13 +117,17 @@ class Launcher:
                                     start_new_session=True)
         say(f"native viewer: pid {proc.pid} (stays open after the run)")
 
-    def start(self) -> None:
-        cfgp = str(self.run_dir / "config.toml")
+    def start_router(self) -> None:
+        """The run's router, unless one already listens on its endpoint."""
         if self.cfg.zenoh.router_endpoint and port_open(self.endpoint):
             say(f"using the router already listening on {self.endpoint}")
         else:
             self.spawn("router", "router", "camnet.router", "--lease-ms", str(self.cfg.zenoh.lease_ms))
             wait_for_port(self.endpoint, timeout_s=10.0, proc=self.children["router"].proc)
+
+    def start(self) -> None:
+        """The run's processes: monitor, viewers, agents, vehicle endpoints, world."""
+        cfgp = str(self.run_dir / "config.toml")
         mon_args = ["--config", cfgp, "--run-dir", str(self.run_dir)]
         grpc_port = None
         if self.web_port is not None or self.viewer:
@@ -283,8 +287,7 @@ def up(cfg: Team, *, runs_root: Path = Path("runs"), viewer: bool = False, web_p
         f"(about {wall_s:.0f} s wall), router {endpoint}")
     rc = 0
     try:
-        launcher.start()
-        say("processes: " + ", ".join(f"{n}={c.proc.pid}" for n, c in launcher.children.items()))
+        launcher.start_router()
         rc = supervise(launcher, stop)
     except RuntimeError as err:
         say(f"error: {err}")
@@ -389,7 +392,13 @@ class Supervisor:
 
 
 def supervise(launcher: Launcher, stop: threading.Event) -> int:
-    """Watch the run from the launcher's own session until it ends; its exit code."""
+    """Start the run's processes and watch it from the launcher's own session
+    until it ends; its exit code. The session subscribes before anything is
+    started, so the world's first notices (a vehicle's way to its start, which
+    can be over before a late subscriber connects) reach the terminal."""
     conf = session_config(mode="client", endpoint=launcher.endpoint, lease_ms=launcher.cfg.zenoh.lease_ms)
     with zenoh.open(conf) as session:
-        return Supervisor(launcher, session, stop).run()
+        supervisor = Supervisor(launcher, session, stop)
+        launcher.start()
+        say("processes: " + ", ".join(f"{n}={c.proc.pid}" for n, c in launcher.children.items()))
+        return supervisor.run()
