@@ -22,6 +22,7 @@ from camnet.runtime.config import EVENTS
 from camnet.runtime.runfolder import find_run_dir
 
 ACTIONS = EVENTS
+REACH_TIMEOUT_MS = 2000  # a live router on a loaded machine answers well within this
 
 
 def inject(run_id: str, action: str, robot: str, args: list[str], *, runs_root: Path = Path("runs")) -> str:
@@ -34,7 +35,13 @@ def inject(run_id: str, action: str, robot: str, args: list[str], *, runs_root: 
     cfg = load_config(run_dir / "config.toml")
     cfg.check_request(action, robot, args)  # the world decides, but what cannot be done is refused here
     keys = Keys(run_id)
-    with zenoh.open(session_config(mode="client", endpoint=info["endpoint"])) as s:
+    try:
+        session = zenoh.open(session_config(mode="client", endpoint=info["endpoint"],
+                                            connect_timeout_ms=REACH_TIMEOUT_MS))
+    except zenoh.ZError as err:
+        raise ValueError(f"run {run_id}'s router at {info['endpoint']} does not answer (has the run ended? "
+                         f"see {run_dir / 'events.jsonl'}): {err}") from None
+    with session as s:
         s.put(keys.ctl, wire.encode("ctl", "inject", 0.0, action=action, robot=robot, args=args))
         time.sleep(0.2)  # let the put leave before the session closes
     return f"sent {action} {robot} {' '.join(args)}".strip() + f" to run {run_id}"

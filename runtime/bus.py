@@ -14,15 +14,26 @@ import socket
 
 import zenoh
 
+# A client tries its router for this long before it gives up (Zenoh's default
+# is one try): a router that is up but slow to accept, as on a loaded machine,
+# is not a dead router.
+CONNECT_TIMEOUT_MS = 5000
+CONNECT_RETRY = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}
 
-def session_config(*, mode: str, endpoint: str, lease_ms: int = 1000) -> zenoh.Config:
-    """A router listens on `endpoint`; a client connects to it."""
+
+def session_config(*, mode: str, endpoint: str, lease_ms: int = 1000,
+                   connect_timeout_ms: int = CONNECT_TIMEOUT_MS) -> zenoh.Config:
+    """A router listens on `endpoint`; a client connects to it, retrying for
+    up to `connect_timeout_ms`."""
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("scouting/gossip/enabled", "false")
     conf.insert_json5("listen/endpoints", json.dumps([endpoint] if mode == "router" else []))
     conf.insert_json5("connect/endpoints", json.dumps([] if mode == "router" else [endpoint]))
+    if mode == "client":
+        conf.insert_json5("connect/timeout_ms", str(connect_timeout_ms))
+        conf.insert_json5("connect/retry", json.dumps(CONNECT_RETRY))
     conf.insert_json5("transport/link/tx/lease", str(lease_ms))
     conf.insert_json5("transport/link/tx/keep_alive", "4")
     conf.insert_json5("adminspace/enabled", "false")

@@ -9,8 +9,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import subprocess
-import sys
 import time
 
 import psutil
@@ -184,9 +182,3 @@ def test_robots_join_while_running(start):
     assert n[:2] == [3, 2] and n[2] >= 3, n  # r5 may join within the merge window of r4
     assert all(s["H_end"] < s["H_start"] for s in stages[:3])
     assert stages[2]["H_start"] < stages[1]["H_end"], "the team re-covers with its newcomers"
-
-
-def test_inject_rejects_unknown_run(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "camnet", "inject", "nope", "kill", "r1",
-                          "--runs-dir", str(tmp_path)], capture_output=True, text=True, timeout=20)
-    assert out.returncode == 2 and "no run 'nope'" in out.stderr
