@@ -101,20 +101,26 @@ def test_garbage_injections_and_world_crash(start):
 
     run = start("--duration", "600")
     run.wait_for(lambda: run.started(), 30, "the world clock to start")
+    run_cfg = load_config(run.run_dir / "config.toml")
     keys = Keys(run.run_dir.name)
     with zenoh.open(session_config(mode="client", endpoint=run.info()["endpoint"])) as s:
         for key in (keys.air("r9"), keys.cmd("r1"), keys.clock, keys.sense("r2"), keys.ctl, keys.world):
             for junk in (b"", b"\xc1", b"\x81\xa1v\x02", bytes(range(256)) * 300):
-                s.put(key, junk)
+                # BLOCK: Zenoh's default (DROP) sheds most of a 1.8 MB burst when its queue fills
+                s.put(key, junk, congestion_control=zenoh.CongestionControl.BLOCK)
         time.sleep(0.5)
 
     def r3_drops() -> float:
         return max([v for _, src, name, v in read_metrics(run.run_dir) if name == "wire_drops" and src == "r3"] + [0])
 
     run.wait_for(lambda: r3_drops() >= 4, 10, "junk on air/ and clock to reach r3 and be counted")
-    t0 = inject(run, "freeze", "r2")
+    inject(run, "freeze", "r2")
     run.wait_for(lambda: "r2" in left_times(run.run_dir), 10, "the world to notice the frozen agent")
-    assert time.monotonic() - t0 < 3.5, "a frozen process is noticed within about a lease"
+    frozen_at = next(e["t_s"] for e in read_events(run.run_dir) if e["action"] == "freeze" and e["robot"] == "r2")
+    noticed_s = (left_times(run.run_dir)["r2"] - frozen_at) / run_cfg.run.time_scale  # wall s, from the SIGSTOP
+    lease_s = run_cfg.zenoh.lease_ms / 1000
+    print(f"frozen r2 noticed {noticed_s:.2f} s after its SIGSTOP (lease {lease_s:.1f} s)")
+    assert noticed_s < 2 * lease_s + 0.5, "a frozen process is noticed within about a lease"
     inject(run, "remove", "r3")
     run.wait_for(lambda: "r3" in left_times(run.run_dir), 10, "r3 to be removed")
     inject(run, "kill", "r1")
