@@ -84,11 +84,9 @@ def test_signal_stops_every_process_within_5_s(start, sig, group):
     assert (run.run_dir / "recording.rrd").stat().st_size > 0
 
 
-def inject(run: Run, *args: str) -> float:
-    t0 = time.monotonic()
+def inject(run: Run, *args: str) -> None:
     out = run.inject(*args, timeout_s=20)
     assert out.returncode == 0, out.stderr
-    return t0
 
 
 def test_garbage_injections_and_world_crash(start):
