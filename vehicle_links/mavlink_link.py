@@ -26,12 +26,21 @@ pilot's full rate; PX4 AUTO.LOITER), or `retry` the sequence. A failure says
 what was missing (the readiness conditions by name, other systems heard,
 signed traffic camnet cannot sign) and what the vehicle said since the step
 began. ENU <-> NED is `vehicle_links.frames.LocalFrame`.
+
+camnet's 1 Hz HEARTBEAT is the vehicle's ground-station link, and the
+autopilot's own GCS failsafe is the one thing that can land it should camnet
+stop without a word (its world process killed, its host gone): before the
+vehicle is armed, `gcs_failsafe = "set"` reads ArduPilot's FS_GCS_ENABLE
+(PX4: NAV_DLL_ACT) and, where it is off, sets it to land; `"require"` refuses
+to fly a vehicle whose failsafe is off, saying what to set; `"ignore"` leaves
+it alone.
 """
 
 from __future__ import annotations
 
 import math
 import os
+import struct
 import threading
 import time
 from collections import deque
@@ -62,6 +71,9 @@ STATE_NAMES = {0: "UNINIT", 1: "BOOT", 2: "CALIBRATING", 3: "STANDBY", 4: "ACTIV
 ARDUPILOT_MODES = {"GUIDED": 4, "LOITER": 5, "LAND": 9, "RTL": 6, "STABILIZE": 0, "BRAKE": 17}
 HOLD_MODE = {"ardupilot": "BRAKE", "px4": "LOITER"}  # on_failure = "hold": position and altitude, no RC needed
 REACH_MARGIN_S = 10.0  # the flight to the start: climb-out, acceleration, settling within 0.3 m
+# The ground-station failsafe, per autopilot: its parameter, the value that lands, and its timeout parameter.
+GCS_FAILSAFE = {"ardupilot": ("FS_GCS_ENABLE", 5, "FS_GCS_TIMEOUT"), "px4": ("NAV_DLL_ACT", 3, "COM_DL_LOSS_T")}
+INT_PARAM_TYPES = range(mav.MAV_PARAM_TYPE_UINT8, mav.MAV_PARAM_TYPE_INT32 + 1)
 PX4_MODES = {"OFFBOARD": 6 << 16, "LOITER": (4 << 16) | (3 << 24), "LAND": (4 << 16) | (6 << 24),
              "RTL": (4 << 16) | (5 << 24), "POSCTL": 3 << 16, "MANUAL": 1 << 16}
 
@@ -87,6 +99,7 @@ class LinkSettings:
     use_yaw: bool = False
     start_enu: tuple[float, float, float] | None = None  # flown to after the takeoff, before `flying`
     speed_mps: float = 0.0  # the vehicle's horizontal speed (WPNAV_SPEED) for the flight to the start; 0: unknown
+    gcs_failsafe: str = "set"  # set | require | ignore: the autopilot's own landing should camnet stop
 
     def reach_timeout_s(self, distance_m: float) -> float:
         """How long the flight to the start may take: twice the distance at
@@ -107,7 +120,7 @@ class LinkSettings:
         takeoff_point = self.frame.to_enu(np.array([0.0, 0.0, -self.takeoff_alt_m]))
         reach = 0.0 if self.start_enu is None else \
             self.reach_timeout_s(float(np.linalg.norm(np.asarray(self.start_enu) - takeoff_point)))
-        one = 3.0 * self.ready_timeout_s + 5 * command + mode + arm + command + self.ready_timeout_s + reach
+        one = 3.0 * self.ready_timeout_s + 8 * command + mode + arm + command + self.ready_timeout_s + reach
         rounds = self.retries if self.on_failure == "retry" else 1
         return rounds * one + (rounds - 1) * 2.0
 
@@ -138,6 +151,7 @@ class MavlinkVehicle:
     _setpoint_enu: FloatArray | None = None
     _setpoint_yaw_enu: float | None = None
     _acks: dict[int, int] = field(default_factory=dict)
+    _params: dict[str, tuple[float, int]] = field(default_factory=dict)  # PARAM_VALUE: (value, MAV_PARAM_TYPE)
     _texts: deque[str] = field(default_factory=lambda: deque(maxlen=8))
     _text_times: deque[float] = field(default_factory=lambda: deque(maxlen=8))  # monotonic, one per text
     _phase_since: float = 0.0  # monotonic time the current phase began
@@ -267,11 +281,17 @@ class MavlinkVehicle:
     def _recover(self) -> None:
         """A lost vehicle: keep listening (reconnecting where the link
         closed) until it is heard again or the link is stopped; one that
-        comes back is landed, since its robot has left the team."""
+        comes back is landed, since its robot has left the team. Meanwhile
+        a landing asked for (the robot removed, the world closing) goes out
+        unacknowledged once a second, for a link that is lost one way only."""
+        last_blind = 0.0
         while not self._stop.is_set():
             if self._eof:
                 self._reconnect()
                 continue
+            if self._land.is_set() and time.monotonic() - last_blind >= 1.0:
+                last_blind = time.monotonic()
+                self._send_land()
             before = self._hb_mono
             self._pump(0.2)
             if self._hb_mono != before and time.monotonic() - self._hb_mono < self.settings.heartbeat_timeout_s:
@@ -375,9 +395,8 @@ class MavlinkVehicle:
                 self.foreign += 1
                 if self.settings.sysid is None and not self._warned_others:
                     self._warned_others = True
-                    with self._lock:
-                        self._texts.append(f"camnet: system {src} also on this link; following {self._target_sys} "
-                                           "(set vehicle.sysid to choose)")
+                    self._note(f"camnet: system {src} also on this link; following {self._target_sys} "
+                               "(set vehicle.sysid to choose)")
                 return
             with self._lock:
                 self._hb, self._hb_mono = msg, time.monotonic()
@@ -405,6 +424,11 @@ class MavlinkVehicle:
             with self._lock:
                 self._battery_pct = float(msg.battery_remaining)
                 self._sensors_healthy = enabled & ~msg.onboard_control_sensors_health == 0
+        elif kind == "PARAM_VALUE":
+            value = float(msg.param_value)
+            if self._flavor == "px4" and msg.param_type in INT_PARAM_TYPES:  # PX4 sends integers bytewise
+                value = float(struct.unpack("<i", struct.pack("<f", value))[0])
+            self._params[str(msg.param_id)] = (value, int(msg.param_type))
         elif kind == "STATUSTEXT":
             with self._lock:
                 self._texts.append(str(msg.text))
@@ -489,6 +513,67 @@ class MavlinkVehicle:
                        "ArduPilot accepts unsigned messages on")
         return "".join(f"; {h}" for h in out)
 
+    def _param(self, name: str) -> float | None:
+        """A parameter's value (PARAM_REQUEST_READ, retried), or None when the
+        vehicle does not answer for it."""
+        for _ in range(self.settings.retries):
+            self._params.pop(name, None)
+            self._conn.mav.param_request_read_send(self._target_sys, self._target_comp, name.encode(), -1)
+            deadline = time.monotonic() + self.settings.command_timeout_s
+            while time.monotonic() < deadline and name not in self._params and not self._stop.is_set():
+                self._pump(0.05)
+            if name in self._params:
+                return self._params[name][0]
+        return None
+
+    def _set_param(self, name: str, value: float) -> bool:
+        """PARAM_SET until the vehicle's PARAM_VALUE echoes `value` (an
+        integer parameter of PX4's sent bytewise, as PX4 reads it)."""
+        ptype = self._params.get(name, (0.0, mav.MAV_PARAM_TYPE_REAL32))[1]
+        wire_value = float(value)
+        if self._flavor == "px4" and ptype in INT_PARAM_TYPES:
+            wire_value = struct.unpack("<f", struct.pack("<i", int(value)))[0]
+        for _ in range(self.settings.retries):
+            self._params.pop(name, None)
+            self._conn.mav.param_set_send(self._target_sys, self._target_comp, name.encode(), wire_value, ptype)
+            deadline = time.monotonic() + self.settings.command_timeout_s
+            while time.monotonic() < deadline and name not in self._params and not self._stop.is_set():
+                self._pump(0.05)
+            if name in self._params and self._params[name][0] == float(value):
+                return True
+        return False
+
+    def _check_gcs_failsafe(self) -> None:
+        """Before arming: the autopilot's ground-station failsafe lands the
+        vehicle should camnet's HEARTBEAT stop (per `gcs_failsafe`)."""
+        policy = self.settings.gcs_failsafe
+        if policy == "ignore":
+            return
+        name, land, timeout_name = GCS_FAILSAFE.get(self._flavor, GCS_FAILSAFE["ardupilot"])
+        value = self._param(name)
+        if value is None:
+            if policy == "require":
+                raise LinkFailure(f"the vehicle does not answer for {name}, so whether it lands should camnet stop "
+                                  f"is unknown (vehicle.gcs_failsafe = \"ignore\" flies it anyway)")
+            self._note(f"camnet: no answer for {name}; if camnet stops, the vehicle's own failsafes decide")
+            return
+        if value != 0:
+            return
+        if policy == "require":
+            raise LinkFailure(f"{name} = 0: the vehicle would keep flying should camnet stop; set {name} = {land} "
+                              f"(land) on the vehicle, or vehicle.gcs_failsafe = \"set\" to let camnet set it")
+        if not self._set_param(name, land):
+            raise LinkFailure(f"{name} = 0 and the vehicle did not take {name} = {land}" + self._last_text())
+        timeout = self._param(timeout_name)
+        self._note(f"camnet: set {name} = {land}: the vehicle lands if camnet's HEARTBEAT stops"
+                   + (f" for {timeout:g} s ({timeout_name})" if timeout is not None else ""))
+
+    def _note(self, text: str) -> None:
+        """What camnet itself has to say about the vehicle, beside its STATUSTEXTs."""
+        with self._lock:
+            self._texts.append(text)
+            self._text_times.append(time.monotonic())
+
     def _set_mode(self, name: str) -> None:
         """Request a mode, confirm it in two successive HEARTBEATs, request
         again when the vehicle reverted it."""
@@ -544,6 +629,8 @@ class MavlinkVehicle:
                            (mav.MAVLINK_MSG_ID_SYS_STATUS, 1.0), (mav.MAVLINK_MSG_ID_GPS_RAW_INT, 1.0),
                            (mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT, 1.0)):
             self._command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz)  # UNSUPPORTED is fine
+        self._set_phase("checking failsafe")
+        self._check_gcs_failsafe()
         self._set_phase("waiting until ready")
         self._wait("the vehicle to report ready", self._ready, s.ready_timeout_s, explain=self._not_ready)
         self._set_phase("setting mode")
@@ -609,6 +696,17 @@ class MavlinkVehicle:
             0, self._target_sys, self._target_comp, mav.MAV_FRAME_LOCAL_NED,
             POS_YAW_MASK if use_yaw else POS_ONLY_MASK, n, e, d, 0, 0, 0, 0, 0, 0,
             LocalFrame.yaw_to_ned(yaw) if use_yaw else 0.0, 0)
+
+    def _send_land(self) -> None:
+        """LAND, sent once and not waited for (a vehicle that may not hear)."""
+        if self._flavor == "px4":
+            m = PX4_MODES["LAND"]
+            self._conn.mav.command_long_send(self._target_sys, self._target_comp, mav.MAV_CMD_DO_SET_MODE, 0,
+                                             mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, (m >> 16) & 0xFF,
+                                             (m >> 24) & 0xFF, 0, 0, 0, 0)
+        else:
+            self._conn.mav.command_long_send(self._target_sys, self._target_comp, mav.MAV_CMD_NAV_LAND, 0,
+                                             0, 0, 0, 0, 0, 0, 0)
 
     def _land_now(self) -> None:
         self._set_phase("landing")

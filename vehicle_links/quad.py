@@ -9,7 +9,11 @@ where it is), a start-up period before the estimator and GPS report ready
 that refuse arming with a reason, a disarm when no takeoff follows arming
 within DISARM_DELAY, takeoff only in GUIDED and armed, position targets only
 in GUIDED and in the air, and a mode change requested before the vehicle is
-ready that is accepted but reverted a moment later.
+ready that is accepted but reverted a moment later, and the ground station
+failsafe: with FS_GCS_ENABLE set (PX4: NAV_DLL_ACT), a vehicle armed that has
+heard a ground station (SYSID_MYGCS) and then hears none for FS_GCS_TIMEOUT
+(PX4: COM_DL_LOSS_T) lands, returns or brakes as the parameter says, or
+disarms where it is still on the ground.
 
 Dynamics in the vehicle's local NED frame [m, s]: a cascaded position
 controller (position error -> velocity command, limited to WPNAV_SPEED
@@ -63,7 +67,15 @@ DEFAULT_PARAMS: dict[str, float] = {
     "SIM_GPS_DISABLE": 0.0,  # 1: no GPS fix ever, so the EKF never has a position (ArduPilot SITL's name)
     "PILOT_SPEED_UP": 250.0,  # cm/s, LOITER's climb rate at full stick
     "PILOT_SPEED_DN": 0.0,  # cm/s, LOITER's descent at zero stick (0: PILOT_SPEED_UP, as Copter does)
+    "FS_GCS_ENABLE": 0.0,  # the GCS failsafe: 0 off (Copter's default), 1 RTL, 5 LAND, 7 BRAKE (others: LAND)
+    "FS_GCS_TIMEOUT": 5.0,  # s without the ground station's HEARTBEAT before it acts
+    "SYSID_MYGCS": 255.0,  # the ground station whose HEARTBEAT counts
 }
+# PX4 (flavor "px4") names its data-link-loss failsafe differently: NAV_DLL_ACT 0 off (its default),
+# 1 hold, 2 return, 3 land; COM_DL_LOSS_T its timeout [s]. Any ground station's HEARTBEAT counts.
+PX4_PARAMS: dict[str, float] = {"NAV_DLL_ACT": 0.0, "COM_DL_LOSS_T": 10.0}
+ARDUPILOT_ONLY = ("FS_GCS_ENABLE", "FS_GCS_TIMEOUT", "SYSID_MYGCS")
+GCS_FAILSAFE_MODE = {"ardupilot": {1: "RTL", 5: "LAND", 7: "BRAKE"}, "px4": {1: "LOITER", 2: "RTL", 3: "LAND"}}
 THROTTLE_MIN_PWM, THROTTLE_MID_PWM, THROTTLE_DEADZONE_PWM = 1000, 1500, 100  # RC channel 3 (THR_DZ)
 EKF_NO_GPS_FLAGS = 0xA7  # attitude, velocities, vertical position, constant-position mode: no horizontal fix
 
@@ -106,6 +118,14 @@ class QuadAutopilot:
     armed_time_s: float = 0.0  # drains the simulated battery
     endurance_s: float = 1200.0  # a full battery's armed time
     throttle_pwm: int = THROTTLE_MIN_PWM  # RC channel 3; no RC input reads as the minimum
+    last_gcs_s: float = -math.inf  # the latest ground-station HEARTBEAT (never: the failsafe cannot trigger)
+    gcs_failsafe: bool = False  # triggered, until a ground station is heard again
+
+    def __post_init__(self) -> None:
+        if self.flavor == "px4":
+            for name in ARDUPILOT_ONLY:
+                self.params.pop(name, None)
+            self.params.update({k: v for k, v in PX4_PARAMS.items() if k not in self.params})
 
     # --- what a ground station reads --------------------------------------
 
@@ -249,6 +269,13 @@ class QuadAutopilot:
             self.target_yaw = yaw_ned
         return True
 
+    def gcs_heartbeat(self) -> None:
+        """A HEARTBEAT from the ground station (SYSID_MYGCS; PX4: any)."""
+        self.last_gcs_s = self.t_s
+        if self.gcs_failsafe:
+            self.gcs_failsafe = False
+            self.say(6, "GCS Failsafe Cleared")
+
     def set_param(self, name: str, value: float) -> bool:
         if name not in self.params or not math.isfinite(value):
             return False
@@ -272,8 +299,27 @@ class QuadAutopilot:
         if self.armed and self.landed and not self.took_off and \
                 self.t_s - self.armed_at_s > self.params["DISARM_DELAY"]:
             self._disarm("Disarming: no takeoff")
+        self._check_gcs_failsafe()
         target, climb_limit = self._target()
         self._fly(dt_s, target, climb_limit)
+
+    def _check_gcs_failsafe(self) -> None:
+        """Armed, the ground station heard once and then silent for the
+        timeout: disarm on the ground, else the failsafe's mode (once, until
+        the ground station is heard again)."""
+        px4 = self.flavor == "px4"
+        action = int(self.params["NAV_DLL_ACT" if px4 else "FS_GCS_ENABLE"])
+        timeout = self.params["COM_DL_LOSS_T" if px4 else "FS_GCS_TIMEOUT"]
+        heard = math.isfinite(self.last_gcs_s)
+        if not action or not heard or not self.armed or self.gcs_failsafe or self.t_s - self.last_gcs_s <= timeout:
+            return
+        self.gcs_failsafe = True
+        if self.landed:
+            self._disarm("GCS Failsafe: disarming")
+            return
+        mode = GCS_FAILSAFE_MODE[self.flavor].get(action, "LAND")
+        self.say(2, f"GCS Failsafe: {mode}")
+        self._enter(mode)
 
     def _target(self) -> tuple[FloatArray | None, float | None]:
         """Where the position controller steers, and a fixed descent rate

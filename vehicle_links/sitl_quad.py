@@ -21,6 +21,7 @@ answered with COMMAND_ACK; SET_MODE; SET_POSITION_TARGET_LOCAL_NED; a
 fly-to point by latitude/longitude (COMMAND_INT DO_REPOSITION, or
 MISSION_ITEM(_INT) with current = 2, as MAVProxy's `guided` sends);
 PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET with PARAM_VALUE;
+a ground station's HEARTBEAT, which the GCS failsafe watches (FS_GCS_ENABLE);
 STATUSTEXT for what the autopilot says. Messages addressed to another system
 are ignored, and bad bytes are skipped by the parser; both are counted.
 With `--signing-key HEX` (32 bytes) it signs what it sends and drops
@@ -169,9 +170,14 @@ class Endpoint:
         if kind == "BAD_DATA":
             self.dropped["bad_data"] += 1
             return
-        if kind in ("HEARTBEAT", "SYSTEM_TIME", "TIMESYNC") or not self.for_me(msg):
-            return
         ap = self.ap
+        if kind == "HEARTBEAT":
+            if msg.type == mav.MAV_TYPE_GCS and (ap.flavor == "px4" or
+                                                 msg.get_srcSystem() == int(ap.params["SYSID_MYGCS"])):
+                ap.gcs_heartbeat()
+            return
+        if kind in ("SYSTEM_TIME", "TIMESYNC") or not self.for_me(msg):
+            return
         if kind == "COMMAND_LONG":
             self.command(msg)
         elif kind == "SET_MODE":

@@ -149,6 +149,10 @@ class RobotVehicleCfg(Strict):
         None, description="where the vehicle's local NED origin lies in camnet's world [m; ENU]; default: on "
                           "the ground below the robot's start")
     on_failure: Literal["land", "hold", "retry"] = "land"
+    gcs_failsafe: Literal["set", "require", "ignore"] = Field(
+        "set", description="the autopilot's ground-station failsafe, which lands the vehicle should camnet stop: "
+                           "set it where it is off (ArduPilot FS_GCS_ENABLE = 5, PX4 NAV_DLL_ACT = 3), require "
+                           "it on, or ignore it")
     signing_key: str = Field("", description="MAVLink 2 signing key, 64 hex digits (empty: unsigned)")
     setpoint_hz: float = Field(10.0, ge=4.0, le=50.0)
     ready_timeout_s: float = Field(60.0, gt=0)

@@ -285,7 +285,7 @@ def linked_vehicle_factory(cfg: CoverageConfig, urls: Mapping[str, str]) -> Call
         settings = LinkSettings(
             url=url, frame=LocalFrame(origin), takeoff_alt_m=cfg.start_state(robot)[2] - origin[2],
             sysid=v.sysid, flavor=v.flavor, setpoint_hz=v.setpoint_hz, heartbeat_timeout_s=v.heartbeat_timeout_s,
-            ready_timeout_s=v.ready_timeout_s, on_failure=v.on_failure,
+            ready_timeout_s=v.ready_timeout_s, on_failure=v.on_failure, gcs_failsafe=v.gcs_failsafe,
             signing_key=bytes.fromhex(v.signing_key) if v.signing_key else None, speed_mps=cfg.vehicle.max_speed_mps,
             use_yaw=dim >= 4 and cfg.actuated_mask(robot)[3],
             start_enu=tuple(float(v) for v in cfg.start_state(robot)[:3]))

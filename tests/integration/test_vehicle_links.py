@@ -288,6 +288,116 @@ def test_a_lost_vehicle_that_comes_back_is_landed(endpoint):
         v.stop()
 
 
+def wait_log(path: Path, text: str, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while text not in path.read_text():
+        assert time.monotonic() < deadline, f"{text!r} not in {path.name} within {timeout_s} s:\n{path.read_text()}"
+        time.sleep(0.05)
+
+
+@pytest.mark.parametrize("flavor", ["ardupilot", "px4"])
+def test_a_vehicle_lands_itself_when_camnet_stops_without_a_word(endpoint, tmp_path, flavor):
+    """Issue 14, every path ends on the ground: camnet turns the autopilot's
+    GCS failsafe on before it arms (FS_GCS_ENABLE / NAV_DLL_ACT, off as both
+    autopilots ship), so a camnet that stops without landing anything (its
+    world killed) leaves a vehicle that lands itself once camnet's
+    HEARTBEAT has been silent for the failsafe's timeout."""
+    px4 = flavor == "px4"
+    name, value = ("NAV_DLL_ACT", 3) if px4 else ("FS_GCS_ENABLE", 5)
+    url, proc = endpoint("--flavor", flavor, listen="udp:127.0.0.1:0" if px4 else "tcp:127.0.0.1:0")
+    v = link(url.replace("udp:", "udpout:"))
+    try:
+        wait_phase(v, ("flying",), 30)
+        assert any(f"set {name} = {value}" in t for t in v.status().texts), v.status().texts
+    finally:
+        v.stop()  # and nothing else: no landing asked for
+    log = next(tmp_path.glob("endpoint*.log"))
+    wait_log(log, "GCS Failsafe: LAND", 15)  # 5 s (ArduPilot) / 10 s (PX4) of simulated time at x4
+    wait_log(log, "Land complete", 15)
+    proc.terminate()
+    proc.wait(10)
+    assert "final state: mode LAND, disarmed, on the ground" in log.read_text()
+
+
+class OneWayCut:
+    """A UDP relay between camnet and an endpoint whose return path (vehicle
+    to camnet) can be cut while camnet's path to the vehicle stays up."""
+
+    def __init__(self, endpoint_url: str) -> None:
+        _, host, port = endpoint_url.split(":")
+        self.target = (host, int(port))
+        self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # camnet sends here
+        self.front.bind(("127.0.0.1", 0))
+        self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the endpoint answers here
+        self.back.bind(("127.0.0.1", 0))
+        self.camnet: tuple[str, int] | None = None
+        self.cut = threading.Event()
+        self.done = threading.Event()
+        self.thread = threading.Thread(target=self._relay, daemon=True)
+        self.thread.start()
+
+    @property
+    def url(self) -> str:
+        return f"udpout:127.0.0.1:{self.front.getsockname()[1]}"
+
+    def _relay(self) -> None:
+        import select
+
+        while not self.done.is_set():
+            ready, _, _ = select.select([self.front, self.back], [], [], 0.05)
+            for sock in ready:
+                data, addr = sock.recvfrom(65536)
+                if sock is self.front:
+                    self.camnet = addr
+                    self.back.sendto(data, self.target)
+                elif self.camnet is not None and not self.cut.is_set():
+                    self.front.sendto(data, self.camnet)
+
+    def close(self) -> None:
+        self.done.set()
+        self.thread.join(2)
+        self.front.close()
+        self.back.close()
+
+
+def test_a_removed_robots_vehicle_lost_one_way_is_still_told_to_land(endpoint, tmp_path):
+    """camnet no longer hears the vehicle, but the vehicle hears camnet (its
+    downlink failed): the robot leaves as lost, and the LAND its removal asks
+    for still goes out, unacknowledged, and is flown."""
+    url, _ = endpoint(listen="udp:127.0.0.1:0")
+    relay = OneWayCut(url)
+    v = link(relay.url)
+    try:
+        wait_phase(v, ("flying",), 30)
+        relay.cut.set()
+        wait_phase(v, ("lost",), 5)
+        v.land()  # the world removes the lost robot
+        log = next(tmp_path.glob("endpoint*.log"))
+        wait_log(log, "Land complete", 15)
+        assert v.status().phase == "lost", "camnet still hears nothing"
+    finally:
+        v.stop()
+        relay.close()
+
+
+def test_gcs_failsafe_required_refuses_a_vehicle_whose_failsafe_is_off(endpoint):
+    url, _ = endpoint()
+    v = link(url, gcs_failsafe="require")
+    try:
+        wait_phase(v, ("failed",), 30)
+        st = v.status()
+        assert "FS_GCS_ENABLE = 0" in st.error and "set FS_GCS_ENABLE = 5" in st.error and not st.armed
+    finally:
+        v.stop()
+    url, _ = endpoint("--param", "FS_GCS_ENABLE=1")  # on (RTL): left as the user set it
+    v = link(url, gcs_failsafe="require")
+    try:
+        wait_phase(v, ("flying",), 30)
+        assert not any("set FS_GCS_ENABLE" in t for t in v.status().texts)
+    finally:
+        v.stop()
+
+
 def test_a_wrong_system_id_says_which_systems_were_heard(endpoint):
     url, _ = endpoint("--sysid", "3")
     v = link(url, sysid=9, ready_timeout_s=3.0, retries=1)

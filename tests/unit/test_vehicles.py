@@ -144,6 +144,73 @@ def test_loiter_without_rc_descends_at_the_pilots_full_rate_and_brake_holds():
     assert not ap.set_target([3.0, 0.0, -2.0]), "BRAKE takes no setpoints"
 
 
+def run_for(ap: QuadAutopilot, seconds: float, gcs_every_s: float | None = None) -> None:
+    """Step `seconds`, with a ground-station HEARTBEAT every `gcs_every_s` (None: silence)."""
+    next_hb = ap.t_s
+    for _ in range(round(seconds / 0.02)):
+        if gcs_every_s is not None and ap.t_s >= next_hb:
+            ap.gcs_heartbeat()
+            next_hb += gcs_every_s
+        ap.step(0.02)
+
+
+def test_gcs_failsafe_lands_when_the_ground_station_falls_silent_and_only_then():
+    """ArduCopter's FS_GCS_ENABLE: armed, a ground station heard and then
+    silent for FS_GCS_TIMEOUT: LAND (5), RTL (1); off (0, Copter's default)
+    it flies on; never heard, it never triggers; on the ground it disarms."""
+    ap = airborne()
+    ap.params["FS_GCS_ENABLE"] = 5.0
+    run_for(ap, 10.0, gcs_every_s=1.0)
+    assert ap.mode == "GUIDED", "a ground station heard at 1 Hz: no failsafe"
+    t_last = ap.last_gcs_s
+    while ap.mode == "GUIDED" and ap.t_s < t_last + 20.0:
+        ap.step(0.02)
+    assert ap.mode == "LAND" and ap.t_s - t_last == pytest.approx(ap.params["FS_GCS_TIMEOUT"], abs=0.03)
+    assert any("GCS Failsafe" in t for _, t in ap.texts)
+    run_for(ap, 15.0)
+    assert ap.landed and not ap.armed, "landed and disarmed"
+
+    ap = airborne()
+    ap.params["FS_GCS_ENABLE"] = 1.0
+    run_for(ap, 2.0, gcs_every_s=1.0)
+    run_for(ap, 6.0)
+    assert ap.mode == "RTL"
+
+    ap = airborne()  # FS_GCS_ENABLE 0, as Copter ships
+    run_for(ap, 2.0, gcs_every_s=1.0)
+    run_for(ap, 30.0)
+    assert ap.mode == "GUIDED" and not ap.landed
+
+    ap = airborne()
+    ap.params["FS_GCS_ENABLE"] = 5.0
+    run_for(ap, 30.0)
+    assert ap.mode == "GUIDED", "no ground station ever heard: nothing to lose"
+
+    ap = QuadAutopilot(startup_s=0.0)
+    ap.params["FS_GCS_ENABLE"] = 5.0
+    ap.params["DISARM_DELAY"] = 60.0
+    ap.gcs_heartbeat()
+    assert ap.set_mode("GUIDED") == Result.ACCEPTED and ap.arm() == Result.ACCEPTED
+    run_for(ap, 6.0)
+    assert not ap.armed and ap.mode == "GUIDED", "armed on the ground: disarmed where it is"
+
+
+def test_px4_data_link_loss_uses_its_own_parameters():
+    ap = QuadAutopilot(startup_s=0.0, flavor="px4")
+    assert "FS_GCS_ENABLE" not in ap.params and ap.params["NAV_DLL_ACT"] == 0.0
+    ap.params["NAV_DLL_ACT"] = 3.0
+    ap.gcs_heartbeat()
+    for _ in range(60):
+        ap.set_target([0.0, 0.0, -1.5])
+        ap.step(0.02)
+    assert ap.set_mode("OFFBOARD") == Result.ACCEPTED and ap.arm() == Result.ACCEPTED
+    t0 = ap.last_gcs_s
+    while ap.mode != "LAND" and ap.t_s < t0 + 30.0:
+        ap.set_target([0.0, 0.0, -1.5])
+        ap.step(0.02)
+    assert ap.mode == "LAND" and ap.t_s - t0 == pytest.approx(ap.params["COM_DL_LOSS_T"], abs=0.03)
+
+
 def test_no_gps_never_ready_with_arducopters_flags():
     ap = QuadAutopilot(startup_s=1.0)
     ap.params["SIM_GPS_DISABLE"] = 1.0
