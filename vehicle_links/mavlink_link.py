@@ -19,7 +19,11 @@ LOCAL_POSITION_NED and ATTITUDE are the robot's state.
 A HEARTBEAT silence longer than `heartbeat_timeout_s` is `lost`; the link
 keeps listening (and reconnecting, over TCP), and a lost vehicle that comes
 back is `recovered` and landed at once: its robot has left the team, and
-nothing else would command it. A step that fails after its retries is
+nothing else would command it. With `on_recovery = "rejoin"` one that comes
+back still armed in the air in GUIDED / OFFBOARD is held where it is
+(`rejoining`) until the world takes its robot back (`rejoined`, then
+`flying`) or asks it to land; the landing asked for while it was lost (its
+robot leaving for the loss) is not acted on. A step that fails after its retries is
 handled per `on_failure`: `land`, `hold` (ArduPilot BRAKE, which holds
 position and altitude without RC input, where LOITER would descend at the
 pilot's full rate; PX4 AUTO.LOITER), or `retry` the sequence. A failure says
@@ -100,6 +104,7 @@ class LinkSettings:
     start_enu: tuple[float, float, float] | None = None  # flown to after the takeoff, before `flying`
     speed_mps: float = 0.0  # the vehicle's horizontal speed (WPNAV_SPEED) for the flight to the start; 0: unknown
     gcs_failsafe: str = "set"  # set | require | ignore: the autopilot's own landing should camnet stop
+    on_recovery: str = "land"  # land | rejoin: a lost vehicle heard again
 
     def reach_timeout_s(self, distance_m: float) -> float:
         """How long the flight to the start may take: twice the distance at
@@ -183,8 +188,21 @@ class MavlinkVehicle:
                 self._setpoint_yaw_enu = yaw_enu
 
     def land(self) -> None:
-        """Bring it down (the robot is removed); the link stays until it has landed."""
+        """Bring it down (the robot is removed); the link stays until it has
+        landed. With `on_recovery = "rejoin"`, asked while the vehicle is
+        lost (its robot leaving for the loss), it is not acted on: the
+        vehicle rejoins when it is back."""
+        with self._lock:
+            if self.phase == "lost" and self.settings.on_recovery == "rejoin":
+                return
         self._land.set()
+
+    def rejoined(self) -> None:
+        """The world has taken a `rejoining` vehicle's robot back: it follows the waypoints again."""
+        with self._lock:
+            if self.phase != "rejoining":
+                return
+            self.phase, self._phase_since, self._failed = "flying", time.monotonic(), False
 
     def landing_confirmed(self) -> bool:
         """The vehicle acknowledged the landing (or is down, or gone)."""
@@ -296,12 +314,23 @@ class MavlinkVehicle:
             self._pump(0.2)
             if self._hb_mono != before and time.monotonic() - self._hb_mono < self.settings.heartbeat_timeout_s:
                 self._sleep(0.5)  # a heartbeat or two: its mode and armed state as it now is
+                if self.settings.on_recovery == "rejoin" and self._can_rejoin() and not self._land.is_set():
+                    self._hold_here()
+                    self._streaming = True
+                    self._set_phase("rejoining", f"{self.error}; heard again: holding where it is, to rejoin")
+                    return
                 self._set_phase("recovered", f"{self.error}; heard again: landing it")
                 if self._armed:
                     self._land_now()
                 else:
                     self._set_phase("landed")
                 return
+
+    def _can_rejoin(self) -> bool:
+        """Back as it left: armed, in the air, in the mode that takes camnet's setpoints."""
+        guided = "OFFBOARD" if self._flavor == "px4" else "GUIDED"
+        return self._armed and self._mode == guided and self._pos_ned is not None \
+            and -self._pos_ned[2] >= 0.5 * self.settings.takeoff_alt_m
 
     def _reconnect(self) -> None:
         """A fresh connection after the peer closed this one (retried every

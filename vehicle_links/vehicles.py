@@ -49,6 +49,10 @@ class Vehicle(Protocol):
         """The longest it may take to fly at its start [s wall]; 0: at once."""
         ...
 
+    def rejoined(self) -> None:
+        """Its robot is back in the world after the vehicle was lost (phase `rejoining`)."""
+        ...
+
     def close(self) -> None: ...
 
 
@@ -98,6 +102,9 @@ class QuadVehicle:
     def ready_bound_s(self) -> float:
         return 0.0  # hovering at its start from the first step
 
+    def rejoined(self) -> None:
+        pass  # never lost: in process, nothing between the world and it
+
     def close(self) -> None:
         pass
 
@@ -132,6 +139,9 @@ class LinkedVehicle:
 
     def ready_bound_s(self) -> float:
         return self.link.settings.sequence_bound_s()
+
+    def rejoined(self) -> None:
+        self.link.rejoined()
 
     def close(self) -> None:
         self.link.stop()

@@ -149,6 +149,9 @@ class RobotVehicleCfg(Strict):
         None, description="where the vehicle's local NED origin lies in camnet's world [m; ENU]; default: on "
                           "the ground below the robot's start")
     on_failure: Literal["land", "hold", "retry"] = "land"
+    on_recovery: Literal["land", "rejoin"] = Field(
+        "land", description="a vehicle camnet lost that is heard again: land it, or (back armed in the air in "
+                            "GUIDED / OFFBOARD) hold it and bring its robot back into the team where it is")
     gcs_failsafe: Literal["set", "require", "ignore"] = Field(
         "set", description="the autopilot's ground-station failsafe, which lands the vehicle should camnet stop: "
                            "set it where it is off (ArduPilot FS_GCS_ENABLE = 5, PX4 NAV_DLL_ACT = 3), require "

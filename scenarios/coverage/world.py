@@ -82,6 +82,7 @@ class World:
         self.roster = Roster.initial(self.cfg.roster, self.cfg.n_slots, hold_s=self.cfg.mesh.staleness_s)
         self.waiting: list[RobotCfg] = []  # adds waiting for a slot to come free
         self.departed: dict[str, Vehicle] = {}  # vehicles of removed robots (landing), by robot
+        self.robot_cfgs: dict[str, RobotCfg] = {}  # every robot that has been in the world, by id
         for r in self.cfg.robots:
             self._place(r)
 
@@ -89,6 +90,31 @@ class World:
         start = np.array(self.cfg.start_state(robot), float)
         make = self.vehicle_factory or (lambda r: sim_vehicle(self.cfg, r))
         self.bodies[robot.id] = Body(start, start.copy(), np.array(self.cfg.actuated_mask(robot)), make(robot))
+        self.robot_cfgs[robot.id] = robot
+
+    def rejoin(self, robot_id: str) -> int | None:
+        """Take back a robot whose vehicle was lost and is back in the air
+        (phase `rejoining`): its TDMA slot (None while the one coming free
+        is held: asked again later), a body where the vehicle now is, the
+        same vehicle. Raises ValueError when every slot has an owner."""
+        vehicle = self.departed.get(robot_id)
+        st = None if vehicle is None else vehicle.status()
+        if st is None or st.phase != "rejoining" or st.position_enu is None or robot_id in self.bodies:
+            return None
+        robot = self.robot_cfgs[robot_id]
+        if len(self.roster.members) + len(self.waiting) >= self.roster.n_slots:
+            raise ValueError(f"no free TDMA slot: all {self.roster.n_slots} have owners")
+        slot = self.roster.assign(robot_id, self.t_s, ",".join(robot.controls or []))
+        if slot is None:
+            return None
+        pos = np.array(self.cfg.start_state(robot), float)
+        pos[:3] = st.position_enu
+        if len(pos) >= 4 and st.yaw_enu is not None:
+            pos[3] = st.yaw_enu
+        self.bodies[robot_id] = Body(pos, pos.copy(), np.array(self.cfg.actuated_mask(robot)), vehicle)
+        del self.departed[robot_id]
+        vehicle.rejoined()
+        return slot
 
     def add(self, robot: RobotCfg) -> int | None:
         """Bring a robot into the world at its start: its TDMA slot, or None
@@ -286,6 +312,7 @@ def linked_vehicle_factory(cfg: CoverageConfig, urls: Mapping[str, str]) -> Call
             url=url, frame=LocalFrame(origin), takeoff_alt_m=cfg.start_state(robot)[2] - origin[2],
             sysid=v.sysid, flavor=v.flavor, setpoint_hz=v.setpoint_hz, heartbeat_timeout_s=v.heartbeat_timeout_s,
             ready_timeout_s=v.ready_timeout_s, on_failure=v.on_failure, gcs_failsafe=v.gcs_failsafe,
+            on_recovery=v.on_recovery,
             signing_key=bytes.fromhex(v.signing_key) if v.signing_key else None, speed_mps=cfg.vehicle.max_speed_mps,
             use_yaw=dim >= 4 and cfg.actuated_mask(robot)[3],
             start_enu=tuple(float(v) for v in cfg.start_state(robot)[:3]))
@@ -323,6 +350,11 @@ class CoverageWorld(WorldBase):
     @property
     def robots(self) -> list[str]:
         return self.world.present
+
+    def _rejoined(self, robot: str) -> Notice:
+        at = ", ".join(f"{v:.2f}" for v in self.world.bodies[robot].pos_m[:3])
+        slot = self.roster.slot_of(robot)
+        return Notice("added", robot, f"slot {slot} at ({at}): its vehicle is back")
 
     def _joined(self, robot: RobotCfg, slot: int) -> Notice:
         at = ", ".join(f"{v:.2f}" for v in self.world.bodies[robot.id].pos_m[:3])
@@ -370,9 +402,21 @@ class CoverageWorld(WorldBase):
 
     def watch(self) -> tuple[list[Notice], list[tuple[str, str]]]:
         """A `vehicle` notice when a vehicle's phase, mode or armed state
-        changes; a vehicle lost or failed takes its robot out of the world."""
+        changes; a vehicle lost or failed takes its robot out of the world,
+        and one lost that is back (`rejoining`, vehicle.on_recovery =
+        "rejoin") brings its robot back in where it is."""
+        notices = []
+        for rid, st in self.world.departed_status().items():
+            if st.phase != "rejoining":
+                continue
+            try:
+                if self.world.rejoin(rid) is not None:
+                    notices.append(self._rejoined(rid))
+            except ValueError as err:
+                self.world.departed[rid].land()
+                notices.append(Notice("refused", rid, f"its vehicle is back, but {err}: landing it"))
         present = self.world.vehicle_status()
-        notices, leaving = [], []
+        leaving = []
         for key, rid, st in [(r, r, s) for r, s in present.items()] + [
                 (f"{r} (left)", r, s) for r, s in self.world.departed_status().items()]:
             now = (st.phase, st.mode, st.armed)

@@ -89,6 +89,54 @@ def test_ctrl_c_mid_run_leaves_no_vehicle_flying(start):
     assert all("mode LAND" in s or "disarmed, on the ground" in s for s in states.values()), states
 
 
+@pytest.mark.realtime
+def test_a_lost_vehicle_rejoins_its_team_over_processes(start, tmp_path):
+    """r2's vehicle.on_recovery = "rejoin": its endpoint frozen past the
+    heartbeat timeout, r2 leaves the world (lost) and its agent exits; the
+    endpoint resumed, the world takes r2 back where its vehicle is, the
+    launcher starts a new agent for it, and its vehicle follows that
+    agent's waypoints again; the run ends with every vehicle landed."""
+    text = Path(SITL_CONFIG).read_text()
+    lines = text.splitlines(keepends=True)
+    at = [k for k, line in enumerate(lines) if line.startswith('vehicle = { kind = "sitl" }')][1]  # r2's
+    lines[at] = 'vehicle = { kind = "sitl", on_recovery = "rejoin" }\n'
+    config = tmp_path / "rejoin.toml"
+    config.write_text("".join(lines))
+    assert load_config(config).robots[1].vehicle.on_recovery == "rejoin"
+
+    run = start("--duration", "70", "--set", "run.time_scale=2", "--set", "events=[]", config=str(config))
+    run.wait_for(lambda: run.started(), 60, "the vehicles to take off and the clock to start")
+    time.sleep(2.0)
+    victim = run.info()["pids"]["vehicle-r2"]
+    os.kill(victim, signal.SIGSTOP)
+    try:
+        run.wait_for(lambda: any(e["action"] == "left" and e["robot"] == "r2" for e in read_events(run.run_dir)),
+                     15, "r2 to leave when its vehicle goes silent")
+        time.sleep(1.0)
+    finally:
+        os.kill(victim, signal.SIGCONT)
+
+    def back() -> list[dict]:
+        return [e for e in read_events(run.run_dir) if e["source"] == "world" and e["action"] == "added"
+                and e["robot"] == "r2"]
+
+    run.wait_for(lambda: back(), 20, "the world to take r2 back")
+    assert "its vehicle is back" in back()[0]["detail"]
+    t_back = back()[0]["t_s"]
+    run.wait_for(lambda: any(src == "r2" and name == "vehicle_setpoint_error_m" and t > t_back + 4.0
+                             for t, src, name, _ in read_metrics(run.run_dir)), 20, "r2 to fly again")
+    rc = run.finish(timeout_s=90)
+    assert rc == 0, run.output
+    assert "r2 joined: agent process" in run.output, "a new agent for the robot that came back"
+    log = (run.run_dir / "logs" / "agent-r2.log").read_text()
+    assert "up, slot" in log
+    err = [v for t, src, name, v in read_metrics(run.run_dir)
+           if src == "r2" and name == "vehicle_setpoint_error_m" and t > t_back + 4.0]
+    assert err and max(err) < 0.5, "r2's vehicle follows its new agent's setpoints"
+    states = final_states(run.run_dir, ["r1", "r2", "r3"])
+    assert all("mode LAND" in s or "disarmed, on the ground" in s for s in states.values()), states
+
+
 def test_coverage_flown_by_the_quad_dynamics_matches_the_integrator(tmp_path):
     """Issue 6's comparison in virtual time: the indoor experiment with every
     robot on the SITL quadrotor's dynamics reaches H within 10 % of the same

@@ -398,6 +398,39 @@ def test_gcs_failsafe_required_refuses_a_vehicle_whose_failsafe_is_off(endpoint)
         v.stop()
 
 
+def test_a_lost_vehicle_that_comes_back_rejoins_when_the_config_says_so(endpoint):
+    """on_recovery = "rejoin": silent past the timeout, the robot leaves (the
+    world's landing request for it is not acted on); back, armed, in
+    GUIDED, in the air, the vehicle is held where it is (`rejoining`), and
+    once the world takes it back it follows waypoints again."""
+    url, proc = endpoint()
+    v = link(url, on_recovery="rejoin")
+    try:
+        wait_phase(v, ("flying",), 30)
+        proc.send_signal(signal.SIGSTOP)
+        wait_phase(v, ("lost",), 5)
+        v.land()  # the world removing the lost robot
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGCONT)
+        wait_phase(v, ("rejoining",), 10)
+        held = v.status().position_enu
+        time.sleep(2.0)  # 8 s of simulated time: BRAKE-like, with camnet's setpoint where it was
+        st = v.status()
+        assert st.mode == "GUIDED" and st.armed and st.position_enu == pytest.approx(held, abs=0.1)
+        assert st.position_enu[2] > 0.5 and "heard again" in st.error
+        v.rejoined()
+        assert v.status().phase == "flying" and not v.status().failed
+        v.set_waypoint([1.5, 2.5, 1.2])
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and abs(v.status().position_enu[0] - 1.5) > 0.1:
+            time.sleep(0.1)
+        assert v.status().position_enu == pytest.approx([1.5, 2.5, 1.2], abs=0.1)
+        v.land()  # and a landing asked for now is flown
+        wait_phase(v, ("landed",), 30)
+    finally:
+        v.stop()
+
+
 def test_a_wrong_system_id_says_which_systems_were_heard(endpoint):
     url, _ = endpoint("--sysid", "3")
     v = link(url, sysid=9, ready_timeout_s=3.0, retries=1)

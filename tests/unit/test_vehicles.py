@@ -282,3 +282,65 @@ def test_world_waits_its_vehicles_bound_then_takes_out_a_robot_whose_vehicle_doe
     for robot, why in unready:
         assert side.remove(robot, why)[0].action == "left"
     assert all(v.landed for v in stuck.values()) and side.robots == []
+
+
+class ComingBackVehicle(StuckVehicle):
+    """A MAVLink vehicle as the world sees it, whose phase the test sets."""
+
+    def __init__(self, at_enu) -> None:
+        self.phase, self.at, self.rejoins, self.landed = "flying", np.asarray(at_enu, float), 0, False
+
+    def status(self):
+        from camnet.vehicle_links.status import VehicleStatus
+
+        return VehicleStatus(self.phase, "GUIDED", True, 0.1, self.at.copy(), 0.3, None, "", (),
+                             failed=self.phase == "lost")
+
+    def land(self) -> None:
+        if self.phase != "lost":  # as the link with on_recovery = "rejoin": leaving for the loss lands nothing
+            self.landed = True
+
+    def rejoined(self) -> None:
+        self.rejoins += 1
+        self.phase = "flying"
+
+
+def test_a_lost_vehicle_back_in_the_air_rejoins_where_it_is_or_lands_when_no_slot_is_free():
+    """vehicle.on_recovery = "rejoin", the world's side: the lost robot
+    leaves; when its vehicle is back (`rejoining`) it is taken in again once
+    a TDMA slot is free (not while the one it left is held for the
+    staleness bound), at the vehicle's position, with the same vehicle; when
+    every slot has an owner, the vehicle is landed instead."""
+    from camnet import registry
+    from camnet.scenarios.coverage.world import CoverageWorld
+
+    cfg = registry.load_config("configs/indoor_coverage_sitl.toml")
+    fleet = {}
+    side = CoverageWorld(cfg, vehicle_factory=lambda robot: fleet.setdefault(
+        robot.id, ComingBackVehicle(cfg.start_state(robot)[:3])))
+    assert side.watch()[1] == []
+    fleet["r2"].phase = "lost"
+    leaving = side.watch()[1]
+    assert [r for r, _ in leaving] == ["r2"]
+    assert side.remove("r2", leaving[0][1])[0].action == "left" and "r2" not in side.robots
+    fleet["r2"].phase, fleet["r2"].at = "rejoining", np.array([2.5, 1.5, 1.1])
+    assert not [n for n in side.watch()[0] if n.action == "added"], "its slot is held for the staleness bound"
+    while side.t_s < cfg.mesh.staleness_s + 0.1:
+        side.advance()
+    added = [n for n in side.watch()[0] if n.action == "added"]
+    assert [n.robot for n in added] == ["r2"] and "its vehicle is back" in added[0].detail
+    assert "r2" in side.robots and fleet["r2"].rejoins == 1 and not fleet["r2"].landed
+    assert side.world.bodies["r2"].pos_m[:3] == pytest.approx([2.5, 1.5, 1.1])
+    assert side.roster.slot_of("r2") is not None
+
+    if cfg.n_slots > len(cfg.roster):
+        pytest.fail("the SITL config is expected to have one slot per robot")
+    fleet["r3"].phase = "lost"
+    side.remove("r3", side.watch()[1][0][1])
+    while side.t_s < 2 * cfg.mesh.staleness_s + 0.5:
+        side.advance()
+    assert side.add("r4", ["at=1.0,1.0,1.0"])[0].action == "added"  # r3's slot goes to a newcomer
+    fleet["r3"].phase = "rejoining"
+    refused = [n for n in side.watch()[0] if n.robot == "r3"]
+    assert refused and refused[0].action == "refused" and "no free TDMA slot" in refused[0].detail
+    assert fleet["r3"].landed and "r3" not in side.robots
