@@ -109,7 +109,12 @@ def _inject(a: argparse.Namespace) -> int:
         a.args = [f"at={a.at}"] + ([f"controls={a.controls}"] if a.controls else [])
     elif a.at is not None or a.controls is not None:
         raise ValueError("--at and --controls go with add")
-    print(inject(a.run_id, a.action, a.robot, a.args, runs_root=a.runs_dir))
+    answer = inject(a.run_id, a.action, a.robot, a.args, runs_root=a.runs_dir)
+    if answer.refused:
+        print(f"camnet: run {a.run_id} refused {a.action} {a.robot}: {answer.detail}".replace("  ", " "),
+              file=sys.stderr)
+        return 1
+    print(f"run {a.run_id}: {answer}")
     return 0
 
 

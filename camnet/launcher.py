@@ -206,17 +206,22 @@ class Launcher:
         }
         (self.run_dir / "run.json").write_text(json.dumps(info, indent=2) + "\n")
 
-    def signal_robot(self, robot: str, action: str) -> str:
+    def signal_robot(self, robot: str, action: str) -> tuple[bool, str]:
+        """Kill or freeze a robot's agent: whether it was done, and what was done or why not."""
         child = self.children.get(f"agent-{robot}")
         if child is None or child.proc.poll() is not None:
-            return f"no running process for robot {robot!r}"
+            running = sorted(c.name.removeprefix("agent-") for c in self.children.values()
+                             if c.role == "agent" and c.proc.poll() is None)
+            return False, f"no running agent process for robot {robot!r} (running: {', '.join(running) or 'none'})"
         if action == "kill":
             child.expected_exit = True
             child.proc.send_signal(signal.SIGKILL)
-            return f"killed pid {child.proc.pid}"
+            return True, f"killed pid {child.proc.pid}"
+        if child.frozen:
+            return False, f"{robot}'s agent (pid {child.proc.pid}) is frozen already"
         child.frozen = True
         child.proc.send_signal(signal.SIGSTOP)
-        return f"froze pid {child.proc.pid} (SIGSTOP)"
+        return True, f"froze pid {child.proc.pid} (SIGSTOP)"
 
     def check_children(self, publish_event) -> list[Child]:  # type: ignore[no-untyped-def]
         """Report children that exited; return those whose exit ends the run."""
@@ -319,8 +324,9 @@ class Supervisor:
         self.ended = False
         self.warmed = False
 
-    def publish_event(self, action: str, robot: str = "", detail: str = "") -> None:
-        self.event_pub.put(wire.encode("event", "launcher", self.now_s, action=action, robot=robot, detail=detail))
+    def publish_event(self, action: str, robot: str = "", detail: str = "", request: str = "") -> None:
+        self.event_pub.put(wire.encode("event", "launcher", self.now_s, action=action, robot=robot, detail=detail,
+                                       request=request))
 
     # --- messages in, one method per kind ---------------------------------------
 
@@ -342,9 +348,9 @@ class Supervisor:
     def on_ctl(self, msg: wire.Message) -> None:
         action, robot = msg.body["action"], msg.body["robot"]
         if action in ("kill", "freeze"):
-            what = self.launcher.signal_robot(robot, action)
-            say(f"{action} {robot}: {what}")
-            self.publish_event(action, robot, what)
+            done, what = self.launcher.signal_robot(robot, action)
+            say(f"{action} {robot}: {what}" if done else f"{action} {robot} refused: {what}")
+            self.publish_event(action if done else "refused", robot, what, msg.body["request"])
 
     def on_event(self, msg: wire.Message) -> None:
         if msg.src != "world":

@@ -219,8 +219,9 @@ BASE_KINDS: dict[str, Kind] = {
     # truth and scores: each robot's state, the run's metrics, and targets' (x, y[, z][, ...]) where there are any
     "world": Kind({"robots": map_of(state), "metrics": any_scalar_map},
                   optional={"targets": (map_of(vector(2, 4)), {})}),
-    "event": Kind({"action": ident, "robot": text, "detail": text}),
-    "ctl": Kind({"action": ident, "robot": text, "args": list_of(text, MAX_ENTRIES)}),
+    # a request (ctl) from `camnet inject` carries an id; the world's or the launcher's answer (event) repeats it
+    "event": Kind({"action": ident, "robot": text, "detail": text}, optional={"request": (text, "")}),
+    "ctl": Kind({"action": ident, "robot": text, "args": list_of(text, MAX_ENTRIES)}, optional={"request": (text, "")}),
     "vehicle": Kind({"vehicles": map_of(_vehicle)}),
     "roster": Kind({"version": count, "n_slots": count, "members": list_of(_member, MAX_ENTRIES)},
                    consistent=_roster_consistent),

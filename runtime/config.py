@@ -28,6 +28,26 @@ ROBOT_EVENTS = ("remove", "kill", "freeze", "cut", "restore")  # name a robot of
 EVENTS = ("remove", "kill", "freeze", "add", *LINK_EVENTS)
 
 
+def check_request_form(action: str, robot: str, args: list[str]) -> None:
+    """Raise ValueError when a request's robots and groups are not what its
+    action takes: a robot for remove, kill, freeze, cut, restore and add;
+    cut/restore A B, two different robots; partition, two or more groups of
+    robots (a,b c,d), none in two groups; heal, nothing."""
+    if action in ROBOT_EVENTS and not robot:
+        other = " r3" if action in ("cut", "restore") else ""
+        raise ValueError(f"{action} needs a robot id, e.g. {action} r2{other}")
+    if action in ("cut", "restore"):
+        if len(args) != 1 or not args[0] or args[0] == robot:
+            raise ValueError(f"{action} takes the two ends of one link: {action} A B, e.g. {action} {robot} r3")
+    elif action == "partition":
+        groups = [g.split(",") for g in ([robot] if robot else []) + list(args)]
+        members = [r for g in groups for r in g]
+        if len(groups) < 2 or not all(members) or len(set(members)) != len(members):
+            raise ValueError("partition takes two or more groups of robots, none in two: partition r1,r2 r3")
+    elif action == "heal" and (robot or args):
+        raise ValueError("heal takes no robots: it ends every partition")
+
+
 class ConfigError(ValueError):
     """A config file that cannot be used; the message names file and key."""
 
@@ -176,11 +196,25 @@ class Team:
 
     def check_request(self, action: str, robot: str, args: list[str]) -> None:
         """Raise ValueError, with the reason, for a run-time request
-        (`camnet inject`) this scenario cannot carry out."""
+        (`camnet inject`) this scenario cannot carry out, or whose robots
+        and groups are not of the form its action takes."""
         if action not in self.EVENTS:
             raise ValueError(f"{action} is not available in a {self.scenario} run (one of {', '.join(self.EVENTS)})")
+        check_request_form(action, robot, args)
         if action == "add":
             self.added_robot(robot, args)
+
+    def check_request_robots(self, action: str, robot: str, args: list[str], present: list[str]) -> None:
+        """Raise ValueError when a request names a robot that is not in the
+        world now (`present`): the world's own check of a request."""
+        named = [robot] if action in ROBOT_EVENTS else []
+        if action in ("cut", "restore"):
+            named += args[:1]
+        if action == "partition":
+            named += [r for g in args for r in g.split(",")]
+        unknown = [r for r in named if r not in present]
+        if unknown:
+            raise ValueError(f"{', '.join(unknown)}: not in the world (robots now: {', '.join(present) or 'none'})")
 
     def added_robot(self, robot_id: str, args: list[str]) -> Any:
         """The robot an `add` request brings; raises ValueError naming what

@@ -95,24 +95,49 @@ class WorldProcess:
             self.side.on_reply(msg.src, msg.body)
 
     def on_ctl(self, msg: wire.Message) -> None:
+        """A request from outside (`camnet inject`): checked against the
+        world as it is now, carried out (remove, add) or left to the agents
+        (link changes), and answered with an event that repeats the
+        request's id; kill and freeze are the launcher's to answer."""
         if msg.src == "scenario":
             return  # the world's own [[events]] were done in `execute`
-        if msg.body["action"] == "remove":
-            self.leave(msg.body["robot"], "removed")
-        elif msg.body["action"] == "add":
-            self.add(msg.body["robot"], msg.body["args"])
+        b = msg.body
+        action, robot, args, request = b["action"], b["robot"], b["args"], b["request"]
+        if action in ("kill", "freeze"):
+            return
+        try:
+            self.cfg.check_request(action, robot, args)
+            if action != "add":
+                self.cfg.check_request_robots(action, robot, args, self.side.robots)
+        except ValueError as err:
+            self.answer(request, "refused", robot, str(err))
+            return
+        if action == "remove":
+            self.notify(self.side.remove(robot, "removed"), request)
+        elif action == "add":
+            self.notify(self.side.add(robot, args), request)
+        else:
+            what = " ".join(part for part in (action, robot, *args) if part)
+            self.answer(request, "accepted", robot, f"{what}: done by every agent's link emulator")
+
+    def answer(self, request: str, action: str, robot: str, detail: str) -> None:
+        self.event(action, robot, detail, request)
+        log(NAME, f"t={self.side.t_s:.2f}s request {request or '-'}: {action} {robot} {detail}")
 
     def drain(self) -> None:
         drain(self.inbox, self.guard, self.handle)
 
     # --- what the world does ------------------------------------------------
 
-    def event(self, action: str, robot: str = "", detail: str = "") -> None:
-        self.pub["event"].put(wire.encode("event", NAME, self.side.t_s, action=action, robot=robot, detail=detail))
+    def event(self, action: str, robot: str = "", detail: str = "", request: str = "") -> None:
+        self.pub["event"].put(wire.encode("event", NAME, self.side.t_s, action=action, robot=robot, detail=detail,
+                                          request=request))
 
-    def notify(self, notices: list[Notice]) -> None:
+    def notify(self, notices: list[Notice], request: str = "") -> None:
+        """Publish and log the world's notices (the first answers `request`)."""
         for n in notices:
-            self.event(n.action, n.robot, n.detail)
+            self.event(n.action, n.robot, n.detail, request)
+            request = ""
             log(NAME, f"t={self.side.t_s:.2f}s {n.robot} {n.action}" + (f": {n.detail}" if n.detail else ""))
             if n.action in ("added", "left"):
                 self.publish_roster()

@@ -84,9 +84,11 @@ def test_signal_stops_every_process_within_5_s(start, sig, group):
     assert (run.run_dir / "recording.rrd").stat().st_size > 0
 
 
-def inject(run: Run, *args: str) -> None:
+def inject(run: Run, *args: str) -> str:
+    """An accepted request: what the run answered."""
     out = run.inject(*args, timeout_s=20)
     assert out.returncode == 0, out.stderr
+    return out.stdout
 
 
 def test_garbage_injections_and_world_crash(start):
@@ -112,16 +114,27 @@ def test_garbage_injections_and_world_crash(start):
         return max([v for _, src, name, v in read_metrics(run.run_dir) if name == "wire_drops" and src == "r3"] + [0])
 
     run.wait_for(lambda: r3_drops() >= 4, 10, "junk on air/ and clock to reach r3 and be counted")
-    inject(run, "freeze", "r2")
+    # Issue 18, commands that answer: a refusal says why and exits 1 (the run's answer) or 2 (malformed here)
+    for args, rc, why in ((("kill", "r9"), 1, "no running agent process for robot 'r9' (running: r1, r2, r3)"),
+                          (("remove", "r9"), 1, "r9: not in the world (robots now: r1, r2, r3)"),
+                          (("cut", "r1", "r9"), 1, "r9: not in the world"),
+                          (("cut", "r1"), 2, "cut takes the two ends of one link"),
+                          (("partition", "r1"), 2, "partition takes two or more groups"),
+                          (("kill",), 2, "kill needs a robot id")):
+        out = run.inject(*args, timeout_s=20)
+        assert out.returncode == rc and why in out.stderr and not out.stdout, (args, out)
+    assert "world: accepted r1 (cut r1 r2: done by every agent's link emulator)" in inject(run, "cut", "r1", "r2")
+    assert "world: accepted (heal: " in inject(run, "heal")
+    assert "launcher: freeze r2 (froze pid" in inject(run, "freeze", "r2")
     run.wait_for(lambda: "r2" in left_times(run.run_dir), 10, "the world to notice the frozen agent")
     frozen_at = next(e["t_s"] for e in read_events(run.run_dir) if e["action"] == "freeze" and e["robot"] == "r2")
     noticed_s = (left_times(run.run_dir)["r2"] - frozen_at) / run_cfg.run.time_scale  # wall s, from the SIGSTOP
     lease_s = run_cfg.zenoh.lease_ms / 1000
     print(f"frozen r2 noticed {noticed_s:.2f} s after its SIGSTOP (lease {lease_s:.1f} s)")
     assert noticed_s < 2 * lease_s + 0.5, "a frozen process is noticed within about a lease"
-    inject(run, "remove", "r3")
-    run.wait_for(lambda: "r3" in left_times(run.run_dir), 10, "r3 to be removed")
-    inject(run, "kill", "r1")
+    assert "world: left r3 (removed)" in inject(run, "remove", "r3")
+    run.wait_for(lambda: "r3" in left_times(run.run_dir), 10, "r3's removal in events.jsonl")
+    assert "launcher: kill r1 (killed pid" in inject(run, "kill", "r1")
     run.wait_for(lambda: "r1" in left_times(run.run_dir), 10, "r1 to be lost")
     assert run.proc.poll() is None, "the run goes on without its robots"
 
@@ -154,11 +167,12 @@ def test_robots_join_while_running(start):
                    for e in read_events(run.run_dir)) >= n
 
     run.wait_for(lambda: world_event("added", "r4", 2), 20, "r4 to join from [[events]], twice")
-    inject(run, "add", "r5", "--at", "0.5,1.9,0.7")
+    assert "world: added r5 (slot " in inject(run, "add", "r5", "--at", "0.5,1.9,0.7")
     run.wait_for(lambda: world_event("added", "r5"), 10, "r5 to join from camnet inject")
     bad = run.inject("add", "r7", "--at", "1,2", timeout_s=20)
     assert bad.returncode == 2 and "at: List should have at least 3 items" in bad.stderr
-    inject(run, "add", "r6", "--at", "1,1,0.6")
+    full = run.inject("add", "r6", "--at", "1,1,0.6", timeout_s=20)  # the run's refusal, as the command's answer
+    assert full.returncode == 1 and "refused add r6: no free TDMA slot: all 4 have owners" in full.stderr, full
     run.wait_for(lambda: world_event("refused", "r6"), 10, "r6 to be refused (every slot taken)")
     first_r5 = run.info()["pids"]["agent-r5"]
     inject(run, "remove", "r5")

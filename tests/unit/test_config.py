@@ -86,3 +86,40 @@ def test_add_requests_are_refused_with_a_reason(args, message):
     with pytest.raises(ValueError, match=message):
         cfg.added_robot("r9", args)
     assert cfg.added_robot("r9", ["at=1,2,1", "controls=x,y"]).controls == ["x", "y"]
+
+
+@pytest.mark.parametrize(("action", "robot", "args", "why"), [
+    ("kill", "", [], "kill needs a robot id"),
+    ("remove", "", [], "remove needs a robot id"),
+    ("cut", "r1", [], "cut takes the two ends of one link"),
+    ("cut", "r1", ["r1"], "cut takes the two ends of one link"),
+    ("restore", "r1", ["r2", "r3"], "restore takes the two ends of one link"),
+    ("partition", "", ["r1"], "two or more groups"),
+    ("partition", "", ["r1,r2", "r2"], "none in two"),
+    ("partition", "", ["r1,", "r2"], "two or more groups"),
+    ("heal", "r1", [], "heal takes no robots"),
+])
+def test_a_request_of_the_wrong_form_is_refused_with_its_form(action, robot, args, why):
+    from camnet.runtime.config import check_request_form
+
+    with pytest.raises(ValueError, match=why):
+        check_request_form(action, robot, args)
+
+
+@pytest.mark.parametrize(("action", "robot", "args"), [
+    ("kill", "r1", []), ("cut", "r1", ["r2"]), ("partition", "", ["r1,r2", "r3"]), ("heal", "", []),
+    ("partition", "r1", ["r2,r3"]),
+])
+def test_a_request_of_the_right_form_passes(action, robot, args):
+    from camnet.runtime.config import check_request_form
+
+    check_request_form(action, robot, args)
+
+
+def test_the_world_refuses_a_request_naming_a_robot_it_does_not_have():
+    cfg = load_config("configs/indoor_coverage.toml")
+    cfg.check_request_robots("cut", "r1", ["r2"], ["r1", "r2", "r3"])
+    with pytest.raises(ValueError, match=r"r9: not in the world \(robots now: r1, r2\)"):
+        cfg.check_request_robots("partition", "", ["r1,r9", "r2"], ["r1", "r2"])
+    with pytest.raises(ValueError, match="r3: not in the world"):
+        cfg.check_request_robots("freeze", "r3", [], ["r1", "r2"])
