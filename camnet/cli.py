@@ -11,6 +11,8 @@ from typing import Any
 from camnet.registry import load_config
 from camnet.runtime.config import EVENTS, ConfigError
 
+RUNS_DIR_HELP = "where run folders are (default: runs/ here)"
+
 
 def _overrides(pairs: list[str]) -> dict[str, Any]:
     out: dict[str, Any] = {}
@@ -33,21 +35,25 @@ def _load(a: argparse.Namespace):  # type: ignore[no-untyped-def]
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="camnet", description="Distributed multi-agent runtime for camera networks.")
-    sub = p.add_subparsers(dest="cmd", required=True)
+    from camnet import __version__
+
+    p = argparse.ArgumentParser(prog="camnet", description="Distributed multi-agent runtime for camera networks.",
+                                epilog="Start with: camnet up configs/indoor_coverage.toml (see the README)")
+    p.add_argument("--version", action="version", version=f"camnet {__version__}")
+    sub = p.add_subparsers(dest="cmd", metavar="COMMAND")
 
     def with_config(sp: argparse.ArgumentParser) -> None:
         sp.add_argument("config", type=Path, help="a scenario file (TOML), e.g. one of the shipped configs/*.toml")
         sp.add_argument("--duration", type=float, help="world seconds to run (overrides run.duration_s)")
         sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a config key, e.g. --set run.time_scale=4 (repeatable)")
-        sp.add_argument("--runs-dir", type=Path, default=Path("runs"))
+        sp.add_argument("--runs-dir", type=Path, default=Path("runs"), help=RUNS_DIR_HELP)
 
     up = sub.add_parser("up", help="run a scenario distributed: one process per robot over Zenoh")
     with_config(up)
     up.add_argument("--viewer", action="store_true", help="spawn the native Rerun viewer")
     up.add_argument("--web", action="store_true", help="serve the Rerun web viewer on 127.0.0.1")
-    up.add_argument("--web-port", type=int, default=9090)
+    up.add_argument("--web-port", type=int, default=9090, help="the web viewer's port on 127.0.0.1 (with --web)")
 
     sim = sub.add_parser("sim", help="run a scenario in one process in virtual time")
     with_config(sim)
@@ -59,27 +65,30 @@ def parser() -> argparse.ArgumentParser:
     inj.add_argument("args", nargs="*", help="cut/restore: the other robot; partition: groups like r1,r2 r3")
     inj.add_argument("--at", help="add: the new robot's start, x,y,z[,yaw,...] [m, rad]")
     inj.add_argument("--controls", help="add: the components it moves, e.g. x,y,z (default: all)")
-    inj.add_argument("--runs-dir", type=Path, default=Path("runs"))
+    inj.add_argument("--runs-dir", type=Path, default=Path("runs"), help=RUNS_DIR_HELP)
 
     ex = sub.add_parser("experiment", help="run one of the papers' experiments (trials, summary, plot)")
     ex.add_argument("name", nargs="?", help="the experiment (without a name: the list of them)")
-    ex.add_argument("--mode", choices=["sim", "up"], default="sim")
+    ex.add_argument("--mode", choices=["sim", "up"], default="sim",
+                    help="each trial in virtual time in one process (sim, the default) or as a `camnet up` (up)")
     ex.add_argument("--quick", action="store_true", help="a short form (fewer trials, shorter stages)")
-    ex.add_argument("--trials", type=int, default=None)
+    ex.add_argument("--trials", type=int, default=None,
+                    help="how many trials (default: the experiment's own, fewer with --quick)")
     ex.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
                     help="set a parameter of the experiment's scenario, e.g. --param target_sigma=0.2 (repeatable; "
                          "the experiments that take it say so in their list)")
-    ex.add_argument("--runs-dir", type=Path, default=Path("runs"))
+    ex.add_argument("--runs-dir", type=Path, default=Path("runs"), help=RUNS_DIR_HELP)
 
     vw = sub.add_parser("view", help="open a run's recording in Rerun (native viewer, or web on 127.0.0.1)")
     vw.add_argument("run_id")
     vw.add_argument("--web", action="store_true",
                     help="serve the web viewer on 127.0.0.1 (the default without a display)")
     vw.add_argument("--web-port", type=int, default=None, help="web viewer port (default: a free one)")
-    vw.add_argument("--runs-dir", type=Path, default=Path("runs"))
+    vw.add_argument("--runs-dir", type=Path, default=Path("runs"), help=RUNS_DIR_HELP)
 
     rt = sub.add_parser("router", help="run a standalone camnet Zenoh router (multi-host runs)")
-    rt.add_argument("--endpoint", default="tcp/127.0.0.1:7447")
+    rt.add_argument("--endpoint", default="tcp/127.0.0.1:7447",
+                    help="where the router listens, tcp/ADDR:PORT (default: loopback only)")
 
     return p
 
@@ -145,7 +154,11 @@ COMMANDS = {"up": _up, "sim": _sim, "inject": _inject, "experiment": _experiment
 
 
 def main(argv: list[str] | None = None) -> int:
-    a = parser().parse_args(argv)
+    p = parser()
+    a = p.parse_args(argv)
+    if a.cmd is None:
+        p.print_help(sys.stderr)
+        return 2
     try:
         return COMMANDS[a.cmd](a)
     except (ConfigError, FileNotFoundError, ValueError) as err:

@@ -32,7 +32,7 @@ from camnet.report import report
 from camnet.runtime.bus import Keys, endpoint_host_port, free_loopback_endpoint, session_config
 from camnet.runtime.config import Team
 from camnet.runtime.proc import LAUNCHER_PID_ENV, stop_event, subscribe_into
-from camnet.runtime.runfolder import create_run_dir, new_run_id
+from camnet.runtime.runfolder import create_run_dir, new_run_id, provenance
 from camnet.runtime.scenario import Scenario
 
 STOP_GRACE_S = 1.5  # per group; three groups stay inside the 5 s bound
@@ -72,6 +72,7 @@ class Launcher:
     web_port: int | None = None
     children: dict[str, Child] = field(default_factory=dict)
     joined: set[tuple[str, int]] = field(default_factory=set)  # (robot, roster version) spawned for
+    origin: dict[str, object] = field(default_factory=dict)  # run.json's provenance, computed once
 
     def spawn(self, name: str, role: str, module: str, *args: str, zenoh: bool = True) -> Child:
         """`python -m module [--run-id R --endpoint E] args`, its output in logs/<name>.log."""
@@ -197,12 +198,14 @@ class Launcher:
             self.write_info()
 
     def write_info(self) -> None:
+        self.origin = self.origin or provenance(self.run_dir)
         info = {
             "run_id": self.run_id,
             "mode": "up",
             "endpoint": self.endpoint,
             "launcher_pid": os.getpid(),
             "pids": {n: c.proc.pid for n, c in self.children.items()},
+            **self.origin,
         }
         (self.run_dir / "run.json").write_text(json.dumps(info, indent=2) + "\n")
 

@@ -16,6 +16,7 @@ readings, and each robot answers at once).
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from collections.abc import Mapping
@@ -30,7 +31,7 @@ from camnet.report import report
 from camnet.runtime.config import EventCfg, Team
 from camnet.runtime.proc import Guard
 from camnet.runtime.recorder import Recorder
-from camnet.runtime.runfolder import create_run_dir, new_run_id
+from camnet.runtime.runfolder import create_run_dir, new_run_id, provenance
 from camnet.runtime.scenario import Scenario
 from camnet.runtime.sides import Notice, Observation, RobotSide
 
@@ -191,7 +192,8 @@ def open_sim_run(cfg: Team, runs_root: Path) -> tuple[Path, rr.RecordingStream]:
     """A `camnet sim` run's folder (config, run.json) and its recording, saved there."""
     run_id = new_run_id(cfg.run.name)
     run_dir = create_run_dir(cfg, run_id, runs_root)
-    (run_dir / "run.json").write_text(f'{{"run_id": "{run_id}", "mode": "sim"}}\n')
+    info = {"run_id": run_id, "mode": "sim", **provenance(run_dir)}
+    (run_dir / "run.json").write_text(json.dumps(info, indent=2) + "\n")
     rec = rr.RecordingStream("camnet", recording_id=run_id)
     rec.save(str(run_dir / "recording.rrd"))
     return run_dir, rec

@@ -8,8 +8,12 @@ flushed as a run goes, so a process that dies loses nothing already written.
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
+import platform
 import secrets
+import subprocess
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +29,35 @@ RUNS_DIR = Path("runs")
 
 def new_run_id(name: str) -> str:
     return f"{time.strftime('%Y%m%d-%H%M%S')}-{name}-{secrets.token_hex(2)}"
+
+
+def provenance(run_dir: Path) -> dict[str, Any]:
+    """What made a run, for its run.json: camnet's version, the git commit of
+    the checkout it ran from (and whether it had changes) where it ran from
+    one, the command line, the resolved config's SHA-256, Python and host."""
+    import camnet
+
+    source = Path(camnet.__file__).resolve().parent.parent
+    commit: str | None = None
+    dirty: bool | None = None
+    try:
+        git = ["git", "-C", str(source)]
+        commit = subprocess.run([*git, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+                                check=True).stdout.strip() or None
+        dirty = bool(subprocess.run([*git, "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+                                    text=True, timeout=5, check=True).stdout.strip())
+    except (OSError, subprocess.SubprocessError):
+        pass  # not a checkout (an installed wheel), or no git
+    config = run_dir / "config.toml"
+    return {
+        "camnet_version": camnet.__version__,
+        "git_commit": commit,
+        "git_dirty": dirty,
+        "command": sys.argv,
+        "config_sha256": hashlib.sha256(config.read_bytes()).hexdigest() if config.exists() else None,
+        "python": platform.python_version(),
+        "host": platform.node(),
+    }
 
 
 def write_summary(folder: Path, summary: dict[str, Any]) -> None:
