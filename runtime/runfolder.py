@@ -1,6 +1,6 @@
 """The run folder runs/<run_id>/ and its files.
 
-config.toml (resolved), run.json (how to reach the run), events.jsonl,
+config.toml (resolved), run.json (how to reach the run, what made it), events.jsonl,
 metrics.csv, recording.rrd, summary.json and logs/. Files are appended and
 flushed as a run goes, so a process that dies loses nothing already written.
 """
