@@ -38,7 +38,8 @@ def parser() -> argparse.ArgumentParser:
     from camnet import __version__
 
     p = argparse.ArgumentParser(prog="camnet", description="Distributed multi-agent runtime for camera networks.",
-                                epilog="Start with: camnet up configs/indoor_coverage.toml (see the README)")
+                                epilog="Start with `make demo`, or camnet up CONFIG with one of configs/*.toml "
+                                       "(see the README)")
     p.add_argument("--version", action="version", version=f"camnet {__version__}")
     sub = p.add_subparsers(dest="cmd", metavar="COMMAND")
 

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import zenoh
 
-from camnet import registry
+from camnet import __version__, registry
 from camnet.mesh import wire
 from camnet.report import report
 from camnet.runtime.bus import Keys, endpoint_host_port, free_loopback_endpoint, session_config
@@ -198,7 +198,7 @@ class Launcher:
             self.write_info()
 
     def write_info(self) -> None:
-        self.origin = self.origin or provenance(self.run_dir)
+        self.origin = self.origin or provenance(self.run_dir, __version__)
         info = {
             "run_id": self.run_id,
             "mode": "up",

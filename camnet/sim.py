@@ -25,7 +25,7 @@ from typing import Any
 
 import rerun as rr
 
-from camnet import registry
+from camnet import __version__, registry
 from camnet.mesh import wire
 from camnet.report import report
 from camnet.runtime.config import EventCfg, Team
@@ -192,7 +192,7 @@ def open_sim_run(cfg: Team, runs_root: Path) -> tuple[Path, rr.RecordingStream]:
     """A `camnet sim` run's folder (config, run.json) and its recording, saved there."""
     run_id = new_run_id(cfg.run.name)
     run_dir = create_run_dir(cfg, run_id, runs_root)
-    info = {"run_id": run_id, "mode": "sim", **provenance(run_dir)}
+    info = {"run_id": run_id, "mode": "sim", **provenance(run_dir, __version__)}
     (run_dir / "run.json").write_text(json.dumps(info, indent=2) + "\n")
     rec = rr.RecordingStream("camnet", recording_id=run_id)
     rec.save(str(run_dir / "recording.rrd"))

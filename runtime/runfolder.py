@@ -31,13 +31,11 @@ def new_run_id(name: str) -> str:
     return f"{time.strftime('%Y%m%d-%H%M%S')}-{name}-{secrets.token_hex(2)}"
 
 
-def provenance(run_dir: Path) -> dict[str, Any]:
-    """What made a run, for its run.json: camnet's version, the git commit of
-    the checkout it ran from (and whether it had changes) where it ran from
-    one, the command line, the resolved config's SHA-256, Python and host."""
-    import camnet
-
-    source = Path(camnet.__file__).resolve().parent.parent
+def provenance(run_dir: Path, version: str) -> dict[str, Any]:
+    """What made a run, for its run.json: camnet's `version`, the git commit
+    of the checkout it ran from (and whether it had changes) where it ran
+    from one, the command line, the resolved config's SHA-256, Python and host."""
+    source = Path(__file__).resolve().parent
     commit: str | None = None
     dirty: bool | None = None
     try:
@@ -50,7 +48,7 @@ def provenance(run_dir: Path) -> dict[str, Any]:
         pass  # not a checkout (an installed wheel), or no git
     config = run_dir / "config.toml"
     return {
-        "camnet_version": camnet.__version__,
+        "camnet_version": version,
         "git_commit": commit,
         "git_dirty": dirty,
         "command": sys.argv,

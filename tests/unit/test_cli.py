@@ -16,7 +16,7 @@ from camnet.runtime.runfolder import provenance
 def test_bare_camnet_prints_its_commands_and_exits_2(capsys):
     assert main([]) == 2
     err = capsys.readouterr().err
-    assert "usage: camnet" in err and "up " in err and "inject" in err and "Start with:" in err
+    assert "usage: camnet" in err and "up " in err and "inject" in err and "Start with `make demo`" in err
 
 
 def test_version(capsys):
@@ -37,7 +37,7 @@ def test_every_option_has_help():
 
 def test_provenance_names_the_version_commit_command_and_config(tmp_path):
     (tmp_path / "config.toml").write_text('scenario = "coverage"\n')
-    info = provenance(tmp_path)
+    info = provenance(tmp_path, __version__)
     assert info["camnet_version"] == __version__ and info["command"] == sys.argv
     assert info["config_sha256"] == hashlib.sha256(b'scenario = "coverage"\n').hexdigest()
     head = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True)
