@@ -54,7 +54,11 @@ def parser() -> argparse.ArgumentParser:
     with_config(up)
     up.add_argument("--viewer", action="store_true", help="spawn the native Rerun viewer")
     up.add_argument("--web", action="store_true", help="serve the Rerun web viewer on 127.0.0.1")
-    up.add_argument("--web-port", type=int, default=9090, help="the web viewer's port on 127.0.0.1 (with --web)")
+    up.add_argument("--web-port", type=int, default=9090,
+                    help="the web viewer's port on 127.0.0.1 (with --web; taken: the next free one)")
+    up.add_argument("--grpc-port", type=int, default=None,
+                    help="the live recording's port for the viewers (default: a free one); fix it to keep an SSH "
+                         "tunnel across runs")
 
     sim = sub.add_parser("sim", help="run a scenario in one process in virtual time")
     with_config(sim)
@@ -97,7 +101,8 @@ def parser() -> argparse.ArgumentParser:
 def _up(a: argparse.Namespace) -> int:
     from camnet.launcher import up
 
-    return up(_load(a), runs_root=a.runs_dir, viewer=a.viewer, web_port=a.web_port if a.web else None)
+    return up(_load(a), runs_root=a.runs_dir, viewer=a.viewer, web_port=a.web_port if a.web else None,
+              grpc_port=a.grpc_port)
 
 
 def _sim(a: argparse.Namespace) -> int:

@@ -15,6 +15,7 @@ import importlib
 import json
 import os
 import queue
+import re
 import signal
 import socket
 import subprocess
@@ -29,7 +30,14 @@ import zenoh
 from camnet import __version__, registry
 from camnet.mesh import wire
 from camnet.report import report
-from camnet.runtime.bus import Keys, endpoint_host_port, free_loopback_endpoint, session_config
+from camnet.runtime.bus import (
+    Keys,
+    endpoint_host_port,
+    first_free_port,
+    free_loopback_endpoint,
+    loopback_port_free,
+    session_config,
+)
 from camnet.runtime.config import Team
 from camnet.runtime.proc import LAUNCHER_PID_ENV, stop_event, subscribe_into
 from camnet.runtime.runfolder import create_run_dir, new_run_id, provenance
@@ -43,6 +51,9 @@ def say(text: str) -> None:
     print(f"camnet: {text}", flush=True)
 
 
+ANSI_ESCAPE = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
+
+
 @dataclass
 class Child:
     name: str
@@ -54,8 +65,9 @@ class Child:
     reported: bool = False
 
     def tail(self, n: int = 8) -> str:
+        """The last lines of its log, terminal colour codes (Rerun's) taken out."""
         try:
-            lines = self.log_path.read_text(errors="replace").splitlines()[-n:]
+            lines = ANSI_ESCAPE.sub("", self.log_path.read_text(errors="replace")).splitlines()[-n:]
         except OSError:
             return "(no log)"
         return "\n".join("    " + line for line in lines)
@@ -70,6 +82,7 @@ class Launcher:
     endpoint: str
     viewer: bool = False
     web_port: int | None = None
+    grpc_port: int | None = None  # the live recording's port for the viewers (None: a free one)
     children: dict[str, Child] = field(default_factory=dict)
     joined: set[tuple[str, int]] = field(default_factory=set)  # (robot, roster version) spawned for
     origin: dict[str, object] = field(default_factory=dict)  # run.json's provenance, computed once
@@ -86,6 +99,24 @@ class Launcher:
         child = Child(name, role, proc, log_path)
         self.children[name] = child
         return child
+
+    def viewer_ports(self) -> int:
+        """The live recording's gRPC port (`--grpc-port`, else a free one),
+        and the web viewer's port: `--web-port` or, where that is taken, the
+        next free one, said so before any URL is printed."""
+        if self.grpc_port is not None and not loopback_port_free(self.grpc_port):
+            raise RuntimeError(f"--grpc-port {self.grpc_port} is taken on 127.0.0.1: give another, or leave it out "
+                               "for a free one")
+        grpc_port = self.grpc_port if self.grpc_port is not None else endpoint_host_port(free_loopback_endpoint())[1]
+        if self.web_port is not None:
+            port = first_free_port(self.web_port)
+            if port is None or port == grpc_port:
+                raise RuntimeError(f"--web-port {self.web_port} and the 19 ports after it are taken on 127.0.0.1: "
+                                   "give a free one with --web-port")
+            if port != self.web_port:
+                say(f"web port {self.web_port} is taken on 127.0.0.1: using {port}")
+                self.web_port = port
+        return grpc_port
 
     def spawn_web_viewer(self, grpc_port: int) -> None:
         """The Rerun binary itself (not its Python wrapper, which would leave
@@ -132,7 +163,7 @@ class Launcher:
         mon_args = ["--config", cfgp, "--run-dir", str(self.run_dir)]
         grpc_port = None
         if self.web_port is not None or self.viewer:
-            grpc_port = endpoint_host_port(free_loopback_endpoint())[1]
+            grpc_port = self.viewer_ports()
             mon_args += ["--grpc-port", str(grpc_port)]
         self.spawn("monitor", "monitor", "camnet.roles", "monitor", *mon_args)
         if grpc_port is not None and self.web_port is not None:
@@ -283,13 +314,15 @@ def wait_for_port(endpoint: str, *, timeout_s: float, proc: subprocess.Popen[byt
     raise RuntimeError(f"the Zenoh router did not listen on {endpoint} within {timeout_s:.0f} s")
 
 
-def up(cfg: Team, *, runs_root: Path = Path("runs"), viewer: bool = False, web_port: int | None = None) -> int:
+def up(cfg: Team, *, runs_root: Path = Path("runs"), viewer: bool = False, web_port: int | None = None,
+       grpc_port: int | None = None) -> int:
     """Run the scenario distributed, in real time scaled by run.time_scale."""
     stop = stop_event()
     run_id = new_run_id(cfg.run.name)
     run_dir = create_run_dir(cfg, run_id, runs_root)
     endpoint = cfg.zenoh.router_endpoint or free_loopback_endpoint()
-    launcher = Launcher(cfg, registry.of(cfg), run_id, run_dir, endpoint, viewer=viewer, web_port=web_port)
+    launcher = Launcher(cfg, registry.of(cfg), run_id, run_dir, endpoint, viewer=viewer, web_port=web_port,
+                        grpc_port=grpc_port)
     wall_s = cfg.run.duration_s / cfg.run.time_scale
     say(f"run {run_id}: {len(cfg.roster)} robots, {cfg.run.duration_s:.0f} s of world time "
         f"(about {wall_s:.0f} s wall), router {endpoint}")

@@ -53,6 +53,21 @@ def free_loopback_endpoint() -> str:
     return f"tcp/127.0.0.1:{port}"
 
 
+def loopback_port_free(port: int) -> bool:
+    """Nobody listens on 127.0.0.1:port (nor on every interface at it)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def first_free_port(port: int, tries: int = 20) -> int | None:
+    """`port`, or the first of the next `tries - 1` that is free on 127.0.0.1."""
+    return next((p for p in range(port, min(port + tries, 65536)) if loopback_port_free(p)), None)
+
+
 def endpoint_host_port(endpoint: str) -> tuple[str, int]:
     proto, _, addr = endpoint.partition("/")
     host, _, port = addr.rpartition(":")

@@ -200,3 +200,38 @@ def test_robots_join_while_running(start):
     assert n[:2] == [3, 2] and n[2] >= 3, n  # r5 may join within the merge window of r4
     assert all(s["H_end"] < s["H_start"] for s in stages[:3])
     assert stages[2]["H_start"] < stages[1]["H_end"], "the team re-covers with its newcomers"
+
+
+def test_web_viewer_ports_a_taken_web_port_and_a_fixed_grpc_port(start):
+    """Issue 18, finding 4: with --web-port taken, the launcher says so and
+    serves on the next free port before printing any URL; --grpc-port fixes
+    the live recording's port (an SSH tunnel survives the next run); a taken
+    --grpc-port is refused in one line; the viewer is gone at the end."""
+    import socket
+
+    from camnet.runtime.bus import first_free_port, loopback_port_free
+
+    taken = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    taken.bind(("127.0.0.1", 0))
+    taken.listen()
+    web = taken.getsockname()[1]
+    try:
+        grpc = first_free_port(web + 40)
+        served = first_free_port(web + 1)  # what the launcher will take
+        run = start("--duration", "20", "--web", "--web-port", str(web), "--grpc-port", str(grpc))
+        run.wait_for(lambda: run.started(), 30, "the world clock to start")
+        run.wait_for(lambda: not loopback_port_free(served), 15, f"the web viewer on {served}")
+        assert run.finish(timeout_s=60) == 0, run.output
+        said = run.output.splitlines()
+        note = f"web port {web} is taken on 127.0.0.1: using {served}"
+        moved = next(k for k, line in enumerate(said) if note in line)
+        url = next(k for k, line in enumerate(said) if "web viewer: open http://127.0.0.1:" in line)
+        assert moved < url and f"127.0.0.1:{served}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}%2Fproxy" in said[url]
+        assert "\x1b[" not in run.output
+        assert loopback_port_free(served) and loopback_port_free(grpc), "the viewer and the recording's server stopped"
+
+        refused = start("--duration", "8", "--web", "--grpc-port", str(web))
+        assert refused.finish(timeout_s=60) == 1
+        assert f"error: --grpc-port {web} is taken on 127.0.0.1" in refused.output
+    finally:
+        taken.close()
