@@ -39,6 +39,7 @@ from camnet.runtime.bus import (
     session_config,
 )
 from camnet.runtime.config import Team
+from camnet.runtime.pace import Pace
 from camnet.runtime.proc import LAUNCHER_PID_ENV, stop_event, subscribe_into
 from camnet.runtime.runfolder import create_run_dir, new_run_id, provenance
 from camnet.runtime.scenario import Scenario
@@ -359,6 +360,10 @@ class Supervisor:
                      subscribe_into(session, keys.roster, self.inbox, "roster")]
         self.ended = False
         self.warmed = False
+        cfg = launcher.cfg
+        section = getattr(cfg, cfg.scenario, None)
+        self.pace = Pace(cfg.run.time_scale, cfg.tick_s,
+                         f"{cfg.scenario}.lockstep" if hasattr(section, "lockstep") else None)
 
     def publish_event(self, action: str, robot: str = "", detail: str = "", request: str = "") -> None:
         self.event_pub.put(wire.encode("event", "launcher", self.now_s, action=action, robot=robot, detail=detail,
@@ -372,6 +377,8 @@ class Supervisor:
             self.warmed = True
             threading.Thread(target=importlib.import_module, args=("camnet.runtime.plots",), daemon=True,
                              name="warm-report").start()
+        for warning in self.pace.observe(time.monotonic(), msg.t_s, msg.body["metrics"]):
+            say(warning)
         if time.monotonic() - self.last_progress > PROGRESS_S:
             self.last_progress = time.monotonic()
             say(f"t = {self.now_s:6.1f} / {self.launcher.cfg.run.duration_s:.0f} s   "
@@ -421,6 +428,9 @@ class Supervisor:
                     handlers[tag](msg)
             if self.stop.is_set():
                 say("interrupted: stopping every process")
+            verdict = self.pace.verdict()
+            if verdict:
+                say(verdict)
             # at the end of the clock, give agents a moment to exit on their own
             deadline = time.monotonic() + (0.0 if self.stop.is_set() else 1.0)
             while time.monotonic() < deadline and any(
