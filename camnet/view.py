@@ -1,9 +1,12 @@
 """`camnet view RUN_ID`: open a run's recording in Rerun.
 
 The web form runs the Rerun binary itself (not its Python wrapper, which
-would leave the binary behind when terminated), bound to 127.0.0.1: a web
-viewer over HTTP and a gRPC server that serves the recording to it. The
-native form opens the desktop viewer where a display exists.
+would leave the binary behind when terminated), bound to 127.0.0.1, hosting
+the web viewer over HTTP; the recording is served as a file over HTTP from
+this process (127.0.0.1 too), so the viewer loads it as a file, whole, and
+does not take it for a live stream (which a gRPC server would make it, with
+a "latency" of the recording's age). The native form opens the desktop
+viewer on the file where a display exists.
 """
 
 from __future__ import annotations
@@ -12,6 +15,10 @@ import os
 import signal
 import subprocess
 import sys
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from urllib.parse import quote
 
@@ -34,17 +41,58 @@ def free_port() -> int:
 
 
 def viewer_url(web_port: int, grpc_port: int) -> str:
+    """The web viewer on a live recording (a gRPC server's proxy)."""
     return f"http://127.0.0.1:{web_port}/?url=" + quote(f"rerun+http://127.0.0.1:{grpc_port}/proxy", safe="")
 
 
-def web_viewer_command(source: str, *, web_port: int, grpc_port: int | None = None) -> list[str]:
-    """Serve `source` (an .rrd path, or a rerun+http:// URL of a live gRPC
-    server) to the web viewer on 127.0.0.1:web_port."""
+def file_viewer_url(web_port: int, rrd_url: str) -> str:
+    """The web viewer on a recording file served over HTTP."""
+    return f"http://127.0.0.1:{web_port}/?url=" + quote(rrd_url, safe="")
+
+
+@contextmanager
+def serve_file(path: Path) -> Iterator[str]:
+    """`path` over HTTP on 127.0.0.1 (a free port), with the CORS header the
+    web viewer (another origin) needs, and nothing else; yields its URL."""
+    data_path, name = path, path.name
+
+    class Handler(BaseHTTPRequestHandler):
+        def do_GET(self) -> None:  # noqa: N802 (http.server's name)
+            if self.path.split("?")[0] != f"/{name}":
+                self.send_error(404)
+                return
+            body = data_path.read_bytes()
+            self.send_response(200)
+            self.send_header("Content-Type", "application/octet-stream")
+            self.send_header("Content-Length", str(len(body)))
+            self.send_header("Access-Control-Allow-Origin", "*")
+            self.end_headers()
+            try:
+                self.wfile.write(body)
+            except (BrokenPipeError, ConnectionResetError):
+                pass  # the browser went away mid-download
+
+        def log_message(self, format: str, *args: object) -> None:  # noqa: A002 (http.server's signature)
+            pass
+
+    server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+    server.daemon_threads = True
+    thread = threading.Thread(target=server.serve_forever, name="rrd-server", daemon=True)
+    thread.start()
+    try:
+        yield f"http://127.0.0.1:{server.server_address[1]}/{name}"
+    finally:
+        server.shutdown()
+        server.server_close()
+
+
+def web_viewer_command(source: str, *, web_port: int) -> list[str]:
+    """The web viewer on 127.0.0.1:web_port for `source`: a rerun+http://
+    URL of a live gRPC server, or an http:// URL of an .rrd file (which the
+    viewer then loads itself; no gRPC server is started)."""
     if source.startswith("rerun+http"):
         return [rerun_binary(), "--web-viewer", "--bind", "127.0.0.1", "--web-viewer-port", str(web_port), source]
-    assert grpc_port is not None
-    return [rerun_binary(), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(web_port),
-            "--port", str(grpc_port), source]
+    return [rerun_binary(), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(web_port), source]
 
 
 def native_viewer_command(source: str) -> list[str]:
@@ -63,14 +111,20 @@ def view(run_id: str, *, runs_root: Path, web: bool, web_port: int | None) -> in
     if not web:
         print("camnet: no display here (DISPLAY is unset): serving the web viewer instead", file=sys.stderr)
     web_port = web_port or free_port()
-    grpc_port = free_port()
-    proc = subprocess.Popen(web_viewer_command(str(rrd), web_port=web_port, grpc_port=grpc_port),
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
-    print(f"camnet: serving {rrd} on 127.0.0.1 only", flush=True)
-    print(f"  open {viewer_url(web_port, grpc_port)}", flush=True)
-    print(f"  from another machine: ssh -N -L {web_port}:127.0.0.1:{web_port} -L {grpc_port}:127.0.0.1:{grpc_port} "
-          "THIS_HOST, then open the same URL there", flush=True)
-    print("  Ctrl-C stops the viewer server", flush=True)
+    with serve_file(rrd) as rrd_url:
+        file_port = int(rrd_url.split(":")[2].split("/")[0])
+        proc = subprocess.Popen(web_viewer_command(rrd_url, web_port=web_port),
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
+        print(f"camnet: serving {rrd} on 127.0.0.1 only", flush=True)
+        print(f"  open {file_viewer_url(web_port, rrd_url)}", flush=True)
+        print(f"  from another machine: ssh -N -L {web_port}:127.0.0.1:{web_port} -L {file_port}:127.0.0.1:{file_port} "
+              "THIS_HOST, then open the same URL there", flush=True)
+        print("  Ctrl-C stops the viewer server", flush=True)
+        return _wait_viewer(proc)
+
+
+def _wait_viewer(proc: subprocess.Popen[bytes]) -> int:
+    """Until the viewer server ends (Ctrl-C or SIGTERM stop it); its exit code."""
 
     def stop(signum: int, frame: object) -> None:
         proc.terminate()

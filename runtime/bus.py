@@ -54,8 +54,10 @@ def free_loopback_endpoint() -> str:
 
 
 def loopback_port_free(port: int) -> bool:
-    """Nobody listens on 127.0.0.1:port (nor on every interface at it)."""
+    """Nobody listens on 127.0.0.1:port (nor on every interface at it);
+    connections of the past still in TIME_WAIT do not count."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind(("127.0.0.1", port))
         except OSError:
