@@ -64,7 +64,7 @@ def parser() -> argparse.ArgumentParser:
     with_config(sim)
 
     inj = sub.add_parser("inject", help="inject a failure into a running `camnet up`")
-    inj.add_argument("run_id")
+    inj.add_argument("run_id", help="the run's id (its folder's name), or latest")
     inj.add_argument("action", choices=EVENTS)
     inj.add_argument("robot", nargs="?", default="", help="robot id (cut/restore: the first end)")
     inj.add_argument("args", nargs="*", help="cut/restore: the other robot; partition: groups like r1,r2 r3")
@@ -85,11 +85,15 @@ def parser() -> argparse.ArgumentParser:
     ex.add_argument("--runs-dir", type=Path, default=Path("runs"), help=RUNS_DIR_HELP)
 
     vw = sub.add_parser("view", help="open a run's recording in Rerun (native viewer, or web on 127.0.0.1)")
-    vw.add_argument("run_id")
+    vw.add_argument("run_id", help="the run's id (its folder's name), or latest")
     vw.add_argument("--web", action="store_true",
                     help="serve the web viewer on 127.0.0.1 (the default without a display)")
     vw.add_argument("--web-port", type=int, default=None, help="web viewer port (default: a free one)")
     vw.add_argument("--runs-dir", type=Path, default=Path("runs"), help=RUNS_DIR_HELP)
+
+    rs = sub.add_parser("runs", help="the recent runs: id, scenario, mode, status, result (newest first)")
+    rs.add_argument("--limit", type=int, default=10, help="how many (default 10)")
+    rs.add_argument("--runs-dir", type=Path, default=Path("runs"), help=RUNS_DIR_HELP)
 
     rt = sub.add_parser("router", help="run a standalone camnet Zenoh router (multi-host runs)")
     rt.add_argument("--endpoint", default="tcp/127.0.0.1:7447",
@@ -150,13 +154,21 @@ def _view(a: argparse.Namespace) -> int:
     return view(a.run_id, runs_root=a.runs_dir, web=a.web, web_port=a.web_port)
 
 
+def _runs(a: argparse.Namespace) -> int:
+    from camnet.runs import listing
+
+    print(listing(a.runs_dir, a.limit))
+    return 0
+
+
 def _router(a: argparse.Namespace) -> int:
     from camnet.router import run
 
     return run(a.endpoint, 1000)
 
 
-COMMANDS = {"up": _up, "sim": _sim, "inject": _inject, "experiment": _experiment, "view": _view, "router": _router}
+COMMANDS = {"up": _up, "sim": _sim, "inject": _inject, "experiment": _experiment, "view": _view, "runs": _runs,
+            "router": _router}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -77,7 +77,18 @@ def create_run_dir(cfg: Team, run_id: str, root: Path = RUNS_DIR) -> Path:
     return run_dir
 
 
+def run_dirs(root: Path = RUNS_DIR) -> list[Path]:
+    """The run folders under `root` (those with a run.json), newest first."""
+    return sorted((p for p in root.glob("*") if (p / "run.json").exists()), key=lambda p: p.name, reverse=True)
+
+
 def find_run_dir(run_id: str, root: Path = RUNS_DIR) -> Path:
+    """The folder of run `run_id` under `root`; `latest` is the newest run."""
+    if run_id == "latest":
+        newest = run_dirs(root)
+        if not newest:
+            raise FileNotFoundError(f"no runs under {root}/ yet")
+        return newest[0]
     run_dir = root / run_id
     if not (run_dir / "run.json").exists():
         known = sorted(p.name for p in root.glob("*") if (p / "run.json").exists())[-5:]

@@ -115,6 +115,10 @@ class Scenario:
         """The run's figure, in the run folder."""
         raise NotImplementedError
 
+    def headline(self, summary: Mapping[str, Any]) -> str:
+        """A run's result in a few words, from its summary.json (`camnet runs`)."""
+        return ""
+
     def progress(self, metrics: Mapping[str, Any]) -> str:
         """A few words on how the run goes, from the world's metrics."""
         n = metrics.get("n_robots")

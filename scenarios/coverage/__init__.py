@@ -71,6 +71,13 @@ class Coverage(Scenario):
 
         return plot_coverage(run_dir, cfg, summary)
 
+    def headline(self, summary: Mapping[str, Any]) -> str:
+        stages = summary.get("stages") or []
+        if not stages:
+            return ""
+        last, n = stages[-1], len(stages)
+        return f"H_end {last['H_end']:.4e}, {last['n_robots']} robots in the last of {n} stage" + ("s" if n > 1 else "")
+
     def progress(self, metrics: Mapping[str, Any]) -> str:
         H, n = metrics.get("H"), metrics.get("n_robots")
         return f"robots {n:.0f}   H = {H:.4e}" if isinstance(H, float) and isinstance(n, float) else ""

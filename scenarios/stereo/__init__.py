@@ -76,6 +76,10 @@ class Stereo(Scenario):
 
         return plot_stereo(run_dir, cfg, summary)
 
+    def headline(self, summary: Mapping[str, Any]) -> str:
+        errors = [r["final_team_error"] for r in (summary.get("robots") or {}).values() if "final_team_error" in r]
+        return "" if not errors else f"team error {min(errors):.4f}-{max(errors):.4f} b over {len(errors)} cameras"
+
     def progress(self, metrics: Mapping[str, Any]) -> str:
         n = metrics.get("n_robots")
         return f"cameras {n:.0f}" if isinstance(n, float) else ""

@@ -76,6 +76,10 @@ class Tracking(Scenario):
 
         return plot_tracking(run_dir, cfg, summary)
 
+    def headline(self, summary: Mapping[str, Any]) -> str:
+        beta = summary.get("team_beta_pct")
+        return "" if beta is None else f"team beta {beta:.1f} %, {summary.get('late_controls', 0)} late controls"
+
     def progress(self, metrics: Mapping[str, Any]) -> str:
         beta, n = metrics.get("team_beta_pct"), metrics.get("n_robots")
         return f"trackers {n:.0f}   team beta = {beta:.1f} %" if isinstance(beta, float) and isinstance(n, float) \
