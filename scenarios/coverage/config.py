@@ -207,6 +207,50 @@ class RobotCfg(Strict):
     vehicle: RobotVehicleCfg = RobotVehicleCfg()
 
 
+class TeamCfg(Strict):
+    """A team generated instead of (or after) listing [[robots]] one by one:
+    `n` robots at altitude `z` inside `box` = [x_min, y_min, x_max, y_max],
+    laid out on a `grid` (the cells' centres of the most nearly square grid
+    of at least n cells, filled row by row from y_min), on a `line` from
+    (x_min, y_min) to (x_max, y_max), both ends included, or `random`
+    (uniform in the box, from `seed`). Ids are `prefix` + 1, 2, ... after
+    the listed robots' count; each robot takes `vehicle`."""
+
+    n: int = Field(ge=1, le=1000)
+    layout: Literal["grid", "line", "random"] = "grid"
+    box: tuple[float, float, float, float]
+    z: float = Field(gt=0)
+    seed: int = 0
+    prefix: str = Field("r", pattern=r"^[A-Za-z_-]{1,16}$")
+    vehicle: RobotVehicleCfg = RobotVehicleCfg()
+
+    @model_validator(mode="after")
+    def _box(self) -> TeamCfg:
+        x0, y0, x1, y1 = self.box
+        if not all(math.isfinite(v) for v in self.box) or x1 < x0 or y1 < y0 or (
+                self.layout != "line" and (x1 == x0 or y1 == y0)):
+            raise ValueError(f"team.box {list(self.box)}: expected [x_min, y_min, x_max, y_max] with min < max")
+        return self
+
+    def positions(self) -> list[tuple[float, float]]:
+        x0, y0, x1, y1 = self.box
+        if self.layout == "line":
+            ts = [0.5] if self.n == 1 else [k / (self.n - 1) for k in range(self.n)]
+            return [(x0 + t * (x1 - x0), y0 + t * (y1 - y0)) for t in ts]
+        if self.layout == "random":
+            rng = np.random.default_rng(self.seed)
+            return [(float(x), float(y)) for x, y in zip(rng.uniform(x0, x1, self.n), rng.uniform(y0, y1, self.n))]
+        cols = math.ceil(math.sqrt(self.n))
+        rows = math.ceil(self.n / cols)
+        return [(x0 + (k % cols + 0.5) * (x1 - x0) / cols, y0 + (k // cols + 0.5) * (y1 - y0) / rows)
+                for k in range(self.n)]
+
+    def robots(self, first: int) -> list[dict[str, object]]:
+        """The generated [[robots]] entries, numbered from `first`."""
+        return [{"id": f"{self.prefix}{first + k}", "start": [x, y, self.z], "vehicle": self.vehicle.model_dump()}
+                for k, (x, y) in enumerate(self.positions())]
+
+
 class CoverageConfig(Team, Strict):
     scenario: Literal["coverage"] = "coverage"
     run: RunCfg = RunCfg()
@@ -218,9 +262,27 @@ class CoverageConfig(Team, Strict):
     zenoh: ZenohCfg = ZenohCfg()
     robots: list[RobotCfg] = Field(min_length=1)
     events: list[EventCfg] = []
+    team: TeamCfg | None = Field(None, description="robots generated in a grid, a line or at random (after "
+                                                   "[[robots]], if any); spent into `robots` as it loads")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _generate(cls, data: object) -> object:
+        """[team] adds its robots to [[robots]] before anything is checked, and
+        is then spent: the resolved config (the run folder's) lists them all."""
+        if not isinstance(data, dict) or data.get("team") is None:
+            return data
+        team = data["team"] if isinstance(data["team"], TeamCfg) else TeamCfg.model_validate(data["team"])
+        listed = list(data.get("robots") or [])
+        rest = {k: v for k, v in data.items() if k != "team"}
+        return {**rest, "robots": listed + team.robots(len(listed) + 1)}
 
     @model_validator(mode="after")
     def _check(self) -> CoverageConfig:
+        ids = [r.id for r in self.robots]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"robot ids repeat: {sorted({i for i in ids if ids.count(i) > 1})} (a [team] prefix "
+                             "that collides with [[robots]]?)")
         self.check_events()
         for ev in self.events:
             if ev.action == "add":

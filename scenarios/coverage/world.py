@@ -125,7 +125,8 @@ class World:
         if robot.id in self.bodies or any(w.id == robot.id for w in self.waiting):
             raise ValueError(f"robot {robot.id!r} is already in the world")
         if len(self.roster.members) + len(self.waiting) >= self.roster.n_slots:
-            raise ValueError(f"no free TDMA slot: all {self.roster.n_slots} have owners (raise mesh.slots)")
+            raise ValueError(f"no free TDMA slot: all {self.roster.n_slots} have owners (start the run with "
+                             f"--set mesh.slots={self.roster.n_slots + 1} or more to leave room for joins)")
         slot = self.roster.assign(robot.id, self.t_s, ",".join(robot.controls or []))
         if slot is None:
             self.waiting.append(robot)

@@ -1,8 +1,11 @@
 """Config validation: errors name the key and the file."""
 
+import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
+import tomli_w
 
 from camnet.registry import load_config
 from camnet.runtime.config import ConfigError
@@ -123,3 +126,55 @@ def test_the_world_refuses_a_request_naming_a_robot_it_does_not_have():
         cfg.check_request_robots("partition", "", ["r1,r9", "r2"], ["r1", "r2"])
     with pytest.raises(ValueError, match="r3: not in the world"):
         cfg.check_request_robots("freeze", "r3", [], ["r1", "r2"])
+
+
+def team_config(**team):
+    from camnet.registry import parse_config
+
+    data = tomllib.loads(Path("configs/indoor_coverage.toml").read_text())
+    data.pop("events", None)
+    data["team"] = team
+    return data, parse_config
+
+
+def test_a_generated_grid_line_and_random_team():
+    """[team]: n robots in a grid (cell centres), on a line (both ends), or
+    uniform in the box from a seed; ids continue after the listed robots."""
+    data, parse = team_config(n=5, layout="grid", box=[0.5, 0.5, 3.5, 2.5], z=1.0)
+    listed = len(data["robots"])
+    cfg = parse(data)
+    made = cfg.robots[listed:]
+    assert [r.id for r in made] == [f"r{listed + k}" for k in range(1, 6)]
+    cols, rows = 3, 2  # the most nearly square grid of at least 5 cells
+    expected = [(0.5 + (k % cols + 0.5) * 3.0 / cols, 0.5 + (k // cols + 0.5) * 2.0 / rows, 1.0) for k in range(5)]
+    assert np.array([r.start for r in made]) == pytest.approx(np.array(expected))
+    assert cfg.n_slots >= listed + 5
+    resolved = tomli_w.dumps(cfg.model_dump(mode="python", exclude_none=True))  # as the run folder has it
+    again = parse(tomllib.loads(resolved))
+    assert "[team]" not in resolved and [r.id for r in again.robots] == [r.id for r in cfg.robots]
+
+    data, parse = team_config(n=4, layout="line", box=[0.5, 0.5, 3.5, 2.0], z=0.8, prefix="cam")
+    data["robots"] = []
+    line = parse(data).robots
+    assert [r.id for r in line] == ["cam1", "cam2", "cam3", "cam4"]
+    assert np.array([r.start[:2] for r in line]) == pytest.approx(np.array([[0.5, 0.5], [1.5, 1.0], [2.5, 1.5],
+                                                                            [3.5, 2.0]]))
+
+    data, parse = team_config(n=50, layout="random", box=[0.5, 0.5, 3.5, 2.5], z=1.0, seed=7)
+    data["robots"] = []
+    a, b = parse(data).robots, parse(dict(data)).robots
+    assert [r.start for r in a] == [r.start for r in b], "the same seed, the same team"
+    xy = np.array([r.start[:2] for r in a])
+    assert (xy >= [0.5, 0.5]).all() and (xy <= [3.5, 2.5]).all() and xy.std(axis=0) == pytest.approx(
+        [3.0 / 12 ** 0.5, 2.0 / 12 ** 0.5], rel=0.3)
+
+
+def test_a_team_that_cannot_be_generated_is_refused_by_name():
+    data, parse = team_config(n=3, box=[2.0, 0.5, 1.0, 2.5], z=1.0)
+    with pytest.raises(ConfigError, match="team.box"):
+        parse(data)
+    data, parse = team_config(n=3, box=[0.5, 0.5, 3.0, 2.0], z=1.0)
+    data["robots"] = data["robots"][:1] + [dict(data["robots"][1], id="r2")]  # r2 listed; generated r3.. r5
+    data["robots"][1]["id"] = "r3"
+    with pytest.raises(ConfigError, match="robot ids repeat"):
+        parse(data)
