@@ -1,4 +1,4 @@
-"""The test tiers, by folder (see the README, Tests):
+"""The test tiers, by folder (see docs/testing.md):
 
 tests/unit/         pure functions and small classes against the papers' equations; no sockets, fast
 tests/sim/          whole runs in one process (`camnet sim`, SimRun), no sockets

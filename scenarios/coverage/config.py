@@ -5,7 +5,8 @@ the default when a file names none.
 optics of (3) and the FoV model (circular (2), rectangular (14) or pan/tilt
 (18)-(27)), [controller] the gains of (10), [vehicle] the team's speed
 limits, [[robots]] each camera's start, the components it controls and its
-ties (§IV-C), and what flies it (vehicle_links).
+ties (§IV-C), and what flies it (vehicle_links); [team] generates robots in
+a grid, a line or at random in a box.
 """
 
 from __future__ import annotations

@@ -89,7 +89,7 @@ def test_nbv_trace_ends_below_the_square_grid_and_not_above_the_triangular(tmp_p
     than the grid heuristics: NBV's final trace is well below the square
     grid's (the paper: "extremely poorly") and not above the triangular
     grid's by more than 10 % (the paper: NBV slightly better. Here it is 11 %
-    lower on these 20 trials, but the two are level over 40: README)."""
+    lower on these 20 trials, but the two are level over 40: docs/stereo.md)."""
     from camnet.experiments import run_experiment
 
     s = run_experiment("nbv-grid-heuristic", trials=20, runs_root=tmp_path, say=lambda _: None)
