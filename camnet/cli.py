@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tomllib
 from pathlib import Path
@@ -10,6 +11,7 @@ from typing import Any
 
 from camnet.registry import load_config
 from camnet.runtime.config import EVENTS, ConfigError
+from camnet.runtime.proc import LOG_LEVEL_ENV, configure_logging
 
 RUNS_DIR_HELP = "where run folders are (default: runs/ here)"
 
@@ -41,6 +43,11 @@ def parser() -> argparse.ArgumentParser:
                                 epilog="Start with `make demo`, or camnet up CONFIG with one of configs/*.toml "
                                        "(see the README)")
     p.add_argument("--version", action="version", version=f"camnet {__version__}")
+    p.add_argument("-v", "--verbose", action="store_true",
+                   help="more in the terminal and in every process's log (debug lines)")
+    p.add_argument("-q", "--quiet", action="store_true",
+                   help="less in the terminal: warnings, where to look and how the run ended")
+    p.add_argument("--log-file", type=Path, help="also write the camnet command's own log lines to this file")
     sub = p.add_subparsers(dest="cmd", metavar="COMMAND")
 
     def with_config(sp: argparse.ArgumentParser) -> None:
@@ -177,6 +184,11 @@ def main(argv: list[str] | None = None) -> int:
     if a.cmd is None:
         p.print_help(sys.stderr)
         return 2
+    if a.verbose and a.quiet:
+        p.error("-v and -q: choose one")
+    if a.verbose or a.quiet:  # every process the command starts inherits it
+        os.environ[LOG_LEVEL_ENV] = "DEBUG" if a.verbose else "NOTE"
+    configure_logging(log_file=str(a.log_file) if a.log_file else None)
     try:
         return COMMANDS[a.cmd](a)
     except (ConfigError, FileNotFoundError, ValueError) as err:

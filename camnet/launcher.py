@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import logging
 import os
 import queue
 import re
@@ -40,7 +41,7 @@ from camnet.runtime.bus import (
 )
 from camnet.runtime.config import Team
 from camnet.runtime.pace import Pace
-from camnet.runtime.proc import LAUNCHER_PID_ENV, stop_event, subscribe_into
+from camnet.runtime.proc import LAUNCHER_PID_ENV, NOTE, say, stop_event, subscribe_into
 from camnet.runtime.runfolder import create_run_dir, new_run_id, provenance
 from camnet.runtime.scenario import Scenario
 
@@ -48,8 +49,6 @@ STOP_GRACE_S = 1.5  # per group; three groups stay inside the 5 s bound
 PROGRESS_S = 10.0  # how often the terminal hears how the run goes [s wall]
 
 
-def say(text: str) -> None:
-    print(f"camnet: {text}", flush=True)
 
 
 ANSI_ESCAPE = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
@@ -115,7 +114,7 @@ class Launcher:
                 raise RuntimeError(f"--web-port {self.web_port} and the 19 ports after it are taken on 127.0.0.1: "
                                    "give a free one with --web-port")
             if port != self.web_port:
-                say(f"web port {self.web_port} is taken on 127.0.0.1: using {port}")
+                say(f"web port {self.web_port} is taken on 127.0.0.1: using {port}", NOTE)
                 self.web_port = port
         return grpc_port
 
@@ -131,9 +130,9 @@ class Launcher:
             proc = subprocess.Popen(web_viewer_command(source, web_port=self.web_port),
                                     stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
         self.children["web_viewer"] = Child("web_viewer", "viewer", proc, log_path)
-        say(f"web viewer: open {viewer_url(self.web_port, grpc_port)}")
+        say(f"web viewer: open {viewer_url(self.web_port, grpc_port)}", NOTE)
         say(f"  from another machine: ssh -N -L {self.web_port}:127.0.0.1:{self.web_port} "
-            f"-L {grpc_port}:127.0.0.1:{grpc_port} THIS_HOST, then open the same URL there")
+            f"-L {grpc_port}:127.0.0.1:{grpc_port} THIS_HOST, then open the same URL there", NOTE)
 
     def spawn_native_viewer(self, grpc_port: int) -> None:
         """The desktop viewer on the live recording, where a display exists.
@@ -142,7 +141,8 @@ class Launcher:
         from camnet.view import has_display, native_viewer_command
 
         if not has_display():
-            say("--viewer: no display here (DISPLAY is unset); use --web, or camnet view after the run")
+            say("--viewer: no display here (DISPLAY is unset); use --web, or camnet view after the run",
+                logging.WARNING)
             return
         with (self.run_dir / "logs" / "native_viewer.log").open("wb") as fh:
             proc = subprocess.Popen(native_viewer_command(f"rerun+http://127.0.0.1:{grpc_port}/proxy"),
@@ -268,7 +268,8 @@ class Launcher:
             child.reported = True
             if child.expected_exit or (rc == 0 and child.role in ("agent", "world")):
                 continue  # an agent removed from the world, or the world at the end of its clock
-            say(f"{child.name} (pid {child.proc.pid}) exited with code {rc}; last log lines:\n{child.tail()}")
+            say(f"{child.name} (pid {child.proc.pid}) exited with code {rc}; last log lines:\n{child.tail()}",
+                logging.WARNING)
             publish_event("crashed", child.name, f"exit code {rc}")
             if child.role in ("router", "world", "monitor"):
                 fatal.append(child)
@@ -290,7 +291,7 @@ class Launcher:
                 try:
                     c.proc.wait(timeout=max(0.05, deadline - time.monotonic()))
                 except subprocess.TimeoutExpired:
-                    say(f"{c.name} did not stop within {STOP_GRACE_S:.1f} s: killing it")
+                    say(f"{c.name} did not stop within {STOP_GRACE_S:.1f} s: killing it", logging.WARNING)
                     c.proc.kill()
                     c.proc.wait()
 
@@ -326,13 +327,13 @@ def up(cfg: Team, *, runs_root: Path = Path("runs"), viewer: bool = False, web_p
                         grpc_port=grpc_port)
     wall_s = cfg.run.duration_s / cfg.run.time_scale
     say(f"run {run_id}: {len(cfg.roster)} robots, {cfg.run.duration_s:.0f} s of world time "
-        f"(about {wall_s:.0f} s wall), router {endpoint}")
+        f"(about {wall_s:.0f} s wall), router {endpoint}", NOTE)
     rc = 0
     try:
         launcher.start_router()
         rc = supervise(launcher, stop)
     except RuntimeError as err:
-        say(f"error: {err}")
+        say(f"error: {err}", logging.ERROR)
         rc = 1
     finally:
         launcher.stop_all()
@@ -378,7 +379,7 @@ class Supervisor:
             threading.Thread(target=importlib.import_module, args=("camnet.runtime.plots",), daemon=True,
                              name="warm-report").start()
         for warning in self.pace.observe(time.monotonic(), msg.t_s, msg.body["metrics"]):
-            say(warning)
+            say(warning, logging.WARNING)
         if time.monotonic() - self.last_progress > PROGRESS_S:
             self.last_progress = time.monotonic()
             say(f"t = {self.now_s:6.1f} / {self.launcher.cfg.run.duration_s:.0f} s   "
@@ -392,7 +393,7 @@ class Supervisor:
         action, robot = msg.body["action"], msg.body["robot"]
         if action in ("kill", "freeze"):
             done, what = self.launcher.signal_robot(robot, action)
-            say(f"{action} {robot}: {what}" if done else f"{action} {robot} refused: {what}")
+            say(f"{action} {robot}: {what}" if done else f"{action} {robot} refused: {what}", NOTE)
             self.publish_event(action if done else "refused", robot, what, msg.body["request"])
 
     def on_event(self, msg: wire.Message) -> None:
@@ -400,9 +401,10 @@ class Supervisor:
             return
         b = msg.body
         if b["action"] in ("left", "added", "refused", "waiting", "vehicle"):  # vehicles: each phase, mode, arming
-            say(f"t = {msg.t_s:6.1f} s   {b['robot']} {b['action']} ({b['detail']})")
+            say(f"t = {msg.t_s:6.1f} s   {b['robot']} {b['action']} ({b['detail']})",
+                logging.INFO if b["action"] == "vehicle" else NOTE)
         elif b["action"] == "end":
-            say(f"world clock ended: {b['detail']}")
+            say(f"world clock ended: {b['detail']}", NOTE)
             self.ended = True
 
     # --- the run ------------------------------------------------------------------
@@ -414,7 +416,7 @@ class Supervisor:
             while not self.stop.is_set() and not self.ended:
                 fatal = launcher.check_children(self.publish_event)
                 if fatal:
-                    say(f"stopping the run: {', '.join(c.name for c in fatal)} is gone")
+                    say(f"stopping the run: {', '.join(c.name for c in fatal)} is gone", logging.ERROR)
                     rc = 1
                     break
                 if launcher.children["world"].proc.poll() == 0:
@@ -427,10 +429,10 @@ class Supervisor:
                 if msg is not None:
                     handlers[tag](msg)
             if self.stop.is_set():
-                say("interrupted: stopping every process")
+                say("interrupted: stopping every process", NOTE)
             verdict = self.pace.verdict()
             if verdict:
-                say(verdict)
+                say(verdict, logging.WARNING)
             # at the end of the clock, give agents a moment to exit on their own
             deadline = time.monotonic() + (0.0 if self.stop.is_set() else 1.0)
             while time.monotonic() < deadline and any(

@@ -5,6 +5,7 @@ and a guard that keeps a bad message out of the loop."""
 from __future__ import annotations
 
 import ctypes
+import logging
 import os
 import signal
 import sys
@@ -50,8 +51,75 @@ def stop_event(death_signal: int = signal.SIGTERM) -> threading.Event:
     return stop
 
 
-def log(name: str, text: str) -> None:
-    print(f"{time.strftime('%H:%M:%S')} [{name}] {text}", file=sys.stderr, flush=True)
+NOTE = 25  # between INFO and WARNING: what `camnet -q` still shows (where to look, how the run ended)
+logging.addLevelName(NOTE, "NOTE")
+LOG_LEVEL_ENV = "CAMNET_LOG_LEVEL"  # DEBUG, INFO (default) or WARNING: `camnet -v` / `-q`, inherited by every child
+LOG_FILE_ENV = "CAMNET_LOG_FILE"  # `camnet --log-file PATH`: the camnet command's own log, copied there
+
+
+class _Format(logging.Formatter):
+    """`HH:MM:SS [world] text`, as camnet's logs have always read; a warning
+    or an error says so."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        name = record.name.removeprefix("camnet.")
+        level = "" if record.levelno == logging.INFO else f"{record.levelname}: "
+        return f"{self.formatTime(record, '%H:%M:%S')} [{name}] {level}{record.getMessage()}"
+
+
+class _Console(logging.StreamHandler):  # type: ignore[type-arg]
+    """sys.stderr (or stdout) as it is when a line is written, not as it was
+    when logging was set up (a test's capture, a redirected stream)."""
+
+    def __init__(self, out: bool = False) -> None:
+        super().__init__()
+        self.out = out
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.stream = sys.stdout if self.out else sys.stderr
+        super().emit(record)
+
+
+def configure_logging(level: str | None = None, log_file: str | None = None) -> None:
+    """The process's camnet loggers, once: stderr at `level` (else
+    $CAMNET_LOG_LEVEL, else INFO), and `log_file` if given; the command's
+    own lines (`say`) on stdout."""
+    root = logging.getLogger("camnet")
+    if root.handlers:
+        return
+    name = (level or os.environ.get(LOG_LEVEL_ENV) or "INFO").upper()
+    root.setLevel(logging.getLevelNamesMapping().get(name, logging.INFO))
+    handler = _Console()
+    handler.setFormatter(_Format())
+    root.addHandler(handler)
+    if log_file:
+        file_handler = logging.FileHandler(log_file)
+        file_handler.setFormatter(_Format())
+        root.addHandler(file_handler)
+    root.propagate = False
+    terminal = logging.getLogger(TERMINAL)  # what the camnet command tells the person running it (stdout)
+    out = _Console(out=True)
+    out.setFormatter(logging.Formatter("camnet: %(message)s"))
+    terminal.addHandler(out)
+    if log_file:
+        terminal.addHandler(root.handlers[-1])
+    terminal.propagate = False
+
+
+TERMINAL = "camnet.launcher"  # the camnet command's own lines (the launcher's, under `camnet up`)
+
+
+def say(text: str, level: int = logging.INFO) -> None:
+    """A line for the person at the terminal (`camnet: ...` on stdout);
+    below the log level (`camnet -q`) left out; a warning always shown."""
+    configure_logging()
+    logging.getLogger(TERMINAL).log(level, text)
+
+
+def log(name: str, text: str, level: int = logging.INFO) -> None:
+    """A line of process `name`'s log (logs/<process>.log under `camnet up`)."""
+    configure_logging()
+    logging.getLogger(f"camnet.{name}").log(level, text)
 
 
 def subscribe_into(session: Any, key: str, inbox: Any, tag: str) -> Any:
@@ -104,5 +172,6 @@ class Guard:
         except HANDLER_FAULTS as err:
             self.drops.count("handler")
             if self.drops.by_reason["handler"] <= self.log_first:
-                log(self.name, f"dropped a message its handler could not use: {type(err).__name__}: {err}")
+                log(self.name, f"dropped a message its handler could not use: {type(err).__name__}: {err}",
+                    logging.WARNING)
             return None

@@ -74,7 +74,9 @@ YAW_IGNORED = 1 << 10
 
 
 def log(text: str) -> None:
-    print(f"{time.strftime('%H:%M:%S')} [sitl_quad] {text}", flush=True)
+    from camnet.runtime.proc import log as process_log
+
+    process_log("sitl_quad", text)
 
 
 @dataclass

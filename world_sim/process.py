@@ -16,6 +16,7 @@ observes at t and then moves; a stepped one moves when its step is due
 
 from __future__ import annotations
 
+import logging
 import math
 import queue
 import threading
@@ -122,7 +123,7 @@ class WorldProcess:
 
     def answer(self, request: str, action: str, robot: str, detail: str) -> None:
         self.event(action, robot, detail, request)
-        log(NAME, f"t={self.side.t_s:.2f}s request {request or '-'}: {action} {robot} {detail}")
+        log(NAME, f"t={self.side.t_s:.2f}s request {request or '-'}: {action} {robot} {detail}", logging.DEBUG)
 
     def drain(self) -> None:
         drain(self.inbox, self.guard, self.handle)
@@ -141,6 +142,8 @@ class WorldProcess:
             log(NAME, f"t={self.side.t_s:.2f}s {n.robot} {n.action}" + (f": {n.detail}" if n.detail else ""))
             if n.action in ("added", "left"):
                 self.publish_roster()
+                if self.side.roster is not None:
+                    log(NAME, f"roster v{self.side.roster.version}: {self.side.roster.slots()}", logging.DEBUG)
             if n.action == "left":
                 self.sense.pop(n.robot, None)
 
@@ -208,7 +211,8 @@ class WorldProcess:
             time.sleep(0.02)
         missing = set(self.cfg.roster) - self.alive
         if missing:
-            log(NAME, f"starting without {sorted(missing)} (not alive after {self.start_timeout_s:.0f} s)")
+            log(NAME, f"starting without {sorted(missing)} (not alive after {self.start_timeout_s:.0f} s)",
+                logging.WARNING)
 
     def wait_until_ready(self) -> None:
         """Until the world side may start its clock (its vehicles fly), at
@@ -226,7 +230,7 @@ class WorldProcess:
                 break
             if time.monotonic() >= deadline:
                 for robot, why in self.side.unready():
-                    log(NAME, f"{robot}: {why}; taken out before the clock starts")
+                    log(NAME, f"{robot}: {why}; taken out before the clock starts", logging.WARNING)
                     self.leave(robot, why)
                 break
             if time.monotonic() - last_note > VEHICLE_NOTE_S:
