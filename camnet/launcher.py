@@ -3,7 +3,8 @@
 Order: the Zenoh router, then the monitor, one agent per robot, the
 scenario's SITL vehicle endpoints and the world (each a fresh `python -m`
 subprocess with its own Zenoh session; `camnet.roles`). The launcher
-opens its own session only after the initial processes are started. It
+opens its own session once the router is up, before the other processes
+start, so it hears the world's first notices. It
 executes kill/freeze requests (from [[events]] or `camnet inject`), reports a
 process that dies unexpectedly with its exit code and last log lines, and on
 the end of the world clock, Ctrl-C or SIGTERM stops every process within 5 s.
