@@ -5,7 +5,8 @@ modes STABILIZE, LOITER, GUIDED, LAND, RTL, BRAKE (Copter's custom-mode
 numbers; LOITER takes its climb rate from the throttle stick, which without
 RC input sits at its minimum, so it descends at PILOT_SPEED_UP; BRAKE holds
 where it is), a start-up period before the estimator and GPS report ready
-(never with SIM_GPS_DISABLE: no fix, EKF flags 0xa7), pre-arm checks
+(never with SIM_GPS1_ENABLE = 0, or the older SIM_GPS_DISABLE = 1: no fix,
+EKF flags 0xa7), pre-arm checks
 that refuse arming with a reason, a disarm when no takeoff follows arming
 within DISARM_DELAY, takeoff only in GUIDED and armed, position targets only
 in GUIDED and in the air, and a mode change requested before the vehicle is
@@ -64,7 +65,8 @@ DEFAULT_PARAMS: dict[str, float] = {
     "ARMING_CHECK": 1.0,  # 0 skips the pre-arm checks
     "ATC_SLEW_YAW": 6000.0,  # centi-degrees/s
     "SIM_BATT_LOW": 0.0,  # 1: the battery reads below minimum, so pre-arm refuses (a SITL fault to inject)
-    "SIM_GPS_DISABLE": 0.0,  # 1: no GPS fix ever, so the EKF never has a position (ArduPilot SITL's name)
+    "SIM_GPS1_ENABLE": 1.0,  # 0: no GPS fix ever, so the EKF never has a position (ArduPilot 4.6+ SITL's name)
+    "SIM_GPS_DISABLE": 0.0,  # 1: the same, by the name older ArduPilot SITLs use
     "PILOT_SPEED_UP": 250.0,  # cm/s, LOITER's climb rate at full stick
     "PILOT_SPEED_DN": 0.0,  # cm/s, LOITER's descent at zero stick (0: PILOT_SPEED_UP, as Copter does)
     "FS_GCS_ENABLE": 0.0,  # the GCS failsafe: 0 off (Copter's default), 1 RTL, 5 LAND, 7 BRAKE (others: LAND)
@@ -130,7 +132,10 @@ class QuadAutopilot:
     # --- what a ground station reads --------------------------------------
 
     def ready(self) -> bool:
-        return self.t_s >= self.startup_s and not self.params["SIM_GPS_DISABLE"]
+        return self.t_s >= self.startup_s and not self.no_gps()
+
+    def no_gps(self) -> bool:
+        return bool(self.params["SIM_GPS_DISABLE"]) or not self.params["SIM_GPS1_ENABLE"]
 
     def gps_fix_type(self) -> int:
         """GPS_RAW_INT.fix_type: 1 (no fix) during start-up, then 3 (3-D)."""
@@ -140,7 +145,7 @@ class QuadAutopilot:
         """EKF_STATUS_REPORT.flags: attitude at once; velocity and absolute
         position once the start-up is over (without GPS, never: 0xa7)."""
         attitude = 1
-        if self.params["SIM_GPS_DISABLE"] and self.t_s >= self.startup_s:
+        if self.no_gps() and self.t_s >= self.startup_s:
             return EKF_NO_GPS_FLAGS
         if not self.ready():
             return attitude

@@ -446,7 +446,7 @@ def test_not_ready_names_the_missing_conditions_not_an_old_text(endpoint):
     """No GPS: the EKF never has a horizontal position. The failure names
     the flags that are missing and the fix type, and quotes nothing the
     vehicle said before the wait began."""
-    url, _ = endpoint("--param", "SIM_GPS_DISABLE=1")
+    url, _ = endpoint("--param", "SIM_GPS1_ENABLE=0")  # ArduPilot 4.6+ SITL's name
     v = link(url, ready_timeout_s=3.0, retries=1)
     try:
         wait_phase(v, ("failed",), 20)

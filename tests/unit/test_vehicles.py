@@ -211,9 +211,11 @@ def test_px4_data_link_loss_uses_its_own_parameters():
     assert ap.mode == "LAND" and ap.t_s - t0 == pytest.approx(ap.params["COM_DL_LOSS_T"], abs=0.03)
 
 
-def test_no_gps_never_ready_with_arducopters_flags():
+@pytest.mark.parametrize(("name", "value"), [("SIM_GPS1_ENABLE", 0.0), ("SIM_GPS_DISABLE", 1.0)])
+def test_no_gps_never_ready_with_arducopters_flags(name, value):
+    """ArduPilot 4.6+ SITL's SIM_GPS1_ENABLE = 0, or the older SIM_GPS_DISABLE = 1."""
     ap = QuadAutopilot(startup_s=1.0)
-    ap.params["SIM_GPS_DISABLE"] = 1.0
+    ap.params[name] = value
     for _ in range(200):
         ap.step(0.02)
     assert not ap.ready() and ap.gps_fix_type() == 1 and ap.ekf_flags() == 0xA7
