@@ -105,6 +105,7 @@ class LinkSettings:
     speed_mps: float = 0.0  # the vehicle's horizontal speed (WPNAV_SPEED) for the flight to the start; 0: unknown
     gcs_failsafe: str = "set"  # set | require | ignore: the autopilot's own landing should camnet stop
     on_recovery: str = "land"  # land | rejoin: a lost vehicle heard again
+    rejoin_within_s: float = 30.0  # on_recovery = "rejoin": lost longer than this, it is landed instead
 
     def reach_timeout_s(self, distance_m: float) -> float:
         """How long the flight to the start may take: twice the distance at
@@ -173,6 +174,8 @@ class MavlinkVehicle:
     _sensors_healthy: bool = True
     _failed: bool = False  # sticky: a step failed for good (whatever was done after)
     _land_acked: threading.Event = field(default_factory=threading.Event)
+    _blind_land_sent: threading.Event = field(default_factory=threading.Event)  # LAND sent to it while lost
+    _lost_since: float = 0.0  # monotonic time it was last declared lost
 
     # --- the world's side (any thread) ---------------------------------------
 
@@ -187,26 +190,32 @@ class MavlinkVehicle:
                 self._setpoint_enu = p.copy()
                 self._setpoint_yaw_enu = yaw_enu
 
-    def land(self) -> None:
-        """Bring it down (the robot is removed); the link stays until it has
-        landed. With `on_recovery = "rejoin"`, asked while the vehicle is
-        lost (its robot leaving for the loss), it is not acted on: the
-        vehicle rejoins when it is back."""
-        with self._lock:
-            if self.phase == "lost" and self.settings.on_recovery == "rejoin":
-                return
+    def land(self, *, for_loss: bool = False) -> None:
+        """Bring it down (the robot is removed, the world closes); the link
+        stays until it has landed. With `on_recovery = "rejoin"`, the
+        landing of a robot leaving because this vehicle is lost
+        (`for_loss`) is not acted on: the vehicle rejoins when it is back
+        (within `rejoin_within_s`; after that it is landed)."""
+        if for_loss and self.settings.on_recovery == "rejoin":
+            return
         self._land.set()
 
-    def rejoined(self) -> None:
-        """The world has taken a `rejoining` vehicle's robot back: it follows the waypoints again."""
+    def rejoined(self) -> bool:
+        """The world takes a `rejoining` vehicle's robot back: it follows the
+        waypoints again. False (and nothing changes) when it is not
+        rejoining any more or a landing has been asked for."""
         with self._lock:
-            if self.phase != "rejoining":
-                return
+            if self.phase != "rejoining" or self._land.is_set():
+                return False
             self.phase, self._phase_since, self._failed = "flying", time.monotonic(), False
+            return True
 
     def landing_confirmed(self) -> bool:
-        """The vehicle acknowledged the landing (or is down, or gone)."""
-        return self._land_acked.is_set() or self.phase in ("landed", "lost") or self._thread is None \
+        """The vehicle acknowledged the landing, or is down, or gone; a lost
+        one once the LAND has gone out to it at least once, unacknowledged."""
+        if self.phase == "lost":
+            return self._blind_land_sent.is_set() or self._thread is None or not self._thread.is_alive()
+        return self._land_acked.is_set() or self.phase == "landed" or self._thread is None \
             or not self._thread.is_alive()
 
     def stop(self, timeout_s: float = 1.0) -> None:
@@ -303,10 +312,14 @@ class MavlinkVehicle:
         a landing asked for (the robot removed, the world closing) goes out
         unacknowledged once a second, for a link that is lost one way only."""
         last_blind = 0.0
+        self._lost_since = time.monotonic()
         while not self._stop.is_set():
             if self._eof:
                 self._reconnect()
                 continue
+            if self.settings.on_recovery == "rejoin" and not self._land.is_set() and \
+                    time.monotonic() - self._lost_since > self.settings.rejoin_within_s:
+                self._land.set()  # not back in time (or heard one way only): it lands
             if self._land.is_set() and time.monotonic() - last_blind >= 1.0:
                 last_blind = time.monotonic()
                 self._send_land()
@@ -325,6 +338,8 @@ class MavlinkVehicle:
                 else:
                     self._set_phase("landed")
                 return
+        if self._land.is_set() and self._conn is not None and not self._eof:
+            self._send_land()  # stopped (the world closing) right after the landing was asked for
 
     def _can_rejoin(self) -> bool:
         """Back as it left: armed, in the air, in the mode that takes camnet's setpoints."""
@@ -728,6 +743,7 @@ class MavlinkVehicle:
 
     def _send_land(self) -> None:
         """LAND, sent once and not waited for (a vehicle that may not hear)."""
+        self._blind_land_sent.set()
         if self._flavor == "px4":
             m = PX4_MODES["LAND"]
             self._conn.mav.command_long_send(self._target_sys, self._target_comp, mav.MAV_CMD_DO_SET_MODE, 0,

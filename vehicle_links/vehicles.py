@@ -39,7 +39,9 @@ class Vehicle(Protocol):
 
     def status(self) -> VehicleStatus | None: ...
 
-    def land(self) -> None: ...
+    def land(self, *, for_loss: bool = False) -> None:
+        """Bring it down; `for_loss`: its robot leaves because this vehicle is lost."""
+        ...
 
     def landing_confirmed(self) -> bool:
         """The vehicle acknowledged a landing (or needs none)."""
@@ -49,8 +51,9 @@ class Vehicle(Protocol):
         """The longest it may take to fly at its start [s wall]; 0: at once."""
         ...
 
-    def rejoined(self) -> None:
-        """Its robot is back in the world after the vehicle was lost (phase `rejoining`)."""
+    def rejoined(self) -> bool:
+        """Its robot is taken back after the vehicle was lost (phase
+        `rejoining`); False when it cannot be (no longer rejoining, or landing)."""
         ...
 
     def close(self) -> None: ...
@@ -93,7 +96,7 @@ class QuadVehicle:
         phase = "flying" if self.ap.armed and not self.ap.landed else "landed"
         return VehicleStatus(phase, self.ap.mode, self.ap.armed, 0.0, p, yaw, t, "", (), self.ap.battery_pct())
 
-    def land(self) -> None:
+    def land(self, *, for_loss: bool = False) -> None:
         self.ap.land()
 
     def landing_confirmed(self) -> bool:
@@ -102,8 +105,8 @@ class QuadVehicle:
     def ready_bound_s(self) -> float:
         return 0.0  # hovering at its start from the first step
 
-    def rejoined(self) -> None:
-        pass  # never lost: in process, nothing between the world and it
+    def rejoined(self) -> bool:
+        return False  # never lost: in process, nothing between the world and it
 
     def close(self) -> None:
         pass
@@ -131,8 +134,8 @@ class LinkedVehicle:
     def status(self) -> VehicleStatus | None:
         return self.link.status()
 
-    def land(self) -> None:
-        self.link.land()
+    def land(self, *, for_loss: bool = False) -> None:
+        self.link.land(for_loss=for_loss)
 
     def landing_confirmed(self) -> bool:
         return self.link.landing_confirmed()
@@ -140,8 +143,8 @@ class LinkedVehicle:
     def ready_bound_s(self) -> float:
         return self.link.settings.sequence_bound_s()
 
-    def rejoined(self) -> None:
-        self.link.rejoined()
+    def rejoined(self) -> bool:
+        return self.link.rejoined()
 
     def close(self) -> None:
         self.link.stop()

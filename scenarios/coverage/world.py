@@ -99,21 +99,23 @@ class World:
         same vehicle. Raises ValueError when every slot has an owner."""
         vehicle = self.departed.get(robot_id)
         st = None if vehicle is None else vehicle.status()
-        if st is None or st.phase != "rejoining" or st.position_enu is None or robot_id in self.bodies:
+        if vehicle is None or st is None or st.phase != "rejoining" or st.position_enu is None:
             return None
+        if robot_id in self.bodies or any(w.id == robot_id for w in self.waiting):
+            raise ValueError(f"a robot {robot_id!r} has joined since")
         robot = self.robot_cfgs[robot_id]
         if len(self.roster.members) + len(self.waiting) >= self.roster.n_slots:
             raise ValueError(f"no free TDMA slot: all {self.roster.n_slots} have owners")
+        if self.roster.free_slot(self.t_s) is None or not vehicle.rejoined():
+            return None  # the slot is still held (asked again later), or the vehicle is landing after all
         slot = self.roster.assign(robot_id, self.t_s, ",".join(robot.controls or []))
-        if slot is None:
-            return None
+        assert slot is not None  # free_slot said so, in this same thread
         pos = np.array(self.cfg.start_state(robot), float)
         pos[:3] = st.position_enu
         if len(pos) >= 4 and st.yaw_enu is not None:
             pos[3] = st.yaw_enu
         self.bodies[robot_id] = Body(pos, pos.copy(), np.array(self.cfg.actuated_mask(robot)), vehicle)
         del self.departed[robot_id]
-        vehicle.rejoined()
         return slot
 
     def add(self, robot: RobotCfg) -> int | None:
@@ -169,16 +171,17 @@ class World:
         body.waypoint_m = np.where(body.actuated, wp[: self.model.state_dim], body.pos_m)
         return True
 
-    def remove(self, robot: str) -> bool:
-        """Take a robot out of the world; its slot comes free after the
-        staleness bound."""
+    def remove(self, robot: str, *, for_loss: bool = False) -> bool:
+        """Take a robot out of the world (`for_loss`: because its vehicle is
+        lost); its slot comes free after the staleness bound."""
         self.roster.release(robot, self.t_s)
         body = self.bodies.pop(robot, None)
         self.waiting = [w for w in self.waiting if w.id != robot]
         if body is not None and body.vehicle is not None:
-            body.vehicle.land()
+            body.vehicle.land(for_loss=for_loss)
             old = self.departed.pop(robot, None)
-            if old is not None:
+            if old is not None:  # an earlier vehicle of the same id: landed, or told to, before its link goes
+                old.land()
                 old.close()
             self.departed[robot] = body.vehicle  # its link lands it; closed with the world
         return body is not None
@@ -343,6 +346,7 @@ class CoverageWorld(WorldBase):
         self.ticks = int(round(cfg.run.duration_s / cfg.world.dt_s)) + 1  # t = 0 to the duration, both ends
         self.roster = self.world.roster
         self.seen: dict[str, tuple[str, str, bool]] = {}  # vehicle -> (phase, mode, armed) last reported
+        self.lost: set[str] = set()  # robots leaving because their vehicle is lost (a rejoin may bring them back)
 
     @property
     def t_s(self) -> float:
@@ -387,8 +391,9 @@ class CoverageWorld(WorldBase):
         out = []
         if any(w.id == robot for w in self.world.waiting):
             out.append(Notice("refused", robot, f"{why} while waiting for a TDMA slot"))
-        if self.world.remove(robot):
+        if self.world.remove(robot, for_loss=robot in self.lost):
             out.append(Notice("left", robot, why))
+        self.lost.discard(robot)
         return out
 
     def add(self, robot: str, args: list[str]) -> list[Notice]:
@@ -427,6 +432,8 @@ class CoverageWorld(WorldBase):
                 notices.append(Notice("vehicle", rid, detail + (f": {st.error}" if st.error else "")))
             if (st.phase in ("lost", "failed") or st.failed) and rid in present:
                 leaving.append((rid, f"vehicle {st.phase}: {st.error}"))
+                if st.phase == "lost":
+                    self.lost.add(rid)
         return notices, leaving
 
     def _pending(self) -> dict[str, VehicleStatus]:

@@ -380,6 +380,27 @@ def test_a_removed_robots_vehicle_lost_one_way_is_still_told_to_land(endpoint, t
         relay.close()
 
 
+def test_a_lost_vehicle_is_told_to_land_when_the_world_closes(endpoint, tmp_path):
+    """The world closing lands what it flies, a lost vehicle too: its
+    landing counts as confirmed only once the LAND has gone out to it, so
+    the world's close waits for that before it stops the link."""
+    url, proc = endpoint()
+    v = link(url, gcs_failsafe="ignore")  # no failsafe to land it: only camnet's LAND can
+    try:
+        wait_phase(v, ("flying",), 30)
+        proc.send_signal(signal.SIGSTOP)
+        wait_phase(v, ("lost",), 5)
+        v.land()  # World.close: land, at most 1 s for the confirmations, then stop
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline and not v.landing_confirmed():
+            time.sleep(0.02)
+        assert v.landing_confirmed()
+    finally:
+        v.stop()
+        proc.send_signal(signal.SIGCONT)
+    wait_log(next(tmp_path.glob("endpoint*.log")), "Land complete", 15)
+
+
 def test_gcs_failsafe_required_refuses_a_vehicle_whose_failsafe_is_off(endpoint):
     url, _ = endpoint()
     v = link(url, gcs_failsafe="require")
@@ -409,7 +430,7 @@ def test_a_lost_vehicle_that_comes_back_rejoins_when_the_config_says_so(endpoint
         wait_phase(v, ("flying",), 30)
         proc.send_signal(signal.SIGSTOP)
         wait_phase(v, ("lost",), 5)
-        v.land()  # the world removing the lost robot
+        v.land(for_loss=True)  # the world removing the robot because its vehicle is lost
         time.sleep(1.0)
         proc.send_signal(signal.SIGCONT)
         wait_phase(v, ("rejoining",), 10)
@@ -418,8 +439,7 @@ def test_a_lost_vehicle_that_comes_back_rejoins_when_the_config_says_so(endpoint
         st = v.status()
         assert st.mode == "GUIDED" and st.armed and st.position_enu == pytest.approx(held, abs=0.1)
         assert st.position_enu[2] > 0.5 and "heard again" in st.error
-        v.rejoined()
-        assert v.status().phase == "flying" and not v.status().failed
+        assert v.rejoined() and v.status().phase == "flying" and not v.status().failed
         v.set_waypoint([1.5, 2.5, 1.2])
         deadline = time.monotonic() + 10
         while time.monotonic() < deadline and abs(v.status().position_enu[0] - 1.5) > 0.1:

@@ -257,7 +257,7 @@ class StuckVehicle:
 
         return VehicleStatus("waiting until ready", "STABILIZE", False, 0.5, None, None, None, "", ())
 
-    def land(self) -> None:
+    def land(self, *, for_loss: bool = False) -> None:
         self.landed = True
 
     def landing_confirmed(self) -> bool:
@@ -298,13 +298,16 @@ class ComingBackVehicle(StuckVehicle):
         return VehicleStatus(self.phase, "GUIDED", True, 0.1, self.at.copy(), 0.3, None, "", (),
                              failed=self.phase == "lost")
 
-    def land(self) -> None:
-        if self.phase != "lost":  # as the link with on_recovery = "rejoin": leaving for the loss lands nothing
+    def land(self, *, for_loss: bool = False) -> None:
+        if not for_loss:  # as the link with on_recovery = "rejoin": leaving for the loss lands nothing
             self.landed = True
 
-    def rejoined(self) -> None:
+    def rejoined(self) -> bool:
+        if self.landed or self.phase != "rejoining":
+            return False
         self.rejoins += 1
         self.phase = "flying"
+        return True
 
 
 def test_a_lost_vehicle_back_in_the_air_rejoins_where_it_is_or_lands_when_no_slot_is_free():
@@ -346,3 +349,13 @@ def test_a_lost_vehicle_back_in_the_air_rejoins_where_it_is_or_lands_when_no_slo
     refused = [n for n in side.watch()[0] if n.robot == "r3"]
     assert refused and refused[0].action == "refused" and "no free TDMA slot" in refused[0].detail
     assert fleet["r3"].landed and "r3" not in side.robots
+
+    # a vehicle that is back but told to land meanwhile (the world closing, a removal) is not taken back
+    fleet["r1"].phase = "lost"
+    side.remove("r1", side.watch()[1][0][1])
+    while side.t_s < 3 * cfg.mesh.staleness_s + 1.0:
+        side.advance()
+    fleet["r1"].phase = "rejoining"
+    fleet["r1"].land()
+    assert not [n for n in side.watch()[0] if n.robot == "r1" and n.action == "added"] and "r1" not in side.robots
+    assert side.roster.slot_of("r1") is None, "no slot taken for a vehicle that is landing"
