@@ -114,10 +114,14 @@ class AgentProcess:
         return None
 
     def on_ctl(self, msg: wire.Message) -> str | None:
+        """A removal of this robot ends the process; a link change is
+        carried out when it comes from the world (which checked it) or its
+        [[events]], never straight from `camnet inject`."""
         b = msg.body
         if b["action"] == "remove" and b["robot"] == self.robot_id:
             return "removed from the world"
-        self.robot.node.apply_ctl(b["action"], b["robot"], b["args"])
+        if msg.src in ("world", "scenario"):
+            self.robot.node.apply_ctl(b["action"], b["robot"], b["args"])
         return None
 
     def on_clock(self, msg: wire.Message) -> str | None:

@@ -124,7 +124,7 @@ def _sim(a: argparse.Namespace) -> int:
 
 
 def _inject(a: argparse.Namespace) -> int:
-    from camnet.inject import inject
+    from camnet.inject import NoAnswer, inject
 
     if a.action == "partition" and a.robot:
         a.args = [a.robot, *a.args]
@@ -135,7 +135,11 @@ def _inject(a: argparse.Namespace) -> int:
         a.args = [f"at={a.at}"] + ([f"controls={a.controls}"] if a.controls else [])
     elif a.at is not None or a.controls is not None:
         raise ValueError("--at and --controls go with add")
-    answer = inject(a.run_id, a.action, a.robot, a.args, runs_root=a.runs_dir)
+    try:
+        answer = inject(a.run_id, a.action, a.robot, a.args, runs_root=a.runs_dir)
+    except NoAnswer as err:
+        print(f"camnet: {err}", file=sys.stderr)
+        return 1
     if answer.refused:
         print(f"camnet: run {a.run_id} refused {a.action} {a.robot}: {answer.detail}".replace("  ", " "),
               file=sys.stderr)

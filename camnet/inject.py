@@ -34,6 +34,10 @@ REACH_TIMEOUT_MS = 2000  # a live router on a loaded machine answers well within
 ANSWER_TIMEOUT_S = 5.0  # the world answers at its next tick; the launcher within its 0.1 s loop
 
 
+class NoAnswer(Exception):
+    """The request went out, but no answer came: the run may be gone or too busy."""
+
+
 @dataclass(frozen=True)
 class Answer:
     """What the run said to a request: who answered, the action it reports
@@ -56,8 +60,8 @@ class Answer:
 def inject(run_id: str, action: str, robot: str, args: list[str], *, runs_root: Path = Path("runs"),
            answer_timeout_s: float = ANSWER_TIMEOUT_S) -> Answer:
     """Send the request and wait for the run's answer. Raises ValueError when
-    the request is malformed, the run is not a `camnet up`, its router does
-    not answer, or no answer comes within `answer_timeout_s`."""
+    the request is malformed, the run is not a `camnet up` or its router
+    does not answer; NoAnswer when no answer comes within `answer_timeout_s`."""
     if action not in ACTIONS:
         raise ValueError(f"unknown action {action!r}; one of {', '.join(ACTIONS)}")
     run_dir = find_run_dir(run_id, runs_root)
@@ -97,5 +101,5 @@ def _answer(answers: queue.Queue[bytes], request: str, timeout_s: float, run_id:
         if msg is not None and msg.body["request"] == request and msg.src in ("world", "launcher"):
             b = msg.body
             return Answer(msg.src, b["action"], b["robot"], b["detail"])
-    raise ValueError(f"no answer from run {run_id} within {timeout_s:.0f} s: its world or launcher is gone, "
-                     "or too busy to answer (the request may still be carried out)")
+    raise NoAnswer(f"no answer from run {run_id} within {timeout_s:.0f} s: its world or launcher is gone, "
+                   "or too busy to answer (the request may still be carried out)")

@@ -50,8 +50,6 @@ STOP_GRACE_S = 1.5  # per group; three groups stay inside the 5 s bound
 PROGRESS_S = 10.0  # how often the terminal hears how the run goes [s wall]
 
 
-
-
 ANSI_ESCAPE = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
 
 

@@ -40,7 +40,7 @@ def describe(run_dir: Path) -> dict[str, str]:
         info = {}
     try:
         row["scenario"] = str(tomllib.loads((run_dir / "config.toml").read_text()).get("scenario", "?"))
-    except (OSError, tomllib.TOMLDecodeError):
+    except (OSError, ValueError):  # unreadable, not UTF-8, not TOML
         pass
     summary_path = run_dir / "summary.json"
     if summary_path.exists():

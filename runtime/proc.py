@@ -54,7 +54,6 @@ def stop_event(death_signal: int = signal.SIGTERM) -> threading.Event:
 NOTE = 25  # between INFO and WARNING: what `camnet -q` still shows (where to look, how the run ended)
 logging.addLevelName(NOTE, "NOTE")
 LOG_LEVEL_ENV = "CAMNET_LOG_LEVEL"  # DEBUG, INFO (default) or WARNING: `camnet -v` / `-q`, inherited by every child
-LOG_FILE_ENV = "CAMNET_LOG_FILE"  # `camnet --log-file PATH`: the camnet command's own log, copied there
 
 
 class _Format(logging.Formatter):

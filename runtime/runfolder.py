@@ -40,6 +40,9 @@ def provenance(run_dir: Path, version: str) -> dict[str, Any]:
     dirty: bool | None = None
     try:
         git = ["git", "-C", str(source)]
+        # this very file tracked: camnet runs from a checkout (not from a wheel in a .venv inside some repository)
+        subprocess.run([*git, "ls-files", "--error-unmatch", Path(__file__).name], capture_output=True, timeout=5,
+                       check=True)
         commit = subprocess.run([*git, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
                                 check=True).stdout.strip() or None
         dirty = bool(subprocess.run([*git, "status", "--porcelain", "--untracked-files=no"], capture_output=True,

@@ -115,6 +115,11 @@ class WorldSide(Protocol):
         """The robots in the world now."""
         ...
 
+    @property
+    def joining(self) -> list[str]:
+        """Robots added that wait for a TDMA slot (a removal cancels the wait)."""
+        ...
+
     def start(self) -> Observation:
         """What goes out before the first tick (stepped: the first readings)."""
         ...
@@ -179,6 +184,10 @@ class WorldBase:
 
     lockstep = False
     roster: Roster | None = None
+
+    @property
+    def joining(self) -> list[str]:
+        return []
 
     @property
     def t_s(self) -> float:

@@ -126,7 +126,7 @@ class LinkSettings:
         takeoff_point = self.frame.to_enu(np.array([0.0, 0.0, -self.takeoff_alt_m]))
         reach = 0.0 if self.start_enu is None else \
             self.reach_timeout_s(float(np.linalg.norm(np.asarray(self.start_enu) - takeoff_point)))
-        one = 3.0 * self.ready_timeout_s + 8 * command + mode + arm + command + self.ready_timeout_s + reach
+        one = 3.0 * self.ready_timeout_s + 9 * command + mode + arm + command + self.ready_timeout_s + reach
         rounds = self.retries if self.on_failure == "retry" else 1
         return rounds * one + (rounds - 1) * 2.0
 
@@ -594,6 +594,11 @@ class MavlinkVehicle:
         if policy == "ignore":
             return
         name, land, timeout_name = GCS_FAILSAFE.get(self._flavor, GCS_FAILSAFE["ardupilot"])
+        if self._flavor == "ardupilot":
+            mygcs = self._param("SYSID_MYGCS")
+            if mygcs is not None and int(mygcs) != 255:
+                self._note(f"camnet: SYSID_MYGCS = {int(mygcs)}: the vehicle's GCS failsafe watches system "
+                           f"{int(mygcs)}, not camnet (255); set SYSID_MYGCS = 255 for it to land if camnet stops")
         value = self._param(name)
         if value is None:
             if policy == "require":

@@ -100,8 +100,8 @@ class WorldProcess:
         world as it is now, carried out (remove, add) or left to the agents
         (link changes), and answered with an event that repeats the
         request's id; kill and freeze are the launcher's to answer."""
-        if msg.src == "scenario":
-            return  # the world's own [[events]] were done in `execute`
+        if msg.src in ("scenario", NAME):
+            return  # the world's own [[events]] (done in `execute`), and the link changes it passed on
         b = msg.body
         action, robot, args, request = b["action"], b["robot"], b["args"], b["request"]
         if action in ("kill", "freeze"):
@@ -109,7 +109,8 @@ class WorldProcess:
         try:
             self.cfg.check_request(action, robot, args)
             if action != "add":
-                self.cfg.check_request_robots(action, robot, args, self.side.robots)
+                known = self.side.robots + (self.side.joining if action == "remove" else [])
+                self.cfg.check_request_robots(action, robot, args, known)
         except ValueError as err:
             self.answer(request, "refused", robot, str(err))
             return
@@ -117,7 +118,9 @@ class WorldProcess:
             self.notify(self.side.remove(robot, "removed"), request)
         elif action == "add":
             self.notify(self.side.add(robot, args), request)
-        else:
+        else:  # a link change: the agents carry out the world's copy, so a refused one is never done
+            self.pub["ctl"].put(wire.encode("ctl", NAME, self.side.t_s, action=action, robot=robot, args=args,
+                                            request=request))
             what = " ".join(part for part in (action, robot, *args) if part)
             self.answer(request, "accepted", robot, f"{what}: done by every agent's link emulator")
 

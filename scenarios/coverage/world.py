@@ -356,6 +356,10 @@ class CoverageWorld(WorldBase):
     def robots(self) -> list[str]:
         return self.world.present
 
+    @property
+    def joining(self) -> list[str]:
+        return [w.id for w in self.world.waiting]
+
     def _rejoined(self, robot: str) -> Notice:
         at = ", ".join(f"{v:.2f}" for v in self.world.bodies[robot].pos_m[:3])
         slot = self.roster.slot_of(robot)

@@ -81,4 +81,4 @@ def test_a_run_that_cannot_keep_up_says_so_and_what_to_do(start):
 
     waited = start("--duration", "4", "--set", "run.time_scale=10", "--set", "tracking.lockstep=true", config=CONFIG)
     assert waited.finish(timeout_s=90) == 0, waited.output
-    assert "warning" not in waited.output
+    assert "controls came late" not in waited.output and "0 late replies" in waited.output

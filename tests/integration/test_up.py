@@ -219,14 +219,14 @@ def test_web_viewer_ports_a_taken_web_port_and_a_fixed_grpc_port(start):
     web = taken.getsockname()[1]
     try:
         grpc = first_free_port(web + 40)
-        served = first_free_port(web + 1)  # what the launcher will take
         run = start("--duration", "20", "--web", "--web-port", str(web), "--grpc-port", str(grpc))
         run.wait_for(lambda: run.started(), 30, "the world clock to start")
-        run.wait_for(lambda: not loopback_port_free(served), 15, f"the web viewer on {served}")
         assert run.finish(timeout_s=60) == 0, run.output
         said = run.output.splitlines()
-        note = f"web port {web} is taken on 127.0.0.1: using {served}"
-        moved = next(k for k, line in enumerate(said) if note in line)
+        moved = next(k for k, line in enumerate(said) if f"web port {web} is taken on 127.0.0.1: using " in line)
+        served = int(said[moved].rsplit(" ", 1)[1])
+        assert served > web and f"Hosting a web-viewer at http://127.0.0.1:{served}" in \
+            (run.run_dir / "logs" / "web_viewer.log").read_text(), "the viewer served on the port it said"
         url = next(k for k, line in enumerate(said) if "web viewer: open http://127.0.0.1:" in line)
         assert moved < url and f"127.0.0.1:{served}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}%2Fproxy" in said[url]
         assert "\x1b[" not in run.output

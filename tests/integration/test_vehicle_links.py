@@ -410,11 +410,13 @@ def test_gcs_failsafe_required_refuses_a_vehicle_whose_failsafe_is_off(endpoint)
         assert "FS_GCS_ENABLE = 0" in st.error and "set FS_GCS_ENABLE = 5" in st.error and not st.armed
     finally:
         v.stop()
-    url, _ = endpoint("--param", "FS_GCS_ENABLE=1")  # on (RTL): left as the user set it
+    url, _ = endpoint("--param", "FS_GCS_ENABLE=1", "--param", "SYSID_MYGCS=200")  # on (RTL): left as set
     v = link(url, gcs_failsafe="require")
     try:
         wait_phase(v, ("flying",), 30)
         assert not any("set FS_GCS_ENABLE" in t for t in v.status().texts)
+        assert any("SYSID_MYGCS = 200: the vehicle's GCS failsafe watches system 200, not camnet" in t
+                   for t in v.status().texts), v.status().texts
     finally:
         v.stop()
 

@@ -7,10 +7,12 @@ from __future__ import annotations
 
 import json
 import os
+import queue
 import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 import urllib.error
 import urllib.request
@@ -33,10 +35,15 @@ def test_view_serves_the_recording_as_a_file(tmp_path):
     cmd = [sys.executable, "-m", "camnet", "view", run_dir.name, "--web", "--runs-dir", str(tmp_path)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     try:
+        lines: queue.Queue[str] = queue.Queue()  # read on a thread: the wait never blocks past its deadline
+        threading.Thread(target=lambda: [lines.put(line) for line in proc.stdout], daemon=True).start()
         url = None
         deadline = time.monotonic() + 30
         while url is None and time.monotonic() < deadline:
-            m = re.search(r"open (http://127\.0\.0\.1:\d+/\S+)", proc.stdout.readline())
+            try:
+                m = re.search(r"open (http://127\.0\.0\.1:\d+/\S+)", lines.get(timeout=1.0))
+            except queue.Empty:
+                continue
             url = m.group(1) if m else None
         assert url is not None, "camnet view printed no URL"
         source = parse_qs(urlparse(url).query)["url"][0]
