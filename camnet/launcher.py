@@ -37,6 +37,7 @@ from camnet.runtime.bus import (
     endpoint_host_port,
     first_free_port,
     free_loopback_endpoint,
+    free_loopback_port,
     loopback_port_free,
     session_config,
 )
@@ -106,7 +107,7 @@ class Launcher:
         if self.grpc_port is not None and not loopback_port_free(self.grpc_port):
             raise RuntimeError(f"--grpc-port {self.grpc_port} is taken on 127.0.0.1: give another, or leave it out "
                                "for a free one")
-        grpc_port = self.grpc_port if self.grpc_port is not None else endpoint_host_port(free_loopback_endpoint())[1]
+        grpc_port = self.grpc_port if self.grpc_port is not None else free_loopback_port()
         if self.web_port is not None:
             port = first_free_port(self.web_port)
             if port is None or port == grpc_port:

@@ -22,7 +22,7 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from urllib.parse import quote
 
-from camnet.runtime.bus import endpoint_host_port, free_loopback_endpoint
+from camnet.runtime.bus import free_loopback_port as free_port
 from camnet.runtime.runfolder import find_run_dir
 
 
@@ -34,10 +34,6 @@ def rerun_binary() -> str:
 
 def has_display() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-
-
-def free_port() -> int:
-    return endpoint_host_port(free_loopback_endpoint())[1]
 
 
 def viewer_url(web_port: int, grpc_port: int) -> str:

@@ -45,12 +45,16 @@ def open_client(endpoint: str, lease_ms: int) -> zenoh.Session:
     return zenoh.open(session_config(mode="client", endpoint=endpoint, lease_ms=lease_ms))
 
 
-def free_loopback_endpoint() -> str:
-    """A TCP endpoint on 127.0.0.1 with a port the kernel just handed out."""
+def free_loopback_port() -> int:
+    """A TCP port on 127.0.0.1 that the kernel just handed out."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    return f"tcp/127.0.0.1:{port}"
+        return int(s.getsockname()[1])
+
+
+def free_loopback_endpoint() -> str:
+    """A TCP endpoint on 127.0.0.1 with a port the kernel just handed out."""
+    return f"tcp/127.0.0.1:{free_loopback_port()}"
 
 
 def loopback_port_free(port: int) -> bool:

@@ -557,18 +557,24 @@ class MavlinkVehicle:
                        "ArduPilot accepts unsigned messages on")
         return "".join(f"; {h}" for h in out)
 
-    def _param(self, name: str) -> float | None:
-        """A parameter's value (PARAM_REQUEST_READ, retried), or None when the
-        vehicle does not answer for it."""
+    def _param_exchange(self, name: str, send, wanted: float | None = None) -> float | None:  # type: ignore[no-untyped-def]
+        """`send()` (a PARAM_REQUEST_READ or PARAM_SET for `name`) until the
+        vehicle's PARAM_VALUE for it comes (holding `wanted`, if given),
+        `retries` times at most; its value, or None."""
         for _ in range(self.settings.retries):
             self._params.pop(name, None)
-            self._conn.mav.param_request_read_send(self._target_sys, self._target_comp, name.encode(), -1)
+            send()
             deadline = time.monotonic() + self.settings.command_timeout_s
             while time.monotonic() < deadline and name not in self._params and not self._stop.is_set():
                 self._pump(0.05)
-            if name in self._params:
+            if name in self._params and (wanted is None or self._params[name][0] == wanted):
                 return self._params[name][0]
         return None
+
+    def _param(self, name: str) -> float | None:
+        """A parameter's value, or None when the vehicle does not answer for it."""
+        return self._param_exchange(name, lambda: self._conn.mav.param_request_read_send(
+            self._target_sys, self._target_comp, name.encode(), -1))
 
     def _set_param(self, name: str, value: float) -> bool:
         """PARAM_SET until the vehicle's PARAM_VALUE echoes `value` (an
@@ -577,15 +583,8 @@ class MavlinkVehicle:
         wire_value = float(value)
         if self._flavor == "px4" and ptype in INT_PARAM_TYPES:
             wire_value = struct.unpack("<f", struct.pack("<i", int(value)))[0]
-        for _ in range(self.settings.retries):
-            self._params.pop(name, None)
-            self._conn.mav.param_set_send(self._target_sys, self._target_comp, name.encode(), wire_value, ptype)
-            deadline = time.monotonic() + self.settings.command_timeout_s
-            while time.monotonic() < deadline and name not in self._params and not self._stop.is_set():
-                self._pump(0.05)
-            if name in self._params and self._params[name][0] == float(value):
-                return True
-        return False
+        return self._param_exchange(name, lambda: self._conn.mav.param_set_send(
+            self._target_sys, self._target_comp, name.encode(), wire_value, ptype), wanted=float(value)) is not None
 
     def _check_gcs_failsafe(self) -> None:
         """Before arming: the autopilot's ground-station failsafe lands the
@@ -623,14 +622,19 @@ class MavlinkVehicle:
             self._texts.append(text)
             self._text_times.append(time.monotonic())
 
+    def _mode_params(self, name: str) -> tuple[int, int, int]:
+        """MAV_CMD_DO_SET_MODE's params 1-3 for a mode: ArduPilot's custom mode
+        number, or PX4's main and sub mode."""
+        if self._flavor == "px4":
+            m = PX4_MODES[name]
+            return mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, (m >> 16) & 0xFF, (m >> 24) & 0xFF
+        return mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUPILOT_MODES[name] & 0xFFFF, 0
+
     def _set_mode(self, name: str) -> None:
         """Request a mode, confirm it in two successive HEARTBEATs, request
         again when the vehicle reverted it."""
-        table = PX4_MODES if self._flavor == "px4" else ARDUPILOT_MODES
         for _ in range(self.settings.retries):
-            result = self._command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                                   table[name] & 0xFFFF if self._flavor != "px4" else (table[name] >> 16) & 0xFF,
-                                   (table[name] >> 24) & 0xFF if self._flavor == "px4" else 0)
+            result = self._command(mav.MAV_CMD_DO_SET_MODE, *self._mode_params(name))
             if result != mav.MAV_RESULT_ACCEPTED:
                 self._sleep(1.0)
                 continue
@@ -750,10 +754,8 @@ class MavlinkVehicle:
         """LAND, sent once and not waited for (a vehicle that may not hear)."""
         self._blind_land_sent.set()
         if self._flavor == "px4":
-            m = PX4_MODES["LAND"]
             self._conn.mav.command_long_send(self._target_sys, self._target_comp, mav.MAV_CMD_DO_SET_MODE, 0,
-                                             mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, (m >> 16) & 0xFF,
-                                             (m >> 24) & 0xFF, 0, 0, 0, 0)
+                                             *self._mode_params("LAND"), 0, 0, 0, 0)
         else:
             self._conn.mav.command_long_send(self._target_sys, self._target_comp, mav.MAV_CMD_NAV_LAND, 0,
                                              0, 0, 0, 0, 0, 0, 0)

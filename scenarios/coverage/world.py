@@ -104,8 +104,7 @@ class World:
         if robot_id in self.bodies or any(w.id == robot_id for w in self.waiting):
             raise ValueError(f"a robot {robot_id!r} has joined since")
         robot = self.robot_cfgs[robot_id]
-        if len(self.roster.members) + len(self.waiting) >= self.roster.n_slots:
-            raise ValueError(f"no free TDMA slot: all {self.roster.n_slots} have owners")
+        self._check_a_slot_can_come_free()
         if self.roster.free_slot(self.t_s) is None or not vehicle.rejoined():
             return None  # the slot is still held (asked again later), or the vehicle is landing after all
         slot = self.roster.assign(robot_id, self.t_s, ",".join(robot.controls or []))
@@ -126,9 +125,7 @@ class World:
         self.cfg.check_robot(robot)
         if robot.id in self.bodies or any(w.id == robot.id for w in self.waiting):
             raise ValueError(f"robot {robot.id!r} is already in the world")
-        if len(self.roster.members) + len(self.waiting) >= self.roster.n_slots:
-            raise ValueError(f"no free TDMA slot: all {self.roster.n_slots} have owners (start the run with "
-                             f"--set mesh.slots={self.roster.n_slots + 1} or more to leave room for joins)")
+        self._check_a_slot_can_come_free()
         slot = self.roster.assign(robot.id, self.t_s, ",".join(robot.controls or []))
         if slot is None:
             self.waiting.append(robot)
@@ -139,6 +136,12 @@ class World:
             self.roster.release(robot.id, self.t_s)
             raise
         return slot
+
+    def _check_a_slot_can_come_free(self) -> None:
+        """Raise ValueError when every slot has an owner, or one waiting for it."""
+        if len(self.roster.members) + len(self.waiting) >= self.roster.n_slots:
+            raise ValueError(f"no free TDMA slot: all {self.roster.n_slots} have owners (start the run with "
+                             f"--set mesh.slots={self.roster.n_slots + 1} or more to leave room for joins)")
 
     def admit_waiting(self) -> list[tuple[RobotCfg, int]]:
         """Robots that were waiting and now have a slot."""
