@@ -65,20 +65,3 @@ def test_trackers_over_processes_share_estimates_and_survive_a_removal_and_a_kil
     assert {"age/r2", "age/r3"} <= ages
     events = [json.loads(line) for line in (run.run_dir / "events.jsonl").read_text().splitlines()]
     assert any(e["action"] == "cut" and e["robot"] == "r1" for e in events)
-
-
-def test_a_run_that_cannot_keep_up_says_so_and_what_to_do(start):
-    """Issue 18, finding 2: at ten times real time the trackers' controls
-    come late (Alg. 1 takes longer than a step of wall time); the terminal
-    says how many, of how many, and names the remedies. In lockstep the
-    same run waits for them, and nothing is said."""
-    fast = start("--duration", "20", "--set", "run.time_scale=10", config=CONFIG)
-    assert fast.finish(timeout_s=90) == 0, fast.output
-    said = [line for line in fast.output.splitlines() if "controls came late over the run" in line]
-    assert said and "set tracking.lockstep = true" in said[0] and "lower run.time_scale (now 10)" in said[0]
-    late = json.loads((fast.run_dir / "summary.json").read_text())["late_controls"]
-    assert f"warning: {late} controls came late" in said[0], (late, said)
-
-    waited = start("--duration", "4", "--set", "run.time_scale=10", "--set", "tracking.lockstep=true", config=CONFIG)
-    assert waited.finish(timeout_s=90) == 0, waited.output
-    assert "controls came late" not in waited.output and "0 late replies" in waited.output

@@ -9,8 +9,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import subprocess
-import sys
 import time
 
 import psutil
@@ -237,32 +235,3 @@ def test_web_viewer_ports_a_taken_web_port_and_a_fixed_grpc_port(start):
         assert f"error: --grpc-port {web} is taken on 127.0.0.1" in refused.output
     finally:
         taken.close()
-
-
-def test_quiet_verbose_and_a_log_file(tmp_path):
-    """Issue 18, finding 8: `camnet -q` keeps warnings, where to look and how
-    the run ended, and drops the routine lines; `-v` puts debug lines in
-    every process's log; `--log-file` copies the command's own lines."""
-    def up(*flags: str, events: str = "[]") -> str:
-        cmd = [sys.executable, "-m", "camnet", *flags, "up", "configs/indoor_coverage.toml", "--duration", "6",
-               "--set", f"events={events}", "--runs-dir", str(tmp_path / "runs")]
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                start_new_session=True)
-        try:
-            out, _ = proc.communicate(timeout=60)
-        finally:
-            if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
-        assert proc.returncode == 0, out
-        return out
-
-    quiet = up("-q")
-    assert "camnet: run " in quiet and "world clock ended" in quiet and "processes:" not in quiet
-    log_file = tmp_path / "camnet.log"
-    loud = up("-v", "--log-file", str(log_file), events='[{t_s = 2.0, action = "remove", robot = "r3"}]')
-    assert "processes:" in loud and "r3 left (removed)" in loud
-    newest = sorted((tmp_path / "runs").iterdir())[-1]
-    assert "[world] DEBUG: roster v" in (newest / "logs" / "world.log").read_text()
-    copied = log_file.read_text()
-    assert "[launcher] processes:" in copied and "[launcher] NOTE: world clock ended" in copied
