@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-fast test-long bench browser clean
+.PHONY: demo test test-fast test-long mutate bench bench-campaign browser clean
 
 # Two pytest workers per tier (this machine's two cores), one BLAS thread each.
 WORKERS ?= 2
@@ -62,18 +62,31 @@ browser:
 test: $(STAMP)
 	$(BIN)/ruff check .
 	mkdir -p .pytest_tmp
-	$(PYTEST) -p no:cacheprovider --dist worksteal --durations=5 --basetemp=.pytest_tmp/compute tests/unit tests/sim \
-	    tests/integration/test_install.py
-	$(PYTEST) --durations=5 --basetemp=.pytest_tmp/processes tests/integration --ignore=tests/integration/test_install.py
+	$(PYTEST) -p no:cacheprovider --dist worksteal --durations=5 --basetemp=.pytest_tmp/compute -m "not long" \
+	    tests/unit tests/sim
+	$(PYTEST) --durations=5 --basetemp=.pytest_tmp/processes -m "not long" tests/integration
 
 test-fast: $(STAMP)
 	$(PYTEST) tests/unit
 
 test-long: $(STAMP) browser
 	$(PYTEST) tests/experiments
+	$(PYTEST) -m long tests/unit tests/sim tests/integration
+
+# One-line mutants of the core modules against the tests that claim to
+# catch them (tests/mutation/mutants.toml; about 11 minutes here). Not part
+# of make test; its report goes into docs/testing.md with MUTATE_ARGS=--docs.
+MUTATE_ARGS ?=
+mutate: $(STAMP)
+	$(BIN)/python tests/mutation/run.py $(MUTATE_ARGS)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_backbone.py
+
+# The 100-fault campaign of issue 21 (about 20 minutes): its figures go to
+# docs/performance.md and docs/experiments/campaign.png.
+bench-campaign: $(STAMP)
+	$(BIN)/python benchmarks/bench_campaign.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .pytest_tmp

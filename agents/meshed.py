@@ -12,8 +12,8 @@ from camnet.runtime.sides import TickOutput
 class Meshed:
     node: MeshNode
 
-    def on_air(self, t_s: float, data: bytes) -> None:
-        self.node.receive(t_s, data)
+    def on_air(self, t_s: float, data: bytes, sender: str = "") -> None:
+        self.node.receive(t_s, data, sender)
 
     def on_roster(self, version: int, slots: list[str]) -> None:
         self.node.set_roster(version, slots)

@@ -24,7 +24,7 @@ from camnet.mesh.clock import ClockSync
 from camnet.mesh.roster import slots_from_body
 from camnet.runtime.bus import Keys
 from camnet.runtime.config import Team
-from camnet.runtime.proc import Guard, log, subscribe_into
+from camnet.runtime.proc import Guard, Inbox, log, subscribe_into, subscribe_stamped
 from camnet.runtime.scenario import Scenario
 from camnet.runtime.sides import RobotSide
 
@@ -49,13 +49,13 @@ class AgentProcess:
         self.drops = robot.node.stats.wire_drops
         self.guard = Guard(self.name, self.drops)
         keys = Keys(run_id)
-        self.inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
+        self.inbox = Inbox(self.drops)
         self.air_pub = session.declare_publisher(keys.air(robot_id), congestion_control=zenoh.CongestionControl.DROP)
         self.cmd_pub = session.declare_publisher(keys.cmd(robot_id))
         self.tel_pub = session.declare_publisher(keys.telemetry(robot_id))
-        self.event_pub = session.declare_publisher(keys.event)
+        self.event_pub = session.declare_publisher(keys.exit(robot_id))
         self.subs = [
-            subscribe_into(session, keys.clock, self.inbox, "clock"),
+            subscribe_stamped(session, keys.clock, self.inbox, "clock"),
             subscribe_into(session, keys.sense(robot_id), self.inbox, self.sense_kind),
             subscribe_into(session, keys.air_all, self.inbox, "air"),
             subscribe_into(session, keys.ctl, self.inbox, "ctl"),
@@ -65,7 +65,10 @@ class AgentProcess:
         # Clock messages are sync beacons; between them the loop extrapolates the
         # world clock (at most two world ticks past the last beacon, then it waits
         # for the world) and wakes at the robot's next slot, delivery or control step.
-        self.clock = ClockSync(time_scale=cfg.run.time_scale, max_ahead_s=2 * cfg.tick_s)
+        # A beacon held up longer than that cap on its way is dropped (mesh.clock).
+        ahead_s = 2 * cfg.tick_s
+        self.clock = ClockSync(time_scale=cfg.run.time_scale, max_ahead_s=ahead_s,
+                               stale_after_s=ahead_s / cfg.run.time_scale)
         self.now_s = 0.0  # world time of the last tick; never goes back
 
     # --- messages in, one method per kind; each returns why to exit, if it should
@@ -78,14 +81,16 @@ class AgentProcess:
             return None
         if tag == self.sense_kind:
             return self.on_sense(msg)
-        return {"roster": self.on_roster, "ctl": self.on_ctl, "clock": self.on_clock}[tag](msg)
+        if tag == "clock":
+            return self.on_clock(msg, float(key))
+        return {"roster": self.on_roster, "ctl": self.on_ctl}[tag](msg)
 
     def on_air(self, key: str, data: bytes) -> str | None:
         est = self.clock.now(time.monotonic())
         if est is None:
             self.drops.count("before_clock")  # no world time yet to judge the frame by
         elif not key.endswith("/" + self.robot_id):
-            self.robot.on_air(max(est, self.now_s), data)
+            self.robot.on_air(max(est, self.now_s), data, key.rsplit("/", 1)[-1])
         return None
 
     def on_sense(self, msg: wire.Message) -> str | None:
@@ -110,6 +115,8 @@ class AgentProcess:
         before = self.robot.node.slot
         self.robot.on_roster(msg.body["version"], slots_from_body(msg.body))
         if self.robot.node.slot != before:
+            if before >= 0 and self.robot.node.slot < 0:  # the world took it out (lost, say after a long stall)
+                return "no longer in the world's roster"
             log(self.name, f"t={msg.t_s:.2f}s slot {self.robot.node.slot} of {self.cfg.n_slots}")
         return None
 
@@ -124,10 +131,11 @@ class AgentProcess:
             self.robot.node.apply_ctl(b["action"], b["robot"], b["args"])
         return None
 
-    def on_clock(self, msg: wire.Message) -> str | None:
+    def on_clock(self, msg: wire.Message, arrived: float) -> str | None:
         if not msg.body["running"]:
             return "world clock stopped"
-        self.clock.beacon(msg.t_s, time.monotonic())
+        if not self.clock.beacon(msg.t_s, arrived, msg.body["sent_mono_s"]):
+            self.drops.count("stale_beacon")  # held up on its way (this process was stopped): not the time now
         return None
 
     # --- the robot's own time -------------------------------------------------

@@ -5,12 +5,11 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import tomllib
 from pathlib import Path
 from typing import Any
 
 from camnet.registry import load_config
-from camnet.runtime.config import EVENTS, ConfigError
+from camnet.runtime.config import EVENTS, ConfigError, override_value
 from camnet.runtime.proc import LOG_LEVEL_ENV, configure_logging
 
 RUNS_DIR_HELP = "where run folders are (default: runs/ here)"
@@ -22,11 +21,19 @@ def _overrides(pairs: list[str]) -> dict[str, Any]:
         key, sep, raw = pair.partition("=")
         if not sep:
             raise ConfigError(f"--set {pair!r}: expected KEY=VALUE, e.g. run.seed=3")
-        try:
-            out[key] = tomllib.loads(f"v = {raw}")["v"]
-        except tomllib.TOMLDecodeError:
-            out[key] = raw  # a bare word: take it as a string
+        out[key] = override_value(raw)
     return out
+
+
+def _port(text: str) -> int:
+    """A TCP port for an option: 1-65535."""
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port number") from None
+    if not 1 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"{port} is not a port (1-65535)")
+    return port
 
 
 def _load(a: argparse.Namespace):  # type: ignore[no-untyped-def]
@@ -61,14 +68,32 @@ def parser() -> argparse.ArgumentParser:
     with_config(up)
     up.add_argument("--viewer", action="store_true", help="spawn the native Rerun viewer")
     up.add_argument("--web", action="store_true", help="serve the Rerun web viewer on 127.0.0.1")
-    up.add_argument("--web-port", type=int, default=9090,
+    up.add_argument("--web-port", type=_port, default=9090,
                     help="the web viewer's port on 127.0.0.1 (with --web; taken: the next free one)")
-    up.add_argument("--grpc-port", type=int, default=None,
+    up.add_argument("--grpc-port", type=_port, default=None,
                     help="the live recording's port for the viewers (default: a free one); fix it to keep an SSH "
                          "tunnel across runs")
 
     sim = sub.add_parser("sim", help="run a scenario in one process in virtual time")
     with_config(sim)
+
+    sw = sub.add_parser("sweep", help="run a config once per combination of --set values (a study)",
+                        description="Each --set with several values (1..10, or a,b,c) is swept, the others are "
+                                    "plain overrides; the runs, sweep.csv and a plot go in runs/<id>-sweep/.")
+    sw.add_argument("config", type=Path, help="a scenario file (TOML), e.g. one of the shipped configs/*.toml")
+    sw.add_argument("--set", action="append", default=[], metavar="KEY=VALUES", required=True,
+                    help="a config key and its values: run.seed=1..10 (integers, both ends), "
+                         "mesh.selection=deterministic,flooding, or one value (repeatable)")
+    sw.add_argument("--duration", type=float, help="world seconds per run (overrides run.duration_s)")
+    sw.add_argument("--mode", choices=["sim", "up"], default="sim",
+                    help="each run in virtual time in one process (sim, the default) or as a `camnet up` (up)")
+    sw.add_argument("--runs-dir", type=Path, default=Path("runs"), help=RUNS_DIR_HELP)
+
+    cp = sub.add_parser("campaign", help="a seeded fault campaign against a secured `camnet up` run, with a report")
+    cp.add_argument("config", type=Path, help="a scenario file (TOML) whose robots can join and leave")
+    cp.add_argument("--faults", type=int, default=10, help="how many faults, one every 7 s of wall time (default 10)")
+    cp.add_argument("--seed", type=int, default=0, help="draws the faults and their targets (default 0)")
+    cp.add_argument("--runs-dir", type=Path, default=Path("runs"), help=RUNS_DIR_HELP)
 
     inj = sub.add_parser("inject", help="inject a failure into a running `camnet up`")
     inj.add_argument("run_id", help="the run's id (its folder's name), or latest")
@@ -95,7 +120,7 @@ def parser() -> argparse.ArgumentParser:
     vw.add_argument("run_id", help="the run's id (its folder's name), or latest")
     vw.add_argument("--web", action="store_true",
                     help="serve the web viewer on 127.0.0.1 (the default without a display)")
-    vw.add_argument("--web-port", type=int, default=None, help="web viewer port (default: a free one)")
+    vw.add_argument("--web-port", type=_port, default=None, help="web viewer port (default: a free one)")
     vw.add_argument("--runs-dir", type=Path, default=Path("runs"), help=RUNS_DIR_HELP)
 
     rs = sub.add_parser("runs", help="the recent runs: id, scenario, mode, status, result (newest first)")
@@ -121,6 +146,26 @@ def _sim(a: argparse.Namespace) -> int:
 
     run_sim(_load(a), runs_root=a.runs_dir)
     return 0
+
+
+def _sweep(a: argparse.Namespace) -> int:
+    from camnet.sweep import run
+
+    sets = {}
+    for pair in a.set:
+        key, sep, raw = pair.partition("=")
+        if not sep:
+            raise ConfigError(f"--set {pair!r}: expected KEY=VALUES, e.g. run.seed=1..10")
+        sets[key] = raw
+    return run(a.config, sets, mode=a.mode, runs_root=a.runs_dir, duration=a.duration)
+
+
+def _campaign(a: argparse.Namespace) -> int:
+    from camnet.campaign import run_campaign
+
+    if a.faults < 1:
+        raise ValueError("--faults: at least 1")
+    return run_campaign(a.config, a.faults, a.seed, a.runs_dir)
 
 
 def _inject(a: argparse.Namespace) -> int:
@@ -178,8 +223,8 @@ def _router(a: argparse.Namespace) -> int:
     return run(a.endpoint, 1000)
 
 
-COMMANDS = {"up": _up, "sim": _sim, "inject": _inject, "experiment": _experiment, "view": _view, "runs": _runs,
-            "router": _router}
+COMMANDS = {"up": _up, "sim": _sim, "sweep": _sweep, "campaign": _campaign, "inject": _inject,
+            "experiment": _experiment, "view": _view, "runs": _runs, "router": _router}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -198,3 +243,6 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, FileNotFoundError, ValueError) as err:
         print(f"camnet: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # a Ctrl-C before a command installs its own handling (while importing)
+        print("camnet: interrupted", file=sys.stderr)
+        return 130

@@ -25,6 +25,7 @@ import zenoh
 
 from camnet.mesh import wire
 from camnet.registry import load_config
+from camnet.runtime import security
 from camnet.runtime.bus import Keys, session_config
 from camnet.runtime.config import EVENTS
 from camnet.runtime.runfolder import find_run_dir
@@ -74,7 +75,8 @@ def inject(run_id: str, action: str, robot: str, args: list[str], *, runs_root: 
     request = secrets.token_hex(6)
     try:
         session = zenoh.open(session_config(mode="client", endpoint=info["endpoint"],
-                                            connect_timeout_ms=REACH_TIMEOUT_MS))
+                                            connect_timeout_ms=REACH_TIMEOUT_MS,
+                                            auth=security.credentials(run_dir, security.OPERATOR)))
     except zenoh.ZError as err:
         raise ValueError(f"run {run_id}'s router at {info['endpoint']} does not answer (has the run ended? "
                          f"see {run_dir / 'events.jsonl'}): {err}") from None

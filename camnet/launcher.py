@@ -2,12 +2,16 @@
 
 Order: the Zenoh router, then the monitor, one agent per robot, the
 scenario's SITL vehicle endpoints and the world (each a fresh `python -m`
-subprocess with its own Zenoh session; `camnet.roles`). The launcher
-opens its own session once the router is up, before the other processes
-start, so it hears the world's first notices. It
-executes kill/freeze requests (from [[events]] or `camnet inject`), reports a
-process that dies unexpectedly with its exit code and last log lines, and on
-the end of the world clock, Ctrl-C or SIGTERM stops every process within 5 s.
+subprocess with its own Zenoh session; `camnet.roles`), each in a session of
+its own, so a Ctrl-C at the terminal reaches the launcher alone and the
+processes stop in order. The launcher opens its own session once the router
+is up, before the other processes start, so it hears the world's first
+notices. It executes kill/freeze requests (from [[events]] or `camnet
+inject`), reports a process that dies unexpectedly with its exit code and
+last log lines, starts a monitor that died again (its recording goes on in
+a part of its own, merged at the end), and on the end of the world clock,
+Ctrl-C or SIGTERM stops every process within 5 s. The run folder says how
+the run ended (`ended` in run.json and summary.json, and an event).
 """
 
 from __future__ import annotations
@@ -26,12 +30,14 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import zenoh
 
 from camnet import __version__, registry
 from camnet.mesh import wire
 from camnet.report import report
+from camnet.runtime import security
 from camnet.runtime.bus import (
     Keys,
     endpoint_host_port,
@@ -43,12 +49,23 @@ from camnet.runtime.bus import (
 )
 from camnet.runtime.config import Team
 from camnet.runtime.pace import Pace
-from camnet.runtime.proc import LAUNCHER_PID_ENV, NOTE, say, stop_event, subscribe_into
-from camnet.runtime.runfolder import create_run_dir, new_run_id, provenance
+from camnet.runtime.proc import (
+    LAUNCHER_PID_ENV,
+    NOTE,
+    TERMINAL,
+    Inbox,
+    StatusBar,
+    say,
+    stop_event,
+    subscribe_into,
+)
+from camnet.runtime.runfolder import append_event, create_run_dir, new_run_id, provenance
 from camnet.runtime.scenario import Scenario
+from camnet.status import PLAIN_EVERY_S, REDRAW_S, Status
 
 STOP_GRACE_S = 1.5  # per group; three groups stay inside the 5 s bound
-PROGRESS_S = 10.0  # how often the terminal hears how the run goes [s wall]
+MONITOR_RESTARTS = 3  # a monitor that dies is started again, unless it did so this many times within ...
+MONITOR_RESTART_WINDOW_S = 60.0  # ... this long [s wall]: then it crash-loops, and the run stops
 
 
 ANSI_ESCAPE = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
@@ -86,6 +103,10 @@ class Launcher:
     children: dict[str, Child] = field(default_factory=dict)
     joined: set[tuple[str, int]] = field(default_factory=set)  # (robot, roster version) spawned for
     origin: dict[str, object] = field(default_factory=dict)  # run.json's provenance, computed once
+    monitor_args: list[str] = field(default_factory=list)
+    monitor_part: int = 0  # how many times the monitor was started again
+    monitor_restarts: list[float] = field(default_factory=list)  # when, lately [s monotonic]
+    ended: dict[str, object] = field(default_factory=dict)  # how the run ended: status, detail, t_s
 
     def spawn(self, name: str, role: str, module: str, *args: str, zenoh: bool = True) -> Child:
         """`python -m module [--run-id R --endpoint E] args`, its output in logs/<name>.log."""
@@ -94,7 +115,8 @@ class Launcher:
         run_args = ["--run-id", self.run_id, "--endpoint", self.endpoint] if zenoh else []
         cmd = [sys.executable, "-m", module, *run_args, *args]
         env = {**os.environ, LAUNCHER_PID_ENV: str(os.getpid())}
-        proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env)
+        proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+                                start_new_session=True)  # the terminal's Ctrl-C is the launcher's to act on
         fh.close()
         child = Child(name, role, proc, log_path)
         self.children[name] = child
@@ -151,11 +173,28 @@ class Launcher:
         say(f"native viewer: pid {proc.pid} (stays open after the run)")
 
     def start_router(self) -> None:
-        """The run's router, unless one already listens on its endpoint."""
+        """The run's router, unless one already listens on its endpoint; a
+        secured run's with the credentials and access-control list made for it."""
+        secured = []
+        if self.cfg.secured:
+            tls_host = endpoint_host_port(self.endpoint)[0] if self.cfg.tls else None
+            own = Path(self.cfg.security.certificates) if self.cfg.security.certificates else None
+            folder = security.provision(self.run_dir, self.cfg.credentialed_ids, tls_host, own)
+            acl = security.access_control(self.run_id, self.cfg.credentialed_ids)
+            (folder / "acl.json").write_text(json.dumps(acl, indent=1))
+            secured = ["--secrets", str(folder)]
+            say(f"secured run: credentials for {len(self.cfg.credentialed_ids)} robots, the world, the monitor and "
+                "the operator; a process without them cannot join"
+                + (f"; TLS links, with the certificates of {own}" if tls_host and own else
+                   "; TLS links, with a certificate authority made for this run" if tls_host else ""), NOTE)
         if self.cfg.zenoh.router_endpoint and port_open(self.endpoint):
+            if secured:
+                raise RuntimeError(f"a router already listens on {self.endpoint}, and a secured run needs the one "
+                                   "it starts itself (with this run's credentials): stop it, or set "
+                                   "security.mode = \"off\"")
             say(f"using the router already listening on {self.endpoint}")
         else:
-            self.spawn("router", "router", "camnet.router", "--lease-ms", str(self.cfg.zenoh.lease_ms))
+            self.spawn("router", "router", "camnet.router", "--lease-ms", str(self.cfg.zenoh.lease_ms), *secured)
             wait_for_port(self.endpoint, timeout_s=10.0, proc=self.children["router"].proc)
 
     def start(self) -> None:
@@ -166,6 +205,7 @@ class Launcher:
         if self.web_port is not None or self.viewer:
             grpc_port = self.viewer_ports()
             mon_args += ["--grpc-port", str(grpc_port)]
+        self.monitor_args = mon_args
         self.spawn("monitor", "monitor", "camnet.roles", "monitor", *mon_args)
         if grpc_port is not None and self.web_port is not None:
             self.spawn_web_viewer(grpc_port)
@@ -229,6 +269,30 @@ class Launcher:
             say(f"{robot} joined: agent process pid {child.proc.pid}")
             self.write_info()
 
+    def restart_monitor(self, gone: Child, t_s: float) -> bool:
+        """Start the monitor again after it died, recording to a part of its
+        own (merged into recording.rrd at the end); the crash and the restart
+        go into events.jsonl from here, as no monitor heard them. False when
+        it was started again MONITOR_RESTARTS times within the last
+        MONITOR_RESTART_WINDOW_S (a crash loop: a monitor that cannot run)."""
+        why = f"exit code {gone.proc.returncode}"
+        append_event(self.run_dir, t_s, "launcher", "crashed", "monitor", why)
+        now = time.monotonic()
+        recent = [t for t in self.monitor_restarts if now - t < MONITOR_RESTART_WINDOW_S]
+        if len(recent) >= MONITOR_RESTARTS:
+            say(f"the monitor died {len(recent) + 1} times within {MONITOR_RESTART_WINDOW_S:.0f} s: not started "
+                "again", logging.ERROR)
+            return False
+        self.monitor_restarts = [*recent, now]
+        self.monitor_part += 1
+        child = self.spawn("monitor", "monitor", "camnet.roles", "monitor", *self.monitor_args,
+                           "--part", str(self.monitor_part))
+        detail = f"started again as pid {child.proc.pid}, recording to recording.part{self.monitor_part}.rrd"
+        append_event(self.run_dir, t_s, "launcher", "restarted", "monitor", detail)
+        say(f"monitor {detail}", logging.WARNING)
+        self.write_info()
+        return True
+
     def write_info(self) -> None:
         self.origin = self.origin or provenance(self.run_dir, __version__)
         info = {
@@ -238,6 +302,7 @@ class Launcher:
             "launcher_pid": os.getpid(),
             "pids": {n: c.proc.pid for n, c in self.children.items()},
             **self.origin,
+            **({"ended": self.ended} if self.ended else {}),
         }
         (self.run_dir / "run.json").write_text(json.dumps(info, indent=2) + "\n")
 
@@ -323,6 +388,8 @@ def up(cfg: Team, *, runs_root: Path = Path("runs"), viewer: bool = False, web_p
     run_id = new_run_id(cfg.run.name)
     run_dir = create_run_dir(cfg, run_id, runs_root)
     endpoint = cfg.zenoh.router_endpoint or free_loopback_endpoint()
+    if cfg.tls:  # the same address, over TLS (runtime/security.py)
+        endpoint = "tls/" + endpoint.partition("/")[2]
     launcher = Launcher(cfg, registry.of(cfg), run_id, run_dir, endpoint, viewer=viewer, web_port=web_port,
                         grpc_port=grpc_port)
     wall_s = cfg.run.duration_s / cfg.run.time_scale
@@ -334,37 +401,57 @@ def up(cfg: Team, *, runs_root: Path = Path("runs"), viewer: bool = False, web_p
         rc = supervise(launcher, stop)
     except RuntimeError as err:
         say(f"error: {err}", logging.ERROR)
+        launcher.ended = {"status": "failed", "detail": str(err).splitlines()[0]}
         rc = 1
     finally:
         launcher.stop_all()
-    report(cfg, run_dir)
+        security.forget(run_dir)  # the router is gone: the credentials open nothing now
+        monitor = launcher.children.get("monitor")
+        clean = monitor is not None and monitor.proc.returncode == 0
+        ended = launcher.ended or {"status": "interrupted", "detail": "the launcher stopped"}
+        ended.setdefault("t_s", 0.0)
+        launcher.ended = ended
+        append_event(run_dir, float(ended["t_s"]), "launcher", "ended", "", f"{ended['status']}: {ended['detail']}")
+        launcher.write_info()
+        if monitor is not None:
+            from camnet.monitor import finish_recording  # rerun's import, only where a recording was made
+
+            note = finish_recording(run_dir, launcher.monitor_part, repair=not clean)
+            if note:
+                say(note, NOTE)
+    report(cfg, run_dir, ended=ended)
     return rc
 
 
 class Supervisor:
     """The launcher's own session once the run's processes are up: it
     carries out kill and freeze requests, starts the agents of robots that
-    join, reports how the run goes and what the world does to the team, and
-    ends with the world's clock (or a child that the run cannot do without)."""
+    join, keeps the terminal's status line (`camnet.status`) and says what
+    the world does to the team and when the run falls behind, and ends with
+    the world's clock (or a child that the run cannot do without)."""
 
     def __init__(self, launcher: Launcher, session: zenoh.Session, stop: threading.Event) -> None:
         self.launcher, self.stop = launcher, stop
         keys = Keys(launcher.run_id)
-        self.inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
         self.drops = wire.DropCounter()
+        self.inbox = Inbox(self.drops)
         self.now_s = 0.0  # the latest world time seen
-        self.last_progress = time.monotonic()
         self.event_pub = session.declare_publisher(keys.event)
         self.subs = [subscribe_into(session, keys.ctl, self.inbox, "ctl"),
                      subscribe_into(session, keys.event, self.inbox, "event"),
                      subscribe_into(session, keys.world, self.inbox, "world"),
-                     subscribe_into(session, keys.roster, self.inbox, "roster")]
-        self.ended = False
+                     subscribe_into(session, keys.roster, self.inbox, "roster"),
+                     subscribe_into(session, keys.telemetry_all, self.inbox, "telemetry")]
+        self.clock_ended = False
         self.warmed = False
         cfg = launcher.cfg
         section = getattr(cfg, cfg.scenario, None)
+        slot_s = cfg.mesh.slot_entries(cfg.n_slots) * cfg.mesh.entry_airtime_s
         self.pace = Pace(cfg.run.time_scale, cfg.tick_s,
-                         f"{cfg.scenario}.lockstep" if hasattr(section, "lockstep") else None)
+                         f"{cfg.scenario}.lockstep" if hasattr(section, "lockstep") else None, slot_s)
+        self.status = Status(cfg.run.duration_s, cfg.run.time_scale, launcher.scenario.progress, self.pace)
+        self.bar: StatusBar | None = None  # on a terminal, the status redrawn in place
+        self.shown = 0.0  # the wall time the status was last shown
 
     def publish_event(self, action: str, robot: str = "", detail: str = "", request: str = "") -> None:
         self.event_pub.put(wire.encode("event", "launcher", self.now_s, action=action, robot=robot, detail=detail,
@@ -378,12 +465,26 @@ class Supervisor:
             self.warmed = True
             threading.Thread(target=importlib.import_module, args=("camnet.runtime.plots",), daemon=True,
                              name="warm-report").start()
+        self.status.on_world(time.monotonic(), msg.t_s, msg.body["metrics"])
         for warning in self.pace.observe(time.monotonic(), msg.t_s, msg.body["metrics"]):
             say(warning, logging.WARNING)
-        if time.monotonic() - self.last_progress > PROGRESS_S:
-            self.last_progress = time.monotonic()
-            say(f"t = {self.now_s:6.1f} / {self.launcher.cfg.run.duration_s:.0f} s   "
-                + self.launcher.scenario.progress(msg.body["metrics"]))
+
+    def on_telemetry(self, msg: wire.Message) -> None:
+        values = msg.body["values"]
+        sent, missed = values.get("frames_sent"), values.get("missed_slots")
+        if isinstance(sent, float) and isinstance(missed, float):
+            self.pace.slots(msg.src, sent, missed)
+
+    def show_status(self) -> None:
+        """The status line: redrawn on a terminal, every PLAIN_EVERY_S in a pipe."""
+        now = time.monotonic()
+        if now - self.shown < (REDRAW_S if self.bar else PLAIN_EVERY_S):
+            return
+        self.shown = now
+        if self.bar:
+            self.bar.show(self.status.line(now))
+        else:
+            say(self.status.line(now))
 
     def on_roster(self, msg: wire.Message) -> None:
         if msg.src == "world":
@@ -401,22 +502,46 @@ class Supervisor:
             return
         b = msg.body
         if b["action"] in ("left", "added", "refused", "waiting", "vehicle"):  # vehicles: each phase, mode, arming
+            if b["action"] == "vehicle":
+                self.status.on_vehicle(b["robot"], b["detail"])
             say(f"t = {msg.t_s:6.1f} s   {b['robot']} {b['action']} ({b['detail']})",
                 logging.INFO if b["action"] == "vehicle" else NOTE)
         elif b["action"] == "end":
             say(f"world clock ended: {b['detail']}", NOTE)
-            self.ended = True
+            self.clock_ended = True
 
     # --- the run ------------------------------------------------------------------
 
+    def drain(self, handlers: dict[str, Any], quiet_s: float = 0.3, limit_s: float = 2.0) -> None:
+        """After the world's end: what it published last and is still queued
+        (its final metrics, the agents' last telemetry), so the status and
+        the verdict count the whole run as the run folder does."""
+        deadline = time.monotonic() + limit_s
+        while time.monotonic() < deadline:
+            try:
+                tag, _, data = self.inbox.get(timeout=quiet_s)
+            except queue.Empty:
+                return
+            msg = wire.decode(data, self.drops, expect=tag)
+            if msg is not None:
+                handlers[tag](msg)
+
     def run(self) -> int:
-        handlers = {"world": self.on_world, "roster": self.on_roster, "ctl": self.on_ctl, "event": self.on_event}
+        handlers = {"world": self.on_world, "roster": self.on_roster, "ctl": self.on_ctl, "event": self.on_event,
+                    "telemetry": self.on_telemetry}
         launcher, rc = self.launcher, 0
+        self.shown = time.monotonic()  # the first plain line after PLAIN_EVERY_S, a bar at once
+        if logging.getLogger(TERMINAL).isEnabledFor(logging.INFO):  # not under -q
+            self.bar = StatusBar.open()
         try:
-            while not self.stop.is_set() and not self.ended:
-                fatal = launcher.check_children(self.publish_event)
+            while not self.stop.is_set() and not self.clock_ended:
+                self.show_status()
+                fatal = [c for c in launcher.check_children(self.publish_event)
+                         if not (c.role == "monitor" and launcher.restart_monitor(c, self.now_s))]
                 if fatal:
-                    say(f"stopping the run: {', '.join(c.name for c in fatal)} is gone", logging.ERROR)
+                    names = ", ".join(f"{c.name} (exit code {c.proc.returncode})" for c in fatal)
+                    say(f"stopping the run: {names} is gone", logging.ERROR)
+                    launcher.ended = {"status": "crashed", "detail": f"{names} gone", "t_s": self.now_s}
                     rc = 1
                     break
                 if launcher.children["world"].proc.poll() == 0:
@@ -428,10 +553,20 @@ class Supervisor:
                 msg = wire.decode(data, self.drops, expect=tag)
                 if msg is not None:
                     handlers[tag](msg)
+            if rc == 0 and not self.stop.is_set():
+                self.drain(handlers)
+            if self.bar:
+                self.bar.close()
+                self.bar = None
+            say(self.status.line(time.monotonic()))
             if self.stop.is_set():
                 say("interrupted: stopping every process", NOTE)
-            verdict = self.pace.verdict()
-            if verdict:
+                launcher.ended = {"status": "interrupted", "detail": "SIGINT or SIGTERM to the launcher (Ctrl-C)",
+                                  "t_s": self.now_s}
+            elif not launcher.ended:
+                launcher.ended = {"status": "completed", "detail": "the world's clock ran to its end",
+                                  "t_s": self.now_s}
+            for verdict in self.pace.verdict():
                 say(verdict, logging.WARNING)
             # at the end of the clock, give agents a moment to exit on their own
             deadline = time.monotonic() + (0.0 if self.stop.is_set() else 1.0)
@@ -440,6 +575,8 @@ class Supervisor:
                 time.sleep(0.05)
             launcher.check_children(self.publish_event)
         finally:
+            if self.bar:
+                self.bar.close()
             for sub in self.subs:
                 sub.undeclare()
         return rc
@@ -450,7 +587,8 @@ def supervise(launcher: Launcher, stop: threading.Event) -> int:
     until it ends; its exit code. The session subscribes before anything is
     started, so the world's first notices (a vehicle's way to its start, which
     can be over before a late subscriber connects) reach the terminal."""
-    conf = session_config(mode="client", endpoint=launcher.endpoint, lease_ms=launcher.cfg.zenoh.lease_ms)
+    conf = session_config(mode="client", endpoint=launcher.endpoint, lease_ms=launcher.cfg.zenoh.lease_ms,
+                          auth=security.credentials(launcher.run_dir, security.OPERATOR))
     with zenoh.open(conf) as session:
         supervisor = Supervisor(launcher, session, stop)
         launcher.start()

@@ -1,6 +1,8 @@
 """The monitor process: everything on the run's keys -> Rerun and the run folder.
 
-Always saves runs/<run_id>/recording.rrd; with a gRPC port it also serves
+Always saves runs/<run_id>/recording.rrd (a monitor the launcher started
+again after the first died: recording.part<N>.rrd, merged into
+recording.rrd at the end of the run); with a gRPC port it also serves
 the live recording on 127.0.0.1, for the viewers the launcher starts (web, or
 native where a display exists). Process joins and leaves
 (liveliness) become events.
@@ -9,6 +11,7 @@ native where a display exists). Process joins and leaves
 from __future__ import annotations
 
 import queue
+import subprocess
 import threading
 import time
 from pathlib import Path
@@ -19,18 +22,23 @@ import zenoh
 from camnet.mesh import wire
 from camnet.runtime.bus import Keys
 from camnet.runtime.config import Team
-from camnet.runtime.proc import Guard, log, subscribe_into, watch_liveliness
+from camnet.runtime.proc import Guard, Inbox, log, subscribe_into, watch_liveliness
 from camnet.runtime.scenario import Scenario
 
 NAME = "monitor"
 DRAIN_S = 0.5  # how long a stopping monitor keeps recording what is queued
 
 
-def open_recording(run_id: str, run_dir: Path, *, grpc_port: int | None) -> rr.RecordingStream:
+def recording_path(run_dir: Path, part: int = 0) -> Path:
+    """The file the `part`th monitor of a run records to (0: the first, the run's own recording.rrd)."""
+    return run_dir / ("recording.rrd" if part == 0 else f"recording.part{part}.rrd")
+
+
+def open_recording(run_id: str, run_dir: Path, *, grpc_port: int | None, part: int = 0) -> rr.RecordingStream:
     """The run's recording: always the file; with `grpc_port` also a gRPC
     server on 127.0.0.1 that the viewers (started by the launcher) read."""
     rec = rr.RecordingStream("camnet", recording_id=run_id)
-    sinks: list[rr.sinks.LogSinkLike] = [rr.FileSink(str(run_dir / "recording.rrd"))]
+    sinks: list[rr.sinks.LogSinkLike] = [rr.FileSink(str(recording_path(run_dir, part)))]
     if grpc_port is not None:
         sinks.append(rr.GrpcServerSink(bind_ip="127.0.0.1", port=grpc_port))
         log(NAME, f"serving the live recording on rerun+http://127.0.0.1:{grpc_port}/proxy")
@@ -42,20 +50,22 @@ class Monitor:
     """The run's recorder fed from Zenoh: `run()` it in the process that holds the session."""
 
     def __init__(self, cfg: Team, scenario: Scenario, session: zenoh.Session, run_id: str, run_dir: Path,
-                 stop: threading.Event, *, grpc_port: int | None = None) -> None:
+                 stop: threading.Event, *, grpc_port: int | None = None, part: int = 0) -> None:
         self.stop = stop
         keys = Keys(run_id)
-        self.rec = open_recording(run_id, run_dir, grpc_port=grpc_port)
+        self.path = recording_path(run_dir, part)
+        self.rec = open_recording(run_id, run_dir, grpc_port=grpc_port, part=part)
         self.recorder = scenario.recorder(cfg, run_dir, self.rec)
         self.run_dir = run_dir
         self.drops = wire.DropCounter()
         self.guard = Guard(NAME, self.drops)
-        self.inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
+        self.inbox = Inbox(self.drops, limit=200_000)  # it records everything: a burst is kept
         self.subs = [
             subscribe_into(session, keys.world, self.inbox, "world"),
             subscribe_into(session, keys.vehicle, self.inbox, "vehicle"),
             subscribe_into(session, keys.telemetry_all, self.inbox, "telemetry"),
             subscribe_into(session, keys.event, self.inbox, "event"),
+            subscribe_into(session, keys.exit_all, self.inbox, "exit"),
             subscribe_into(session, keys.ctl, self.inbox, "ctl"),
             watch_liveliness(session, keys.alive_all, self.inbox),
         ]
@@ -67,8 +77,11 @@ class Monitor:
             who = "/".join(key.split("/")[3:])
             self.recorder.event(self.now_s, NAME, "joined" if data == b"+" else "gone", who)
             return
-        msg = wire.decode(data, self.drops, expect=tag)
+        msg = wire.decode(data, self.drops, expect="event" if tag == "exit" else tag)
         if msg is None:
+            return
+        if tag == "exit" and msg.src != key.rsplit("/", 1)[-1]:
+            self.drops.count("sender_mismatch")  # an agent speaks for itself only
             return
         if tag == "ctl":  # a request, stamped when the monitor saw it
             b = msg.body
@@ -78,7 +91,7 @@ class Monitor:
         self.recorder.on_message(msg)
 
     def run(self) -> int:
-        log(NAME, f"recording to {self.run_dir / 'recording.rrd'}")
+        log(NAME, f"recording to {self.path}")
         try:
             while not self.stop.is_set():
                 try:
@@ -102,3 +115,37 @@ class Monitor:
             self.rec.flush()
             log(NAME, f"closed recording ({self.drops.total} bad messages dropped)")
         return 0
+
+
+def finish_recording(run_dir: Path, parts: int, *, repair: bool) -> str:
+    """After the run: the recording parts of monitors started again (1..parts)
+    merged into recording.rrd, or (`repair`: the last monitor did not close
+    it) the recording rewritten whole, with the footer a killed monitor never
+    wrote (`rerun rrd merge`, which reads up to the last complete chunk).
+    What was done, or '' when nothing was needed."""
+    if parts == 0 and not repair:
+        return ""
+    from camnet.view import rerun_binary
+
+    paths = [p for p in (recording_path(run_dir, k) for k in range(parts + 1)) if p.exists()]
+    if not paths:
+        return ""  # the monitor stopped before it opened one: the report says so
+    merged = run_dir / "recording.merged.rrd"
+    try:
+        done = subprocess.run([rerun_binary(), "rrd", "merge", "--continue-on-error", *map(str, paths), "-o",
+                               str(merged)], capture_output=True, text=True, timeout=300)
+        checked = done.returncode == 0 and merged.exists() and subprocess.run(
+            [rerun_binary(), "rrd", "verify", str(merged)], capture_output=True, timeout=300).returncode == 0
+    except (OSError, subprocess.TimeoutExpired) as err:
+        done, checked = None, False
+        why = str(err)
+    if not checked:  # the parts stay as they are: nothing recorded is thrown away
+        merged.unlink(missing_ok=True)
+        why = why if done is None else (done.stderr.strip().splitlines() or ["the merge does not verify"])[-1]
+        return f"recording: could not merge {', '.join(p.name for p in paths)} (kept as they are): {why}"
+    merged.replace(run_dir / "recording.rrd")
+    for p in paths:
+        if p.name != "recording.rrd":
+            p.unlink()
+    return (f"recording: the {len(paths)} parts of its monitors merged into recording.rrd" if len(paths) > 1
+            else "recording: rewritten with the footer its monitor did not write")

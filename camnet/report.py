@@ -8,22 +8,35 @@ from typing import Any
 
 from camnet import registry
 from camnet.runtime.config import Team
+from camnet.runtime.runfolder import write_summary
 
 
-def report(cfg: Team, run_dir: Path) -> dict[str, Any]:
-    """The end-of-run summary (printed, and written to summary.json), the
-    plot and pointers, for either run mode."""
+def report(cfg: Team, run_dir: Path, ended: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The end-of-run summary (printed, and written to summary.json with how
+    the run `ended`, where the launcher says), the plot and pointers, for
+    either run mode; only what was written is pointed at."""
     scenario = registry.of(cfg)
     summary = scenario.summarize(cfg, run_dir)
+    if ended:
+        summary["ended"] = ended
+        write_summary(run_dir, summary)
     print(scenario.format_summary(summary))
+    if ended and ended.get("status") != "completed":
+        print(f"ended:     {ended['status']} at t = {float(ended.get('t_s', 0.0)):.1f} of {cfg.run.duration_s:.0f} s "
+              f"({ended['detail']}): the figures above cover only that part of the run")
     try:
         print(f"plot:      {scenario.plot(run_dir, cfg, summary)}")
     except (OSError, ValueError) as err:
         print(f"plot:      not drawn ({err})")
     rrd = run_dir / "recording.rrd"
-    print(f"recording: {rrd}")
-    print(f"  open it with:  .venv/bin/camnet view {run_dir.name}"
-          + (f" --runs-dir {run_dir.parent}" if run_dir.parent != Path("runs") else "")
-          + "   (native viewer with a display, else the web viewer on 127.0.0.1)")
-    print(f"run folder: {run_dir}/  (config.toml, events.jsonl, metrics.csv, summary.json, logs/)")
+    if rrd.exists() and rrd.stat().st_size > 0:
+        print(f"recording: {rrd}")
+        print(f"  open it with:  .venv/bin/camnet view {run_dir.name}"
+              + (f" --runs-dir {run_dir.parent}" if run_dir.parent != Path("runs") else "")
+              + "   (native viewer with a display, else the web viewer on 127.0.0.1)")
+    else:
+        print("recording: none (the run stopped before its monitor recorded anything)")
+    written = [n for n in ("config.toml", "events.jsonl", "metrics.csv", "summary.json", "logs/")
+               if (run_dir / n).exists()]
+    print(f"run folder: {run_dir}/  ({', '.join(written)})")
     return summary

@@ -2,7 +2,7 @@
 
     python -m camnet.roles --run-id R --endpoint E world   --config C [--vehicle-url ROBOT=URL ...]
     python -m camnet.roles --run-id R --endpoint E agent   --config C --robot ID [--controls X,Y] [--joined V]
-    python -m camnet.roles --run-id R --endpoint E monitor --config C --run-dir D [--grpc-port P]
+    python -m camnet.roles --run-id R --endpoint E monitor --config C --run-dir D [--grpc-port P] [--part N]
 
 Each reads the run folder's resolved config, finds its scenario in the
 registry, opens its own Zenoh client session and runs the scenario's side
@@ -17,6 +17,7 @@ import signal
 from pathlib import Path
 
 from camnet import registry
+from camnet.runtime import security
 from camnet.runtime.bus import open_client
 from camnet.runtime.proc import stop_event
 
@@ -37,6 +38,8 @@ def parser() -> argparse.ArgumentParser:
     monitor = roles.add_parser("monitor", help="the run's recording and run folder")
     monitor.add_argument("--run-dir", type=Path, required=True)
     monitor.add_argument("--grpc-port", type=int, default=None)
+    monitor.add_argument("--part", type=int, default=0,
+                         help="the monitor's place in the run: 0 the first, N the Nth started again (its own file)")
     for sp in (world, agent, monitor):
         sp.add_argument("--config", type=Path, required=True, help="the run folder's resolved config.toml")
     return p
@@ -46,12 +49,16 @@ def main(argv: list[str] | None = None) -> int:
     a = parser().parse_args(argv)
     cfg = registry.load_config(a.config)
     scenario = registry.of(cfg)
+    identity = {"world": security.WORLD, "monitor": security.MONITOR}.get(a.role) or \
+        security.agent_identity(a.robot)
+    auth = security.credentials(a.config.parent, identity)  # the run folder's, where the run is secured
     if a.role == "monitor":
         from camnet.monitor import Monitor
 
         stop = stop_event()  # holds the recording: SIGTERM, so it can close it
-        with open_client(a.endpoint, cfg.zenoh.lease_ms) as session:
-            return Monitor(cfg, scenario, session, a.run_id, a.run_dir, stop, grpc_port=a.grpc_port).run()
+        with open_client(a.endpoint, cfg.zenoh.lease_ms, auth) as session:
+            return Monitor(cfg, scenario, session, a.run_id, a.run_dir, stop, grpc_port=a.grpc_port,
+                           part=a.part).run()
     stop = stop_event(death_signal=signal.SIGKILL)  # holds no data; may be frozen
     if a.role == "world":
         from camnet.world_sim.process import WorldProcess
@@ -59,14 +66,14 @@ def main(argv: list[str] | None = None) -> int:
         urls = dict(pair.split("=", 1) for pair in a.vehicle_url)
         side = scenario.world(cfg, vehicle_urls=urls, live=True)
         try:
-            with open_client(a.endpoint, cfg.zenoh.lease_ms) as session:
+            with open_client(a.endpoint, cfg.zenoh.lease_ms, auth) as session:
                 return WorldProcess(cfg, scenario, side, session, a.run_id, stop).run()
         finally:
             side.close()
     from camnet.agents.process import AgentProcess
 
     robot = scenario.robot(cfg, a.robot, controls=a.controls, joined=a.joined)
-    with open_client(a.endpoint, cfg.zenoh.lease_ms) as session:
+    with open_client(a.endpoint, cfg.zenoh.lease_ms, auth) as session:
         return AgentProcess(cfg, scenario, robot, a.robot, session, a.run_id, stop, joined=a.joined).run()
 
 

@@ -1,9 +1,11 @@
 """`camnet runs`: the recent runs under a runs folder, newest first: id,
 scenario, mode, status and the result in a few words.
 
-Status: `done` (its summary is written), `running` (a `camnet up` whose
-launcher is alive), `stopped` (a `camnet up` that ended without a summary:
-killed, or its machine lost), `incomplete` (a `camnet sim` without one).
+Status: how a `camnet up` ended, as its launcher wrote it (`completed`,
+`interrupted`, `crashed`, `failed`), `done` (a `camnet sim` with its
+summary), `running` (a `camnet up` whose launcher is alive), `stopped` (a
+`camnet up` that ended without a summary: its launcher killed, or its
+machine lost), `incomplete` (a `camnet sim` without one).
 """
 
 from __future__ import annotations
@@ -47,6 +49,8 @@ def describe(run_dir: Path) -> dict[str, str]:
         row["status"] = "done"
         try:
             summary = json.loads(summary_path.read_text())
+            ended = summary.get("ended") or {}
+            row["status"] = str(ended.get("status", "done"))
             row["result"] = registry.get(row["scenario"]).headline(summary)
         except (OSError, ValueError, KeyError, TypeError):
             row["result"] = "(summary unreadable)"

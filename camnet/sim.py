@@ -28,6 +28,7 @@ import rerun as rr
 from camnet import __version__, registry
 from camnet.mesh import wire
 from camnet.report import report
+from camnet.runtime.bus import LOSS_GRACE_S
 from camnet.runtime.config import EventCfg, Team
 from camnet.runtime.proc import Guard
 from camnet.runtime.recorder import Recorder
@@ -95,7 +96,7 @@ class SimRun:
     def apply(self, ev: EventCfg) -> None:
         """A scripted event: the world adds and removes; a killed or frozen
         robot's process stops, and the world notices when its liveliness
-        lease runs out; link changes go to every robot's link emulator."""
+        lease and the world's grace (LOSS_GRACE_S) run out; link changes go to every robot's link emulator."""
         self.event("scenario", ev.action, ev.robot, " ".join(ev.ctl_args()))
         if ev.action == "add":
             self._notices(self.world.add(ev.robot, ev.ctl_args()))
@@ -104,8 +105,8 @@ class SimRun:
             self._leave(ev.robot, "removed")
         elif ev.action in ("kill", "freeze"):
             self.robots.pop(ev.robot, None)
-            self.pending_leave.append((self.world.t_s + self.cfg.zenoh.lease_ms / 1000.0, ev.robot,
-                                       f"lost ({ev.action})"))
+            noticed = self.cfg.zenoh.lease_ms / 1000.0 + LOSS_GRACE_S  # as camnet up's world, in world seconds
+            self.pending_leave.append((self.world.t_s + noticed, ev.robot, f"lost ({ev.action})"))
         else:
             for robot in self.robots.values():
                 robot.node.apply_ctl(ev.action, ev.robot, ev.args)

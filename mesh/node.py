@@ -57,6 +57,7 @@ class MeshNode:
         default_factory=list
     )
     _seq: int = 0
+    _last_frame_from: dict[str, int] = field(default_factory=dict)  # sender -> the newest frame number heard
 
     @classmethod
     def create(
@@ -133,13 +134,19 @@ class MeshNode:
 
     # --- receive ---------------------------------------------------------
 
-    def receive(self, now_s: float, data: bytes) -> None:
-        """A frame arrived from the air: validate, then let the link emulator
-        decide whether (and when) this robot hears it."""
+    def receive(self, now_s: float, data: bytes, sender: str = "") -> None:
+        """A frame arrived from the air (published under `sender`'s key, where
+        known): validate, then let the link emulator decide whether (and
+        when) this robot hears it. A frame that claims another sender than
+        its key, or repeats a frame number already heard from its sender (a
+        replay), is dropped and counted."""
         msg = wire.decode(data, self.stats.wire_drops, expect="air")
         if msg is None or msg.src == self.own_id or msg.src not in self.roster:
             if msg is not None and msg.src not in self.roster:
                 self.stats.wire_drops.count("unknown_sender")
+            return
+        if sender and msg.src != sender:
+            self.stats.wire_drops.count("sender_mismatch")
             return
         # Consistency with this node's clock: a frame from far in the past or
         # future, or carrying an estimate newer than the frame itself, is not
@@ -154,6 +161,10 @@ class MeshNode:
         if any(stamp > msg.t_s + 1e-6 for _, stamp, _ in entries):
             self.stats.wire_drops.count("stamp_after_frame")
             return
+        if frame <= self._last_frame_from.get(msg.src, -1):
+            self.stats.wire_drops.count("replayed")
+            return
+        self._last_frame_from[msg.src] = frame
         me = self.own_state()
         first = entries[0] if entries else None
         if me is not None and first is not None and first[0] == msg.src:

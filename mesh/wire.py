@@ -214,7 +214,9 @@ class Kind:
 # The kinds every run uses; a scenario adds its own (its world's readings and its robots' replies) in a Codec.
 BASE_KINDS: dict[str, Kind] = {
     "air": Kind({"frame": frame, "entries": list_of(_entry, MAX_ENTRIES)}),
-    "clock": Kind({"running": lambda x: bool(x) if isinstance(x, bool) else integer(x)}),
+    # the world's monotonic time as it sent the beacon: how long it took to arrive (mesh.clock)
+    "clock": Kind({"running": lambda x: bool(x) if isinstance(x, bool) else integer(x)},
+                  optional={"sent_mono_s": (finite, None)}),
     "telemetry": Kind({"values": any_scalar_map, "heard": list_of(ident, MAX_ENTRIES)}),
     # truth and scores: each robot's state, the run's metrics, and targets' (x, y[, z][, ...]) where there are any
     "world": Kind({"robots": map_of(state), "metrics": any_scalar_map},

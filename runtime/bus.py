@@ -14,17 +14,29 @@ import socket
 
 import zenoh
 
+from camnet.runtime.security import Credentials
+
 # A client tries its router for this long before it gives up (Zenoh's default
 # is one try): a router that is up but slow to accept, as on a loaded machine,
 # is not a dead router.
 CONNECT_TIMEOUT_MS = 5000
 CONNECT_RETRY = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}
+# The world takes a robot out only once its liveliness token has stayed gone this long while the world
+# reached its router: a stall of the world's own session, or of the router, drops every token at once,
+# and they come back as the sessions reconnect, within a client's longest retry period. [s wall]
+LOSS_GRACE_S = CONNECT_RETRY["period_max_ms"] / 1000 + 0.5
 
 
 def session_config(*, mode: str, endpoint: str, lease_ms: int = 1000,
-                   connect_timeout_ms: int = CONNECT_TIMEOUT_MS) -> zenoh.Config:
+                   connect_timeout_ms: int = CONNECT_TIMEOUT_MS, auth: Credentials | None = None,
+                   users_file: str | None = None, acl: dict[str, object] | None = None,
+                   tls_listen: tuple[str, str] | None = None) -> zenoh.Config:
     """A router listens on `endpoint`; a client connects to it, retrying for
-    up to `connect_timeout_ms`."""
+    up to `connect_timeout_ms`. A secured run (runtime/security.py): `auth`,
+    the session's user and password (and, TLS on, the run's certificate
+    authority to trust); a router's `users_file` (the user-password
+    dictionary it admits), `acl` (its access_control block) and
+    `tls_listen` (its certificate's key and certificate files)."""
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", "false")
@@ -37,12 +49,26 @@ def session_config(*, mode: str, endpoint: str, lease_ms: int = 1000,
     conf.insert_json5("transport/link/tx/lease", str(lease_ms))
     conf.insert_json5("transport/link/tx/keep_alive", "4")
     conf.insert_json5("adminspace/enabled", "false")
+    if auth is not None or users_file is not None:
+        usrpwd: dict[str, str] = {} if auth is None else {"user": auth.user, "password": auth.password}
+        if users_file is not None:
+            usrpwd["dictionary_file"] = users_file
+        conf.insert_json5("transport/auth/usrpwd", json.dumps(usrpwd))
+    tls: dict[str, str] = {}
+    if auth is not None and auth.ca_file is not None:
+        tls["root_ca_certificate"] = auth.ca_file
+    if tls_listen is not None:
+        tls["listen_private_key"], tls["listen_certificate"] = tls_listen
+    if tls:
+        conf.insert_json5("transport/link/tls", json.dumps(tls))
+    if acl is not None:
+        conf.insert_json5("access_control", json.dumps(acl))
     return conf
 
 
-def open_client(endpoint: str, lease_ms: int) -> zenoh.Session:
+def open_client(endpoint: str, lease_ms: int, auth: Credentials | None = None) -> zenoh.Session:
     """A client session to the run's router (use it in a `with` block)."""
-    return zenoh.open(session_config(mode="client", endpoint=endpoint, lease_ms=lease_ms))
+    return zenoh.open(session_config(mode="client", endpoint=endpoint, lease_ms=lease_ms, auth=auth))
 
 
 def free_loopback_port() -> int:
@@ -77,7 +103,7 @@ def first_free_port(port: int, tries: int = 20) -> int | None:
 def endpoint_host_port(endpoint: str) -> tuple[str, int]:
     proto, _, addr = endpoint.partition("/")
     host, _, port = addr.rpartition(":")
-    if proto != "tcp" or not host or not port.isdigit():
+    if proto not in ("tcp", "tls") or not host or not port.isdigit():
         raise ValueError(f"expected an endpoint like tcp/127.0.0.1:7447, got {endpoint!r}")
     return host, int(port)
 
@@ -91,6 +117,7 @@ class Keys:
         self.air_all = f"{self.root}/air/*"
         self.cmd_all = f"{self.root}/cmd/*"
         self.telemetry_all = f"{self.root}/telemetry/*"
+        self.exit_all = f"{self.root}/exit/*"
         self.world = f"{self.root}/world"
         self.event = f"{self.root}/event"
         self.ctl = f"{self.root}/ctl"
@@ -109,6 +136,11 @@ class Keys:
 
     def telemetry(self, robot: str) -> str:
         return f"{self.root}/telemetry/{robot}"
+
+    def exit(self, robot: str) -> str:
+        """Where a robot's agent says it is exiting (an event on a key of its own, so a secured run's
+        access-control list lets each robot speak only for itself)."""
+        return f"{self.root}/exit/{robot}"
 
     def alive(self, role: str, name: str = "") -> str:
         return f"{self.root}/alive/{role}" + (f"/{name}" if name else "")

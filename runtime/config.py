@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 import tomllib
 from pathlib import Path
-from typing import Any, Literal, TypeVar
+from typing import Annotated, Any, Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
@@ -53,31 +53,38 @@ class ConfigError(ValueError):
 
 
 class Strict(BaseModel):
-    """Frozen, and an unknown key is an error."""
+    """Frozen; an unknown key is an error, and so is a number that is not
+    finite (inf, nan): every bound below is a finite one."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+MAX_DURATION_S = 1e6  # [s of world time] about 11 days: a longer run is a typo
+MAX_TIME_SCALE = 100.0  # world seconds per wall second; past it no process keeps its slots
 
 
 class RunCfg(Strict):
     name: str = "run"
     seed: int = 0
-    duration_s: float = Field(60.0, gt=0)
-    time_scale: float = Field(1.0, gt=0, description="world seconds per wall second in `camnet up`")
+    duration_s: float = Field(60.0, gt=0, le=MAX_DURATION_S)
+    time_scale: float = Field(1.0, gt=0, le=MAX_TIME_SCALE, description="world seconds per wall second in "
+                                                                       "`camnet up`")
 
 
 class LinkCfg(Strict):
     model: Literal["perfect", "bernoulli", "range", "gilbert_elliott"] = "perfect"
     loss: float = Field(0.0, ge=0, le=1)
-    range_m: float = Field(math.inf, gt=0)
+    range_m: float | None = Field(None, gt=0, description="hard radio range [m]; absent: no range limit")
     ge_p_good_bad: float = Field(0.05, ge=0, le=1)
     ge_p_bad_good: float = Field(0.3, ge=0, le=1)
     ge_loss_good: float = Field(0.0, ge=0, le=1)
     ge_loss_bad: float = Field(0.8, ge=0, le=1)
-    latency_s: float = Field(0.0, ge=0)
-    jitter_s: float = Field(0.0, ge=0)
+    latency_s: float = Field(0.0, ge=0, le=60.0)
+    jitter_s: float = Field(0.0, ge=0, le=60.0)
 
     def params(self) -> LinkParams:
-        return LinkParams(**self.model_dump())
+        fields = self.model_dump()
+        return LinkParams(**{**fields, "range_m": math.inf if self.range_m is None else self.range_m})
 
 
 class MeshCfg(Strict):
@@ -85,8 +92,10 @@ class MeshCfg(Strict):
                               "[[events]] add")
     selection: Literal["deterministic", "probabilistic", "flooding"] = "deterministic"
     slot_len: int = Field(3, ge=1, description="gamma: state estimates per slot (flooding: n)")
-    entry_airtime_s: float = Field(0.04, gt=0, description="air time of one state estimate [s; world clock]")
-    staleness_s: float = Field(2.0, gt=0)
+    entry_airtime_s: float = Field(0.04, ge=1e-3, le=10.0,
+                                   description="air time of one state estimate [s; world clock]; from 1 ms, "
+                                               "as every slot is a wake-up of its robot's process")
+    staleness_s: float = Field(2.0, gt=0, le=3600.0)
     link: LinkCfg = LinkCfg()
 
     def slot_entries(self, n_robots: int) -> int:
@@ -100,14 +109,31 @@ class MeshCfg(Strict):
 
 class ZenohCfg(Strict):
     router_endpoint: str = Field("", description="tcp/127.0.0.1:PORT; empty picks a free port")
-    lease_ms: int = Field(1000, ge=100)
+    lease_ms: int = Field(1000, ge=100, le=60_000)
+
+
+class SecurityCfg(Strict):
+    """Who may join the run's router and publish what (runtime/security.py)."""
+
+    mode: Literal["auto", "on", "off"] = Field(
+        "auto", description="on: per-run credentials and an access-control list; auto: on when "
+                            "zenoh.router_endpoint listens beyond loopback")
+    spare_ids: list[Annotated[str, Field(pattern=ROBOT_ID)]] = Field(
+        [], description="robots that may join with `camnet inject add` in a secured run (their credentials are "
+                        "made at the start)")
+    tls: Literal["auto", "on", "off"] = Field(
+        "auto", description="on: the secured run's links are TLS, with a certificate authority made for the run; "
+                            "auto: on when zenoh.router_endpoint listens beyond loopback")
+    certificates: str = Field(
+        "", description="a folder with your own ca.pem, router.pem and router.key for a TLS run (the router's "
+                        "certificate signed by that CA, for the endpoint's host); empty: made for each run")
 
 
 class EventCfg(Strict):
     """Something that happens to the run at world time t_s: a robot removed,
     killed, frozen or added, a link cut or restored, a partition or a heal."""
 
-    t_s: float = Field(ge=0)
+    t_s: float = Field(ge=0, le=MAX_DURATION_S)
     action: Literal["remove", "kill", "freeze", "cut", "restore", "partition", "heal", "add"]
     robot: str = ""
     args: list[str] = []
@@ -137,6 +163,7 @@ class Team:
     events: list[EventCfg]
     mesh: MeshCfg
     zenoh: ZenohCfg
+    security: SecurityCfg
 
     EVENTS: tuple[str, ...] = EVENTS  # the [[events]] actions (and `camnet inject` requests) the scenario takes
 
@@ -158,6 +185,29 @@ class Team:
             if ev.action == "add" and ev.robot not in out:
                 out.append(ev.robot)
         return out
+
+    @property
+    def secured(self) -> bool:
+        """Whether the run's router takes only credentialed processes ([security])."""
+        if self.security.mode != "auto":
+            return self.security.mode == "on"
+        return self.beyond_loopback
+
+    @property
+    def beyond_loopback(self) -> bool:
+        """Whether zenoh.router_endpoint listens on an address other hosts can reach."""
+        host = self.zenoh.router_endpoint.partition("/")[2].rpartition(":")[0]
+        return bool(host) and host not in ("127.0.0.1", "localhost", "[::1]")
+
+    @property
+    def tls(self) -> bool:
+        """Whether the run's links are TLS (security.tls; a secured run's only)."""
+        return self.secured and (self.security.tls == "on" or self.security.tls == "auto" and self.beyond_loopback)
+
+    @property
+    def credentialed_ids(self) -> list[str]:
+        """Every robot a secured run makes credentials for: the team, its adds, security.spare_ids."""
+        return self.all_robot_ids + [r for r in self.security.spare_ids if r not in self.all_robot_ids]
 
     @property
     def n_slots(self) -> int:
@@ -193,6 +243,21 @@ class Team:
                 raise ValueError(f"event at t_s={ev.t_s} names unknown robot {ev.robot!r}")
         if self.mesh.slots is not None and self.mesh.slots < len(self.robots):
             raise ValueError(f"mesh.slots = {self.mesh.slots} is fewer than the {len(self.robots)} robots")
+        if self.security.tls == "on" and not self.secured:
+            raise ValueError("security.tls = \"on\" needs a secured run (its certificates are made with its "
+                             "credentials): set security.mode = \"on\" as well")
+        if self.security.certificates:
+            missing = [f for f in ("ca.pem", "router.pem", "router.key")
+                       if not (Path(self.security.certificates) / f).is_file()]
+            if missing:
+                raise ValueError(f"security.certificates = {self.security.certificates!r} has no "
+                                 f"{', '.join(missing)}")
+            if not self.tls:
+                raise ValueError("security.certificates is given, but this run's links are not TLS "
+                                 "(security.tls, and a secured run)")
+        if self.zenoh.router_endpoint.startswith("tls/"):
+            raise ValueError(f"zenoh.router_endpoint = {self.zenoh.router_endpoint!r}: give it as tcp/HOST:PORT; "
+                             "security.tls makes the run's links TLS")
 
     def check_request(self, action: str, robot: str, args: list[str]) -> None:
         """Raise ValueError, with the reason, for a run-time request
@@ -203,6 +268,9 @@ class Team:
         check_request_form(action, robot, args)
         if action == "add":
             self.added_robot(robot, args)
+            if self.secured and robot not in self.credentialed_ids:
+                raise ValueError(f"{robot} has no credentials in this secured run: it can join only as one of "
+                                 f"{', '.join(self.credentialed_ids)} (list more in security.spare_ids)")
 
     def check_request_robots(self, action: str, robot: str, args: list[str], present: list[str]) -> None:
         """Raise ValueError when a request names a robot that is not in the
@@ -283,6 +351,14 @@ def set_key(data: dict[str, Any], dotted: str, value: Any) -> None:
         if not isinstance(node, dict):
             raise ConfigError(f"override {dotted!r}: {p!r} is not a table")
     node[leaf] = value
+
+
+def override_value(raw: str) -> Any:
+    """A `--set KEY=VALUE` value: read as TOML (3, 0.5, true, "text", [1, 2]), else a bare word as a string."""
+    try:
+        return tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        return raw
 
 
 def read_toml(path: str | Path, overrides: dict[str, Any] | None = None) -> dict[str, Any]:

@@ -7,6 +7,8 @@ from __future__ import annotations
 import ctypes
 import logging
 import os
+import queue
+import shutil
 import signal
 import sys
 import threading
@@ -66,9 +68,54 @@ class _Format(logging.Formatter):
         return f"{self.formatTime(record, '%H:%M:%S')} [{name}] {level}{record.getMessage()}"
 
 
+class StatusBar:
+    """A line kept at the bottom of a terminal and redrawn in place; every
+    line camnet logs to the console is printed above it (the bar is taken
+    down, the line written, the bar put back). Only for a terminal: `open`
+    gives None where stdout is a pipe or a file, or TERM is dumb."""
+
+    def __init__(self, stream: Any) -> None:
+        self.stream, self.text, self.lock = stream, "", threading.RLock()
+
+    @classmethod
+    def open(cls, stream: Any = None) -> StatusBar | None:
+        global _bar
+        stream = stream or sys.stdout
+        if not (hasattr(stream, "isatty") and stream.isatty()) or os.environ.get("TERM") == "dumb":
+            return None
+        _bar = cls(stream)
+        return _bar
+
+    def show(self, text: str) -> None:
+        width = shutil.get_terminal_size().columns - 1  # a line that wraps could not be redrawn in place
+        with self.lock:
+            self.text = text if len(text) <= width else text[:max(0, width - 3)] + "..."
+            self.draw()
+
+    def draw(self) -> None:
+        self.stream.write("\r\x1b[2K" + self.text)
+        self.stream.flush()
+
+    def hide(self) -> None:
+        self.stream.write("\r\x1b[2K")
+        self.stream.flush()
+
+    def close(self) -> None:
+        """Take the bar down for good (the terminal's last line left empty)."""
+        global _bar
+        with self.lock:
+            self.hide()
+            if _bar is self:
+                _bar = None
+
+
+_bar: StatusBar | None = None  # the terminal's status bar while one is up
+
+
 class _Console(logging.StreamHandler):  # type: ignore[type-arg]
     """sys.stderr (or stdout) as it is when a line is written, not as it was
-    when logging was set up (a test's capture, a redirected stream)."""
+    when logging was set up (a test's capture, a redirected stream); above
+    the status bar, where one is up."""
 
     def __init__(self, out: bool = False) -> None:
         super().__init__()
@@ -76,7 +123,15 @@ class _Console(logging.StreamHandler):  # type: ignore[type-arg]
 
     def emit(self, record: logging.LogRecord) -> None:
         self.stream = sys.stdout if self.out else sys.stderr
-        super().emit(record)
+        bar = _bar
+        if bar is None:
+            super().emit(record)
+            return
+        with bar.lock:
+            bar.hide()
+            super().emit(record)
+            self.stream.flush()
+            bar.draw()
 
 
 def configure_logging(level: str | None = None, log_file: str | None = None) -> None:
@@ -121,13 +176,46 @@ def log(name: str, text: str, level: int = logging.INFO) -> None:
     logging.getLogger(f"camnet.{name}").log(level, text)
 
 
+class Inbox(queue.Queue):  # type: ignore[type-arg]
+    """A process's queue of (tag, key, payload) from its Zenoh callbacks,
+    bounded: past `limit` items a message is dropped and counted
+    (`inbox_full` in `drops`), so a flood cannot grow the process without
+    end. Liveliness changes are always taken (a lost one would hide a robot
+    that is gone)."""
+
+    def __init__(self, drops: Any, limit: int = 20_000) -> None:
+        super().__init__()
+        self.drops, self.limit = drops, limit
+
+    def offer(self, item: tuple[str, str, bytes]) -> None:
+        if item[0] != "alive" and self.qsize() >= self.limit:
+            self.drops.count("inbox_full")
+            return
+        self.put(item)
+
+
+def _enqueue(inbox: Any, item: tuple[str, str, bytes]) -> None:
+    (inbox.offer if isinstance(inbox, Inbox) else inbox.put)(item)
+
+
 def subscribe_into(session: Any, key: str, inbox: Any, tag: str) -> Any:
     """Subscribe `key`; each sample's (tag, key, payload bytes) goes to `inbox`
-    (a queue.Queue). The callback only enqueues: the process's own loop does
-    the work, never a Zenoh thread."""
+    (an Inbox, or any queue.Queue). The callback only enqueues: the process's
+    own loop does the work, never a Zenoh thread."""
 
     def on_sample(sample: Any) -> None:
-        inbox.put((tag, str(sample.key_expr), sample.payload.to_bytes()))
+        _enqueue(inbox, (tag, str(sample.key_expr), sample.payload.to_bytes()))
+
+    return session.declare_subscriber(key, on_sample)
+
+
+def subscribe_stamped(session: Any, key: str, inbox: Any, tag: str) -> Any:
+    """As `subscribe_into`, with the sample's arrival (time.monotonic(), as
+    text) in place of its key: for a message whose age matters (a clock
+    beacon), not when the loop gets to it."""
+
+    def on_sample(sample: Any) -> None:
+        _enqueue(inbox, (tag, repr(time.monotonic()), sample.payload.to_bytes()))
 
     return session.declare_subscriber(key, on_sample)
 
@@ -138,7 +226,7 @@ def watch_liveliness(session: Any, key: str, inbox: Any) -> Any:
 
     def on_sample(sample: Any) -> None:
         joined = sample.kind == zenoh.SampleKind.PUT
-        inbox.put(("alive", str(sample.key_expr), b"+" if joined else b"-"))
+        _enqueue(inbox, ("alive", str(sample.key_expr), b"+" if joined else b"-"))
 
     return session.liveliness().declare_subscriber(key, on_sample, history=True)
 
@@ -154,7 +242,9 @@ def drain(inbox: Any, guard: Any, handle: Any) -> None:
             return
 
 
-HANDLER_FAULTS = (ValueError, TypeError, KeyError, IndexError, OverflowError, ArithmeticError)
+# A resource error too (an input that asks for an array bigger than memory): one message's, not the process's
+HANDLER_FAULTS = (ValueError, TypeError, KeyError, IndexError, OverflowError, ArithmeticError, MemoryError,
+                  RecursionError)
 
 
 class Guard:

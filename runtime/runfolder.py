@@ -134,6 +134,15 @@ class RunFiles:
         self.metrics.close()
 
 
+def append_event(run_dir: Path, t_s: float, source: str, action: str, robot: str = "", detail: str = "") -> None:
+    """One event added to a run's events.jsonl by a process other than its
+    recorder (the launcher, when the monitor is gone or the run has ended):
+    one line in one write, so it does not interleave with the monitor's."""
+    rec = {"t_s": round(t_s, 4), "source": source, "action": action, "robot": robot, "detail": detail}
+    with (run_dir / "events.jsonl").open("a") as fh:
+        fh.write(json.dumps(rec) + "\n")
+
+
 def read_metrics(run_dir: Path) -> list[tuple[float, str, str, float]]:
     rows: list[tuple[float, str, str, float]] = []
     if not (run_dir / "metrics.csv").exists():

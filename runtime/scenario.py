@@ -119,6 +119,10 @@ class Scenario:
         """A run's result in a few words, from its summary.json (`camnet runs`)."""
         return ""
 
+    def figures(self, summary: Mapping[str, Any]) -> dict[str, float]:
+        """A run's result as named numbers, from its summary (a sweep's columns)."""
+        return {}
+
     def progress(self, metrics: Mapping[str, Any]) -> str:
         """A few words on how the run goes, from the world's metrics."""
         n = metrics.get("n_robots")

@@ -53,8 +53,9 @@ class RobotSide(Protocol):
         the reply's body, or None for none (clock mode, or readings dropped)."""
         ...
 
-    def on_air(self, t_s: float, data: bytes) -> None:
-        """A mesh frame heard at t_s (the link emulator decides if it arrives)."""
+    def on_air(self, t_s: float, data: bytes, sender: str = "") -> None:
+        """A mesh frame heard at t_s (the link emulator decides if it arrives),
+        published under `sender`'s key (where known: the frame must claim it)."""
         ...
 
     def on_roster(self, version: int, slots: list[str]) -> None:

@@ -18,9 +18,11 @@ from pathlib import Path
 
 import pytest
 from helpers import Run
-from hypothesis import settings
+from hypothesis import Phase, settings
 
 settings.register_profile("camnet", deadline=None, max_examples=60)
+# make mutate: a failing example is enough to kill a mutant, its shrinking (minutes) is not needed
+settings.register_profile("mutate", deadline=None, max_examples=60, phases=[p for p in Phase if p != Phase.shrink])
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "camnet"))
 
 TIERS = ("unit", "sim", "integration", "experiments")

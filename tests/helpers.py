@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import psutil
+import pytest
 from rerun.chunk import RrdReader
 
 from camnet import registry
@@ -36,19 +37,85 @@ def simulate(cfg) -> SimRun:
     return SimRun(cfg, registry.of(cfg))
 
 
+def sim_folder(cfg, root: Path) -> Path:
+    """cfg run by `camnet sim` into root: its run folder."""
+    from camnet.sim import run_sim
+
+    return root / run_sim(cfg, runs_root=root, quiet=True)["run_id"]
+
+
 def recorded_entities(rrd: Path) -> set[str]:
     """Entity paths in a recording, read back with Rerun's own reader."""
     return {chunk.entity_path for chunk in RrdReader(rrd).stream()}
 
 
+# Tolerances of check_stages, from where each difference comes from:
+QUADRATURE_TOL = 0.002  # the world's H is midpoint quadrature on a 2 cm grid, wrong only in the cells the
+# discs' edges cut, with errors that mostly cancel: at most 0.04 % over 200 random teams (test_coverage_exact)
+EQUILIBRIUM_TOL = 0.003  # the controller descends a gradient sampled on a 4 cm grid and 2 cm boundary points,
+# from poses with 5 mm noise, so it rests a little off the exact minimum: 0.01-0.13 % in the indoor runs
+RISE_TOL = 0.01  # a removal's rise is read from samples 0.5 s apart while the others move, each with the
+# quadrature's error on an H five times the rise: within 0.1 % in the indoor runs
+
+
+def stage_positions(rows, t_s: float) -> dict[str, list[float]]:
+    """Each robot's last recorded (x, y, z) at or before world time t_s (robots present then)."""
+    out: dict[str, dict[str, float]] = {}
+    for t, src, name, v in sorted(rows):
+        if src == "world" and t <= t_s + 1e-9 and name[:4] in ("x_m/", "y_m/", "z_m/"):
+            out.setdefault(name[4:], {})[name[0]] = v
+    return {r: [p["x"], p["y"], p["z"]] for r, p in out.items() if len(p) == 3}
+
+
 def check_stages(run_dir: Path, n_stages: int) -> list[dict]:
+    """A coverage run's stages: H falls in each, rises at each removal; and
+    for circular cameras over one polygon of constant phi (the indoor runs),
+    against an independent computation (tests/exact_coverage.py, exact
+    areas): the recorded H is the exact H of
+    the recorded positions; each stage ends at the local minimum of the exact
+    H reached from its start (Schwager et al. Fig. 11: the cost settles in
+    every stage); each removal raises H by what taking that camera out of
+    the exact H predicts."""
+    import math
+
+    from exact_coverage import equilibrium, exact_H
+
     stages = json.loads((run_dir / "summary.json").read_text())["stages"]
     assert len(stages) == n_stages, stages
     for s in stages:
         assert s["H_end"] < s["H_start"], f"stage {s['stage']} did not lower H: {s}"
     for prev, nxt in zip(stages, stages[1:]):
-        assert nxt["H_start"] > prev["H_end"], "H rises when a robot leaves"
-        assert nxt["n_robots"] < prev["n_robots"]
+        assert nxt["H_start"] > prev["H_end"] and nxt["n_robots"] < prev["n_robots"], "H rises when a robot leaves"
+    cfg = registry.load_config(run_dir / "config.toml")
+    env = cfg.world.environment
+    if cfg.camera.model != "circular" or len(env.polygons) != 1 or env.bumps or env.raster is not None:
+        return stages  # exact_coverage covers circular cameras over one polygon of constant phi only
+    (poly,) = env.polygons
+    cam = cfg.camera
+
+    def H(states) -> float:
+        return exact_H(states, poly.vertices, poly.phi, a=cam.a, b=cam.b_m,
+                       half_angle_rad=math.radians(cam.half_angle_deg), w=cam.w_m2)
+
+    rows = read_metrics(run_dir)
+    left = left_times(run_dir)
+    for k, s in enumerate(stages):
+        end = stage_positions(rows, s["t_end_s"])
+        team = {r: p for r, p in end.items() if r not in left or left[r] > s["t_end_s"]}
+        assert len(team) == s["n_robots"], (team, s)
+        H_end = H(list(team.values()))
+        assert H_end == pytest.approx(s["H_end"], rel=QUADRATURE_TOL), f"stage {k + 1}'s H"
+        start = stage_positions(rows, s["t_start_s"])
+        _, H_star = equilibrium([start[r] for r in team], H, (cfg.controller.z_min_m, cfg.controller.z_max_m))
+        assert H_end <= H_star * (1 + EQUILIBRIUM_TOL), \
+            f"stage {k + 1} ended at H {H_end:.5e}, the equilibrium from its start is {H_star:.5e}: not converged"
+        if k + 1 < len(stages):
+            nxt = stages[k + 1]
+            gone = [r for r in team if r in left and left[r] <= nxt["t_start_s"]]
+            assert gone and nxt["n_robots"] == len(team) - len(gone)
+            predicted = H([p for r, p in team.items() if r not in gone]) - H(list(team.values()))
+            assert nxt["H_start"] - s["H_end"] == pytest.approx(predicted, rel=RISE_TOL), \
+                f"the removal of {gone} raised H by {nxt['H_start'] - s['H_end']:.3e}, predicted {predicted:.3e}"
     return stages
 
 
@@ -71,6 +138,26 @@ def check_tables_drop(run_dir: Path, staleness_s: float, frame_s: float) -> None
             assert max(seen) <= t_left + staleness_s + 2 * frame_s, (
                 f"{obs} still held {gone} {max(seen) - t_left:.2f} s after it left"
             )
+
+
+def wait_until(predicate, timeout_s: float, what: str, poll_s: float = 0.05):
+    """Poll `predicate` until it returns something true, and return that; an
+    AssertionError naming `what` once `timeout_s` [s wall] have passed
+    without. For tests that wait for a condition instead of sleeping a
+    fixed time and hoping it held by then."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() >= deadline:
+            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+        time.sleep(poll_s)
+
+
+def world_time_s(run_dir: Path) -> float:
+    """The world time [s] of the run's latest recorded metric (0 before any)."""
+    return max((t for t, *_ in read_metrics(run_dir)), default=0.0)
 
 
 def central_differences(H, states, i: int, steps) -> np.ndarray:
@@ -155,3 +242,26 @@ class Run:
             pass
         for p in self.survivors():
             p.kill()
+
+
+def screen(raw: str) -> list[str]:
+    """What a terminal shows after `raw`: the lines, with carriage returns
+    (back to the line's start), ESC[2K (the line cleared) and newlines
+    carried out as a VT100 does. A model of the terminal, not of camnet."""
+    lines, line, col = [], [], 0
+    i = 0
+    while i < len(raw):
+        if raw.startswith("\x1b[2K", i):
+            line, i = [" "] * len(line), i + 4
+            continue
+        ch = raw[i]
+        if ch == "\r":
+            col = 0
+        elif ch == "\n":
+            lines.append("".join(line).rstrip())
+            line, col = [], 0
+        else:
+            line[col:col + 1] = [ch]
+            col += 1
+        i += 1
+    return lines + ["".join(line).rstrip()]

@@ -7,7 +7,9 @@ then ticks: the config's [[events]] at their times, the world side's
 observations out (readings to each robot on `sense/<id>`, truth and scores
 on `world`, vehicles on `vehicle`, a `clock` beacon), robots' replies in
 (`cmd/<id>`). Agents that join and leave are seen through their liveliness
-tokens (a robot whose process is gone leaves the world); `remove` and
+tokens (a robot whose token stays gone LOSS_GRACE_S while the world reaches
+its router leaves the world: a stall of the world or the router takes every
+token away for a moment, not the robots); `remove` and
 `add` requests come on `ctl`. The world side's mode (`camnet.runtime.sides`)
 decides when a tick publishes: a clock-driven world publishes what it
 observes at t and then moves; a stepped one moves when its step is due
@@ -18,16 +20,15 @@ from __future__ import annotations
 
 import logging
 import math
-import queue
 import threading
 import time
 
 import zenoh
 
 from camnet.mesh import wire
-from camnet.runtime.bus import Keys
+from camnet.runtime.bus import LOSS_GRACE_S, Keys
 from camnet.runtime.config import EventCfg, Team
-from camnet.runtime.proc import Guard, drain, log, subscribe_into, watch_liveliness
+from camnet.runtime.proc import Guard, Inbox, drain, log, subscribe_into, watch_liveliness
 from camnet.runtime.scenario import Scenario
 from camnet.runtime.sides import Notice, Observation, WorldSide
 
@@ -35,6 +36,7 @@ NAME = "world"
 ROSTER_RATE_HZ = 1.0  # the slot table is republished this often, and on every change
 LOCKSTEP_TIMEOUT_S = 5.0  # with lockstep, the longest the world waits for a robot's reply [s wall]
 VEHICLE_NOTE_S = 5.0  # while waiting for vehicles, how often the log says so [s wall]
+LINK_CHECK_S = 0.05  # how often the world asks its session whether it reaches the router [s wall]
 
 
 class WorldProcess:
@@ -47,8 +49,8 @@ class WorldProcess:
         self.sense_kind, self.reply_kind = scenario.SENSE, scenario.REPLY
         self.keys = Keys(run_id)
         self.start_timeout_s = start_timeout_s
-        self.inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
         self.drops = wire.DropCounter()
+        self.inbox = Inbox(self.drops)
         self.guard = Guard(NAME, self.drops)
         self.pub = {name: session.declare_publisher(k) for name, k in [
             ("clock", self.keys.clock), ("world", self.keys.world), ("event", self.keys.event),
@@ -59,6 +61,9 @@ class WorldProcess:
                      subscribe_into(session, self.keys.ctl, self.inbox, "ctl"),
                      watch_liveliness(session, self.keys.alive_all, self.inbox)]
         self.alive: set[str] = set()  # robots whose agent process is up
+        self.gone: dict[str, tuple[int, float]] = {}  # robot -> (incarnation, wall time its token went)
+        self.connected_since: float | None = time.monotonic()  # the router reached without a break since
+        self.link_checked = 0.0
         self.monitor_up = False
         self.roster_sent = -1
         self.overruns = 0
@@ -83,12 +88,42 @@ class WorldProcess:
             self.monitor_up = up
         elif role == "agent" and up:
             self.alive.add(name)
+            back = self.gone.get(name)
+            if back is not None and back[0] == incarnation:
+                del self.gone[name]
+                log(NAME, f"t={self.side.t_s:.2f}s {name}'s agent is back after "
+                          f"{time.monotonic() - back[1]:.1f} s (its token came back): it stays")
             self.publish_roster(force=True)  # a joining agent learns its slot at once
         elif role == "agent":
             self.alive.discard(name)
             # only the process of the robot's current incarnation can take it out
             joined = self.side.roster.joined_of(name) if self.side.roster is not None else 0
             if joined in (None, incarnation):
+                self.gone[name] = (incarnation, time.monotonic())
+
+    def check_losses(self) -> None:
+        """Take out each robot whose token has stayed gone LOSS_GRACE_S while
+        the world reached its router (the time it could not does not count:
+        a break of its own link takes every token away, not the robots)."""
+        now = time.monotonic()
+        if now - self.link_checked >= LINK_CHECK_S:
+            self.link_checked = now
+            if not any(True for _ in self.session.info.routers_zid()):
+                if self.connected_since is not None:
+                    log(NAME, f"t={self.side.t_s:.2f}s the router is out of reach: robots are not judged lost "
+                              "until it is back", logging.WARNING)
+                self.connected_since = None
+            elif self.connected_since is None:
+                self.connected_since = now
+                log(NAME, f"t={self.side.t_s:.2f}s the router is back")
+        if self.connected_since is None:
+            return
+        for name, (incarnation, since) in list(self.gone.items()):
+            joined = self.side.roster.joined_of(name) if self.side.roster is not None else 0
+            if name in self.alive or joined not in (None, incarnation):
+                del self.gone[name]  # back, or added again meanwhile (a new incarnation): not this loss
+            elif now - max(since, self.connected_since) >= LOSS_GRACE_S:
+                del self.gone[name]
                 self.leave(name, "lost")
 
     def on_reply(self, key: str, msg: wire.Message) -> None:
@@ -130,6 +165,7 @@ class WorldProcess:
 
     def drain(self) -> None:
         drain(self.inbox, self.guard, self.handle)
+        self.check_losses()
 
     # --- what the world does ------------------------------------------------
 
@@ -194,7 +230,7 @@ class WorldProcess:
             if robot not in self.sense:
                 self.sense[robot] = self.session.declare_publisher(self.keys.sense(robot))
             self.sense[robot].put(self.codec.encode(self.sense_kind, NAME, obs.t_s, **body))
-        self.pub["clock"].put(wire.encode("clock", NAME, obs.t_s, running=True))
+        self.pub["clock"].put(wire.encode("clock", NAME, obs.t_s, running=True, sent_mono_s=time.monotonic()))
         if obs.vehicles:
             self.pub["vehicle"].put(wire.encode("vehicle", NAME, obs.t_s, vehicles=obs.vehicles))
         if obs.world is not None:
@@ -303,7 +339,7 @@ class WorldProcess:
         return 0
 
     def finish(self, wall0: float) -> None:
-        self.pub["clock"].put(wire.encode("clock", NAME, self.side.t_s, running=False))
+        self.pub["clock"].put(wire.encode("clock", NAME, self.side.t_s, running=False, sent_mono_s=time.monotonic()))
         note, lines = self.side.end_notes()
         self.event("end", "", f"{time.monotonic() - wall0:.1f} s wall, {self.overruns} overruns, "
                               + (f"{note}, " if note else "") + f"{self.drops.total} bad messages")

@@ -29,6 +29,7 @@ class SteppedWorld(WorldBase):
         self.ticks = cfg.steps
         self.last_drive: dict[str, int] = {}  # robot -> step of its last reply
         self.late: dict[str, list[int]] = {}  # robot -> steps that moved on a held reply
+        self.controls_due = 0  # replies the steps so far were owed (robots x steps): what late_controls is out of
 
     k: int  # the step the world is at
 
@@ -47,6 +48,7 @@ class SteppedWorld(WorldBase):
 
     def count_late(self) -> list[str]:
         """Before a step: note every robot whose reply to step k is not in; those robots."""
+        self.controls_due += len(self.robots)
         late = [rid for rid in self.robots if self.last_drive.get(rid, -1) != self.k]
         for rid in late:
             self.late.setdefault(rid, []).append(self.k + 1)

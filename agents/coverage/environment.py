@@ -18,6 +18,10 @@ import numpy.typing as npt
 import shapely
 from shapely.geometry import LineString, MultiPolygon, Polygon
 
+# Points on one footprint circle, and on each of its arcs inside Q, at most: past it the arcs are sampled
+# more coarsely than the spacing asks (only a footprint thousands of times Q's size gets there).
+MAX_ARC_POINTS = 20_000
+
 FloatArray = npt.NDArray[np.float64]
 
 
@@ -155,7 +159,7 @@ class Environment:
         c = np.asarray(center, float)
         if not radius_m > 0.0 or not np.all(np.isfinite(c)):
             return BoundarySamples.empty()
-        n = max(128, math.ceil(2.0 * math.pi * radius_m / spacing_m))
+        n = min(MAX_ARC_POINTS, max(128, math.ceil(2.0 * math.pi * radius_m / spacing_m)))
         ang = np.linspace(0.0, 2.0 * math.pi, n + 1)
         ring = c[None, :] + radius_m * np.column_stack([np.cos(ang), np.sin(ang)])
         pts, ds = [], []
@@ -164,7 +168,7 @@ class Environment:
             lo, hi = sorted((float(theta[0]), float(theta[-1])))
             if np.allclose(part[0], part[-1]) and len(part) > 2:  # the whole circle lies in Q
                 lo, hi = 0.0, 2.0 * math.pi
-            m = max(1, math.ceil(radius_m * (hi - lo) / spacing_m))
+            m = min(MAX_ARC_POINTS, max(1, math.ceil(radius_m * (hi - lo) / spacing_m)))
             t = lo + (np.arange(m) + 0.5) * ((hi - lo) / m)
             pts.append(c[None, :] + radius_m * np.column_stack([np.cos(t), np.sin(t)]))
             ds.append(np.full(m, radius_m * (hi - lo) / m))

@@ -78,6 +78,12 @@ class Coverage(Scenario):
         last, n = stages[-1], len(stages)
         return f"H_end {last['H_end']:.4e}, {last['n_robots']} robots in the last of {n} stage" + ("s" if n > 1 else "")
 
+    def figures(self, summary: Mapping[str, Any]) -> dict[str, float]:
+        """H at the end of the run, and each stage's H end/start (below 1: it converged in that stage)."""
+        stages = summary.get("stages") or []
+        out = {f"stage{s['stage']}_end/start": float(s["H_end_over_start"]) for s in stages}
+        return {"H_end": float(stages[-1]["H_end"]), **out} if stages else {}
+
     def progress(self, metrics: Mapping[str, Any]) -> str:
         H, n = metrics.get("H"), metrics.get("n_robots")
         return f"robots {n:.0f}   H = {H:.4e}" if isinstance(H, float) and isinstance(n, float) else ""

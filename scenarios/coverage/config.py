@@ -12,6 +12,7 @@ a grid, a line or at random in a box.
 from __future__ import annotations
 
 import math
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
@@ -22,7 +23,9 @@ from camnet.agents.coverage.environment import Bump, Environment, Raster
 from camnet.agents.coverage.models import CoverageModel
 from camnet.agents.coverage.rectangular import RectCamera
 from camnet.agents.coverage.sixdof import PanTiltCamera
-from camnet.runtime.config import ROBOT_ID, EventCfg, MeshCfg, RunCfg, Strict, Team, ZenohCfg
+from camnet.runtime.config import ROBOT_ID, EventCfg, MeshCfg, RunCfg, SecurityCfg, Strict, Team, ZenohCfg
+
+MAX_GRID_POINTS = 4e6  # a sampling grid over Q of more points than this is a typo, and would not fit a process
 
 
 class PolygonCfg(Strict):
@@ -62,10 +65,11 @@ class EnvironmentCfg(Strict):
 
 
 class WorldCfg(Strict):
-    dt_s: float = Field(0.05, gt=0, le=1.0)
-    pose_rate_hz: float = Field(4.0, gt=0)
+    dt_s: float = Field(0.05, ge=1e-3, le=1.0, description="the world's tick [s]; from 1 ms (each tick is a "
+                                                             "step of every body and a wake-up of the world)")
+    pose_rate_hz: float = Field(4.0, gt=0, le=1000.0)
     pose_noise_m: float = Field(0.0, ge=0)
-    metrics_rate_hz: float = Field(2.0, gt=0)
+    metrics_rate_hz: float = Field(2.0, gt=0, le=100.0, description="how often H is computed and recorded [Hz]")
     metrics_grid_m: float = Field(0.02, gt=0, description="quadrature spacing for the reported H")
     environment: EnvironmentCfg
 
@@ -114,7 +118,7 @@ class CameraCfg(Strict):
 
 class ControllerCfg(Strict):
     kind: Literal["coverage"] = "coverage"
-    rate_hz: float = Field(1.0, gt=0)
+    rate_hz: float = Field(1.0, gt=0, le=100.0)
     gain: float = Field(gt=0, description="k of (10) for the position components")
     yaw_gain: float = Field(0.0, ge=0, description="k of (10) for yaw (rectangular FoV)")
     grid_m: float = Field(0.05, gt=0, description="Algorithm 1 interior grid spacing")
@@ -124,7 +128,7 @@ class ControllerCfg(Strict):
     pan_tilt_gain: float = Field(0.0, ge=0, description="k of (10) for pan and tilt (pantilt camera)")
     pan_tilt_margin_rad: float = Field(0.1, gt=0, description="kept inside the pan/tilt limits of P")
     z_min_m: float = Field(0.3, gt=0)
-    z_max_m: float = Field(3.0, gt=0)
+    z_max_m: float = Field(3.0, gt=0, le=10_000.0)
 
 
 class VehicleCfg(Strict):
@@ -261,6 +265,7 @@ class CoverageConfig(Team, Strict):
     vehicle: VehicleCfg = VehicleCfg()
     mesh: MeshCfg = MeshCfg()
     zenoh: ZenohCfg = ZenohCfg()
+    security: SecurityCfg = SecurityCfg()
     robots: list[RobotCfg] = Field(min_length=1)
     events: list[EventCfg] = []
     team: TeamCfg | None = Field(None, description="robots generated in a grid, a line or at random (after "
@@ -292,11 +297,42 @@ class CoverageConfig(Team, Strict):
             self.check_robot(r)
         if self.controller.z_min_m <= self.camera.b_m:
             raise ValueError("controller.z_min_m must exceed camera.b_m (f of (3) needs z > b)")
+        if self.controller.z_max_m < self.controller.z_min_m:
+            raise ValueError("controller.z_max_m must be at least controller.z_min_m")
+        self._check_sampling()
         return self
+
+    def _check_sampling(self) -> None:
+        """Q a valid environment, and the grids over it of a size a process
+        can hold (each is an array as long as its points)."""
+        x0, y0, x1, y1 = self.q_bounds
+        area, perimeter = (x1 - x0) * (y1 - y0), 2 * ((x1 - x0) + (y1 - y0))
+        for key, spacing in (("controller.grid_m", self.controller.grid_m),
+                             ("world.metrics_grid_m", self.world.metrics_grid_m)):
+            points = area / spacing / spacing  # in this order: no overflow for a huge spacing
+            if spacing > max(x1 - x0, y1 - y0):
+                raise ValueError(f"{key} = {spacing:g} m is coarser than Q itself ({x1 - x0:g} x {y1 - y0:g} m)")
+            if points > MAX_GRID_POINTS:
+                raise ValueError(f"{key} = {spacing} m puts {points:.2g} points on Q's "
+                                 f"{x1 - x0:g} x {y1 - y0:g} m box (at most {MAX_GRID_POINTS:.0e}): a larger spacing")
+        if self.controller.boundary_spacing_m > perimeter:
+            raise ValueError(f"controller.boundary_spacing_m = {self.controller.boundary_spacing_m:g} m is longer than "
+                             f"Q's outline ({perimeter:g} m)")
+        if perimeter / self.controller.boundary_spacing_m > MAX_GRID_POINTS:
+            raise ValueError(f"controller.boundary_spacing_m = {self.controller.boundary_spacing_m} m is too fine "
+                             f"for Q's {perimeter:g} m of outline (at most {MAX_GRID_POINTS:.0e} points)")
 
     @property
     def tick_s(self) -> float:
         return self.world.dt_s
+
+    @cached_property
+    def q_bounds(self) -> tuple[float, float, float, float]:
+        """(xmin, ymin, xmax, ymax) of Q [m]; a ValueError naming the key where Q is not a valid environment."""
+        try:
+            return self.environment().bounds
+        except ValueError as err:
+            raise ValueError(f"world.environment: {err}") from None
 
     def environment(self) -> Environment:
         """Q and phi(q) of [world.environment]."""
@@ -327,6 +363,14 @@ class CoverageConfig(Team, Strict):
         """Raise ValueError if robot r cannot fly this config's camera."""
         dim = self.camera.state_dim
         names = STATE_COMPONENTS[:dim]
+        x0, y0, x1, y1 = self.q_bounds
+        reach = max(x1 - x0, y1 - y0)  # a robot may start off Q, but not more than Q's size away
+        if not (x0 - reach <= r.start[0] <= x1 + reach and y0 - reach <= r.start[1] <= y1 + reach):
+            raise ValueError(f"robot {r.id}: start ({r.start[0]:g}, {r.start[1]:g}) is far outside the environment "
+                             f"(x {x0:g}..{x1:g}, y {y0:g}..{y1:g} m; at most {reach:g} m off it)")
+        if r.start[2] > self.controller.z_max_m:
+            raise ValueError(f"robot {r.id}: start z = {r.start[2]:g} m is above controller.z_max_m = "
+                             f"{self.controller.z_max_m:g} m")
         if r.start[2] <= self.camera.b_m and not any(t.component == "z" for t in r.ties):
             raise ValueError(f"robot {r.id}: start z = {r.start[2]} m must exceed camera.b_m = {self.camera.b_m} m")
         if dim == 3 and len(r.start) != 3:

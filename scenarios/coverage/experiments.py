@@ -28,6 +28,7 @@ from camnet.runtime.palette import STATE_METRICS
 from camnet.runtime.runfolder import new_experiment_dir, read_metrics, write_summary
 from camnet.runtime.scenario import Experiment, Trials, mean_std
 from camnet.scenarios.coverage.config import CoverageConfig
+from camnet.scenarios.coverage.report import H_UNIT
 
 
 @dataclass(frozen=True)
@@ -36,6 +37,7 @@ class Setup:
 
     name: str
     figure: str
+    cost_figure: str  # the paper's plot of H that plot_experiment compares with
     config: str
     trials: int
     start_jitter_m: float
@@ -55,6 +57,7 @@ SETUPS = {
         Setup(
             name="coverage-corner-cameras",
             figure="Fig. 6",
+            cost_figure="Fig. 6(d)",
             config="corner_cameras.toml",
             trials=5,
             start_jitter_m=0.0,
@@ -67,6 +70,7 @@ SETUPS = {
         Setup(
             name="coverage-nonconvex-5",
             figure="Fig. 7",
+            cost_figure="Fig. 7(d)",
             config="nonconvex_flyers.toml",
             trials=5,
             start_jitter_m=0.5,
@@ -80,6 +84,7 @@ SETUPS = {
         Setup(
             name="coverage-heterogeneous",
             figure="Fig. 8",
+            cost_figure="Fig. 8(d)",
             config="heterogeneous_cameras.toml",
             trials=5,
             start_jitter_m=0.0,
@@ -93,6 +98,7 @@ SETUPS = {
         Setup(
             name="coverage-indoor-removal",
             figure="Figs. 10-11",
+            cost_figure="Fig. 11",
             config="indoor_coverage.toml",
             trials=20,
             start_jitter_m=0.25,
@@ -103,6 +109,7 @@ SETUPS = {
         Setup(
             name="coverage-outdoor-removal",
             figure="Figs. 12-13",
+            cost_figure="Fig. 13",
             config="outdoor_coverage.toml",
             trials=10,
             start_jitter_m=3.0,
@@ -224,31 +231,33 @@ def format_experiment(s: dict[str, Any]) -> str:
 
 
 def plot_experiment(exp: Setup, per_trial: list[dict[str, Any]], summary: dict[str, Any], out_dir: Path) -> Path:
-    """Mean H over the trials with a one-std band and the stage ends with
-    error bars, in the style of Figs. 11 and 13."""
+    """Mean H over the trials with a one-sample-std band and the stage ends
+    with one-sample-std error bars, in the style of Figs. 11 and 13 (whose
+    error bars are one standard deviation)."""
     from camnet.runtime.plots import plt, save
 
     t_end = min(t["H"][-1][0] for t in per_trial)
     grid = np.linspace(0.0, t_end, 400)
     series = np.array([np.interp(grid, [p[0] for p in t["H"]], [p[1] for p in t["H"]]) for t in per_trial])
-    mean, std = series.mean(axis=0), series.std(axis=0)
-    fig, ax = plt.subplots(figsize=(9, 4.5), constrained_layout=True)
-    ax.fill_between(grid, mean - std, mean + std, color="tab:blue", alpha=0.2, label="± 1 std")
+    mean = series.mean(axis=0)
+    std = series.std(axis=0, ddof=1) if len(series) > 1 else np.zeros_like(mean)  # as mean_std's
+    fig, ax = plt.subplots(figsize=(10.5, 4.5), constrained_layout=True)
+    ax.fill_between(grid, mean - std, mean + std, color="tab:blue", alpha=0.2, label="± 1 sample std (ddof = 1)")
     ax.plot(grid, mean, color="tab:blue", lw=1.8, label=f"mean of {len(per_trial)} trials")
     ends = [np.mean([t["stages"][k]["t_end_s"] for t in per_trial]) for k in range(len(summary["H_stage_end"]))]
     ax.errorbar(ends, [s["mean"] for s in summary["H_stage_end"]], yerr=[s["std"] for s in summary["H_stage_end"]],
-                fmt="o", color="black", capsize=4, label="stage end")
-    for st in per_trial[0]["stages"][1:]:
-        ax.axvline(st["t_start_s"], color="grey", ls="--", lw=1)
+                fmt="o", color="black", capsize=4, label="stage end: mean ± 1 sample std")
+    for k, st in enumerate(per_trial[0]["stages"][1:]):
+        ax.axvline(st["t_start_s"], color="grey", ls="--", lw=1, label="robots removed (trial 0)" if k == 0 else None)
     for k, n in enumerate(summary["n_robots"]):
         st = per_trial[0]["stages"][k]
         ax.annotate(f"{n} robot{'s' if n != 1 else ''}", xy=((st["t_start_s"] + st["t_end_s"]) / 2, 1.0),
                     xycoords=("data", "axes fraction"), ha="center", va="top")
     ax.set_xlabel("world time [s]")
-    ax.set_ylabel("coverage cost H (6)")
-    ax.set_title(f"{exp.name}: cf. {exp.figure} of Schwager et al.")
+    ax.set_ylabel(f"coverage cost H (6) [{H_UNIT}]")
+    ax.set_title(f"{exp.name}: cf. Schwager et al. {exp.cost_figure}")
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper right", fontsize=8)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)  # outside: the stages' labels are on top
     return save(fig, out_dir / f"{exp.name}.png")
 
 

@@ -15,6 +15,7 @@ from camnet.runtime.palette import STATE_METRICS, robot_color
 from camnet.runtime.runfolder import read_events, read_metrics, write_summary
 from camnet.scenarios.coverage.config import CoverageConfig
 
+H_UNIT = "phi·m^4"  # H (6): h [m^2] times phi, integrated over Q [m^2]
 MERGE_DEPARTURES_S = 2.0  # team changes closer than this end one stage together
 TEAM_CHANGES = ("left", "added")  # the world's events that cut a stage
 
@@ -77,28 +78,31 @@ def format_summary(summary: dict[str, Any]) -> str:
 
 
 def plot_coverage(run_dir: Path, cfg: CoverageConfig, summary: dict[str, Any]) -> Path:
-    """coverage.png: H over time with the stages (cf. Fig. 11), and the team
-    seen from above at the end of each stage (cf. Fig. 10)."""
+    """coverage.png: H over time with the stages (cf. Schwager et al. Fig.
+    11), and the team seen from above at the end of each stage (cf. Fig. 10)."""
     from camnet.runtime.plots import plt, save
 
     rows = read_metrics(run_dir)
     H = np.array(sorted((t, v) for t, src, name, v in rows if src == "world" and name == "H"))
     stages = summary["stages"]
+    if not len(H):
+        raise ValueError("no H samples were recorded")
     fig = plt.figure(figsize=(11, 7.5), constrained_layout=True)
     grid = fig.add_gridspec(2, max(1, len(stages)))
     ax = fig.add_subplot(grid[0, :])
     if len(H):
         ax.plot(H[:, 0], H[:, 1], color="black", lw=1.5, label="H (6), true states")
-    for s in stages[1:]:
-        ax.axvline(s["t_start_s"], color="grey", ls="--", lw=1)
+    for k, s in enumerate(stages[1:]):
+        ax.axvline(s["t_start_s"], color="grey", ls="--", lw=1, label="the team changes" if k == 0 else None)
     for s in stages:
         label = f"{s['n_robots']} robot" + ("" if s["n_robots"] == 1 else "s")
         ax.annotate(label, xy=((s["t_start_s"] + s["t_end_s"]) / 2, 1.0),
                     xycoords=("data", "axes fraction"), ha="center", va="top")
     ax.set_xlabel("world time [s]")
-    ax.set_ylabel("coverage cost H")
-    ax.set_title(f"{cfg.run.name}: cost by stage (dashed: the team changes)")
+    ax.set_ylabel(f"coverage cost H (6) [{H_UNIT}]")
+    ax.set_title(f"{cfg.run.name}: cost by stage (cf. Schwager et al. Fig. 11)")
     ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower left")
 
     env = cfg.environment()
     model = cfg.camera.model_()
@@ -109,9 +113,10 @@ def plot_coverage(run_dir: Path, cfg: CoverageConfig, summary: dict[str, Any]) -
             robots.append(rid)
     for k, s in enumerate(stages):
         sub = fig.add_subplot(grid[1, k])
-        for ring in env.outlines():
-            sub.plot(ring[:, 0], ring[:, 1], color="black", lw=1)
+        for j, ring in enumerate(env.outlines()):
+            sub.plot(ring[:, 0], ring[:, 1], color="black", lw=1, label="Q" if k == 0 and j == 0 else None)
         t_end = s["t_end_s"]
+        first = k == 0  # the first panel's legend says what every panel shows
         for rid in robots:
             names = STATE_METRICS[: model.state_dim]
             pos = {a: [v for t, src, name, v in rows if src == "world" and name == f"{a}/{rid}" and t == t_end]
@@ -121,12 +126,15 @@ def plot_coverage(run_dir: Path, cfg: CoverageConfig, summary: dict[str, Any]) -
             state = np.array([pos[a][0] for a in names])
             x, y, z = state[:3]
             color = np.array(robot_color(robots, rid)) / 255.0
-            sub.add_patch(plt.Polygon(model.footprint(state), color=color, alpha=0.25))
-            sub.plot([x], [y], "o", color=color)
+            sub.add_patch(plt.Polygon(model.footprint(state), color=color, alpha=0.25,
+                                      label="field of view" if first else None))
+            sub.plot([x], [y], "o", color=color, label="camera (x, y)" if first else None)
+            first = False
             sub.annotate(f"{rid}\nz={z:.2f} m", (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)
         sub.set_aspect("equal")
-        sub.set_title(f"end of stage {s['stage']} (t = {t_end:.0f} s)\nH = {s['H_end']:.3e}", fontsize=9)
+        sub.set_title(f"end of stage {s['stage']} (t = {t_end:.0f} s)\nH = {s['H_end']:.3e} {H_UNIT}", fontsize=9)
         sub.set_xlabel("x [m]")
+        sub.set_ylabel("y [m]")
         if k == 0:
-            sub.set_ylabel("y [m]")
+            sub.legend(fontsize=7, loc="upper left")
     return save(fig, run_dir / "coverage.png")

@@ -41,6 +41,7 @@ class CoverageAgent:
     grad_norm: float = 0.0
     local_cost: float = 0.0
     n_used: int = 0
+    controls: int = 0  # waypoints computed so far (Algorithm 1 steps): the control rate, in the telemetry
     last_report_frame: int = -1
 
     @classmethod
@@ -71,8 +72,8 @@ class CoverageAgent:
         """An own-pose reading (`sense`); the waypoint goes out with a tick."""
         self.on_pose(t_s, np.asarray(body["pose"]))
 
-    def on_air(self, t_s: float, data: bytes) -> None:
-        self.node.receive(t_s, data)
+    def on_air(self, t_s: float, data: bytes, sender: str = "") -> None:
+        self.node.receive(t_s, data, sender)
 
     def control(self, t_s: float) -> FloatArray | None:
         """Algorithm 1 at the controller rate, from the own pose and the mesh table."""
@@ -117,6 +118,7 @@ class CoverageAgent:
         waypoint = None
         if t_s + 1e-9 >= self.next_control_s and self.node.own_state() is not None:
             waypoint = self.control(t_s)
+            self.controls += waypoint is not None
             period = 1.0 / self.cfg.controller.rate_hz
             self.next_control_s = (math.floor(t_s / period + 1e-9) + 1) * period
         telemetry = None
@@ -128,4 +130,5 @@ class CoverageAgent:
 
     def report(self, t_s: float) -> tuple[dict[str, object], list[str]]:
         mesh, heard = self.node.report(t_s)
-        return {"grad_norm": self.grad_norm, "local_cost": self.local_cost, **mesh}, heard
+        return {"grad_norm": self.grad_norm, "local_cost": self.local_cost, "controls": float(self.controls),
+                **mesh}, heard

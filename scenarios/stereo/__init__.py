@@ -80,6 +80,13 @@ class Stereo(Scenario):
         errors = [r["final_team_error"] for r in (summary.get("robots") or {}).values() if "final_team_error" in r]
         return "" if not errors else f"team error {min(errors):.4f}-{max(errors):.4f} b over {len(errors)} cameras"
 
+    def figures(self, summary: Mapping[str, Any]) -> dict[str, float]:
+        """The cameras' final team localisation error, the worst and the mean (in the run's length unit, the
+        baseline b unless the config sets another baseline: summary["length_unit"])."""
+        errors = [float(r["final_team_error"]) for r in (summary.get("robots") or {}).values()
+                  if "final_team_error" in r]
+        return {"team_error_max": max(errors), "team_error_mean": sum(errors) / len(errors)} if errors else {}
+
     def progress(self, metrics: Mapping[str, Any]) -> str:
         n = metrics.get("n_robots")
         return f"cameras {n:.0f}" if isinstance(n, float) else ""

@@ -22,7 +22,7 @@ from pydantic import Field, create_model, model_validator
 
 from camnet.agents.stereo.agent import GRIDS, METHODS, StereoParams, look_at
 from camnet.agents.stereo.team import MAX_SHARED_TARGETS
-from camnet.runtime.config import ROBOT_ID, EventCfg, MeshCfg, RunCfg, SteppedTeam, Strict, ZenohCfg
+from camnet.runtime.config import ROBOT_ID, EventCfg, MeshCfg, RunCfg, SecurityCfg, SteppedTeam, Strict, ZenohCfg
 
 NOT_CONFIGURED = ("start",)  # per camera in [[robots]]
 Method = Literal["supremum", "centroid", "straight", "circle", "grid-square", "grid-triangle"]
@@ -128,6 +128,7 @@ class StereoConfig(SteppedTeam, Strict):
     stereo: StereoCfg = StereoCfg()
     mesh: MeshCfg = MeshCfg()
     zenoh: ZenohCfg = ZenohCfg()
+    security: SecurityCfg = SecurityCfg()
     robots: list[CameraCfg] = Field(min_length=1)
     events: list[EventCfg] = []
 

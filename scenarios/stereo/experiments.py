@@ -56,6 +56,7 @@ class Setup:
     quick_sims: int
     quick_images: int
     quick_start: tuple[float, float, float]
+    plot_cf: str  # what the paper shows that `plot`'s error and trace curves compare with
     n_targets: int = 5
     start: tuple[float, float, float] = (-50.0, 0.0, 0.0)
     on_ground: bool = False
@@ -68,18 +69,19 @@ SETUPS = {
               "lower trace until it stops at the FoV's edge, but supremum and centroid end with the lower "
               "error; once straight stops its filter diverges (error stalls or grows while the trace shrinks); "
               "circle, supremum and centroid do not diverge.",
-              "static", 50, 600, 3, 220, (-15.0, 0.0, 0.0)),
+              "static", 50, 600, 3, 220, (-15.0, 0.0, 0.0), plot_cf="Fig. 5"),
         Setup("nbv-mobile", "Figs. 6-8",
               "§V-D, Fig. 8 (50 simulations, targets on the Olympic rings, constant-acceleration filters): "
               "error and trace fall, the trace flattening (process noise (7)); centroid slightly ahead of "
               "supremum; error-trace correlation 0.84 (centroid) and 0.87 (supremum).",
-              "rings", 50, 400, 3, 150, (-15.0, 0.0, 0.0)),
+              "rings", 50, 400, 3, 150, (-15.0, 0.0, 0.0), plot_cf="Fig. 8"),
         Setup("nbv-static-2d", "Figs. 3-4",
               "§V-C, Figs. 3-4 (5 static targets in 2-D): straight is slightly better at first (range "
               "reduction), then re-observes from one spot and its filter diverges; circle, supremum and centroid "
               "keep moving and their error keeps falling; supremum and centroid reduce the error by an order of "
               "magnitude against straight (before it diverges) after about 23 observations.",
-              "square", 10, 150, 2, 60, (-15.0, 0.0, 0.0), start=(-15.0, 0.0, 0.0), on_ground=True),
+              "square", 10, 150, 2, 60, (-15.0, 0.0, 0.0), start=(-15.0, 0.0, 0.0), on_ground=True,
+              plot_cf="§V-C's 2-D example (paths: Fig. 3; error in the text)"),
     ]
 }
 
@@ -142,21 +144,7 @@ def run_grid(t: Trials) -> dict[str, Any]:
             for k, r in enumerate(runs[m]):
                 for i, (e, tr, pose) in enumerate(zip(r.error, r.trace, r.poses)):
                     w.writerow([m, k, i, f"{e:.6g}", f"{tr:.6g}", f"{pose[0]:.6g}", f"{pose[1]:.6g}"])
-    from camnet.runtime.plots import plt, save
-
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.5), constrained_layout=True)
-    for m, rs in runs.items():
-        axes[0].plot(*np.array(rs[0].poses)[:, :2].T, "o-", color=GRID_COLORS[m], ms=3, label=m)
-        axes[1].semilogy(np.mean([r.error for r in rs], axis=0), color=GRID_COLORS[m], label=m)
-        axes[2].semilogy(np.mean([r.trace for r in rs], axis=0), color=GRID_COLORS[m], label=m)
-    axes[0].set_title("trial 0: camera paths (cf. Fig. 14)")
-    axes[0].set_aspect("equal")
-    axes[1].set_title("mean localization error [m] (cf. Fig. 15a)")
-    axes[2].set_title("mean trace [m^2] (cf. Fig. 15b)")
-    for a in axes:
-        a.grid(alpha=0.3)
-        a.legend(fontsize=8)
-    summary["plot"] = str(save(fig, exp_dir / f"{GRID_EXPERIMENT}.png"))
+    summary["plot"] = str(plot_grid(runs, exp_dir))
     lines = [f"{GRID_EXPERIMENT} (Figs. 14-15): {sims} trials x {images} images" + (" (quick)" if quick else ""),
              "  method          final error [m]   final trace [m^2]   travel [m]   inconsistent"]
     for m, r in methods.items():
@@ -166,6 +154,33 @@ def run_grid(t: Trials) -> dict[str, Any]:
     lines.append(f"  summary: {exp_dir}/summary.json   plot: {summary['plot']}")
     print("\n".join(lines))
     return summary
+
+
+def plot_grid(runs: dict[str, list[NbvRun]], out_dir: Path) -> Path:
+    """Trial 0's camera paths from above (cf. Fig. 14 (a)-(c)) and each
+    method's mean error and trace against the images taken, averaged over
+    the trials and the targets (cf. Fig. 15, which shows one target)."""
+    from camnet.runtime.plots import plt, save, top_view
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8), constrained_layout=True)
+    for m, rs in runs.items():
+        path = np.array(rs[0].poses)[:, :2]
+        axes[0].plot(*path.T, "o-", color=GRID_COLORS[m], ms=3, label=m)
+        axes[0].plot(*path[0], "s", color=GRID_COLORS[m], ms=7, mfc="none")
+        images = np.arange(1, len(rs[0].error) + 1)
+        axes[1].semilogy(images, np.mean([r.error for r in rs], axis=0), color=GRID_COLORS[m], label=m)
+        axes[2].semilogy(images, np.mean([r.trace for r in rs], axis=0), color=GRID_COLORS[m], label=m)
+    top_view(axes[0], "trial 0: camera paths (□: start; cf. Fig. 14 (a)-(c))")
+    for a, label, title in ((axes[1], "mean localization error [m]", "cf. Fig. 15 (a)"),
+                            (axes[2], "mean trace of the position covariance [m^2]", "cf. Fig. 15 (b)")):
+        a.set_xlabel("images taken [images]")
+        a.set_ylabel(label)
+        a.set_title(title)
+        a.grid(alpha=0.3, which="both")
+        a.legend(fontsize=8)
+    fig.suptitle(f"{GRID_EXPERIMENT}: cf. Freundlich et al. Figs. 14-15, means over {len(next(iter(runs.values())))} "
+                 "trials and the targets (Fig. 15: one target)")
+    return save(fig, out_dir / f"{GRID_EXPERIMENT}.png")
 
 
 NOISE_EXPERIMENT = "nbv-noise-model"
@@ -241,11 +256,13 @@ def run_noise_model(t: Trials) -> dict[str, Any]:
 
 def plot_noise(e_raw: np.ndarray, e_cor: np.ndarray, nees: dict[str, list[float]], out_dir: Path) -> Path:
     """Residuals before and after the correction (cf. Fig. 10) and the final
-    NEES of each arm against the chi-square 95 % point (cf. Fig. 11)."""
+    NEES of each arm against the chi-square 95 % point (Fig. 11 shows the
+    same consistency as 95 % ellipses on the ground plane)."""
     from camnet.runtime.plots import plt, save
 
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4.5), constrained_layout=True)
-    for ax, e, title in ((axes[0], e_raw, "raw pixels"), (axes[1], e_cor, "corrected pixels (36)")):
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.8), constrained_layout=True)
+    for ax, e, title in ((axes[0], e_raw, "raw pixels (cf. Fig. 10, left)"),
+                         (axes[1], e_cor, "corrected pixels (36) (cf. Fig. 10, right)")):
         ax.scatter(e[:, 0] - e[:, 1], e[:, 2], s=6, alpha=0.6)
         ax.axhline(0, color="grey", lw=0.8)
         ax.axvline(0, color="grey", lw=0.8)
@@ -253,12 +270,17 @@ def plot_noise(e_raw: np.ndarray, e_cor: np.ndarray, nees: dict[str, list[float]
         ax.set_xlabel("disparity error [px]")
         ax.set_ylabel("y error [px]")
         ax.grid(alpha=0.3)
+    values = np.maximum(np.concatenate([np.asarray(v, float) for v in nees.values()]), 1e-3)
+    bins = np.logspace(np.log10(values.min()), np.log10(max(values.max(), CHI2_3_95)), 21)
     for arm, v in nees.items():
-        axes[2].hist(np.log10(np.maximum(v, 1e-3)), bins=20, alpha=0.6, label=arm)
-    axes[2].axvline(np.log10(CHI2_3_95), color="black", ls="--", label="chi-square 95 %")
-    axes[2].set_xlabel("log10 final NEES per target")
+        axes[2].hist(np.maximum(v, 1e-3), bins=bins, alpha=0.6, label=arm)
+    axes[2].axvline(CHI2_3_95, color="black", ls="--", label="chi-square 95 % point (3 dof)")
+    axes[2].set_xscale("log")
+    axes[2].set_xlabel("final NEES per target [dimensionless]")
+    axes[2].set_ylabel("targets [count]")
     axes[2].set_title("filter consistency (cf. Fig. 11)")
     axes[2].legend(fontsize=8)
+    fig.suptitle(f"{NOISE_EXPERIMENT}: cf. Freundlich et al. Figs. 10-11")
     return save(fig, out_dir / f"{NOISE_EXPERIMENT}.png")
 
 
@@ -425,20 +447,24 @@ def format_summary(s: dict[str, Any]) -> str:
 
 
 def plot(setup: Setup, runs: dict[str, list[NbvRun]], out_dir: Path) -> Path:
-    """Mean localization error (top) and mean covariance trace (bottom) per
-    image over the simulations, log scale, as in the paper's figure."""
+    """Mean localization error (top) and mean covariance trace (bottom)
+    against the images taken, over the simulations, log scale, as in the
+    paper's figure (`Setup.plot_cf`)."""
     from camnet.runtime.plots import plt, save
 
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True, constrained_layout=True)
     for m, rs in runs.items():
         e = np.nanmean([r.error for r in rs], axis=0)
         t = np.nanmean([r.trace for r in rs], axis=0)
-        a1.semilogy(e, color=COLORS[m], label=m)
-        a2.semilogy(t, color=COLORS[m], label=m)
+        images = np.arange(1, len(e) + 1)
+        a1.semilogy(images, e, color=COLORS[m], label=m)
+        a2.semilogy(images, t, color=COLORS[m], label=m)
     a1.set_ylabel("mean localization error [b]")
     a2.set_ylabel("mean trace of the position covariance [b^2]")
-    a2.set_xlabel("image")
-    a1.set_title(f"{setup.name}: cf. {setup.figure} of Freundlich et al. ({len(next(iter(runs.values())))} sims)")
+    a2.set_xlabel("images taken [images]")
+    a1.set_title(f"{setup.name}, means over {len(next(iter(runs.values())))} simulations\n"
+                 f"cf. Freundlich et al. {setup.plot_cf}")
+    a2.set_title("mean covariance trace")
     for a in (a1, a2):
         a.grid(alpha=0.3, which="both")
         a.legend()
@@ -545,23 +571,28 @@ def run_team(t: Trials) -> dict[str, Any]:
 
 
 def plot_team(results: dict[str, list[dict[str, list[float]]]], out_dir: Path) -> Path:
-    """c1's team error and trace per image, averaged over the runs, per arm
-    (own estimates dotted)."""
+    """c1's team error and trace against the images taken, averaged over
+    the runs, per arm (own estimates dotted)."""
     from camnet.runtime.plots import plt, save
 
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.5), constrained_layout=True)
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.8), constrained_layout=True)
     for arm, rs in results.items():
         for ax, name in ((a1, "error"), (a2, "trace")):
-            ax.semilogy(np.nanmean([r[f"team_{name}"] for r in rs], axis=0), color=TEAM_COLORS[arm],
-                        label=f"{arm}: team")
-            ax.semilogy(np.nanmean([r[f"own_{name}"] for r in rs], axis=0), ":", color=TEAM_COLORS[arm],
+            team = np.nanmean([r[f"team_{name}"] for r in rs], axis=0)
+            images = np.arange(1, len(team) + 1)
+            ax.semilogy(images, team, color=TEAM_COLORS[arm], label=f"{arm}: team")
+            ax.semilogy(images, np.nanmean([r[f"own_{name}"] for r in rs], axis=0), ":", color=TEAM_COLORS[arm],
                         label=f"{arm}: own")
-    a1.set_title("c1: mean localization error [b]")
-    a2.set_title("c1: mean covariance trace [b^2]")
+    a1.set_title("c1: mean localization error")
+    a1.set_ylabel("mean localization error [b]")
+    a2.set_title("c1: mean covariance trace")
+    a2.set_ylabel("mean trace of the position covariance [b^2]")
     for ax in (a1, a2):
-        ax.set_xlabel("image")
+        ax.set_xlabel("images taken [images]")
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7)
+    fig.suptitle(f"{TEAM_EXPERIMENT}: one camera against three, means of {len(next(iter(results.values())))} runs "
+                 "per arm (camnet's extension; no counterpart figure in the paper)")
     return save(fig, out_dir / f"{TEAM_EXPERIMENT}.png")
 
 

@@ -29,6 +29,12 @@ def camera_path(rows: list[tuple[float, str, str, float]], rid: str) -> np.ndarr
     return np.column_stack([a[:n] for a in axes])
 
 
+def length_unit(cfg: StereoConfig) -> str:
+    """The run's unit of length: the baseline b, or metres where
+    stereo.baseline is given in metres (config.py)."""
+    return "b" if cfg.stereo.baseline == 1.0 else "m"
+
+
 def stereo_summary(run_dir: Path, cfg: StereoConfig) -> dict[str, Any]:
     """Scores from the world's rows of metrics.csv; written to summary.json."""
     rows = read_metrics(run_dir)
@@ -58,7 +64,8 @@ def stereo_summary(run_dir: Path, cfg: StereoConfig) -> dict[str, Any]:
     rejected = world_series(rows, "rejected_drives")
     summary = {"run_id": run_dir.name, "scenario": "stereo", "steps": cfg.steps,
                "targets": "placed" if cfg.stereo.positions else cfg.stereo.targets,
-               "objective": cfg.stereo.objective, "late_replies": int(late[-1, 1]) if len(late) else 0,
+               "objective": cfg.stereo.objective, "length_unit": length_unit(cfg),
+               "late_replies": int(late[-1, 1]) if len(late) else 0,
                "rejected_replies": int(rejected[-1, 1]) if len(rejected) else 0,
                "robots": robots}
     write_summary(run_dir, summary)
@@ -66,20 +73,23 @@ def stereo_summary(run_dir: Path, cfg: StereoConfig) -> dict[str, Any]:
 
 
 def format_stereo_summary(s: dict[str, Any]) -> str:
+    u = s["length_unit"]
+    error, trace = f"final error [{u}] (own / team)", f"final trace [{u}^2] (own / team)"
     lines = [f"run {s['run_id']}: stereo, {s['steps'] + 1} images, {s['targets']} targets, objective "
              f"{s['objective']}",
-             "  camera   method      final error (own / team)   final trace (own / team)   tail NEES   travel"]
+             f"  camera   method      {error:<28}   {trace:<30}   tail NEES [-]   travel [{u}]"]
     for rid, r in s["robots"].items():
-        lines.append(f"  {rid:<8} {r['method']:<11} {r['final_error']:10.4f} / {r['final_team_error']:<10.4f}"
-                     f"   {r['final_trace']:10.3g} / {r['final_team_trace']:<10.3g}  {r['tail_nees']:9.2f}"
-                     f"{' (diverged)' if r['diverged'] else ''}   {r['travel']:.2f}")
+        lines.append(f"  {rid:<8} {r['method']:<11} {r['final_error']:10.4f} / {r['final_team_error']:<15.4f}"
+                     f"   {r['final_trace']:10.3g} / {r['final_team_trace']:<17.3g}   {r['tail_nees']:13.2f}"
+                     f"   {r['travel']:10.2f}{' (diverged)' if r['diverged'] else ''}")
     lines.append(f"  {s['late_replies']} late replies, {s['rejected_replies']} rejected by the world")
     return "\n".join(lines)
 
 
 def plot_stereo(run_dir: Path, cfg: StereoConfig, summary: dict[str, Any]) -> Path:
     """stereo.png: the cameras' paths and the targets from above, and the
-    mean error and trace per image (cf. Fig. 5), own and team."""
+    mean error and trace of the own and team estimates against the images
+    taken (cf. Fig. 5), lengths in the run's unit (`length_unit`)."""
     from camnet.runtime.palette import robot_color
     from camnet.runtime.plots import plt, save, top_view
 
@@ -101,10 +111,14 @@ def plot_stereo(run_dir: Path, cfg: StereoConfig, summary: dict[str, Any]) -> Pa
                 s = world_series(rows, f"{kind}_{name}/{rid}")
                 if len(s):
                     axis.semilogy(s[:, 0] / cfg.dt, s[:, 1], style, color=color, lw=1.2, label=f"{rid} {kind}")
-    top_view(ax, f"{cfg.run.name}: paths from above", unit=None)
-    for axis, title in ((ax_e, "mean localization error"), (ax_t, "mean covariance trace")):
-        axis.set_xlabel("image")
-        axis.set_title(title)
+    unit = length_unit(cfg)
+    top_view(ax, f"{cfg.run.name}: camera paths from above (o: start)", unit=unit)
+    for axis, name, label in ((ax_e, "error", f"mean localization error [{unit}]"),
+                              (ax_t, "trace", f"mean trace of the position covariance [{unit}^2]")):
+        axis.set_xlabel("images taken, t / dt [images]")
+        axis.set_ylabel(label)
+        axis.set_title(f"mean {name}: own (solid), team (dashed)\n(cf. Freundlich et al. Fig. 5, "
+                       f"{'top' if name == 'error' else 'bottom'})")
         axis.grid(alpha=0.3, which="both")
         axis.legend(fontsize=8)
     return save(fig, run_dir / "stereo.png")

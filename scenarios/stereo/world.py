@@ -160,6 +160,7 @@ class StereoReferee(SteppedWorld):
         """One image: each camera's `stereo_sense` body and the `world` body."""
         s = self.cfg.stereo
         shot = self.k  # the image whose estimates this step's message scores
+        self.controls_due += len(self.poses)
         for rid in self.poses:
             if self.last_drive.get(rid, -1) != self.k:
                 self.late.setdefault(rid, []).append(self.k + 1)
@@ -173,6 +174,7 @@ class StereoReferee(SteppedWorld):
         self.truth.pop(self.k - KEEP_TRUTH, None)
         senses = {rid: self._sense(rid) for rid in self.poses}
         metrics: dict[str, Any] = {"n_robots": float(len(self.poses)), "late_controls": float(self.late_controls),
+                                   "controls_due": float(self.controls_due),
                                    "rejected_drives": float(sum(self.rejected.values())),
                                    "seen": {rid: float(n) for rid, n in self.seen.items()}}
         # only the previous image's scores: a camera whose reply was late or refused has none this step

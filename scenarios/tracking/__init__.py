@@ -80,6 +80,13 @@ class Tracking(Scenario):
         beta = summary.get("team_beta_pct")
         return "" if beta is None else f"team beta {beta:.1f} %, {summary.get('late_controls', 0)} late controls"
 
+    def figures(self, summary: Mapping[str, Any]) -> dict[str, float]:
+        """The team's beta (the share of steps some tracker measured the target) and the late controls."""
+        if summary.get("team_beta_pct") is None:
+            return {}
+        return {"team_beta_pct": float(summary["team_beta_pct"]),
+                "late_controls": float(summary.get("late_controls", 0))}
+
     def progress(self, metrics: Mapping[str, Any]) -> str:
         beta, n = metrics.get("team_beta_pct"), metrics.get("n_robots")
         return f"trackers {n:.0f}   team beta = {beta:.1f} %" if isinstance(beta, float) and isinstance(n, float) \

@@ -18,7 +18,7 @@ from typing import Any, Literal
 from pydantic import Field, create_model, model_validator
 
 from camnet.agents.tracking.params import TrackingParams
-from camnet.runtime.config import ROBOT_ID, EventCfg, MeshCfg, RunCfg, SteppedTeam, Strict, ZenohCfg
+from camnet.runtime.config import ROBOT_ID, EventCfg, MeshCfg, RunCfg, SecurityCfg, SteppedTeam, Strict, ZenohCfg
 
 NOT_CONFIGURED = ("robot_start", "steps")  # per robot in [[robots]]; from run.duration_s
 
@@ -77,6 +77,7 @@ class TrackingConfig(SteppedTeam, Strict):
     tracking: TrackingCfg = TrackingCfg()
     mesh: MeshCfg = MeshCfg()
     zenoh: ZenohCfg = ZenohCfg()
+    security: SecurityCfg = SecurityCfg()
     robots: list[TrackerCfg] = Field(min_length=1)
     events: list[EventCfg] = []
 

@@ -276,20 +276,26 @@ def run_team(t: Trials) -> dict[str, Any]:
 
 
 def plot_team(results: dict[str, list[dict[str, float]]], p: TrackingParams, out_dir: Path) -> Path:
-    """Team beta per arm: each run a dot, the mean a bar with one std."""
+    """Team beta per arm: each run a dot, the mean a bar with one sample std
+    (ddof = 1) as its error bar."""
     from camnet.runtime.plots import plt, save
 
-    fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(7, 4.8), constrained_layout=True)
     for k, rs in enumerate(results.values()):
         betas = [r["team_beta_pct"] for r in rs]
         ax.bar(k, np.mean(betas), yerr=np.std(betas, ddof=1) if len(betas) > 1 else 0.0, capsize=5,
-               color=["tab:grey", "tab:orange", "tab:blue"][k], alpha=0.6)
-        ax.plot(np.full(len(betas), k) + np.linspace(-0.15, 0.15, len(betas)), betas, "o", color="black", ms=3)
+               color=["tab:grey", "tab:orange", "tab:blue"][k], alpha=0.6,
+               label="mean ± 1 sample std (ddof = 1)" if k == 0 else None)
+        ax.plot(np.full(len(betas), k) + np.linspace(-0.15, 0.15, len(betas)), betas, "o", color="black", ms=3,
+                label="one run" if k == 0 else None)
     ax.set_xticks(range(len(results)), list(results))
+    ax.set_xlabel("team and objective of Alg. 1")
     ax.set_ylabel("team detection percentage beta [%]")
     ax.set_ylim(0, 105)
-    ax.set_title(f"{TEAM_EXPERIMENT}: one tracker against three (target_sigma = {p.target_sigma})")
+    ax.set_title(f"{TEAM_EXPERIMENT}: one tracker against three (target_sigma = {p.target_sigma} m/s)\n"
+                 "camnet's extension: no counterpart figure in the paper")
     ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=8, loc="lower right")
     return save(fig, out_dir / f"{TEAM_EXPERIMENT}.png")
 
 
@@ -406,7 +412,8 @@ def record_runs(exp_dir: Path, p: TrackingParams, runs: dict[str, TrackingRun]) 
 def plot_sweep(sw: Sweep, values: tuple[float, ...], results: dict[str, dict[float, list[TrackingRun]]],
                out_dir: Path) -> Path:
     """One run's trajectories (Figs. 3-4), or beta against the setting with
-    one-std error bars (Figs. 5-6)."""
+    error bars of one sample standard deviation (ddof = 1) over the runs, as
+    the paper's "one standard variance" (Figs. 5-6)."""
     from camnet.runtime.plots import plt, save, top_view
 
     if not sw.setting:
@@ -422,10 +429,11 @@ def plot_sweep(sw: Sweep, values: tuple[float, ...], results: dict[str, dict[flo
                 ax.plot(target[lost, 0], target[lost, 1], "x", color="grey", ms=3, label="target not detected")
             first = r.first_loss
             top_view(ax, f"{m}: beta = {r.beta:.1f} %, first loss at k = {first if first is not None else '-'}")
-        fig.suptitle(f"{sw.name}: cf. {sw.figure} of Wei et al.")
+        fig.suptitle(f"{sw.name}: cf. Wei et al. {sw.figure} (Fig. 3: paths, Fig. 4: estimated target)")
     else:
-        fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
+        fig, ax = plt.subplots(figsize=(7, 4.8), constrained_layout=True)
         xs = np.array(values)
+        n_runs = len(results[METHODS[0]][values[0]])
         for k, m in enumerate(METHODS):
             betas = [[r.beta for r in results[m][v]] for v in values]
             mean = [np.mean(b) for b in betas]
@@ -436,9 +444,10 @@ def plot_sweep(sw: Sweep, values: tuple[float, ...], results: dict[str, dict[flo
         ax.set_xlabel("aperture alpha [rad]" if sw.setting == "alpha" else "radius gamma [m]")
         ax.set_ylabel("detection percentage beta [%]")
         ax.set_ylim(0, 105)
-        ax.set_title(f"{sw.name}: cf. {sw.figure} of Wei et al.")
+        ax.set_title(f"{sw.name}: cf. Wei et al. {sw.figure}")
         ax.grid(alpha=0.3)
-        ax.legend()
+        ax.legend(title=f"mean ± 1 sample std (ddof = 1) of {n_runs} runs\n(error bars: not the standard error)",
+                  fontsize=8, title_fontsize=8)
     return save(fig, out_dir / f"{sw.name}.png")
 
 

@@ -15,8 +15,28 @@ from typing import Any
 
 import numpy as np
 
-from camnet.runtime.runfolder import read_metrics, world_series, write_summary
+from camnet.runtime.runfolder import read_events, read_metrics, world_series, write_summary
 from camnet.scenarios.tracking.config import TrackingConfig
+
+DEPARTURES = {"kill": "killed", "freeze": "frozen", "remove": "removed", "crashed": "crashed"}  # event -> mark
+LEFT = "left the world"
+
+
+def departures(run_dir: Path) -> list[tuple[float, str, str]]:
+    """(t_s, robot, what) for each robot's way out of the run, once each:
+    the kill, freeze, removal or crash (from the scenario, the operator or
+    the launcher), and the world's `left` when it dropped the robot (a
+    killed or frozen one when its lease ran out); by time, a cause before
+    the departure it made at the same time."""
+    seen: set[tuple[str, str]] = set()
+    marks = []
+    for e in read_events(run_dir):
+        robot, action = e.get("robot", "").removeprefix("agent-"), e.get("action")
+        what = DEPARTURES.get(action) or (LEFT if action == "left" and e.get("source") == "world" else "")
+        if robot and what and (robot, what) not in seen:
+            seen.add((robot, what))
+            marks.append((float(e["t_s"]), what == LEFT, robot, what))
+    return [(t, robot, what) for t, _, robot, what in sorted(marks)]
 
 
 def tracking_summary(run_dir: Path, cfg: TrackingConfig) -> dict[str, Any]:
@@ -60,8 +80,10 @@ def format_tracking_summary(s: dict[str, Any]) -> str:
 
 
 def plot_tracking(run_dir: Path, cfg: TrackingConfig, summary: dict[str, Any]) -> Path:
-    """tracking.png: paths from above (cf. Figs. 3-4), and when each tracker
-    measured the target."""
+    """tracking.png: paths from above (cf. Wei et al. Fig. 3), and when each
+    tracker measured the target, with a vertical line where a tracker was
+    killed, frozen, removed or crashed (dotted) and where it left the world
+    (dashed)."""
     from camnet.runtime.palette import robot_color
     from camnet.runtime.plots import plt, save, top_view
 
@@ -84,9 +106,16 @@ def plot_tracking(run_dir: Path, cfg: TrackingConfig, summary: dict[str, Any]) -
     if len(team):
         seen = team[team[:, 1] > 0.5, 0]
         ax2.plot(seen, np.full(len(seen), len(cfg.roster)), "|", color="black", ms=10)
-    top_view(ax, f"{cfg.run.name}: paths")
+    for t_s, rid, what in departures(run_dir):
+        color = np.array(robot_color(cfg.all_robot_ids, rid)) / 255
+        ax2.axvline(t_s, color=color, lw=1.2, ls="--" if what == LEFT else ":",
+                    label=f"{rid} {what} (t = {t_s:.1f} s)")
+    top_view(ax, f"{cfg.run.name}: paths from above (cf. Wei et al. Fig. 3)")
     ax2.set_yticks(range(len(cfg.roster) + 1), [*cfg.roster, "team"])
+    ax2.set_ylabel("tracker")
     ax2.set_xlabel("world time [s]")
     ax2.set_title(f"target measured (team beta = {summary['team_beta_pct']:.1f} %)")
     ax2.grid(alpha=0.3, axis="x")
+    if ax2.get_legend_handles_labels()[1]:
+        ax2.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     return save(fig, run_dir / "tracking.png")

@@ -20,7 +20,7 @@ would leave the filter non-finite is undone.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -51,6 +51,7 @@ class TrackerAgent(Meshed):
     adopted: int = 0
     gated: int = 0
     p_detect: float = 0.0
+    p_detect_of: dict[str, float] = field(default_factory=dict)
     team_trace: float = 0.0
 
     @classmethod
@@ -122,7 +123,11 @@ class TrackerAgent(Meshed):
         self.team_trace = float(np.trace(cov[:2, :2]))
         mu, Sigma = self.core.target_prediction((mean, cov))
         q = self.core.ekf.q[:3]
-        self.p_detect = p_detect(q + B_r(float(q[2]), dt) @ u, mu, Sigma, self.core.p.fov())
+        at = q + B_r(float(q[2]), dt) @ u
+        self.p_detect = p_detect(at, mu, Sigma, self.core.p.fov())
+        self.p_detect_of = {"x": float(at[0]), "y": float(at[1]), "theta": float(at[2]), "mx": float(mu[0]),
+                            "my": float(mu[1]), "sxx": float(Sigma[0, 0]), "sxy": float(Sigma[0, 1]),
+                            "syy": float(Sigma[1, 1])}  # the pose and Gaussian p_detect is of
         return u
 
     def on_sense(self, t_s: float, body: Mapping[str, Any]) -> dict[str, Any] | None:
@@ -146,6 +151,7 @@ class TrackerAgent(Meshed):
         x, y, pxx, pxy, pyy = self.estimate()
         return {
             "p_detect": self.p_detect,
+            "p_detect_of": dict(self.p_detect_of),
             "beta_pct": 100.0 * self.detections / max(self.step, 1),
             "team_trace_m2": self.team_trace,
             "own_trace_m2": pxx + pyy,

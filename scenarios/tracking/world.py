@@ -108,6 +108,7 @@ class Referee(SteppedWorld):
             "team_beta_pct": 100.0 * self.team_detections / k,
             "n_robots": float(len(self.world.robots)),
             "late_controls": float(self.late_controls),
+            "controls_due": float(self.controls_due),
             "late": {rid: float(len(self.late.get(rid, []))) for rid in self.world.robots},
         }
         robots = {rid: [float(q[0]), float(q[1]), 0.0, float(q[2])] for rid, q in self.world.robots.items()}

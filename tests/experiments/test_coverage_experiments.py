@@ -18,8 +18,9 @@ from camnet.sim import run_sim
 @pytest.mark.parametrize("name", ["coverage-indoor-removal", "coverage-outdoor-removal"])
 def test_removal_experiments_quick(tmp_path, name):
     """The experiment commands in their quick form: the summary holds what
-    the issue names, and the paper's qualitative claim (Figs. 11, 13): H falls
-    in every stage and rises at every removal, in every trial."""
+    the issue names, and the paper's claim (Figs. 11, 13): H falls in every
+    stage to the equilibrium an exact computation finds from the stage's
+    start, and rises at every removal by what it predicts, in every trial."""
 
     from camnet.experiments import run_experiment
 
@@ -34,6 +35,10 @@ def test_removal_experiments_quick(tmp_path, name):
     assert all(0.0 < c["mean"] <= 1.0 for c in on_disk["covered_fraction"])
     assert (exp_dir / f"{name}.png").stat().st_size > 10_000
     assert len((exp_dir / "metrics.csv").read_text().splitlines()) == 1 + 2 * 3
+    trials = sorted((exp_dir / "trials").iterdir())
+    assert len(trials) == 2
+    for trial in trials:  # quantitatively (issue 20, finding 1): each stage at its exact equilibrium, each
+        check_stages(trial, 3)  # rise as the exact H predicts (indoor; the outdoor's rectangles: relatively)
 
 
 def test_corner_cameras_quick(tmp_path):

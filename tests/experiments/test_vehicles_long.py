@@ -13,19 +13,20 @@ import time
 from pathlib import Path
 
 import pytest
-from helpers import recorded_entities
+from helpers import EQUILIBRIUM_TOL, check_stages, recorded_entities, world_time_s
 
 from camnet.registry import load_config
 from camnet.runtime.runfolder import read_events, read_metrics
 from camnet.sim import run_sim
 
 SITL_CONFIG = "configs/indoor_coverage_sitl.toml"
+FLOWN_TOL = 0.015  # a flown first stage against the kinematic one, over processes in real time (see its test)
 
 
 @pytest.mark.realtime
 def test_indoor_coverage_flown_by_three_sitl_endpoints(start, tmp_path):
-    """Three SITL endpoints fly the indoor experiment: H within 10 % of the
-    same run on world_sim kinematics; a removal lands its vehicle, a killed
+    """Three SITL endpoints fly the indoor experiment: the first stage ends
+    where the same run on world_sim kinematics does (within 1.5 %); a removal lands its vehicle, a killed
     endpoint takes its robot out; the monitor has each vehicle's state."""
     events = '[{t_s = 20.0, action = "remove", robot = "r3"}]'
     run = start("--duration", "40", "--set", "run.time_scale=2", "--set", f"events={events}", config=SITL_CONFIG)
@@ -33,7 +34,8 @@ def test_indoor_coverage_flown_by_three_sitl_endpoints(start, tmp_path):
     run.wait_for(lambda: any(e["action"] == "left" and e["robot"] == "r3" for e in read_events(run.run_dir)),
                  40, "r3 to be removed")
     victim = run.info()["pids"]["vehicle-r2"]
-    time.sleep(2.0)
+    run.wait_for(lambda: any(e["action"] == "vehicle" and e["robot"] == "r3" and e["detail"].startswith("landing")
+                             for e in read_events(run.run_dir)), 10, "r3's vehicle to be landing")
     os.kill(victim, signal.SIGKILL)
     t_kill = time.monotonic()
     run.wait_for(lambda: any(e["action"] == "left" and e["robot"] == "r2" for e in read_events(run.run_dir)),
@@ -41,8 +43,11 @@ def test_indoor_coverage_flown_by_three_sitl_endpoints(start, tmp_path):
     assert time.monotonic() - t_kill < 5.0
     rc = run.finish(timeout_s=60)
     assert rc == 0, run.output
-    assert "r1 vehicle (waiting for heartbeat" in run.output and "r1 vehicle (flying, GUIDED, armed" in run.output, \
-        "the terminal shows each vehicle's way to the start"
+    # a vehicle whose heartbeat is there before the world's first look skips "waiting for heartbeat"
+    before = ("waiting for heartbeat", "checking failsafe", "setting mode", "arming")
+    for rid in ("r1", "r2", "r3"):
+        assert any(f"{rid} vehicle ({phase}" in run.output for phase in before) and \
+            f"{rid} vehicle (flying, GUIDED, armed" in run.output, "the terminal shows each vehicle's way to the start"
 
     left = {e["robot"]: e["detail"] for e in read_events(run.run_dir) if e["action"] == "left"}
     assert left["r3"] == "removed" and "vehicle lost" in left["r2"], left
@@ -62,7 +67,10 @@ def test_indoor_coverage_flown_by_three_sitl_endpoints(start, tmp_path):
         {"t_s": 20.0, "action": "remove", "robot": "r3"}]})
     kinematic = run_sim(base, runs_root=tmp_path / "kinematic", quiet=True)["stages"][0]["H_end"]
     flown = json.loads((run.run_dir / "summary.json").read_text())["stages"][0]["H_end"]
-    assert abs(flown - kinematic) / kinematic < 0.10, (flown, kinematic)
+    # both near the first stage's equilibrium (this allowed 10 %): in real time the flown team, slowed by the
+    # quads' dynamics and 20 s short, was still settling, 0.44 % above it in a run here; the virtual-time test
+    # below holds the dynamics to 0.3 %
+    assert flown == pytest.approx(kinematic, rel=FLOWN_TOL), (flown, kinematic)
 
 
 def final_states(run_dir: Path, robots: list[str]) -> dict[str, str]:
@@ -82,7 +90,7 @@ def test_ctrl_c_mid_run_leaves_no_vehicle_flying(start):
     the ground, disarmed."""
     run = start("--duration", "600", "--set", "run.time_scale=2", config=SITL_CONFIG)
     run.wait_for(lambda: run.started(), 60, "the vehicles to take off and the clock to start")
-    time.sleep(3.0)
+    run.wait_for(lambda: world_time_s(run.run_dir) >= 6.0, 30, "6 s of the run flown")  # mid-run
     os.killpg(run.proc.pid, signal.SIGINT)
     run.finish(timeout_s=30)
     states = final_states(run.run_dir, ["r1", "r2", "r3"])
@@ -106,13 +114,13 @@ def test_a_lost_vehicle_rejoins_its_team_over_processes(start, tmp_path):
 
     run = start("--duration", "70", "--set", "run.time_scale=2", "--set", "events=[]", config=str(config))
     run.wait_for(lambda: run.started(), 60, "the vehicles to take off and the clock to start")
-    time.sleep(2.0)
+    run.wait_for(lambda: world_time_s(run.run_dir) >= 4.0, 30, "4 s of the run flown")  # mid-run
     victim = run.info()["pids"]["vehicle-r2"]
     os.kill(victim, signal.SIGSTOP)
     try:
         run.wait_for(lambda: any(e["action"] == "left" and e["robot"] == "r2" for e in read_events(run.run_dir)),
                      15, "r2 to leave when its vehicle goes silent")
-        time.sleep(1.0)
+        time.sleep(1.0)  # the subject, not a wait: the vehicle stays silent a while after its robot left
     finally:
         os.kill(victim, signal.SIGCONT)
 
@@ -139,8 +147,10 @@ def test_a_lost_vehicle_rejoins_its_team_over_processes(start, tmp_path):
 
 def test_coverage_flown_by_the_quad_dynamics_matches_the_integrator(tmp_path):
     """Issue 6's comparison in virtual time: the indoor experiment with every
-    robot on the SITL quadrotor's dynamics reaches H within 10 % of the same
-    run on world_sim's integrator, and a removal works as it does there."""
+    robot on the SITL quadrotor's dynamics settles where the same run on
+    world_sim's integrator does (both at rest at the same equilibrium, within
+    the controller's rest-point spread: 0.3 %), each stage at the exact
+    equilibrium from its start, and a removal works as it does there."""
     events = [{"t_s": 30.0, "action": "remove", "robot": "r3"}]
     base = load_config("configs/indoor_coverage.toml", {"run.duration_s": 50.0, "events": events})
     sitl = load_config("configs/indoor_coverage_sitl.toml", {"run.duration_s": 50.0, "events": events})
@@ -148,8 +158,6 @@ def test_coverage_flown_by_the_quad_dynamics_matches_the_integrator(tmp_path):
     H = {}
     for name, cfg in (("integrator", base), ("sitl", sitl)):
         summary = run_sim(cfg, runs_root=tmp_path / name, quiet=True)
-        H[name] = [s["H_end"] for s in summary["stages"]]
-        assert Path(summary["run_dir"], "summary.json").exists()
-    assert len(H["sitl"]) == len(H["integrator"]) == 2
-    for a, b in zip(H["sitl"], H["integrator"]):
-        assert abs(a - b) / b < 0.10, H
+        H[name] = [s["H_end"] for s in check_stages(Path(summary["run_dir"]), 2)]
+    for a, b in zip(H["sitl"], H["integrator"], strict=True):  # two rest points of the same descent
+        assert a == pytest.approx(b, rel=EQUILIBRIUM_TOL), H  # the quad's horizontal speed / 20: 0.57 %

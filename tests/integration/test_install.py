@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.long]  # the wheel build: in make test-long (five-minute budget)
 ROOT = Path(__file__).resolve().parents[2]
 
 

@@ -226,10 +226,55 @@ def test_bad_arguments_are_refused(tmp_path):
     assert not list(Path(tmp_path).iterdir())
 
 
+class Console:
+    """MAVProxy's console: its output read line by line as it comes, and
+    commands typed into it once what a pilot would wait for has shown."""
+
+    def __init__(self, proc: subprocess.Popen) -> None:
+        import threading
+
+        self.proc, self.lines = proc, []
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip("\n"))
+
+    def type(self, line: str) -> int:
+        """Type `line`; the index of the first output line after it."""
+        at = len(self.lines)
+        self.proc.stdin.write(line + "\n")
+        self.proc.stdin.flush()
+        return at
+
+    def wait(self, seen, timeout_s: float, what: str, *, since: int = 0, ask: str | None = None) -> str:
+        """The first line from `since` on for which `seen(line)` holds, typing
+        `ask` (a status request) every 0.5 s while there is none."""
+        deadline, asked = time.monotonic() + timeout_s, 0.0
+        while time.monotonic() < deadline:
+            for line in self.lines[since:]:
+                if seen(line):
+                    return line
+            if ask is not None and time.monotonic() - asked > 0.5:
+                asked = time.monotonic()
+                self.type(ask)
+            time.sleep(0.05)
+        raise AssertionError(f"MAVProxy never showed {what} within {timeout_s} s:\n" + "\n".join(self.lines[-40:]))
+
+
+def local_position(line: str) -> tuple[float, float, float] | None:
+    """x, y, z [m; NED] of a printed LOCAL_POSITION_NED, None for another line."""
+    if "LOCAL_POSITION_NED {" not in line:
+        return None
+    return tuple(float(line.split(f"{k} : ")[1].split(",")[0]) for k in ("x", "y", "z"))  # type: ignore[return-value]
+
+
+@pytest.mark.long
 def test_mavproxy_flies_it(endpoint, tmp_path):
     """MAVProxy, a ground station of its own, typed at like a pilot would:
-    mode guided, arm, takeoff, a guided waypoint, land; it fetches the
-    parameter list by itself."""
+    mode guided, arm, takeoff, a guided waypoint, land, each once the console
+    shows what the one before it did; it fetches the parameter list by
+    itself."""
     mavproxy = Path(sys.executable).with_name("mavproxy.py")
     if not mavproxy.exists():
         pytest.skip("MAVProxy is not installed (make test installs it)")
@@ -238,25 +283,36 @@ def test_mavproxy_flies_it(endpoint, tmp_path):
     url = endpoint("--startup-s", "2")
     lat = HOME[0] + math.degrees(1.0 / EARTH_RADIUS_M)  # 1 m north and 1 m east of home
     lon = HOME[1] + math.degrees(1.0 / (EARTH_RADIUS_M * math.cos(math.radians(HOME[0]))))
-    script = [(4.0, "mode guided"), (1.5, "arm throttle"), (1.0, "takeoff 2"), (4.0, f"guided {lat:.9f} {lon:.9f} 2"),
-              (3.0, "status LOCAL_POSITION_NED"), (0.5, "mode land"), (6.0, "status HEARTBEAT"), (0.5, "exit")]
     proc = subprocess.Popen([sys.executable, str(mavproxy), f"--master={url}", f"--state-basedir={tmp_path}"],
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    console = Console(proc)
     try:
-        for pause, line in script:
-            time.sleep(pause)
-            proc.stdin.write(line + "\n")
-            proc.stdin.flush()
-        out, _ = proc.communicate(timeout=20)
+        console.wait(lambda line: "Detected vehicle" in line, 20, "the vehicle")
+        console.wait(lambda line: "fix_type : 3" in line, 20, "a 3D GPS fix", ask="status GPS_RAW_INT")
+        at = console.type("mode guided")
+        console.wait(lambda line: "Mode GUIDED" in line, 10, "GUIDED", since=at)
+        at = console.type("arm throttle")
+        console.wait(lambda line: line.endswith("ARMED") and not line.endswith("DISARMED"), 10, "ARMED", since=at)
+        at = console.type("takeoff 2")
+        console.wait(lambda line: (p := local_position(line)) is not None and abs(p[2] + 2.0) < 0.05, 20,
+                     "the vehicle at 2 m", since=at, ask="status LOCAL_POSITION_NED")
+        at = console.type(f"guided {lat:.9f} {lon:.9f} 2")
+        console.wait(lambda line: (p := local_position(line)) is not None and math.hypot(p[0] - 1.0, p[1] - 1.0)
+                     < 0.05, 20, "the vehicle at the guided point", since=at, ask="status LOCAL_POSITION_NED")
+        at = console.type("mode land")
+        console.wait(lambda line: line.endswith("DISARMED"), 20, "landed and DISARMED", since=at)
+        console.wait(lambda line: f"Received {len(DEFAULT_PARAMS)} parameters" in line, 30, "the parameter list")
+        console.type("exit")
+        proc.stdin.close()
+        proc.wait(timeout=20)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+    out = "\n".join(console.lines)
     for seen in ("Detected vehicle", "DO_SET_MODE: ACCEPTED", "COMPONENT_ARM_DISARM: ACCEPTED", "ARMED",
                  "NAV_TAKEOFF: ACCEPTED", "Mode LAND", "Land complete", "DISARMED",
                  f"Received {len(DEFAULT_PARAMS)} parameters"):
         assert seen in out, f"{seen!r} not in MAVProxy's output:\n{out[-3000:]}"
-    pos = [line for line in out.splitlines() if "LOCAL_POSITION_NED {" in line][-1]
-    x = float(pos.split("x : ")[1].split(",")[0])
-    y = float(pos.split("y : ")[1].split(",")[0])
-    assert math.hypot(x - 1.0, y - 1.0) < 0.05, pos  # reached the guided point over 3 s (x4)
+    x, y, _ = [p for p in map(local_position, console.lines) if p is not None][-1]
+    assert math.hypot(x - 1.0, y - 1.0) < 0.05, (x, y)  # reached the guided point

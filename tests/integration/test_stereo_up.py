@@ -13,7 +13,7 @@ from helpers import check_tables_drop, left_times, recorded_entities
 from camnet.registry import load_config
 from camnet.runtime.runfolder import read_metrics
 
-pytestmark = [pytest.mark.integration, pytest.mark.realtime]
+pytestmark = [pytest.mark.integration, pytest.mark.realtime, pytest.mark.long]  # also in --mode up experiments
 CONFIG = "configs/stereo_team.toml"
 ENTITIES = {"/world/targets/t1", "/world/robots/c1", "/world/robots/c1/view", "/world/estimates/c1/t2",
             "/metrics/stereo/own_error/c1", "/metrics/stereo/team_error/c2", "/mesh/age_s/c1/c2", "/events"}

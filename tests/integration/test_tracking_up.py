@@ -13,7 +13,7 @@ from helpers import check_tables_drop, left_times, recorded_entities
 from camnet.registry import load_config
 from camnet.runtime.runfolder import read_metrics
 
-pytestmark = [pytest.mark.integration, pytest.mark.realtime]
+pytestmark = [pytest.mark.integration, pytest.mark.realtime, pytest.mark.long]  # also in --mode up experiments
 CONFIG = "configs/tracking_team.toml"
 ENTITIES = {"/world/targets/t1", "/world/robots/r1", "/world/robots/r1/fov", "/world/estimates/r1/t1",
             "/world/landmarks", "/metrics/tracking/beta_pct/r1", "/metrics/tracking/p_detect/r2",

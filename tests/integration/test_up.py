@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import time
 
@@ -23,6 +24,7 @@ from helpers import (
 )
 
 from camnet.registry import load_config
+from camnet.runtime.bus import LOSS_GRACE_S
 from camnet.runtime.runfolder import read_events, read_metrics
 
 pytestmark = [pytest.mark.integration, pytest.mark.realtime]
@@ -46,6 +48,10 @@ def test_indoor_coverage_stages_over_separate_processes(start):
     rc = run.finish(timeout_s=90)
     assert rc == 0, run.output
     assert "coverage cost H by stage" in run.output
+    # in a pipe the status is plain lines (every 10 s and at the end), never redrawn
+    status = re.findall(r"^camnet: t +([0-9.]+) / (\d+) s  wall \d+ s .*  robots 1 H = ", run.output, re.M)
+    assert status and float(status[-1][0]) >= float(status[-1][1]) - 1.0, run.output
+    assert "\r" not in run.output and "\x1b" not in run.output
     for pid in info["pids"].values():
         assert not psutil.pid_exists(pid) or psutil.Process(pid).status() == psutil.STATUS_ZOMBIE
 
@@ -64,11 +70,18 @@ def test_indoor_coverage_stages_over_separate_processes(start):
 )
 def test_signal_stops_every_process_within_5_s(start, sig, group):
     """A signal to the launcher, or Ctrl-C, which the terminal sends to the
-    whole foreground group (router and monitor then stop at the same time)."""
+    whole foreground group (the run's processes are in sessions of their
+    own, so it reaches the launcher alone). Issue 21, finding 5: a group
+    Ctrl-C lost the end events (7 against 14); they are all recorded, and the
+    run folder says it was interrupted."""
     run = start("--duration", "600")
     run.wait_for(lambda: run.started(), 30, "the world clock to start")
     pids = run.info()["pids"]
-    time.sleep(1.0)
+    # mid-run, not mid-start: every agent up in its slot and the monitor recording each robot's telemetry
+    run.wait_for(lambda: all("up, slot" in (run.run_dir / "logs" / f"agent-{r}.log").read_text()
+                             for r in ("r1", "r2", "r3"))
+                 and {"world", "r1", "r2", "r3"} <= {src for _, src, _, _ in read_metrics(run.run_dir)},
+                 30, "every agent up and recorded")
     t0 = time.monotonic()
     if group:
         os.killpg(run.proc.pid, sig)
@@ -82,6 +95,11 @@ def test_signal_stops_every_process_within_5_s(start, sig, group):
             and psutil.Process(pid).status() != psutil.STATUS_ZOMBIE]
     assert not gone
     assert (run.run_dir / "recording.rrd").stat().st_size > 0
+    events = read_events(run.run_dir)
+    done = {(e["source"], e["action"]) for e in events}
+    assert {("world", "end"), ("r1", "exit"), ("r2", "exit"), ("r3", "exit"), ("launcher", "ended")} <= done, events
+    ended = json.loads((run.run_dir / "summary.json").read_text())["ended"]
+    assert ended["status"] == "interrupted" and run.info()["ended"] == ended
 
 
 def inject(run: Run, *args: str) -> str:
@@ -108,12 +126,13 @@ def test_garbage_injections_and_world_crash(start):
             for junk in (b"", b"\xc1", b"\x81\xa1v\x02", bytes(range(256)) * 300):
                 # BLOCK: Zenoh's default (DROP) sheds most of a 1.8 MB burst when its queue fills
                 s.put(key, junk, congestion_control=zenoh.CongestionControl.BLOCK)
-        time.sleep(0.5)
 
-    def r3_drops() -> float:
-        return max([v for _, src, name, v in read_metrics(run.run_dir) if name == "wire_drops" and src == "r3"] + [0])
+        def r3_drops() -> float:
+            return max([v for _, src, name, v in read_metrics(run.run_dir) if name == "wire_drops" and src == "r3"]
+                       + [0])
 
-    run.wait_for(lambda: r3_drops() >= 4, 10, "junk on air/ and clock to reach r3 and be counted")
+        # the session stays open until the junk has arrived (closing it may drop what it has not sent yet)
+        run.wait_for(lambda: r3_drops() >= 4, 10, "junk on air/ and clock to reach r3 and be counted")
     # Issue 18, commands that answer: a refusal says why and exits 1 (the run's answer) or 2 (malformed here)
     for args, rc, why in ((("kill", "r9"), 1, "no running agent process for robot 'r9' (running: r1, r2, r3)"),
                           (("remove", "r9"), 1, "r9: not in the world (robots now: r1, r2, r3)"),
@@ -130,8 +149,9 @@ def test_garbage_injections_and_world_crash(start):
     frozen_at = next(e["t_s"] for e in read_events(run.run_dir) if e["action"] == "freeze" and e["robot"] == "r2")
     noticed_s = (left_times(run.run_dir)["r2"] - frozen_at) / run_cfg.run.time_scale  # wall s, from the SIGSTOP
     lease_s = run_cfg.zenoh.lease_ms / 1000
-    print(f"frozen r2 noticed {noticed_s:.2f} s after its SIGSTOP (lease {lease_s:.1f} s)")
-    assert noticed_s < 2 * lease_s + 0.5, "a frozen process is noticed within about a lease"
+    print(f"frozen r2 noticed {noticed_s:.2f} s after its SIGSTOP (lease {lease_s:.1f} s, grace {LOSS_GRACE_S} s)")
+    assert lease_s + LOSS_GRACE_S - 0.3 < noticed_s < lease_s + LOSS_GRACE_S + 1.0, \
+        "a frozen process is noticed once its lease and the world's grace have run out"
     assert "world: left r3 (removed)" in inject(run, "remove", "r3")
     run.wait_for(lambda: "r3" in left_times(run.run_dir), 10, "r3's removal in events.jsonl")
     assert "launcher: kill r1 (killed pid" in inject(run, "kill", "r1")
@@ -159,7 +179,9 @@ def test_robots_join_while_running(start):
               '{t_s = 12.0, action = "add", robot = "r4", at = [3.0, 1.8, 0.6]}, '
               '{t_s = 20.0, action = "remove", robot = "r4"}, '  # and at once back, in another slot
               '{t_s = 20.0, action = "add", robot = "r4", at = [2.8, 1.6, 0.7]}]')
-    run = start("--duration", "60", "--set", "run.time_scale=4", "--set", "mesh.slots=4", "--set", f"events={events}")
+    # world time to spare (an agent took 8 s to start on a loaded machine, and the run ended before the last
+    # add was answered); the run is stopped once everything is checked
+    run = start("--duration", "160", "--set", "run.time_scale=4", "--set", "mesh.slots=4", "--set", f"events={events}")
     run.wait_for(lambda: run.started(), 30, "the world clock to start")
 
     def world_event(action, robot, n=1):
@@ -180,7 +202,9 @@ def test_robots_join_while_running(start):
     inject(run, "add", "r5", "--at", "2,1,0.5")
     run.wait_for(lambda: world_event("added", "r5", 2), 10, "r5 to join again")
     run.wait_for(lambda: run.info()["pids"]["agent-r5"] != first_r5, 10, "a new process for r5")
-
+    run.wait_for(lambda: sum(e["action"] == "joined" and e["robot"].startswith("agent/r5/")
+                             for e in read_events(run.run_dir)) >= 2, 20, "the new r5 process up")
+    run.proc.send_signal(signal.SIGINT)
     rc = run.finish(timeout_s=90)
     assert rc == 0, run.output
     assert "r6 refused (no free TDMA slot" in run.output
@@ -202,6 +226,7 @@ def test_robots_join_while_running(start):
     assert stages[2]["H_start"] < stages[1]["H_end"], "the team re-covers with its newcomers"
 
 
+@pytest.mark.long
 def test_web_viewer_ports_a_taken_web_port_and_a_fixed_grpc_port(start):
     """Issue 18, finding 4: with --web-port taken, the launcher says so and
     serves on the next free port before printing any URL; --grpc-port fixes

@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers import wait_until
 
 from camnet.vehicle_links.frames import LocalFrame
 from camnet.vehicle_links.mavlink_link import LinkSettings, MavlinkVehicle
@@ -70,18 +71,23 @@ def wait_phase(v: MavlinkVehicle, phases: tuple[str, ...], timeout_s: float) -> 
     raise AssertionError(f"phase {v.status().phase!r} ({v.status().error}), wanted {phases}")
 
 
+def wait_at(v: MavlinkVehicle, target: list[float], timeout_s: float, abs_m: float = 0.1) -> None:
+    """Until the vehicle's reported position is within `abs_m` of `target` [m; ENU] on every axis."""
+    wait_until(lambda: v.status().position_enu == pytest.approx(target, abs=abs_m), timeout_s,
+               f"the vehicle at {target} (it is at {v.status().position_enu})")
+
+
 def test_flies_then_reports_a_lost_heartbeat(endpoint):
     url, proc = endpoint()
     v = link(url)
     try:
         wait_phase(v, ("flying",), 30)
-        time.sleep(1.5)  # a SYS_STATUS (1 Hz of simulated time)
-        st = v.status()
+        st = wait_until(lambda: v.status() if v.status().battery_pct >= 0 else None, 5,
+                        "a SYS_STATUS (1 Hz of simulated time)")
         assert st.mode == "GUIDED" and st.armed and st.sensors_healthy and 90 < st.battery_pct <= 100
         assert st.position_enu[2] == pytest.approx(1.0, abs=0.1)  # took off to 1 m above its origin
         v.set_waypoint([2.0, 2.5, 1.5])
-        time.sleep(3.0)
-        assert v.status().position_enu == pytest.approx([2.0, 2.5, 1.5], abs=0.1)
+        wait_at(v, [2.0, 2.5, 1.5], 10)
         proc.send_signal(signal.SIGSTOP)  # frozen: no more heartbeats
         t0 = time.monotonic()
         wait_phase(v, ("lost",), 5)
@@ -100,13 +106,12 @@ def test_px4_conventions_offboard_over_udp(endpoint, tmp_path):
         wait_phase(v, ("flying",), 30)
         assert v.status().mode == "OFFBOARD" and v.status().armed
         v.set_waypoint([1.5, 3.0, 1.2])
-        time.sleep(3.0)
-        assert v.status().position_enu == pytest.approx([1.5, 3.0, 1.2], abs=0.1)
+        wait_at(v, [1.5, 3.0, 1.2], 10)
     finally:
         v.stop()
-    time.sleep(1.0)  # no more setpoints
-    log = next(tmp_path.glob("endpoint*.log")).read_text()
-    assert "Mode OFFBOARD" in log and "offboard signal lost" in log
+    log = next(tmp_path.glob("endpoint*.log"))
+    wait_log(log, "offboard signal lost", 5)  # no more setpoints
+    assert "Mode OFFBOARD" in log.read_text()
 
 
 def test_a_killed_endpoint_is_lost_at_once(endpoint):
@@ -207,10 +212,9 @@ def test_foreign_and_malformed_traffic_on_the_link(endpoint):
     v = link(f"tcp:127.0.0.1:{proxy.port}", sysid=1)  # two systems on the link: the config names ours
     try:
         wait_phase(v, ("flying",), 40)
-        time.sleep(1.0)
+        wait_until(lambda: v.foreign >= 3, 5, "system 99's messages (the proxy adds them every 0.2 s)")
         st = v.status()
         assert st.position_enu[2] == pytest.approx(1.0, abs=0.15), "the position is the vehicle's, not system 99's"
-        assert v.foreign > 0
     finally:
         v.stop()
         proxy.close()
@@ -256,7 +260,7 @@ def test_on_failure_holds_or_lands_an_airborne_vehicle(endpoint, policy, mode):
         assert st.failed, "the world takes a failed vehicle's robot out, whatever the policy did next"
         if policy == "hold":
             z0 = v.status().position_enu[2]
-            time.sleep(2.0)  # 8 s of simulated time
+            time.sleep(2.0)  # the subject, not a wait: the hold keeps its altitude over 8 s of simulated time
             st = v.status()
             assert st.mode == "BRAKE" and st.armed and st.position_enu[2] == pytest.approx(z0, abs=0.05)
             v.land()  # the world removes the robot: the link, still up, lands what it holds
@@ -277,7 +281,7 @@ def test_a_lost_vehicle_that_comes_back_is_landed(endpoint):
         wait_phase(v, ("flying",), 30)
         proc.send_signal(signal.SIGSTOP)
         wait_phase(v, ("lost",), 5)
-        time.sleep(1.0)
+        time.sleep(1.0)  # the subject, not a wait: the vehicle stays silent a while after it was declared lost
         proc.send_signal(signal.SIGCONT)
         wait_phase(v, ("recovered", "landing", "landed"), 10)
         wait_phase(v, ("landed",), 30)
@@ -433,11 +437,12 @@ def test_a_lost_vehicle_that_comes_back_rejoins_when_the_config_says_so(endpoint
         proc.send_signal(signal.SIGSTOP)
         wait_phase(v, ("lost",), 5)
         v.land(for_loss=True)  # the world removing the robot because its vehicle is lost
-        time.sleep(1.0)
+        time.sleep(1.0)  # the subject, not a wait: still silent a while after the loss (and the landing request)
         proc.send_signal(signal.SIGCONT)
         wait_phase(v, ("rejoining",), 10)
         held = v.status().position_enu
-        time.sleep(2.0)  # 8 s of simulated time: BRAKE-like, with camnet's setpoint where it was
+        time.sleep(2.0)  # the subject, not a wait: held over 8 s of simulated time, with camnet's setpoint where
+        # it was (BRAKE-like)
         st = v.status()
         assert st.mode == "GUIDED" and st.armed and st.position_enu == pytest.approx(held, abs=0.1)
         assert st.position_enu[2] > 0.5 and "heard again" in st.error

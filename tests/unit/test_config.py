@@ -13,10 +13,60 @@ from camnet.runtime.config import ConfigError
 CONFIGS = sorted(Path("configs").glob("*.toml"))
 
 
+def assert_holds_as_written(loaded, written, where: str) -> None:
+    """Every key the file sets, down to the leaves, is what the loaded config
+    holds under that name: tables as fields (or dict entries), arrays
+    element by element (tuples and lists alike), numbers equal (an integer
+    where a float goes is the same number), strings and booleans as they are."""
+    if isinstance(written, dict):
+        for key, value in written.items():
+            held = loaded[key] if isinstance(loaded, dict) else getattr(loaded, key, KeyError)
+            assert held is not KeyError, f"{where}.{key}: set in the file, not in the loaded config"
+            assert_holds_as_written(held, value, f"{where}.{key}")
+    elif isinstance(written, list):
+        assert isinstance(loaded, (list, tuple)) and len(loaded) == len(written), \
+            f"{where}: the file has {len(written)} entries, the config {loaded!r}"
+        for k, (held, value) in enumerate(zip(loaded, written)):
+            assert_holds_as_written(held, value, f"{where}[{k}]")
+    elif isinstance(written, bool) or isinstance(written, str):
+        assert type(loaded) is type(written) and loaded == written, f"{where}: file {written!r}, config {loaded!r}"
+    else:
+        assert isinstance(loaded, (int, float)) and not isinstance(loaded, bool) and loaded == written, \
+            f"{where}: file {written!r}, config {loaded!r}"
+
+
 @pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.name)
 def test_shipped_configs_load(path):
+    """Each shipped config loads as its file says: the file parsed on its own
+    (tomllib) and every key it sets compared with the loaded config; then
+    what the processes read from it (the roster, each robot's start, Q and
+    the optics, the mesh's slot table) against the file's values."""
+    written = tomllib.loads(path.read_text())
     cfg = load_config(path)
-    assert cfg.roster
+    assert "team" not in written, "a [team] is spent into [[robots]] as it loads: compare its robots here"
+    assert_holds_as_written(cfg, written, path.name)
+    assert cfg.scenario == written.get("scenario", "coverage")
+    assert cfg.roster == [r["id"] for r in written["robots"]]
+    mesh = written.get("mesh", {})
+    adds = sum(e["action"] == "add" for e in written.get("events", []))
+    assert cfg.n_slots == mesh.get("slots", len(written["robots"]) + adds)
+    if cfg.scenario == "coverage":
+        for r in written["robots"]:
+            assert cfg.start_state(cfg.robot(r["id"]))[:len(r["start"])] == r["start"], r["id"]
+        env = cfg.environment()
+        polygons = written["world"]["environment"]["polygons"]
+        assert [p.tolist() for p in env.polygons] == [p["vertices"] for p in polygons]
+        assert list(env.phi) == [p.get("phi", 1.0) for p in polygons]
+        cam, optics = written["camera"], cfg.camera.optics()
+        assert (optics.a, optics.b_m, optics.w_m2) == (cam["a"], cam["b_m"], cam["w_m2"])
+        angles = [cam["half_angle_deg"]] if "half_angle_deg" in cam else cam["half_angles_deg"]
+        held = [optics.half_angle_rad] if "half_angle_deg" in cam else list(optics.half_angles_rad)
+        assert held == pytest.approx(np.radians(angles), rel=1e-15)
+    else:
+        for r in written["robots"]:
+            start = cfg.params(r["id"]).robot_start if cfg.scenario == "tracking" else cfg.params(r["id"]).start
+            assert list(start) == r["start"], r["id"]
+        assert cfg.steps == round(written["run"]["duration_s"] / cfg.dt)
 
 
 def test_misspelled_key_is_named(tmp_path):
@@ -178,3 +228,45 @@ def test_a_team_that_cannot_be_generated_is_refused_by_name():
     data["robots"][1]["id"] = "r3"
     with pytest.raises(ConfigError, match="robot ids repeat"):
         parse(data)
+
+
+@pytest.mark.parametrize(("key", "value", "named"), [
+    ("run.time_scale", float("inf"), "run.time_scale: Input should be a finite number"),
+    ("run.duration_s", float("inf"), "run.duration_s: Input should be a finite number"),
+    ("run.duration_s", 1e9, "run.duration_s: Input should be less than or equal to"),
+    ("mesh.link.latency_s", float("inf"), "mesh.link.latency_s: Input should be a finite number"),
+    ("mesh.staleness_s", float("inf"), "mesh.staleness_s: Input should be a finite number"),
+    ("mesh.entry_airtime_s", 1e-9, "mesh.entry_airtime_s: Input should be greater than or equal to 0.001"),
+    ("events", [{"t_s": float("inf"), "action": "remove", "robot": "r3"}], "events.0.t_s"),
+    ("robots", [{"id": "r1", "start": [float("nan"), 0.4, 0.5]}], "robots.0.start.0"),
+    ("robots", [{"id": "r1", "start": [0.6, 0.4, 1e9]}], "start z = 1e+09 m is above controller.z_max_m = 3 m"),
+    ("robots", [{"id": "r1", "start": [1e7, 0.4, 1.0]}], "is far outside the environment"),
+    ("controller.grid_m", 1e-5, "controller.grid_m = 1e-05 m puts 8.1e+10 points"),
+    ("world.metrics_grid_m", 1e-5, "world.metrics_grid_m"),
+    ("controller.z_max_m", 0.35, "robot r1: start z = 0.5 m is above controller.z_max_m"),
+    ("world.environment.polygons", [{"vertices": [[0, 0], [1, 1], [1, 0], [0, 1]]}],
+     "world.environment: environment polygon 0 is not a valid simple polygon"),
+])
+def test_unbounded_and_non_finite_values_are_refused_by_name(key, value, named):
+    """Issue 21, finding 3: each of these was accepted (and crashed or hung a run)."""
+    with pytest.raises(ConfigError) as err:
+        load_config("configs/indoor_coverage.toml", {"events": [], key: value})
+    assert "configs/indoor_coverage.toml" in str(err.value) and named in str(err.value), str(err.value)
+
+
+def test_an_add_far_above_the_flight_band_is_refused():
+    """Issue 21, finding 3: `inject RUN add r4 --at=1,1,1e9` was accepted, and r4's agent died allocating 1.6 TiB."""
+    cfg = load_config("configs/indoor_coverage.toml")
+    with pytest.raises(ValueError, match="start z = 1e\\+09 m is above controller.z_max_m"):
+        cfg.added_robot("r4", ["at=1,1,1e9"])
+    with pytest.raises(ValueError, match="must be finite"):
+        cfg.added_robot("r4", ["at=1,nan,1"])
+
+
+def test_a_resolved_config_with_no_radio_range_reads_back():
+    """range_m left out is no range limit; the run folder's config.toml
+    (written, then read by every process) holds no inf."""
+    cfg = load_config("configs/indoor_coverage.toml")
+    assert cfg.mesh.link.range_m is None and cfg.mesh.link.params().range_m == float("inf")
+    text = tomli_w.dumps(cfg.model_dump(mode="python", exclude_none=True))
+    assert "inf" not in text and load_config("configs/indoor_coverage.toml", tomllib.loads(text)) is not None

@@ -115,17 +115,39 @@ def test_gradient_matches_finite_differences(setup, states):
         np.testing.assert_allclose(g, fd, atol=0.03 * scale, err_msg=f"robot {i} of\n{states}")
 
 
-def test_gradient_step_lowers_cost(setup):
-    """(12): along -dH/dp_i the cost falls, checked with the reference H."""
+@pytest.mark.parametrize("states", configurations()[:2], ids=lambda s: f"n{len(s)}")
+def test_gradient_step_lowers_cost(setup, states):
+    """(12): a step along -dH/dp_i lowers the reference H, by what the
+    gradient predicts. Along the line p(t) = p_i - t g, H(p(k)) - H(p_i) =
+    -k dH/dp_i . g + S + O(k^3), S the second-order term, measured as
+    (H(p(k)) + H(p(-k)) - 2 H(p_i)) / 2; so with g the true gradient the
+    decrease is k |g|^2 + S up to the third-order remainder and the
+    reference's quadrature error: 2 % of k |g|^2 (it is within 0.5 % on
+    these configurations with 5 cm steps). A gradient with one component
+    wrong (scaled, or of the wrong sign) predicts a decrease that H does not
+    make; it also points away from the central differences of H, which the
+    step's direction must follow to 2 degrees (the 3 % of
+    test_gradient_matches_finite_differences; it is within 0.2 degrees)."""
     env, grid, H = setup
-    states = np.array([[0.8, 0.5, 0.8], [1.3, 0.9, 1.1], [2.5, 0.6, 0.9]])
-    for i in range(3):
+    H0 = H(states)
+    for i in range(len(states)):
         g = coverage_gradient(states[i], np.delete(states, i, 0), env=env, grid=grid, cam=CAM,
-                              arc_spacing_m=0.005).dH_dp
-        moved = states.copy()
-        moved[i] = control_step(states[i], g, gain=0.05 / np.linalg.norm(g), max_step_m=1.0,
-                                z_limits_m=(0.2, 5.0))
-        assert H(moved) < H(states)
+                              arc_spacing_m=0.002).dH_dp
+        k = 0.05 / np.linalg.norm(g)  # a 5 cm step
+        moved, back = states.copy(), states.copy()
+        moved[i] = control_step(states[i], g, gain=k, max_step_m=1.0, z_limits_m=(0.2, 5.0))
+        step = moved[i] - states[i]
+        np.testing.assert_allclose(step, -k * g, rtol=1e-12)  # neither clipped nor held in z
+        back[i] = states[i] - step
+        drop, rise = H(moved) - H0, H(back) - H0
+        assert drop < 0, f"robot {i}: the step raised H by {drop:.3e}"
+        second = (drop + rise) / 2
+        predicted = -k * (g @ g)
+        assert abs(drop - predicted - second) <= 0.02 * abs(predicted), (
+            f"robot {i}: H changed by {drop:.4e}, the gradient predicts {predicted:.4e} + {second:.2e} (2nd order)")
+        fd = central_differences(H, states, i, [STEP_M] * 3)
+        angle = np.degrees(np.arccos(np.clip(-step @ fd / (np.linalg.norm(step) * np.linalg.norm(fd)), -1, 1)))
+        assert angle <= 2.0, f"robot {i}: the step is {angle:.2f} deg off -dH/dp by central differences ({fd})"
 
 
 def test_robot_whose_fov_misses_Q_gets_zero_gradient(setup):

@@ -94,3 +94,19 @@ def test_partitions_block_exactly_the_cut_pairs(assignment):
                 assert em.decide(a, b, 0, 1.0).delivered == (assignment[i] == assignment[j])
     em.heal()
     assert all(em.decide(a, b, 1, 1.0).delivered for a in robots for b in robots if a != b)
+
+
+@given(st.lists(st.integers(-1, 2), min_size=2, max_size=9))
+def test_robots_in_no_group_hear_and_are_heard_by_everyone(assignment):
+    """A partition that names some robots only (-1: in no group): a robot in
+    no group hears everyone, and everyone hears it; grouped robots hear
+    their own group only (set_partition's rule)."""
+    robots = [f"r{k}" for k in range(len(assignment))]
+    groups = [[r for r, g in zip(robots, assignment) if g == k] for k in range(3)]
+    em = LinkEmulator(LinkParams(), seed=0)
+    em.set_partition([g for g in groups if g])
+    for i, a in enumerate(robots):
+        for j, b in enumerate(robots):
+            if i != j:
+                free = assignment[i] < 0 or assignment[j] < 0
+                assert em.decide(a, b, 0, 1.0).delivered == (free or assignment[i] == assignment[j]), (a, b)

@@ -78,6 +78,10 @@ def test_late_slot_is_missed_not_sent():
     assert node.stats.missed_slots == 1
     assert node.maybe_transmit(0.8) is not None  # frame 2's slot [0.75, 0.9)
     assert node.stats.missed_slots == 1
+    # asleep through frames 3, 4 and 5 (slots [1.05, 1.2), [1.35, 1.5), [1.65, 1.8)), awake in frame 6's
+    assert node.maybe_transmit(1.96) is not None
+    assert node.stats.missed_slots == 4, "every slot that passed while the process slept is missed, one each"
+    assert node.stats.frames_sent + node.stats.missed_slots == 7  # frames 0..6: each slot sent or missed
 
 
 def test_bad_air_frames_counted_not_raised():

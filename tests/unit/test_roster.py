@@ -23,6 +23,10 @@ def test_lowest_free_slot_and_hold_after_leaving():
         r.assign("e", 20.0)
     assert r.version == 4  # one per change (d, -b, e, -a), none for the refusals
     assert {m.robot: m.joined for m in r.members.values()} == {"c": 0, "d": 1, "e": 3}
+    few = Roster.initial(["a"], n_slots=4, hold_s=0.0)
+    assert [few.assign(x, 0.0) for x in ("b", "c")] == [1, 2], "of several free slots, the lowest"
+    few.release("b", 1.0)
+    assert few.assign("d", 1.0) == 1 and few.assign("e", 1.0) == 3
 
 
 def test_roster_message_round_trip_and_inconsistent_tables_dropped():

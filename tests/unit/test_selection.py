@@ -122,3 +122,43 @@ def test_tdma_slots_never_collide(frame_s, n, times):
         assert start - 1e-9 <= t < start + sched.slot_s + 1e-9
         owners = [k for k in range(n) if sched.due_frame(t, k) == frame]
         assert slot in owners and all(k <= slot for k in owners)
+
+
+@given(st.lists(st.floats(0.1, 100.0), min_size=3, max_size=12), st.integers(0, 11), st.data())
+def test_pmf_is_34_closer_robots_more_likely(dists, own, data):
+    """(34) itself (issue 20, finding 5: with the probabilities proportional to
+    1 / importance the distribution tests still passed): over the selectable
+    set without i, P_j = g_ij / sum_k g_ik with g_ij = 1 / ||p_i - p_j|| (33),
+    computed here from the distances; a closer robot is more likely."""
+    own = own % len(dists)
+    d = np.asarray(dists)
+    sel = np.array(data.draw(st.lists(st.booleans(), min_size=len(d), max_size=len(d))))
+    sel[own] = False
+    if not sel.any():
+        return
+    p = selection_pmf(importance(np.zeros(2), np.column_stack([d, np.zeros(len(d))])), sel, own)
+    expected = np.where(sel, 1.0 / d, 0.0) / np.sum(1.0 / d[sel])
+    np.testing.assert_allclose(p, expected, rtol=1e-12, atol=1e-15)
+    idx = np.flatnonzero(sel)
+    for j in idx:
+        for k in idx:
+            if d[j] < d[k] * (1 - 1e-9):
+                assert p[j] > p[k]
+
+
+def test_probabilistic_draws_follow_34():
+    """Monte Carlo of select_probabilistic's second pick (the first is the own
+    index): its frequencies match (34) within 4 binomial standard deviations."""
+    rng = np.random.default_rng(5)
+    d = np.array([1.0, 0.5, 2.0, 4.0, 1.0])  # own is index 0 (its distance unused)
+    g = 1.0 / d
+    g[0] = np.inf
+    n = 8_000
+    counts = np.zeros(len(d))
+    for _ in range(n):
+        chosen = select_probabilistic(g, np.ones(len(d), bool), rng, own=0, slot_len=2)
+        assert chosen[0] == 0
+        counts[chosen[1]] += 1
+    expected = np.r_[0.0, (1.0 / d[1:]) / np.sum(1.0 / d[1:])]
+    sd = np.sqrt(n * expected * (1 - expected))
+    assert np.all(np.abs(counts - n * expected) <= 4 * sd + 1e-9), (counts / n, expected)

@@ -4,6 +4,8 @@ recursion."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from scipy.linalg import expm
@@ -221,6 +223,56 @@ def test_motion_models_5_and_7():
     assert np.allclose(Phi @ z, np.concatenate([z[:3], np.zeros(6)])) and not W.any()
     with pytest.raises(ValueError):
         motion("jerk", 0.1)
+
+
+def test_process_noise_7_is_the_white_jerk_integral():
+    """(7) is [34]'s closed form of the discrete process noise of a
+    constant-acceleration model driven by white jerk of unit intensity:
+    W = int_0^dt e^{F s} G G^T e^{F^T s} ds with F the chain position <-
+    velocity <- acceleration and G the jerk input. Computed here by
+    quadrature of that integral (scipy), not from the printed entries."""
+    from scipy.integrate import quad_vec
+
+    F = np.kron(np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]]), np.eye(3))
+    G = np.kron(np.array([[0.0], [0.0], [1.0]]), np.eye(3))
+    for dt in (0.1, 0.5, 2.0):
+        Phi, W = motion("accel", dt)
+        np.testing.assert_allclose(Phi, expm(F * dt), rtol=1e-12, atol=1e-14)  # (5) is e^{F dt}
+        integral, _ = quad_vec(lambda s: expm(F * s) @ G @ G.T @ expm(F * s).T, 0.0, dt, epsabs=1e-14)
+        np.testing.assert_allclose(W, integral, rtol=1e-9, atol=1e-14)
+
+
+def test_supremum_9_aims_at_the_target_least_known():
+    """(9): of the predicted position covariances, the one of largest trace
+    (the worst-localized target); the centroid (10) is the mean position
+    with the mean covariance. Traces drawn so that the order is known."""
+    from camnet.agents.stereo.nbv import centroid, supremum_target
+
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        k = int(rng.integers(2, 7))
+        scales = rng.permutation(np.arange(1, k + 1)) * 10.0 ** rng.uniform(-3, 1)
+        covs = [np.diag(rng.dirichlet(np.ones(3)) * s) for s in scales]  # trace = scale exactly
+        assert supremum_target(covs) == int(np.argmax(scales))
+        means = [rng.normal(size=3) for _ in range(k)]
+        c, C = centroid(means, covs)
+        np.testing.assert_allclose(c, sum(means) / k)
+        np.testing.assert_allclose(np.trace(C), scales.mean())
+
+
+def test_quantized_pixels_are_the_nearest_centres_with_the_uniform_error_of_36():
+    """§V rounds pixels to integers: each within half a pixel of the true
+    value, and over many the error is uniform on [-1/2, 1/2] (mean 0,
+    variance 1/12), which is the quantization noise (36) models; a floor
+    (or any biased rounding) shifts the mean by about a half pixel."""
+    rng = np.random.default_rng(11)
+    px = rng.uniform(-500.0, 500.0, size=(200_000, 3))
+    err = quantize(px) - px
+    assert np.all(np.abs(err) <= 0.5 + 1e-12)
+    n = err.size
+    assert abs(err.mean()) < 5 * math.sqrt(1 / 12 / n)  # five standard errors of the mean
+    assert err.var() == pytest.approx(1 / 12, rel=0.01)  # the variance's own relative std is about 0.2 % here
+    assert np.all(quantize(np.array([0.49, 0.51, -0.51])) == np.array([0.0, 1.0, -1.0]))
 
 
 def test_noise_model_36_recovers_a_linear_correction_and_the_residual_covariance():

@@ -153,6 +153,7 @@ def test_range_bearing_jacobians_against_finite_differences():
     assert not in_sector(np.zeros(3), [2.6, 0.0], math.pi / 3, 2.5)  # beyond the radius
 
 
+@pytest.mark.long  # 10,000 EKF steps, 17 s: make test-long (make test's five minutes)
 def test_ekf_is_consistent_with_landmarks_in_view():
     """Bar-Shalom's NEES test on a long run (500 steps) circling among
     landmarks, the target in view all along (a sensor that sees nearly all
@@ -221,6 +222,45 @@ def test_covariance_intersection_counts_the_same_information_once_and_stays_cons
         xn = Pn @ (np.linalg.solve(A, truth + ea) + np.linalg.solve(A, truth + eb))
         naive.append(xn @ np.linalg.solve(Pn, xn))
     assert np.mean(ci) <= 2.0 * 1.05 and np.mean(naive) > 2.0 * 1.3, (np.mean(ci), np.mean(naive))
+    # and not by keeping one input (issue 20, finding 4): correlated the same way, but each sharp where
+    # the other is vague, the fused error is well below the better input's (a fusion that discards the
+    # teammate, w = 1, has exactly the own input's)
+    A, B = np.diag([0.05, 2.0]), np.diag([2.0, 0.05])
+    fused, err_a, err_b = [], [], []
+    for _ in range(400):  # the gap is tenfold: 400 draws put each mean within a few percent
+        shared = rng.normal(size=2) * np.sqrt(0.025)  # half of the sharp axis's variance, in both
+        ea = shared + rng.multivariate_normal(np.zeros(2), A - 0.025 * np.eye(2))
+        eb = shared + rng.multivariate_normal(np.zeros(2), B - 0.025 * np.eye(2))
+        x, P, _ = covariance_intersection(truth + ea, A, truth + eb, B)
+        fused.append(x @ x)
+        err_a.append(ea @ ea)
+        err_b.append(eb @ eb)
+    # each input's mean squared error is tr A = tr B = 2.05; CI's (w = 1/2) about tr P = 0.195
+    assert np.mean(fused) < 0.25 * min(np.mean(err_a), np.mean(err_b)), (np.mean(fused), np.mean(err_a))
+
+
+def test_covariance_intersection_beats_the_better_input_when_they_complement():
+    """The other side (issue 20, finding 4): not needlessly conservative.
+    Two estimates, each sharp where the other is vague: with w minimizing the
+    trace, (w A^-1 + (1-w) B^-1)^-1 has its minimum at w = 1/2 by symmetry,
+    P = diag(1 / (0.5/0.1 + 0.5/10)) * 2 = 0.198 I (closed form), far below
+    either input's trace (10.1), and x the same weighted mean. Negative
+    control: a fusion that discards the teammate (w = 1) keeps A and fails."""
+    from camnet.agents.tracking.fusion import covariance_intersection
+
+    A, B = np.diag([0.1, 10.0]), np.diag([10.0, 0.1])
+    a, b = np.array([1.0, 5.0]), np.array([-3.0, 2.0])
+    closed_P = np.eye(2) / (0.5 / 0.1 + 0.5 / 10.0)
+    closed_x = closed_P @ (0.5 * np.linalg.solve(A, a) + 0.5 * np.linalg.solve(B, b))
+
+    def beats_the_better_input(fuse) -> bool:
+        x, P, _ = fuse(a, A, b, B)
+        return np.trace(P) < 0.5 * min(np.trace(A), np.trace(B)) and np.allclose(x, closed_x, atol=1e-9)
+
+    x, P, w = covariance_intersection(a, A, b, B)
+    assert w == pytest.approx(0.5) and np.allclose(P, closed_P, atol=1e-12) and np.allclose(x, closed_x, atol=1e-12)
+    assert beats_the_better_input(covariance_intersection)
+    assert not beats_the_better_input(lambda a, A, b, B: (a, A, 1.0))  # discards the teammate
 
 
 def test_tracking_experiment_parameters_are_checked(tmp_path):

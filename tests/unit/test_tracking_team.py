@@ -14,6 +14,7 @@ from camnet.agents.tracking.models import Phi_t, Q_t
 from camnet.agents.tracking.team import Shared, adopt_if_better, predict, team_estimate, teammate_pose
 from camnet.mesh import wire
 from camnet.registry import load_config
+from camnet.runtime.angles import wrap_pi
 from camnet.runtime.config import ConfigError
 from camnet.scenarios.tracking.config import TrackingConfig
 from camnet.scenarios.tracking.messages import CODEC
@@ -90,7 +91,7 @@ def test_the_same_estimate_arriving_twice_changes_nothing():
     """Fusing an estimate with itself returns it (CI with any w); and a
     tracker that hears a teammate's frame twice (relayed, or heard again)
     holds one table entry, so its team estimate and control are those of
-    hearing it once."""
+    hearing it once (the node drops the second copy of a frame as a replay)."""
     rng = np.random.default_rng(1)
     A = rng.standard_normal((4, 4))
     own = Shared(np.zeros(3), rng.standard_normal(4), A @ A.T + np.eye(4), np.zeros(2))
@@ -112,9 +113,10 @@ def test_the_same_estimate_arriving_twice_changes_nothing():
             a.on_air(0.1, frame)
             a.tick(0.2)
         u = a.on_readings(0.2, 1, np.zeros(2), None, {})
-        results.append((u, a.core.ekf.q.copy(), a.team_trace, a.node.stats.frames_heard))
-    (u1, q1, t1, n1), (u2, q2, t2, n2) = results
-    assert (n1, n2) == (1, 2)
+        results.append((u, a.core.ekf.q.copy(), a.team_trace, a.node.stats.frames_heard,
+                        a.node.stats.wire_drops.by_reason.get("replayed", 0)))
+    (u1, q1, t1, n1, r1), (u2, q2, t2, n2, r2) = results
+    assert (n1, n2) == (1, 1) and (r1, r2) == (0, 1)  # the second copy is a replay: dropped and counted
     assert np.array_equal(u1, u2) and np.array_equal(q1, q2) and t1 == t2
 
 
@@ -128,7 +130,7 @@ def test_team_estimate_is_consistent_for_correlated_trackers():
     Pa, Pb = C + np.diag([0.1, 0.5, 0.05, 0.1]), C + np.diag([0.5, 0.1, 0.1, 0.05])
     La, Lb, Lc = (np.linalg.cholesky(M) for M in (Pa - C, Pb - C, C))
     truth = np.zeros(4)
-    nees_ci, nees_naive = [], []
+    nees_ci, nees_naive, sq_team, sq_a, sq_b = [], [], [], [], []
     for _ in range(2000):
         common = Lc @ rng.standard_normal(4)
         a = truth + common + La @ rng.standard_normal(4)
@@ -137,11 +139,22 @@ def test_team_estimate_is_consistent_for_correlated_trackers():
                                     [(Shared(np.zeros(3), b, Pb, np.zeros(2)), 0.0)], 0.5)
         assert gated == 0
         nees_ci.append(m @ np.linalg.solve(P, m))
+        sq_team.append(m @ m)
+        sq_a.append(a @ a)
+        sq_b.append(b @ b)
         Pn = np.linalg.inv(np.linalg.inv(Pa) + np.linalg.inv(Pb))
         mn = Pn @ (np.linalg.solve(Pa, a) + np.linalg.solve(Pb, b))
         nees_naive.append(mn @ np.linalg.solve(Pn, mn))
     assert np.mean(nees_ci) <= 4.0 * 1.05
     assert np.mean(nees_naive) > 4.0 * 1.3  # the check can tell the two apart
+    # the other side (issue 20, finding 4): each tracker is sharp where the other is vague, so the team's
+    # actual squared error must beat the better tracker's; the common error (trace 2.0 of their 2.75) cannot
+    # be fused away, the rest can: the best linear fusion would reach 2.23 / 2.75 = 0.81, CI gets about 0.85
+    # (Monte Carlo spread of the ratio about 0.02 with 2,000 draws). A fusion that discards the teammate (its
+    # own estimate, ratio 1) would not.
+    better = min(np.mean(sq_a), np.mean(sq_b))
+    assert np.mean(sq_team) < 0.92 * better, (np.mean(sq_team), better)
+    assert not np.mean(sq_a) < 0.92 * better  # the negative control: the own estimate alone
 
 
 def test_a_much_worse_tracker_adopts_the_team_estimate():
@@ -271,12 +284,52 @@ def test_a_teammate_at_the_same_pose_leaves_the_own_gradient():
                        p_detect_gradient(q, mu, Sigma, fov), rtol=1e-6, atol=1e-9)
 
 
-def test_teammate_pose_follows_its_control():
-    from camnet.agents.tracking.models import propagate_robot
+def _arc(pose: np.ndarray, v: float, omega: float, t: float) -> np.ndarray:
+    """The unicycle (1) under constant (v, omega) for t seconds, integrated
+    exactly: heading theta0 + omega t, position along the circle of radius
+    v / omega about p0 + (v / omega)(-sin theta0, cos theta0) (a straight
+    line for omega = 0). Written from (1) alone, not from the code's (2)."""
+    x, y, th = pose
+    if omega == 0.0:
+        return np.array([x + v * t * np.cos(th), y + v * t * np.sin(th), th])
+    r = v / omega
+    th1 = th + omega * t
+    return np.array([x + r * (np.sin(th1) - np.sin(th)), y - r * (np.cos(th1) - np.cos(th)), th1])
 
-    s = Shared(np.array([1.0, 2.0, 0.3]), np.zeros(4), np.eye(4), np.array([2.0, 0.4]))
-    q = s.pose.copy()
-    for _ in range(4):
-        q = propagate_robot(q, s.u, 0.1)
-    assert np.allclose(teammate_pose(s, 0.4), q)
-    assert np.allclose(teammate_pose(s, 0.0), s.pose)
+
+@pytest.mark.parametrize(("v", "omega"), [(2.0, 0.4), (2.0, -0.4), (-1.5, 0.5), (1.0, 0.0), (3.0, 0.05)])
+@pytest.mark.parametrize("ahead_s", [0.0, 0.05, 0.4, 1.3, 4.0])
+def test_teammate_pose_follows_its_control(v, omega, ahead_s):
+    """A teammate's predicted pose against the exact integral of (1) over the
+    horizon. teammate_pose applies (2), which holds the heading over steps of
+    at most h = 0.1 s: the heading is then exact, and the position is a left
+    Riemann sum of v (cos, sin)(theta0 + omega t), off the integral by at
+    most |v omega| h T / 2 (the integrand's derivative is |v omega|). A robot
+    turning the wrong way is off by 2 |omega| T in heading and about
+    |v omega| T^2 in position: 0.32 rad and 0.13 m at v = 2, omega = 0.4,
+    T = 0.4 s, against a bound of 0.016 m."""
+    s = Shared(np.array([1.0, 2.0, 0.3]), np.zeros(4), np.eye(4), np.array([v, omega]))
+    got = teammate_pose(s, ahead_s)
+    want = _arc(s.pose, v, omega, ahead_s)
+    bound_m = abs(v * omega) * 0.1 * ahead_s / 2 + 1e-12
+    assert abs(wrap_pi(got[2] - want[2])) < 1e-9, (got, want)
+    assert np.hypot(*(got[:2] - want[:2])) <= bound_m, (got, want, bound_m)
+
+
+def test_a_teammate_driven_round_a_full_circle_comes_back():
+    """Geometry of (1): at constant (v, omega) the robot runs round a circle
+    of radius |v / omega| centred to its left (omega > 0) and is back where
+    it started, facing the same way, after 2 pi / |omega|; a quarter of the
+    way round it is at centre + r (heading turned by pi / 2), i.e. displaced
+    by r (1, 1) in the frame of the start heading, to the left."""
+    v, omega, th = 1.0, 0.5, 0.3
+    s = Shared(np.array([1.0, 2.0, th]), np.zeros(4), np.eye(4), np.array([v, omega]))
+    period = 2 * np.pi / omega
+    bound_m = v * omega * 0.1 * period / 2  # as above: (2)'s held heading over steps of at most 0.1 s
+    back = teammate_pose(s, period)
+    assert np.hypot(*(back[:2] - s.pose[:2])) <= bound_m and abs(wrap_pi(back[2] - th)) < 1e-9, back
+    r = v / omega
+    forward, left = np.array([np.cos(th), np.sin(th)]), np.array([-np.sin(th), np.cos(th)])
+    quarter = teammate_pose(s, period / 4)
+    assert np.hypot(*(quarter[:2] - (s.pose[:2] + r * forward + r * left))) <= bound_m / 4, quarter
+    assert abs(wrap_pi(quarter[2] - (th + np.pi / 2))) < 1e-9
