@@ -62,14 +62,24 @@ def colour_pixels(img: np.ndarray, rgb: tuple[int, int, int], tol: int = 30) -> 
     return int(np.all(np.abs(img[..., :3].astype(int) - np.array(rgb)) <= tol, axis=-1).sum())
 
 
-def settle(page: Any, shot: Path, ready: Callable[[np.ndarray], bool], timeout_s: float = 90.0) -> np.ndarray:
+SHOT_TIMEOUT_MS = 60_000  # one screenshot; software WebGL on a loaded machine took over Playwright's 30 s in CI
+
+
+def settle(page: Any, shot: Path, ready: Callable[[np.ndarray], bool], timeout_s: float = 180.0) -> np.ndarray:
     """Screenshot every 2 s until `ready(image)` holds and the picture has
-    stopped changing (the viewer has taken in the whole recording)."""
+    stopped changing (the viewer has taken in the whole recording). A
+    screenshot that times out is tried again while the deadline allows."""
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
     img, previous = None, None
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         time.sleep(2.0)
-        page.screenshot(path=str(shot))
+        left_ms = (deadline - time.monotonic()) * 1000
+        try:
+            page.screenshot(path=str(shot), timeout=max(1000.0, min(SHOT_TIMEOUT_MS, left_ms)))
+        except PlaywrightTimeout:
+            continue
         img = read_png(shot)
         if ready(img) and previous is not None and np.array_equal(img, previous):
             break
