@@ -57,6 +57,7 @@ def test_one_camera_on_the_mesh_runs_exactly_as_the_pure_loop():
         assert own.error == pytest.approx(pure.error[-1], rel=1e-9)
 
 
+@pytest.mark.long  # 8-15 s of one core: make test-long (make test's five minutes)
 def test_a_camera_that_sees_nothing_knows_the_targets_through_the_mesh():
     """c2 looks away from the targets. Over the mesh it has team estimates
     of all five from its first images on (it does not image them); with

@@ -163,6 +163,7 @@ def test_recorded_p_detect_matches_a_monte_carlo_of_its_recorded_gaussian(team_r
     assert checked >= 25
 
 
+@pytest.mark.long  # 7-13 s of one core: make test-long (make test's five minutes)
 def test_one_tracker_on_the_mesh_runs_exactly_as_the_pure_loop():
     """camnet sim of a one-tracker scenario (Referee, TrackerAgent with its
     mesh node, messages) against `run_tracking` (world and agent called

@@ -92,7 +92,8 @@ def configurations():
     ]
 
 
-@pytest.mark.parametrize("states", configurations(), ids=lambda s: f"n{len(s)}")
+@pytest.mark.parametrize("states", [pytest.param(s, marks=[pytest.mark.long] if len(s) > 2 else [])  # n3: 7-10 s,
+                                    for s in configurations()], ids=lambda s: f"n{len(s)}")  # make test-long
 def test_theorem4_matches_finite_differences(setup, states):
     env, grid, H = setup
     for i in range(len(states)):
