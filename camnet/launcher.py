@@ -116,7 +116,7 @@ class Launcher:
         cmd = [sys.executable, "-m", module, *run_args, *args]
         env = {**os.environ, LAUNCHER_PID_ENV: str(os.getpid())}
         proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
-                                start_new_session=True)  # the terminal's Ctrl-C is the launcher's to act on
+                                process_group=0)  # the terminal's Ctrl-C is the launcher's to act on
         fh.close()
         child = Child(name, role, proc, log_path)
         self.children[name] = child
