@@ -53,8 +53,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("-v", "--verbose", action="store_true",
                    help="more in the terminal and in every process's log (debug lines)")
     p.add_argument("-q", "--quiet", action="store_true",
-                   help="less in the terminal: warnings, where to look and how the run ended")
-    p.add_argument("--log-file", type=Path, help="also write the camnet command's own log lines to this file")
+                   help="less in the terminal: warnings, where to look and how the run ended (the logs "
+                        "keep every line)")
+    p.add_argument("--log-file", type=Path, help="also write the camnet command's own log lines to this file "
+                                                 "(all of them, under -q too)")
     sub = p.add_subparsers(dest="cmd", metavar="COMMAND")
 
     def with_config(sp: argparse.ArgumentParser) -> None:
@@ -235,9 +237,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if a.verbose and a.quiet:
         p.error("-v and -q: choose one")
-    if a.verbose or a.quiet:  # every process the command starts inherits it
-        os.environ[LOG_LEVEL_ENV] = "DEBUG" if a.verbose else "NOTE"
-    configure_logging(log_file=str(a.log_file) if a.log_file else None)
+    if a.verbose:  # every process the command starts inherits it; -q is the terminal's alone
+        os.environ[LOG_LEVEL_ENV] = "DEBUG"
+    configure_logging(log_file=str(a.log_file) if a.log_file else None, quiet=a.quiet)
     try:
         return COMMANDS[a.cmd](a)
     except (ConfigError, FileNotFoundError, ValueError) as err:

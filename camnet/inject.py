@@ -25,6 +25,7 @@ import zenoh
 
 from camnet.mesh import wire
 from camnet.registry import load_config
+from camnet.runs import describe
 from camnet.runtime import security
 from camnet.runtime.bus import Keys, session_config
 from camnet.runtime.config import EVENTS
@@ -69,6 +70,10 @@ def inject(run_id: str, action: str, robot: str, args: list[str], *, runs_root: 
     info = json.loads((run_dir / "run.json").read_text())
     if info.get("mode") != "up":
         raise ValueError(f"run {run_id} was a `camnet sim` run; inject works on a running `camnet up`")
+    state = describe(run_dir)
+    if state["status"] != "running":  # its launcher wrote how it ended, or is gone
+        raise ValueError(f"run {run_id} is not running: {state['status']}"
+                         + (f", {state['result']}" if state["result"] else "") + " (camnet runs lists the runs)")
     cfg = load_config(run_dir / "config.toml")
     cfg.check_request(action, robot, args)  # the run decides, but what cannot be done is refused here
     keys = Keys(run_id)
@@ -79,7 +84,7 @@ def inject(run_id: str, action: str, robot: str, args: list[str], *, runs_root: 
                                             auth=security.credentials(run_dir, security.OPERATOR)))
     except zenoh.ZError as err:
         raise ValueError(f"run {run_id}'s router at {info['endpoint']} does not answer (has the run ended? "
-                         f"see {run_dir / 'events.jsonl'}): {err}") from None
+                         f"see {run_dir / 'events.jsonl'}): {str(err).split(' at /')[0]}") from None  # no Rust path
     answers: queue.Queue[bytes] = queue.Queue()
     with session as s:
         sub = s.declare_subscriber(keys.event, lambda sample: answers.put(sample.payload.to_bytes()))

@@ -52,12 +52,12 @@ from camnet.runtime.pace import Pace
 from camnet.runtime.proc import (
     LAUNCHER_PID_ENV,
     NOTE,
-    TERMINAL,
     Inbox,
     StatusBar,
     say,
     stop_event,
     subscribe_into,
+    terminal_quiet,
 )
 from camnet.runtime.runfolder import append_event, create_run_dir, new_run_id, provenance
 from camnet.runtime.scenario import Scenario
@@ -531,7 +531,7 @@ class Supervisor:
                     "telemetry": self.on_telemetry}
         launcher, rc = self.launcher, 0
         self.shown = time.monotonic()  # the first plain line after PLAIN_EVERY_S, a bar at once
-        if logging.getLogger(TERMINAL).isEnabledFor(logging.INFO):  # not under -q
+        if not terminal_quiet():
             self.bar = StatusBar.open()
         try:
             while not self.stop.is_set() and not self.clock_ended:

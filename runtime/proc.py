@@ -55,7 +55,7 @@ def stop_event(death_signal: int = signal.SIGTERM) -> threading.Event:
 
 NOTE = 25  # between INFO and WARNING: what `camnet -q` still shows (where to look, how the run ended)
 logging.addLevelName(NOTE, "NOTE")
-LOG_LEVEL_ENV = "CAMNET_LOG_LEVEL"  # DEBUG, INFO (default) or WARNING: `camnet -v` / `-q`, inherited by every child
+LOG_LEVEL_ENV = "CAMNET_LOG_LEVEL"  # DEBUG (`camnet -v`, inherited by every child) or INFO (default)
 
 
 class _Format(logging.Formatter):
@@ -134,10 +134,12 @@ class _Console(logging.StreamHandler):  # type: ignore[type-arg]
             bar.draw()
 
 
-def configure_logging(level: str | None = None, log_file: str | None = None) -> None:
+def configure_logging(level: str | None = None, log_file: str | None = None, quiet: bool = False) -> None:
     """The process's camnet loggers, once: stderr at `level` (else
     $CAMNET_LOG_LEVEL, else INFO), and `log_file` if given; the command's
-    own lines (`say`) on stdout."""
+    own lines (`say`) on stdout. `quiet` (`camnet -q`) leaves the terminal
+    only NOTE and above; the log file, and every child's log (its stderr
+    is its file in logs/), keep the routine lines."""
     root = logging.getLogger("camnet")
     if root.handlers:
         return
@@ -145,6 +147,8 @@ def configure_logging(level: str | None = None, log_file: str | None = None) -> 
     root.setLevel(logging.getLevelNamesMapping().get(name, logging.INFO))
     handler = _Console()
     handler.setFormatter(_Format())
+    if quiet:
+        handler.setLevel(NOTE)
     root.addHandler(handler)
     if log_file:
         file_handler = logging.FileHandler(log_file)
@@ -154,6 +158,8 @@ def configure_logging(level: str | None = None, log_file: str | None = None) -> 
     terminal = logging.getLogger(TERMINAL)  # what the camnet command tells the person running it (stdout)
     out = _Console(out=True)
     out.setFormatter(logging.Formatter("camnet: %(message)s"))
+    if quiet:
+        out.setLevel(NOTE)
     terminal.addHandler(out)
     if log_file:
         terminal.addHandler(root.handlers[-1])
@@ -161,6 +167,11 @@ def configure_logging(level: str | None = None, log_file: str | None = None) -> 
 
 
 TERMINAL = "camnet.launcher"  # the camnet command's own lines (the launcher's, under `camnet up`)
+
+
+def terminal_quiet() -> bool:
+    """Whether the terminal is left only NOTE and above (`camnet -q`)."""
+    return any(isinstance(h, _Console) and h.level >= NOTE for h in logging.getLogger(TERMINAL).handlers)
 
 
 def say(text: str, level: int = logging.INFO) -> None:

@@ -23,7 +23,8 @@ CONFIG = "configs/tracking_team.toml"
 
 def test_quiet_verbose_and_a_log_file(tmp_path):
     """Issue 18, finding 8: `camnet -q` keeps warnings, where to look and how
-    the run ended, and drops the routine lines; `-v` puts debug lines in
+    the run ended in the terminal, and drops the routine lines there only:
+    the processes' logs and `--log-file` keep them; `-v` puts debug lines in
     every process's log; `--log-file` copies the command's own lines."""
     def up(*flags: str, events: str = "[]") -> str:
         cmd = [sys.executable, "-m", "camnet", *flags, "up", "configs/indoor_coverage.toml", "--duration", "6",
@@ -39,8 +40,12 @@ def test_quiet_verbose_and_a_log_file(tmp_path):
         assert proc.returncode == 0, out
         return out
 
-    quiet = up("-q")
+    quiet_log = tmp_path / "quiet.log"
+    quiet = up("-q", "--log-file", str(quiet_log))
     assert "camnet: run " in quiet and "world clock ended" in quiet and "processes:" not in quiet
+    assert "[launcher] processes:" in quiet_log.read_text()  # the file has what the terminal left out
+    first = sorted((tmp_path / "runs").iterdir())[0]
+    assert "[world] clock started" in (first / "logs" / "world.log").read_text()  # and so have the run's logs
     log_file = tmp_path / "camnet.log"
     loud = up("-v", "--log-file", str(log_file), events='[{t_s = 2.0, action = "remove", robot = "r3"}]')
     assert "processes:" in loud and "r3 left (removed)" in loud

@@ -4,6 +4,7 @@ up, and `camnet inject` says plainly when there is no run to reach."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import threading
@@ -50,13 +51,26 @@ def test_inject_rejects_unknown_run(tmp_path):
 
 
 def test_inject_into_a_finished_run_says_so(tmp_path):
-    """A run folder whose router is gone: a one-line error, exit 2, no traceback."""
+    """A finished run (its launcher wrote how it ended), a stopped one (no
+    summary, its launcher gone) and one whose launcher lives but whose router
+    is gone: a one-line error each, exit 2, no traceback, no Rust source path."""
     cfg = load_config("configs/indoor_coverage.toml")
-    run_dir = create_run_dir(cfg, "20260101-000000-done", tmp_path)
     endpoint = free_loopback_endpoint()
-    (run_dir / "run.json").write_text(json.dumps({"run_id": run_dir.name, "mode": "up", "endpoint": endpoint}))
-    out = subprocess.run([sys.executable, "-m", "camnet", "inject", run_dir.name, "remove", "r1",
-                          "--runs-dir", str(tmp_path)], capture_output=True, text=True, timeout=30)
-    assert out.returncode == 2, out
-    assert f"router at {endpoint} does not answer (has the run ended?" in out.stderr
-    assert "Traceback" not in out.stderr
+
+    def inject_into(name: str, launcher_pid: int, summary: dict | None) -> str:
+        run_dir = create_run_dir(cfg, name, tmp_path)
+        (run_dir / "run.json").write_text(json.dumps({"run_id": name, "mode": "up", "endpoint": endpoint,
+                                                      "launcher_pid": launcher_pid}))
+        if summary is not None:
+            (run_dir / "summary.json").write_text(json.dumps(summary))
+        out = subprocess.run([sys.executable, "-m", "camnet", "inject", name, "remove", "r1",
+                              "--runs-dir", str(tmp_path)], capture_output=True, text=True, timeout=30)
+        assert out.returncode == 2 and "Traceback" not in out.stderr, out
+        return out.stderr
+
+    done = inject_into("20260101-000000-done", 0, {"ended": {"status": "completed"}, "stages": []})
+    assert "run 20260101-000000-done is not running: completed" in done, done
+    stopped = inject_into("20260101-000001-stopped", 0, None)
+    assert "run 20260101-000001-stopped is not running: stopped" in stopped, stopped
+    lost = inject_into("20260101-000002-lost", os.getpid(), None)  # a live launcher pid, no router
+    assert f"router at {endpoint} does not answer (has the run ended?" in lost and ".rs:" not in lost, lost
