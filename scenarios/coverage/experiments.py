@@ -1,6 +1,7 @@
 """Schwager et al.'s experiments as commands: `camnet experiment
 coverage-corner-cameras | coverage-nonconvex-5 | coverage-heterogeneous |
-coverage-indoor-removal | coverage-outdoor-removal`.
+coverage-indoor-removal | coverage-outdoor-removal`, and the mesh's own,
+`mesh-propagation` (scenarios/coverage/propagation_experiment.py).
 
 Each is a shipped config run for several trials with varied starts (and
 seeds), in `camnet sim` (default: virtual time, fast) or `camnet up`
@@ -261,4 +262,11 @@ def plot_experiment(exp: Setup, per_trial: list[dict[str, Any]], summary: dict[s
     return save(fig, out_dir / f"{exp.name}.png")
 
 
-EXPERIMENTS = {name: Experiment(name, setup.figure, partial(run, setup)) for name, setup in SETUPS.items()}
+def _propagation() -> dict[str, Experiment]:
+    from camnet.scenarios.coverage.propagation_experiment import EXPERIMENT
+
+    return {EXPERIMENT.name: EXPERIMENT}
+
+
+EXPERIMENTS = {name: Experiment(name, setup.figure, partial(run, setup)) for name, setup in SETUPS.items()} \
+    | _propagation()

@@ -1,0 +1,242 @@
+"""Schwager et al. §VI measured: how fast the TDMA broadcaster carries robot
+states over several hops under Algorithm 2, the probabilistic selection
+(34) and simple flooding, at equal channel capacity.
+
+Equal capacity: every method puts state entries on the air at the same
+rate, one per `entry_airtime_s` (tau). A slot carries gamma entries
+(flooding: n, its whole table), so a slot lasts gamma * tau and a frame
+n * gamma * tau (`MeshCfg.frame_s`): the frame of Algorithm 2 and (34) grows
+linearly with n, flooding's quadratically.
+
+The model is the mesh's own parts at slot resolution: the selections of
+`mesh/selection.py`, the link emulator of `mesh/links.py` deciding each
+(sender, receiver, frame), and per robot a table keeping the newest stamp
+of every robot with the position it carried (`mesh/table.py`'s rule;
+importance (33) is computed from those positions). Robot k owns slot k. A
+state is stamped at the start of its owner's slot and heard at the slot's
+end, by every robot within radio range whose frame the emulator delivers;
+what a robot heard by the end of a slot it relays from its next slot on.
+
+Measured (`propagate`): the age of robot j's entry at robot i, sampled on a
+fixed grid of times the same for every method, against the hop distance
+from j to i; the time until a new state of a robot (or a newer one) is held
+by every robot; the share of each robot's controller-relevant neighbours
+(within `overlap_m`, where footprints can overlap) whose entry is younger
+than one control period.
+
+Lower bounds, for every method: robot j speaks once a frame and a k-hop
+path needs k slots, so the stamp i holds at t is at most the last slot
+start s of j with s + k * slot_s <= t. Averaged over time, the age is at
+least k * slot_s + frame_s / 2 (a sawtooth from k slots to k slots plus a
+frame); a new state reaches everyone no sooner than ecc(j) slots, ecc(j)
+the hop eccentricity of j.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+from scipy.sparse.csgraph import shortest_path
+
+from camnet.mesh.links import LinkEmulator, LinkParams
+from camnet.mesh.selection import importance, select_deterministic, select_flooding, select_probabilistic
+
+Method = Literal["deterministic", "probabilistic", "flooding"]
+Topology = Literal["line", "grid", "rgg"]
+METHODS: tuple[Method, ...] = ("deterministic", "probabilistic", "flooding")
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Team:
+    """Where n robots are, their radio range and how they move."""
+
+    positions: FloatArray  # (n, 2) [m] at t = 0
+    range_m: float
+    box: tuple[float, float]  # the field's extent [m]: random waypoints are drawn in [0, w] x [0, h]
+    speed_mps: float = 0.0  # random waypoint speed; 0: static
+
+
+def layout(topology: Topology, n: int, range_m: float, seed: int, speed_mps: float = 0.0) -> Team:
+    """A line or a grid at 0.75 of the radio range apart (a line's robots hear
+    their two neighbours, a grid's its four), or a random geometric graph: n
+    robots uniform in a square sized for a mean of about eight neighbours in
+    range (well below the team's extent, so most pairs are several hops
+    apart), drawn again from the seed until it is connected."""
+    spacing = 0.75 * range_m
+    if topology == "line":
+        pos = np.column_stack([spacing * np.arange(n), np.zeros(n)])
+        return Team(pos, range_m, (spacing * max(n - 1, 1), spacing), speed_mps)
+    if topology == "grid":
+        cols = int(np.ceil(np.sqrt(n)))
+        k = np.arange(n)
+        pos = spacing * np.column_stack([k % cols, k // cols]).astype(float)
+        return Team(pos, range_m, (spacing * max(cols - 1, 1), spacing * max((n - 1) // cols, 1)), speed_mps)
+    if topology == "rgg":
+        side = range_m * np.sqrt(n * np.pi / 8.0)
+        rng = np.random.default_rng([seed, n, 1])
+        for _ in range(1000):
+            pos = rng.uniform(0.0, side, (n, 2))
+            if np.isfinite(hops(pos, range_m)).all():
+                return Team(pos, range_m, (side, side), speed_mps)
+        raise RuntimeError(f"no connected random geometric graph of {n} robots in 1000 draws")
+    raise ValueError(f"unknown topology {topology!r}: line, grid or rgg")
+
+
+def hops(pos: FloatArray, range_m: float) -> FloatArray:
+    """Hop distances (n, n) of the graph linking robots within range; inf where unreachable."""
+    d = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1)
+    return np.asarray(shortest_path((d <= range_m) & (d > 0), unweighted=True, directed=False))
+
+
+@dataclass
+class Mover:
+    """The random waypoint model: each robot flies at `speed` to a waypoint
+    uniform in the box, then draws the next."""
+
+    team: Team
+    rng: np.random.Generator
+    pos: FloatArray = field(init=False)
+    goal: FloatArray = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.pos = self.team.positions.astype(float).copy()
+        self.goal = self._draw(len(self.pos))
+
+    def _draw(self, k: int) -> FloatArray:
+        w, h = self.team.box
+        return self.rng.uniform([0.0, 0.0], [w, h], (k, 2))
+
+    def advance(self, dt_s: float) -> None:
+        if self.team.speed_mps <= 0.0:
+            return
+        left = dt_s * self.team.speed_mps
+        gap = self.goal - self.pos
+        dist = np.linalg.norm(gap, axis=1)
+        arrive = dist <= left
+        step = np.where(arrive[:, None], gap, gap * (left / np.maximum(dist, 1e-12))[:, None])
+        self.pos += step
+        if arrive.any():
+            self.goal[arrive] = self._draw(int(arrive.sum()))
+
+
+@dataclass
+class Result:
+    """What one run of `propagate` measured."""
+
+    method: Method
+    n: int
+    slot_s: float
+    frame_s: float
+    duration_s: float
+    age_by_hop: dict[int, FloatArray]  # hop distance -> every sampled age [s] of an entry that far
+    never_heard: int  # sampled (i, j) pairs where i held nothing of j yet
+    reach_s: FloatArray  # per new state (given after the warm-up): until every robot held it or a newer one [s]
+    reach_bound_s: FloatArray  # ecc(j) slots for each of those states [s] (nan for a moving team)
+    unreached: int  # new states (of the same window) not held by everyone by the end of the run
+    relevant_fresh: float  # share of controller-relevant pairs sampled whose entry was younger than control_s
+    relevant_pairs: int
+    samples: list[tuple[float, FloatArray]] = field(default_factory=list)  # (t, ages (n, n)) with keep_samples
+
+
+def propagate(team: Team, method: Method, *, slot_len: int, entry_airtime_s: float, link: LinkParams,
+              duration_s: float, seed: int, sample_s: float, warmup_s: float, overlap_m: float = 0.0,
+              control_s: float = 1.0, keep_samples: bool = False) -> Result:
+    """Run the mesh of `team` under `method` for `duration_s` of world time."""
+    n = len(team.positions)
+    gamma = n if method == "flooding" else slot_len  # MeshCfg.slot_entries
+    slot_s = gamma * entry_airtime_s
+    frame_s = n * slot_s
+    emu = LinkEmulator(link, seed)
+    ids = [f"r{k}" for k in range(n)]
+    rng = np.random.default_rng([seed, 34])  # (34)'s draws
+    mover = Mover(team, np.random.default_rng([seed, 7]))
+    S = np.full((n, n), -np.inf)  # S[i, j]: the stamp of j's newest state i holds [s]
+    E = np.zeros((n, n, 2))  # E[i, j]: the position that state carried
+    counters = np.ones((n, n))  # Algorithm 2's, per robot
+    front: list[list[tuple[float, float]]] = [[] for _ in range(n)]  # per j: (t, min_i S[i, j]) as it rises
+    stamps: list[list[float]] = [[] for _ in range(n)]  # per j: the stamps it gave its own state
+    static_hops = hops(team.positions, team.range_m) if team.speed_mps <= 0.0 else None
+    ages: dict[int, list[FloatArray]] = {}
+    never, fresh, relevant = 0, 0, 0
+    samples: list[tuple[float, FloatArray]] = []
+    # the sample times: uniform over the run after its warm-up, drawn from the seed alone, so every method is
+    # sampled at the same times, at no fixed phase of any method's frame
+    times = np.sort(np.random.default_rng([seed, 5]).uniform(warmup_s, duration_s,
+                                                                 max(1, int((duration_s - warmup_s) / sample_s))))
+    due = iter(list(times) + [np.inf])
+    t_next = next(due)
+    n_slots = int(np.ceil(duration_s / slot_s))
+    for s in range(n_slots + 1):
+        t = s * slot_s
+        f, o = divmod(s, n)
+        while t_next < t + slot_s:  # the samples in [t, t + slot): this slot's frames are heard only at its end
+            H = static_hops if static_hops is not None else hops(mover.pos, team.range_m)
+            A = t_next - S
+            off = ~np.eye(n, dtype=bool)
+            heard = off & np.isfinite(A)
+            never += int((off & ~np.isfinite(A)).sum())
+            for k in np.unique(H[heard]):
+                if np.isfinite(k):
+                    ages.setdefault(int(k), []).append(A[heard & (H == k)])
+            if overlap_m > 0.0:
+                d = np.linalg.norm(mover.pos[:, None] - mover.pos[None, :], axis=-1)
+                near = off & (d <= overlap_m)
+                relevant += int(near.sum())
+                fresh += int((near & (A <= control_s)).sum())
+            if keep_samples:
+                samples.append((t_next, A.copy()))
+            t_next = next(due)
+        if s == n_slots:
+            break
+        S[o, o], E[o, o] = t, mover.pos[o]
+        stamps[o].append(t)
+        avail = np.isfinite(S[o])
+        g = importance(mover.pos[o], E[o])
+        if method == "deterministic":
+            chosen, counters[o] = select_deterministic(g, avail, counters[o], own=o, slot_len=gamma)
+        elif method == "probabilistic":
+            chosen = select_probabilistic(g, avail, rng, own=o, slot_len=gamma)
+        else:
+            chosen = select_flooding(avail, own=o)
+        dist = np.linalg.norm(mover.pos - mover.pos[o], axis=1)
+        listeners = [r for r in np.flatnonzero(dist <= team.range_m) if r != o
+                     and emu.decide(ids[o], ids[r], f, float(dist[r])).delivered]
+        mover.advance(slot_s)
+        if not listeners:
+            continue
+        L = np.array(listeners)
+        newer = S[o, chosen][None, :] > S[np.ix_(L, chosen)]
+        rows, cols = np.nonzero(newer)
+        if rows.size == 0:
+            continue
+        S[L[rows], chosen[cols]] = S[o, chosen[cols]]
+        E[L[rows], chosen[cols]] = E[o, chosen[cols]]
+        touched = np.unique(chosen[cols])
+        for j, low in zip(touched, S[:, touched].min(axis=0)):
+            if not front[j] or low > front[j][-1][1]:
+                front[j].append((t + slot_s, float(low)))
+    # the states given between the warm-up and the middle of what is left: the rest of the run is theirs to
+    # spread in, so one not held by everyone at the end took longer than that (or never got there)
+    last_s = 0.5 * (warmup_s + duration_s)
+    reach, bound, unreached = [], [], 0
+    ecc = np.max(static_hops, axis=1) if static_hops is not None else np.full(n, np.nan)  # moving: no bound
+    for j in range(n):
+        times = np.array([p[0] for p in front[j]])
+        lows = np.array([p[1] for p in front[j]])
+        for t0 in stamps[j]:
+            if not warmup_s <= t0 <= last_s:
+                continue
+            k = int(np.searchsorted(lows, t0 - 1e-12)) if lows.size else 0
+            if k < lows.size:
+                reach.append(times[k] - t0)
+                bound.append(ecc[j] * slot_s)
+            else:
+                unreached += 1
+    return Result(method, n, slot_s, frame_s, duration_s,
+                  {k: np.concatenate(v) for k, v in sorted(ages.items())}, never,
+                  np.array(reach), np.array(bound), unreached,
+                  fresh / relevant if relevant else float("nan"), relevant, samples)

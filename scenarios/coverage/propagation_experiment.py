@@ -1,0 +1,264 @@
+"""`camnet experiment mesh-propagation`: Schwager et al. §VI's claims about
+state propagation, measured with `propagation.propagate` in process.
+
+Algorithm 2, (34) and simple flooding at equal channel capacity (the
+outdoor experiment's radio: one state entry per 1/60 s on the air, gamma =
+3, a 40 m radio range), for each team size, topology (line, grid, random
+geometric graph), motion (static, random waypoint at the outdoor robots'
+3 m/s) and link model (none, 10 % and 30 % Bernoulli loss, Gilbert-Elliott
+bursts). Every method runs at least as long as `frames` of Algorithm 2's
+frame, and at least four of its own frames (flooding's frame grows as n^2).
+
+--param sizes=[5,10,20,50,100] topologies=["line","grid","rgg"]
+motions=["static","moving"] links=["none","bernoulli-0.1","bernoulli-0.3","gilbert-elliott"]
+frames=200 seed=1. --quick: sizes 5, 10, 20, lines and graphs, static, no
+loss and 30 %, 40 frames.
+"""
+
+from __future__ import annotations
+
+import csv
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.stats import skew
+
+from camnet.mesh.links import LinkParams
+from camnet.runtime.runfolder import new_experiment_dir, write_summary
+from camnet.runtime.scenario import Experiment, Trials
+from camnet.scenarios.coverage.propagation import METHODS, Result, layout, propagate
+
+NAME = "mesh-propagation"
+FIGURE = "§VI's propagation claims (no figure)"
+RANGE_M = 40.0  # the outdoor config's mesh.link.range_m
+ENTRY_AIRTIME_S = 1.0 / 60.0  # its mesh.entry_airtime_s: 5 robots x 3 entries in a 0.25 s frame
+SLOT_LEN = 3  # its gamma
+SPEED_MPS = 3.0  # its vehicle.max_speed_mps: the random waypoint speed
+OVERLAP_M = 35.0  # footprints can overlap: two rectangular FoVs of the outdoor camera at about 32 m
+CONTROL_S = 1.0  # the controller's period (controller.rate_hz = 1)
+SAMPLES = 400  # age samples per run, at uniform random times after the warm-up
+LINKS = {
+    "none": LinkParams(model="perfect", range_m=RANGE_M),
+    "bernoulli-0.1": LinkParams(model="bernoulli", loss=0.1, range_m=RANGE_M),
+    "bernoulli-0.3": LinkParams(model="bernoulli", loss=0.3, range_m=RANGE_M),
+    "gilbert-elliott": LinkParams(model="gilbert_elliott", range_m=RANGE_M),  # camnet's defaults: 0.05/0.3, 80 %
+}
+FULL = {"sizes": [5, 10, 20, 50, 100], "topologies": ["line", "grid", "rgg"], "motions": ["static", "moving"],
+        "links": list(LINKS), "frames": 200, "seed": 1}
+QUICK = {"sizes": [5, 10, 20], "topologies": ["line", "rgg"], "motions": ["static"],
+         "links": ["none", "bernoulli-0.3"], "frames": 40, "seed": 1}
+PAPER = ("§VI: deterministic propagation time is bounded by the longest path; the probabilistic (34) has no "
+         "such bound: a positively skewed distribution and a larger mean; flooding's frame rate falls "
+         "quadratically with n")
+
+
+def settings(params: dict[str, Any], quick: bool) -> dict[str, Any]:
+    out = dict(QUICK if quick else FULL)
+    for key, value in params.items():
+        if key not in out:
+            raise ValueError(f"--param {key}: not a {NAME} parameter; one of {', '.join(out)}")
+        if isinstance(out[key], list) != isinstance(value, list):
+            kind = "list" if isinstance(out[key], list) else "number"
+            raise ValueError(f"--param {key}={value!r}: expected a {kind}")
+        out[key] = value
+    unknown = [k for k in out["links"] if k not in LINKS]
+    if unknown:
+        raise ValueError(f"--param links: unknown {unknown}; one of {', '.join(LINKS)}")
+    return out
+
+
+def stats(values: np.ndarray) -> dict[str, float]:
+    if values.size == 0:
+        return {"n": 0, "mean": float("nan"), "median": float("nan"), "p95": float("nan"), "max": float("nan"),
+                "skew": float("nan")}
+    return {"n": int(values.size), "mean": float(values.mean()), "median": float(np.median(values)),
+            "p95": float(np.percentile(values, 95)), "max": float(values.max()),
+            "skew": float(skew(values)) if values.size > 2 and values.std() > 0 else 0.0}
+
+
+def case_row(r: Result) -> dict[str, Any]:
+    sampled = sum(v.size for v in r.age_by_hop.values()) + r.never_heard
+    return {
+        "method": r.method, "slot_s": r.slot_s, "frame_s": r.frame_s, "duration_s": r.duration_s,
+        "age_by_hop": {str(k): {**stats(v), "bound_mean_s": k * r.slot_s + r.frame_s / 2}
+                       for k, v in r.age_by_hop.items()},
+        "never_heard_share": r.never_heard / sampled if sampled else float("nan"),
+        "reach": {**stats(r.reach_s), "bound_mean_s": float(np.mean(r.reach_bound_s)) if r.reach_s.size else None,
+                  "unreached": r.unreached,
+                  "unreached_share": r.unreached / (r.unreached + r.reach_s.size)
+                  if r.unreached + r.reach_s.size else float("nan")},
+        "relevant_fresh_share": r.relevant_fresh,
+    }
+
+
+def run(t: Trials) -> dict[str, Any]:
+    p = settings(t.params, t.quick)
+    exp_dir = new_experiment_dir(t.runs_root, NAME, t.quick)
+    n_cases = len(p["sizes"]) * len(p["topologies"]) * len(p["motions"]) * len(p["links"])
+    t.say(f"experiment {NAME}: {n_cases} settings x {len(METHODS)} methods, in process -> {exp_dir}")
+    cases: list[dict[str, Any]] = []
+    reach: dict[tuple[Any, ...], np.ndarray] = {}  # (n, topology, motion, link, method) -> every state's reach [s]
+    wall0 = time.monotonic()
+    for n in p["sizes"]:
+        for topology in p["topologies"]:
+            for motion in p["motions"]:
+                team = layout(topology, n, RANGE_M, p["seed"], SPEED_MPS if motion == "moving" else 0.0)
+                for link in p["links"]:
+                    case: dict[str, Any] = {"n": n, "topology": topology, "motion": motion, "link": link,
+                                            "methods": {}}
+                    base_s = p["frames"] * n * SLOT_LEN * ENTRY_AIRTIME_S  # `frames` of Algorithm 2
+                    for method in METHODS:
+                        frame_s = n * (n if method == "flooding" else SLOT_LEN) * ENTRY_AIRTIME_S
+                        duration = max(base_s, 4 * frame_s)
+                        warmup = max(0.25 * duration, 2 * frame_s)
+                        r = propagate(team, method, slot_len=SLOT_LEN, entry_airtime_s=ENTRY_AIRTIME_S,
+                                      link=LINKS[link], duration_s=duration, seed=p["seed"],
+                                      sample_s=(duration - warmup) / SAMPLES, warmup_s=warmup,
+                                      overlap_m=OVERLAP_M, control_s=CONTROL_S)
+                        case["methods"][method] = case_row(r)
+                        reach[(n, topology, motion, link, method)] = r.reach_s
+                    cases.append(case)
+                    m = case["methods"]
+                    t.say(f"  n {n:>4} {topology:<5} {motion:<7} {link:<16} reach mean "
+                          + " / ".join(f"{m[k]['reach']['mean']:.3g}" for k in METHODS)
+                          + f" s (det / prob / flood)   ({time.monotonic() - wall0:.0f} s)")
+    summary = {"experiment": NAME, "figure": FIGURE, "quick": t.quick, "paper": PAPER, "settings": p,
+               "radio": {"range_m": RANGE_M, "entry_airtime_s": ENTRY_AIRTIME_S, "slot_len": SLOT_LEN,
+                         "speed_mps": SPEED_MPS, "overlap_m": OVERLAP_M, "control_s": CONTROL_S},
+               "frame_s": {m: {str(n): n * (n if m == "flooding" else SLOT_LEN) * ENTRY_AIRTIME_S
+                               for n in p["sizes"]} for m in METHODS},
+               "claims": claims(cases), "cases": cases, "experiment_dir": str(exp_dir)}
+    write_summary(exp_dir, summary)
+    write_metrics(exp_dir / "metrics.csv", cases)
+    summary["plots"] = [str(x) for x in plot(exp_dir, cases, summary, reach)]
+    write_summary(exp_dir, summary)
+    print(format_summary(summary))
+    return summary
+
+
+def claims(cases: list[dict[str, Any]]) -> dict[str, Any]:
+    """The paper's three claims, as numbers over the settings run."""
+    det_max_le_prob = [c["methods"]["deterministic"]["reach"]["max"] <= c["methods"]["probabilistic"]["reach"]["max"]
+                       for c in cases if c["methods"]["probabilistic"]["reach"]["n"]]
+    det_mean_le_prob = [c["methods"]["deterministic"]["reach"]["mean"]
+                        <= c["methods"]["probabilistic"]["reach"]["mean"]
+                        for c in cases if c["methods"]["probabilistic"]["reach"]["n"]]
+    prob_skew = [c["methods"]["probabilistic"]["reach"]["skew"] for c in cases
+                 if c["methods"]["probabilistic"]["reach"]["n"] > 2]
+    det_skew = [c["methods"]["deterministic"]["reach"]["skew"] for c in cases
+                if c["methods"]["deterministic"]["reach"]["n"] > 2]
+    return {
+        "deterministic_max_reach_at_most_probabilistic": f"{sum(det_max_le_prob)} of {len(det_max_le_prob)} settings",
+        "deterministic_mean_reach_at_most_probabilistic": f"{sum(det_mean_le_prob)} of {len(det_mean_le_prob)} "
+                                                          "settings",
+        "probabilistic_reach_skew_median": float(np.median(prob_skew)) if prob_skew else None,
+        "deterministic_reach_skew_median": float(np.median(det_skew)) if det_skew else None,
+        "flooding_frame_over_deterministic": "n / gamma (frame n^2 tau against 3 n tau)",
+    }
+
+
+def write_metrics(path: Path, cases: list[dict[str, Any]]) -> None:
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["n", "topology", "motion", "link", "method", "quantity", "hops", "count", "mean_s", "median_s",
+                    "p95_s", "max_s", "bound_mean_s", "skew"])
+        for c in cases:
+            key = [c["n"], c["topology"], c["motion"], c["link"]]
+            for method, m in c["methods"].items():
+                for hop, a in m["age_by_hop"].items():
+                    w.writerow(key + [method, "age", hop, a["n"], a["mean"], a["median"], a["p95"], a["max"],
+                                      a["bound_mean_s"], a["skew"]])
+                r = m["reach"]
+                w.writerow(key + [method, "reach_all", "", r["n"], r["mean"], r["median"], r["p95"], r["max"],
+                                  r["bound_mean_s"], r["skew"]])
+
+
+COLORS = {"deterministic": "tab:blue", "probabilistic": "tab:orange", "flooding": "tab:green"}
+
+
+def plot(out_dir: Path, cases: list[dict[str, Any]], summary: dict[str, Any],
+         reach: dict[tuple[Any, ...], np.ndarray]) -> list[Path]:
+    """Age against hop distance per method with its bound, one panel per
+    topology (the largest static team without loss); the distributions of
+    the time to reach every robot; frame time against n."""
+    from camnet.runtime.plots import plt, save
+
+    n_max = max(c["n"] for c in cases)
+    clean = [c for c in cases if c["n"] == n_max and c["motion"] == "static" and c["link"] == "none"] or \
+        [c for c in cases if c["n"] == n_max]
+    fig, axes = plt.subplots(1, len(clean), figsize=(5.2 * len(clean), 4.2), constrained_layout=True, squeeze=False)
+    for ax, c in zip(axes[0], clean):
+        for method, m in c["methods"].items():
+            hop = sorted(int(k) for k in m["age_by_hop"])
+            a = [m["age_by_hop"][str(k)] for k in hop]
+            ax.errorbar(hop, [x["mean"] for x in a], yerr=[[0] * len(a), [x["p95"] - x["mean"] for x in a]],
+                        fmt="o-", ms=3, capsize=2, color=COLORS[method], label=f"{method}: mean, bar to p95")
+            ax.plot(hop, [x["bound_mean_s"] for x in a], ls=":", color=COLORS[method],
+                    label=f"{method}: bound k slots + frame/2")
+        ax.set_yscale("log")
+        ax.set_xlabel("hop distance from j to i")
+        ax.set_ylabel("age of j's entry at i [s]")
+        ax.set_title(f"{c['topology']}, n = {c['n']}, {c['motion']}, loss {c['link']}", fontsize=9)
+        ax.grid(alpha=0.3, which="both")
+    axes[0][-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    fig.suptitle(f"{NAME}: age against hop distance (cf. Schwager et al. §VI)")
+    ages = save(fig, out_dir / f"{NAME}-age.png")
+
+    fig, axes = plt.subplots(1, len(clean), figsize=(5.2 * len(clean), 4.0), constrained_layout=True, squeeze=False)
+    for ax, c in zip(axes[0], clean):
+        for method, m in c["methods"].items():
+            r = m["reach"]
+            if not r["n"]:
+                ax.plot([], [], color=COLORS[method], label=f"{method}: no state reached everyone")
+                continue
+            values = reach[(c["n"], c["topology"], c["motion"], c["link"], method)]
+            ax.hist(values, bins=30, histtype="step", lw=1.5, color=COLORS[method],
+                    label=f"{method}: mean {r['mean']:.3g} s, max {r['max']:.3g} s, skew {r['skew']:.2f}, "
+                          f"unreached {100 * r['unreached_share']:.0f} %")
+            ax.axvline(r["mean"], color=COLORS[method], ls="--", lw=1)
+        ax.set_xlabel("time for a new state to reach every robot [s]")
+        ax.set_ylabel("states")
+        ax.set_title(f"{c['topology']}, n = {c['n']}, {c['motion']}, loss {c['link']}", fontsize=9)
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"{NAME}: propagation times (dashed: means; cf. §VI's skew claim)")
+    reach = save(fig, out_dir / f"{NAME}-reach.png")
+
+    fig, ax = plt.subplots(figsize=(5.5, 4.0), constrained_layout=True)
+    sizes = sorted({c["n"] for c in cases})
+    for method in METHODS:
+        ax.plot(sizes, [summary["frame_s"][method][str(n)] for n in sizes], "o-", color=COLORS[method], label=method)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("robots n")
+    ax.set_ylabel("TDMA frame [s] at equal channel capacity")
+    ax.set_title(f"{NAME}: frame time (flooding n^2, the others n)")
+    ax.legend()
+    ax.grid(alpha=0.3, which="both")
+    frames = save(fig, out_dir / f"{NAME}-frame.png")
+    return [ages, reach, frames]
+
+
+def format_summary(s: dict[str, Any]) -> str:
+    lines = [f"{NAME} ({'quick' if s['quick'] else 'full'}): time for a new state to reach every robot [s], "
+             "mean / p95 / max (unreached %), and the 1-hop age [s] against its bound"]
+    lines.append(f"  {'n':>4} {'topology':<8} {'motion':<7} {'link':<16} "
+                 + "".join(f"{m:<40}" for m in METHODS))
+    for c in s["cases"]:
+        cells = []
+        for m in METHODS:
+            r, a1 = c["methods"][m]["reach"], c["methods"][m]["age_by_hop"].get("1")
+            one = f" a1 {a1['mean']:.3g}/{a1['bound_mean_s']:.3g}" if a1 else ""
+            cells.append(f"{r['mean']:.3g}/{r['p95']:.3g}/{r['max']:.3g} ({100 * r['unreached_share']:.0f} %){one}"
+                         .ljust(40))
+        lines.append(f"  {c['n']:>4} {c['topology']:<8} {c['motion']:<7} {c['link']:<16} " + "".join(cells))
+    for k, v in s["claims"].items():
+        lines.append(f"  {k}: {v}")
+    lines.append(f"  paper: {s['paper']}")
+    lines.append(f"  summary: {s['experiment_dir']}/summary.json   plots: {', '.join(s.get('plots', []))}")
+    return "\n".join(lines)
+
+
+EXPERIMENT = Experiment(NAME, FIGURE, run, takes_params=True)
