@@ -188,7 +188,8 @@ def plot(out_dir: Path, cases: list[dict[str, Any]], summary: dict[str, Any],
     n_max = max(c["n"] for c in cases)
     clean = [c for c in cases if c["n"] == n_max and c["motion"] == "static" and c["link"] == "none"] or \
         [c for c in cases if c["n"] == n_max]
-    fig, axes = plt.subplots(1, len(clean), figsize=(5.2 * len(clean), 4.2), constrained_layout=True, squeeze=False)
+    width = 5.2 * len(clean) + 3.4  # the legend to the right of the last panel
+    fig, axes = plt.subplots(1, len(clean), figsize=(width, 4.2), constrained_layout=True, squeeze=False)
     for ax, c in zip(axes[0], clean):
         for method, m in c["methods"].items():
             hop = sorted(int(k) for k in m["age_by_hop"])
@@ -198,7 +199,7 @@ def plot(out_dir: Path, cases: list[dict[str, Any]], summary: dict[str, Any],
             ax.plot(hop, [x["bound_mean_s"] for x in a], ls=":", color=COLORS[method],
                     label=f"{method}: bound k slots + frame/2")
         ax.set_yscale("log")
-        ax.set_xlabel("hop distance from j to i")
+        ax.set_xlabel("hop distance from j to i [hops]")
         ax.set_ylabel("age of j's entry at i [s]")
         ax.set_title(f"{c['topology']}, n = {c['n']}, {c['motion']}, loss {c['link']}", fontsize=9)
         ax.grid(alpha=0.3, which="both")
@@ -206,7 +207,8 @@ def plot(out_dir: Path, cases: list[dict[str, Any]], summary: dict[str, Any],
     fig.suptitle(f"{NAME}: age against hop distance (cf. Schwager et al. §VI)")
     ages = save(fig, out_dir / f"{NAME}-age.png")
 
-    fig, axes = plt.subplots(1, len(clean), figsize=(5.2 * len(clean), 4.0), constrained_layout=True, squeeze=False)
+    fig, axes = plt.subplots(1, len(clean), figsize=(max(7.5, 5.2 * len(clean)), 4.0), constrained_layout=True,
+                             squeeze=False)
     for ax, c in zip(axes[0], clean):
         for method, m in c["methods"].items():
             r = m["reach"]
@@ -219,7 +221,7 @@ def plot(out_dir: Path, cases: list[dict[str, Any]], summary: dict[str, Any],
                           f"unreached {100 * r['unreached_share']:.0f} %")
             ax.axvline(r["mean"], color=COLORS[method], ls="--", lw=1)
         ax.set_xlabel("time for a new state to reach every robot [s]")
-        ax.set_ylabel("states")
+        ax.set_ylabel("new states [count]")
         ax.set_title(f"{c['topology']}, n = {c['n']}, {c['motion']}, loss {c['link']}", fontsize=9)
         ax.legend(fontsize=7)
         ax.grid(alpha=0.3)
@@ -232,9 +234,9 @@ def plot(out_dir: Path, cases: list[dict[str, Any]], summary: dict[str, Any],
         ax.plot(sizes, [summary["frame_s"][method][str(n)] for n in sizes], "o-", color=COLORS[method], label=method)
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("robots n")
+    ax.set_xlabel("robots n [count]")
     ax.set_ylabel("TDMA frame [s] at equal channel capacity")
-    ax.set_title(f"{NAME}: frame time (flooding n^2, the others n)")
+    ax.set_title(f"{NAME}: frame time, cf. §VI-A (flooding n^2, the others n)", fontsize=9)
     ax.legend()
     ax.grid(alpha=0.3, which="both")
     frames = save(fig, out_dir / f"{NAME}-frame.png")

@@ -238,7 +238,23 @@ def visibility_team(out: Path) -> None:
               TrackingParams(), out)
 
 
+def mesh_propagation(out: Path) -> None:
+    from camnet.mesh.links import LinkParams
+    from camnet.scenarios.coverage.propagation import METHODS, layout, propagate
+    from camnet.scenarios.coverage.propagation_experiment import case_row, plot
+
+    team, case, reach = layout("line", 5, 40.0, 1), {"n": 5, "topology": "line", "motion": "static",
+                                                     "link": "none", "methods": {}}, {}
+    for m in METHODS:
+        r = propagate(team, m, slot_len=3, entry_airtime_s=1 / 60, link=LinkParams(range_m=40.0), duration_s=12.0,
+                      seed=1, sample_s=0.1, warmup_s=3.0)
+        case["methods"][m], reach[(5, "line", "static", "none", m)] = case_row(r), r.reach_s
+    frame_s = {m: {"5": case["methods"][m]["frame_s"]} for m in METHODS}
+    plot(out, [case], {"frame_s": frame_s}, reach)
+
+
 EXPERIMENT_PLOTS = {
+    "mesh-propagation": mesh_propagation,
     **{name: coverage(name) for name in ("coverage-corner-cameras", "coverage-nonconvex-5", "coverage-heterogeneous",
                                          "coverage-indoor-removal", "coverage-outdoor-removal")},
     "nbv-static": nbv("nbv-static"), "nbv-mobile": nbv("nbv-mobile"), "nbv-static-2d": nbv("nbv-static-2d"),
@@ -251,11 +267,11 @@ EXPERIMENT_PLOTS = {
 @pytest.mark.parametrize("name", EXPERIMENT_PLOTS)
 def test_experiment_plot_is_labelled_and_names_the_papers_figure(name, drawn, tmp_path):
     EXPERIMENT_PLOTS[name](tmp_path)
-    assert len(drawn) == 1
-    fig = drawn[0]
-    assert unlabelled(fig) == []
-    assert off_the_figure(fig) == []
-    assert PAPER_FIGURE.search(titles(fig)), titles(fig)
+    assert len(drawn) == (3 if name == "mesh-propagation" else 1)  # its ages, reach times and frame times
+    for fig in drawn:
+        assert unlabelled(fig) == []
+        assert off_the_figure(fig) == []
+        assert PAPER_FIGURE.search(titles(fig)), titles(fig)
 
 
 @pytest.mark.parametrize("name", ["visibility-aperture", "visibility-radius", "visibility-team"])
