@@ -42,7 +42,8 @@ import numpy.typing as npt
 from scipy.sparse.csgraph import shortest_path
 
 from camnet.mesh.links import LinkEmulator, LinkParams
-from camnet.mesh.selection import importance, select_deterministic, select_flooding, select_probabilistic
+from camnet.mesh.selection import importance, make_selector
+from camnet.runtime.config import MeshCfg
 
 Method = Literal["deterministic", "probabilistic", "flooding"]
 Topology = Literal["line", "grid", "rgg"]
@@ -138,7 +139,6 @@ class Result:
     reach_bound_s: FloatArray  # ecc(j) slots for each of those states [s] (nan for a moving team)
     unreached: int  # new states (of the same window) not held by everyone by the end of the run
     relevant_fresh: float  # share of controller-relevant pairs sampled whose entry was younger than control_s
-    relevant_pairs: int
     samples: list[tuple[float, FloatArray]] = field(default_factory=list)  # (t, ages (n, n)) with keep_samples
 
 
@@ -147,16 +147,16 @@ def propagate(team: Team, method: Method, *, slot_len: int, entry_airtime_s: flo
               control_s: float = 1.0, keep_samples: bool = False) -> Result:
     """Run the mesh of `team` under `method` for `duration_s` of world time."""
     n = len(team.positions)
-    gamma = n if method == "flooding" else slot_len  # MeshCfg.slot_entries
+    gamma = MeshCfg(selection=method, slot_len=slot_len, entry_airtime_s=entry_airtime_s).slot_entries(n)
     slot_s = gamma * entry_airtime_s
     frame_s = n * slot_s
     emu = LinkEmulator(link, seed)
     ids = [f"r{k}" for k in range(n)]
-    rng = np.random.default_rng([seed, 34])  # (34)'s draws
+    rng = np.random.default_rng([seed, 34])  # (34)'s draws, one stream for the team
+    selectors = [make_selector(method, n=n, own=o, slot_len=gamma, rng=rng) for o in range(n)]
     mover = Mover(team, np.random.default_rng([seed, 7]))
     S = np.full((n, n), -np.inf)  # S[i, j]: the stamp of j's newest state i holds [s]
     E = np.zeros((n, n, 2))  # E[i, j]: the position that state carried
-    counters = np.ones((n, n))  # Algorithm 2's, per robot
     front: list[list[tuple[float, float]]] = [[] for _ in range(n)]  # per j: (t, min_i S[i, j]) as it rises
     stamps: list[list[float]] = [[] for _ in range(n)]  # per j: the stamps it gave its own state
     static_hops = hops(team.positions, team.range_m) if team.speed_mps <= 0.0 else None
@@ -165,9 +165,10 @@ def propagate(team: Team, method: Method, *, slot_len: int, entry_airtime_s: flo
     samples: list[tuple[float, FloatArray]] = []
     # the sample times: uniform over the run after its warm-up, drawn from the seed alone, so every method is
     # sampled at the same times, at no fixed phase of any method's frame
-    times = np.sort(np.random.default_rng([seed, 5]).uniform(warmup_s, duration_s,
-                                                                 max(1, int((duration_s - warmup_s) / sample_s))))
-    due = iter(list(times) + [np.inf])
+    when = np.sort(np.random.default_rng([seed, 5]).uniform(warmup_s, duration_s,
+                                                                max(1, int((duration_s - warmup_s) / sample_s))))
+    due = iter(list(when) + [np.inf])
+    off = ~np.eye(n, dtype=bool)  # the pairs (i, j), j not i
     t_next = next(due)
     n_slots = int(np.ceil(duration_s / slot_s))
     for s in range(n_slots + 1):
@@ -176,7 +177,6 @@ def propagate(team: Team, method: Method, *, slot_len: int, entry_airtime_s: flo
         while t_next < t + slot_s:  # the samples in [t, t + slot): this slot's frames are heard only at its end
             H = static_hops if static_hops is not None else hops(mover.pos, team.range_m)
             A = t_next - S
-            off = ~np.eye(n, dtype=bool)
             heard = off & np.isfinite(A)
             never += int((off & ~np.isfinite(A)).sum())
             for k in np.unique(H[heard]):
@@ -195,13 +195,7 @@ def propagate(team: Team, method: Method, *, slot_len: int, entry_airtime_s: flo
         S[o, o], E[o, o] = t, mover.pos[o]
         stamps[o].append(t)
         avail = np.isfinite(S[o])
-        g = importance(mover.pos[o], E[o])
-        if method == "deterministic":
-            chosen, counters[o] = select_deterministic(g, avail, counters[o], own=o, slot_len=gamma)
-        elif method == "probabilistic":
-            chosen = select_probabilistic(g, avail, rng, own=o, slot_len=gamma)
-        else:
-            chosen = select_flooding(avail, own=o)
+        chosen = selectors[o].select(importance(mover.pos[o], E[o]), avail)
         dist = np.linalg.norm(mover.pos - mover.pos[o], axis=1)
         listeners = [r for r in np.flatnonzero(dist <= team.range_m) if r != o
                      and emu.decide(ids[o], ids[r], f, float(dist[r])).delivered]
@@ -230,7 +224,7 @@ def propagate(team: Team, method: Method, *, slot_len: int, entry_airtime_s: flo
         for t0 in stamps[j]:
             if not warmup_s <= t0 <= last_s:
                 continue
-            k = int(np.searchsorted(lows, t0 - 1e-12)) if lows.size else 0
+            k = int(np.searchsorted(lows, t0 - 1e-12))
             if k < lows.size:
                 reach.append(times[k] - t0)
                 bound.append(ecc[j] * slot_s)
@@ -239,4 +233,4 @@ def propagate(team: Team, method: Method, *, slot_len: int, entry_airtime_s: flo
     return Result(method, n, slot_s, frame_s, duration_s,
                   {k: np.concatenate(v) for k, v in sorted(ages.items())}, never,
                   np.array(reach), np.array(bound), unreached,
-                  fresh / relevant if relevant else float("nan"), relevant, samples)
+                  fresh / relevant if relevant else float("nan"), samples)

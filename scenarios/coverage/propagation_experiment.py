@@ -26,6 +26,7 @@ import numpy as np
 from scipy.stats import skew
 
 from camnet.mesh.links import LinkParams
+from camnet.runtime.config import MeshCfg
 from camnet.runtime.runfolder import new_experiment_dir, write_summary
 from camnet.runtime.scenario import Experiment, Trials
 from camnet.scenarios.coverage.propagation import METHODS, Result, layout, propagate
@@ -45,6 +46,7 @@ LINKS = {
     "bernoulli-0.3": LinkParams(model="bernoulli", loss=0.3, range_m=RANGE_M),
     "gilbert-elliott": LinkParams(model="gilbert_elliott", range_m=RANGE_M),  # camnet's defaults: 0.05/0.3, 80 %
 }
+MESH = {m: MeshCfg(selection=m, slot_len=SLOT_LEN, entry_airtime_s=ENTRY_AIRTIME_S) for m in METHODS}  # frame_s(n)
 FULL = {"sizes": [5, 10, 20, 50, 100], "topologies": ["line", "grid", "rgg"], "motions": ["static", "moving"],
         "links": list(LINKS), "frames": 200, "seed": 1}
 QUICK = {"sizes": [5, 10, 20], "topologies": ["line", "rgg"], "motions": ["static"],
@@ -102,15 +104,15 @@ def run(t: Trials) -> dict[str, Any]:
     reach: dict[tuple[Any, ...], np.ndarray] = {}  # (n, topology, motion, link, method) -> every state's reach [s]
     wall0 = time.monotonic()
     for n in p["sizes"]:
+        base_s = p["frames"] * MESH["deterministic"].frame_s(n)  # `frames` of Algorithm 2
         for topology in p["topologies"]:
             for motion in p["motions"]:
                 team = layout(topology, n, RANGE_M, p["seed"], SPEED_MPS if motion == "moving" else 0.0)
                 for link in p["links"]:
                     case: dict[str, Any] = {"n": n, "topology": topology, "motion": motion, "link": link,
                                             "methods": {}}
-                    base_s = p["frames"] * n * SLOT_LEN * ENTRY_AIRTIME_S  # `frames` of Algorithm 2
                     for method in METHODS:
-                        frame_s = n * (n if method == "flooding" else SLOT_LEN) * ENTRY_AIRTIME_S
+                        frame_s = MESH[method].frame_s(n)
                         duration = max(base_s, 4 * frame_s)
                         warmup = max(0.25 * duration, 2 * frame_s)
                         r = propagate(team, method, slot_len=SLOT_LEN, entry_airtime_s=ENTRY_AIRTIME_S,
@@ -127,7 +129,7 @@ def run(t: Trials) -> dict[str, Any]:
     summary = {"experiment": NAME, "figure": FIGURE, "quick": t.quick, "paper": PAPER, "settings": p,
                "radio": {"range_m": RANGE_M, "entry_airtime_s": ENTRY_AIRTIME_S, "slot_len": SLOT_LEN,
                          "speed_mps": SPEED_MPS, "overlap_m": OVERLAP_M, "control_s": CONTROL_S},
-               "frame_s": {m: {str(n): n * (n if m == "flooding" else SLOT_LEN) * ENTRY_AIRTIME_S
+               "frame_s": {m: {str(n): MESH[m].frame_s(n)
                                for n in p["sizes"]} for m in METHODS},
                "claims": claims(cases), "cases": cases, "experiment_dir": str(exp_dir)}
     write_summary(exp_dir, summary)

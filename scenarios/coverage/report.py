@@ -90,8 +90,7 @@ def plot_coverage(run_dir: Path, cfg: CoverageConfig, summary: dict[str, Any]) -
     fig = plt.figure(figsize=(11, 7.5), constrained_layout=True)
     grid = fig.add_gridspec(2, max(1, len(stages)))
     ax = fig.add_subplot(grid[0, :])
-    if len(H):
-        ax.plot(H[:, 0], H[:, 1], color="black", lw=1.5, label="H (6), true states")
+    ax.plot(H[:, 0], H[:, 1], color="black", lw=1.5, label="H (6), true states")
     for k, s in enumerate(stages[1:]):
         ax.axvline(s["t_start_s"], color="grey", ls="--", lw=1, label="the team changes" if k == 0 else None)
     for s in stages:

@@ -160,10 +160,9 @@ class StereoReferee(SteppedWorld):
         """One image: each camera's `stereo_sense` body and the `world` body."""
         s = self.cfg.stereo
         shot = self.k  # the image whose estimates this step's message scores
-        self.controls_due += len(self.poses)
+        late = set(self.count_late())
         for rid in self.poses:
-            if self.last_drive.get(rid, -1) != self.k:
-                self.late.setdefault(rid, []).append(self.k + 1)
+            if rid in late:
                 continue  # held where it is
             r, R = self.poses[rid]
             r_want, R_want = self.wanted[rid]
