@@ -140,7 +140,7 @@ class Run:
         summary = self.summary
         return registry.get(self.scenario).headline(summary) if summary else ""
 
-    @property
+    @cached_property
     def scenario(self) -> str:
         return str(tomllib.loads((self.dir / "config.toml").read_text()).get("scenario", registry.DEFAULT))
 

@@ -185,18 +185,18 @@ class Campaign:
         if kind == "partition":
             present = self.present()
             k = max(1, len(present) // 2)
-            rc, said = self.inject("partition", ",".join(present[:k]), ",".join(present[k:]))
+            _, said = self.inject("partition", ",".join(present[:k]), ",".join(present[k:]))
             time.sleep(3.0)
-            rc2, said2 = self.inject("heal")
+            _, said2 = self.inject("heal")
             return f"partition {present[:k]} | {present[k:]} for 3 s ({said}; {said2})", set()
         if kind == "burst":
             a, b = target.split(",")
-            rc, said = self.inject("cut", a, b)
+            _, said = self.inject("cut", a, b)
             time.sleep(BURST_S)
-            rc2, said2 = self.inject("restore", a, b)
+            _, said2 = self.inject("restore", a, b)
             return f"every frame between {a} and {b} lost for {BURST_S:.0f} s ({said}; {said2})", set()
         if kind == "remove":
-            rc, said = self.inject("remove", target)
+            _, said = self.inject("remove", target)
             return f"inject remove {target}: {said}", {target}
         if kind == "add":
             x0, y0, x1, y1 = self.cfg.q_bounds
@@ -246,9 +246,8 @@ class Campaign:
                 fault.problems.append(f"{name} (pid {pid}) died")
         if "SPOOF CONNECTED" in fault.effect:
             fault.problems.append("a spoof reached the run")
-        try:
+        try:  # the events read above
             rows = read_metrics(self.run_dir)
-            read_events(self.run_dir)
         except (OSError, ValueError) as err:
             fault.problems.append(f"the run folder does not read: {err}")
         else:

@@ -13,16 +13,14 @@ import zenoh
 
 from camnet.runtime.bus import session_config
 from camnet.runtime.proc import log, stop_event
-from camnet.runtime.security import Credentials
+from camnet.runtime.security import folder_credentials
 
 
 def run(endpoint: str, lease_ms: int, secrets: Path | None = None) -> int:
     stop = stop_event()
     secured = {}
     if secrets is not None:
-        me = json.loads((secrets / "router.json").read_text())
-        ca = secrets / "ca.pem"
-        secured = {"auth": Credentials(me["user"], me["password"], str(ca) if ca.exists() else None),
+        secured = {"auth": folder_credentials(secrets, "router"),
                    "users_file": str(secrets / "users.txt"), "acl": json.loads((secrets / "acl.json").read_text())}
         if (secrets / "router.key").exists():
             secured["tls_listen"] = (str(secrets / "router.key"), str(secrets / "router.pem"))

@@ -205,8 +205,9 @@ class Inbox(queue.Queue):  # type: ignore[type-arg]
         self.put(item)
 
 
-def _enqueue(inbox: Any, item: tuple[str, str, bytes]) -> None:
-    (inbox.offer if isinstance(inbox, Inbox) else inbox.put)(item)
+def _putter(inbox: Any) -> Any:
+    """How a Zenoh callback hands `inbox` an item: an Inbox's bounded offer, a queue's put (chosen once)."""
+    return inbox.offer if isinstance(inbox, Inbox) else inbox.put
 
 
 def subscribe_into(session: Any, key: str, inbox: Any, tag: str) -> Any:
@@ -214,8 +215,10 @@ def subscribe_into(session: Any, key: str, inbox: Any, tag: str) -> Any:
     (an Inbox, or any queue.Queue). The callback only enqueues: the process's
     own loop does the work, never a Zenoh thread."""
 
+    put = _putter(inbox)
+
     def on_sample(sample: Any) -> None:
-        _enqueue(inbox, (tag, str(sample.key_expr), sample.payload.to_bytes()))
+        put((tag, str(sample.key_expr), sample.payload.to_bytes()))
 
     return session.declare_subscriber(key, on_sample)
 
@@ -225,8 +228,10 @@ def subscribe_stamped(session: Any, key: str, inbox: Any, tag: str) -> Any:
     text) in place of its key: for a message whose age matters (a clock
     beacon), not when the loop gets to it."""
 
+    put = _putter(inbox)
+
     def on_sample(sample: Any) -> None:
-        _enqueue(inbox, (tag, repr(time.monotonic()), sample.payload.to_bytes()))
+        put((tag, repr(time.monotonic()), sample.payload.to_bytes()))
 
     return session.declare_subscriber(key, on_sample)
 
@@ -235,9 +240,11 @@ def watch_liveliness(session: Any, key: str, inbox: Any) -> Any:
     """Liveliness tokens under `key`: ('alive', key, b'+') on join, b'-' on leave."""
     import zenoh
 
+    put = _putter(inbox)
+
     def on_sample(sample: Any) -> None:
         joined = sample.kind == zenoh.SampleKind.PUT
-        _enqueue(inbox, ("alive", str(sample.key_expr), b"+" if joined else b"-"))
+        put(("alive", str(sample.key_expr), b"+" if joined else b"-"))
 
     return session.liveliness().declare_subscriber(key, on_sample, history=True)
 

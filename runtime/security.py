@@ -144,9 +144,12 @@ def _write_private(path: Path, text: str) -> None:
 def credentials(run_dir: Path, identity: str) -> Credentials | None:
     """A process's credentials in a secured run; None when the run is not secured."""
     folder = run_dir / SECRETS_DIR
+    return folder_credentials(folder, identity) if folder.exists() else None
+
+
+def folder_credentials(folder: Path, identity: str) -> Credentials:
+    """`identity`'s credentials from a secrets folder, with its CA where the run has TLS."""
     path = folder / f"{identity}.json"
-    if not folder.exists():
-        return None
     if not path.exists():
         raise PermissionError(f"this run is secured and has no credentials for {identity!r} ({path})")
     data = json.loads(path.read_text())
