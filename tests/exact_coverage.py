@@ -87,13 +87,6 @@ def rect_cells(states: np.ndarray, vertices, *, a: float, b: float, half_angles_
     return [(cell, _h(inv_f, mask, w)) for mask, cell in cells]
 
 
-def exact_H_rect(states: np.ndarray, vertices, phi: float, *, a: float, b: float,
-                 half_angles_rad: tuple[float, float], w: float) -> float:
-    """H of (6) for rectangular-FoV cameras (n, 4): the sum over the cells of area * h * phi."""
-    cells = rect_cells(states, vertices, a=a, b=b, half_angles_rad=half_angles_rad, w=w)
-    return sum(cell.area * h * phi for cell, h in cells)
-
-
 # --- six degrees of freedom: pan, tilt, yaw (§IV-B) -------------------------------------------------------------
 
 

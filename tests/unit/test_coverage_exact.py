@@ -6,8 +6,6 @@ passed every circular-camera unit test)."""
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 from exact_coverage import exact_H
@@ -20,17 +18,10 @@ from camnet.registry import load_config
 CFG = load_config("configs/indoor_coverage.toml")
 
 
-def camera():
-    from camnet.agents.coverage.circular import CircularCamera
-
-    c = CFG.camera
-    return CircularCamera(a=c.a, b_m=c.b_m, half_angle_rad=math.radians(c.half_angle_deg), w_m2=c.w_m2)
-
-
 @pytest.mark.parametrize("seed", range(12))
 def test_H_is_the_exact_integral_of_h_over_Q(seed):
     rng = np.random.default_rng(seed)
-    env, cam = CFG.environment(), camera()
+    env, cam = CFG.environment(), CFG.camera.optics()
     (poly,) = CFG.world.environment.polygons
     n = 1 + seed % 4
     states = np.column_stack([rng.uniform(0.0, 3.7, n), rng.uniform(0.0, 2.2, n), rng.uniform(0.4, 2.5, n)])
@@ -45,6 +36,6 @@ def test_H_is_the_exact_integral_of_h_over_Q(seed):
 
 def test_no_camera_leaves_the_prior_over_all_of_Q():
     """h = w everywhere (5): H = w phi |Q|, |Q| = 3 x 2.2 m^2 for the indoor parallelogram."""
-    cam = camera()
+    cam = CFG.camera.optics()
     H = coverage_cost(np.zeros((0, 3)), sample_grid(CFG.environment(), 0.02), cam)
     assert H == pytest.approx(cam.w_m2 * 1.0 * 3.0 * 2.2, rel=QUADRATURE_TOL)

@@ -10,6 +10,7 @@ import math
 import numpy as np
 import pytest
 import shapely
+from helpers import central_differences
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from shapely import affinity
@@ -103,17 +104,6 @@ def test_small_gradient_step_never_raises_the_cost(team, pick):
             assert exact_H(name, moved) <= before + 1e-12 * before, f"component {k}"
 
 
-def central_differences_of_exact_H(name, states, step=1e-3):
-    """dH/dp_0 by central differences of exact_H, `step` [m or rad] per component."""
-    fd = np.zeros(states.shape[1])
-    for k in range(states.shape[1]):
-        plus, minus = states.copy(), states.copy()
-        plus[0, k] += step
-        minus[0, k] -= step
-        fd[k] = (exact_H(name, plus) - exact_H(name, minus)) / (2 * step)
-    return fd
-
-
 FINE_GRID = sample_grid(ENV, 0.005)
 
 # FoVs that Q's boundary cuts, each (camera 0) with the fraction of it inside Q; the cut arcs and edges are
@@ -141,7 +131,7 @@ def test_fov_partly_outside_Q_gradient_matches_finite_differences(name, states):
     inside = fov.intersection(Q_SHAPE).area / fov.area
     assert 0.1 < inside < 0.9, inside  # the case does cut the FoV
     g = MODELS[name].gradient(states[0], states[1:], env=ENV, grid=FINE_GRID, spacing_m=0.002).dH_dp
-    fd = central_differences_of_exact_H(name, states)
+    fd = central_differences(lambda s: exact_H(name, s), states, 0, [1e-3] * states.shape[1])
     assert np.linalg.norm(fd) > 0
     np.testing.assert_allclose(g, fd, atol=0.02 * np.linalg.norm(fd), err_msg=f"{name} {states.tolist()}")
 
@@ -176,7 +166,7 @@ def test_fov_outside_Q_means_zero_gradient(team):
     name, states = team
     assert fov_shape(name, states[0]).intersection(Q_SHAPE).area == 0.0
     g = MODELS[name].gradient(states[0], states[1:], env=ENV, grid=GRID, spacing_m=0.01)
-    fd = central_differences_of_exact_H(name, states)
+    fd = central_differences(lambda s: exact_H(name, s), states, 0, [1e-3] * states.shape[1])
     H = exact_H(name, states)
     assert np.all(np.abs(fd) * 2e-3 <= 1e-12 * H), fd  # H unchanged to rounding by a 1 mm (1 mrad) move
     assert np.all(g.dH_dp == 0.0), g.dH_dp

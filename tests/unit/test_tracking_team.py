@@ -154,7 +154,6 @@ def test_team_estimate_is_consistent_for_correlated_trackers():
     # own estimate, ratio 1) would not.
     better = min(np.mean(sq_a), np.mean(sq_b))
     assert np.mean(sq_team) < 0.92 * better, (np.mean(sq_team), better)
-    assert not np.mean(sq_a) < 0.92 * better  # the negative control: the own estimate alone
 
 
 def test_a_much_worse_tracker_adopts_the_team_estimate():
