@@ -1,7 +1,7 @@
 """`camnet campaign CONFIG --faults N --seed S`: a seeded fault campaign
 against a secured `camnet up` run of CONFIG.
 
-One fault every `SPACING_S` of wall time, drawn with the seed from: an
+One fault every `--spacing` seconds of wall time (or later, after a long one), drawn with the seed from: an
 agent killed (SIGKILL), stopped for less than the lease and the world's
 grace or for longer (SIGSTOP, then SIGCONT), the world, the router or the
 monitor stalled, the monitor killed, a partition healed after a few
@@ -40,6 +40,7 @@ from camnet.runtime.runfolder import new_run_id, read_events, read_metrics
 
 SPACING_S = 7.0  # [s wall] between faults: a loss is noticed within lease + grace, and the team moves on
 SETTLE_S = 25.0  # [s wall] after the last fault, for the team that is left to settle
+FIRST_S = 4.0  # [s wall] from the run's start to the first fault
 KINDS = ("kill", "stop_short", "stop_long", "stall_world", "stall_router", "stall_monitor", "kill_monitor",
          "partition", "burst", "remove", "add", "spoof")
 BURST_S = 2.0  # [s wall] a loss burst: every frame on one link lost this long
@@ -70,8 +71,10 @@ def _pid_alive(pid: int) -> bool:
 
 
 class Campaign:
-    def __init__(self, config: Path, n_faults: int, seed: int, runs_root: Path) -> None:
+    def __init__(self, config: Path, n_faults: int, seed: int, runs_root: Path, *, spacing_s: float = SPACING_S,
+                 settle_s: float = SETTLE_S) -> None:
         self.rng = random.Random(seed)
+        self.spacing_s, self.settle_s = spacing_s, settle_s
         base = load_config(config)
         if not hasattr(base, "q_bounds"):
             raise ValueError(f"{config}: camnet campaign needs a scenario whose robots join and leave over a Q "
@@ -81,7 +84,10 @@ class Campaign:
         # team is whole, one of two spare ids made in advance for the secured run's access rules: the
         # team never outgrows its slots, whose number sets the TDMA frame's length
         self.spares = ["x1", "x2"]
-        wall_s = 10.0 + n_faults * SPACING_S + SETTLE_S
+        # faults longer than the spacing (a stop past the lease, a partition) push the rest later: they
+        # come out of the settling time, which the report states as it was
+        wall_s = FIRST_S + n_faults * spacing_s + settle_s
+        self.wall_s = wall_s
         self.overrides = {"run.duration_s": round(wall_s * base.run.time_scale), "events": [],
                           "security.mode": "on", "security.spare_ids": self.spares,
                           "mesh.slots": len(self.team) + len(self.spares)}
@@ -146,7 +152,7 @@ class Campaign:
         # the launcher stops a run whose monitor crash-loops (MONITOR_RESTARTS deaths within its window):
         # a campaign kills it less often than that, as a fault and not as that policy's test
         now = time.monotonic() - self.t0
-        monitor_kills = sum(f.kind == "kill_monitor" and now - f.t_wall_s < MONITOR_RESTART_WINDOW_S + SPACING_S
+        monitor_kills = sum(f.kind == "kill_monitor" and now - f.t_wall_s < MONITOR_RESTART_WINDOW_S + self.spacing_s
                             for f in self.faults)
         kinds = [k for k in KINDS if not (k in ("kill", "stop_long", "remove", "partition") and len(present) < 3)
                  and not (k == "add" and not (self.gone or self.spares)) and not (k == "burst" and len(present) < 2)
@@ -315,10 +321,11 @@ class Campaign:
               file=sys.stderr, flush=True)
         self.start()
         H_run = H_clean = float("nan")
+        self.settled_s = float("nan")
         end_problems: list[str] = ["the campaign stopped before its end"]
         try:
             for k in range(self.n_faults):
-                time.sleep(max(0.0, self.t0 + 5.0 + k * SPACING_S - time.monotonic()))
+                time.sleep(max(0.0, self.t0 + FIRST_S + k * self.spacing_s - time.monotonic()))
                 if self.proc.poll() is not None:
                     end_problems = [f"the run ended (exit code {self.proc.returncode}) before fault {k + 1}: "
                                     f"see {self.folder / 'up.log'}"]
@@ -335,6 +342,7 @@ class Campaign:
                 print(f"  {k + 1}/{self.n_faults}  t = {fault.t_wall_s:5.1f} s  {kind:<13} {fault.effect}"
                       + (f"  PROBLEMS: {fault.problems}" if fault.problems else "  ok"), file=sys.stderr, flush=True)
             else:
+                self.settled_s = self.wall_s - (time.monotonic() - self.t0)  # from the last check to the end
                 end_problems = self.finish()
                 H_run, H_clean = self.fault_free_H()
                 if abs(H_run / H_clean - 1) > 0.05:
@@ -347,6 +355,7 @@ class Campaign:
         report = {"config": str(self.config), "seed": self.seed, "run_id": self.run_dir.name,
                   "faults": [asdict(f) for f in self.faults], "end_problems": end_problems,
                   "H_end": H_run, "H_fault_free": H_clean, "survivors": self.present(),
+                  "spacing_s": self.spacing_s, "settled_s": round(self.settled_s, 1),
                   "collateral": sum(any("died" in p for p in f.problems) for f in self.faults),
                   "spoofs_taking_effect": sum("spoof reached" in " ".join(f.problems) for f in self.faults)}
         (self.folder / "report.json").write_text(json.dumps(report, indent=2) + "\n")
@@ -355,7 +364,8 @@ class Campaign:
         lines += [f"| {f.t_wall_s} | {'' if f.t_world_s is None else f'{f.t_world_s:.1f}'} | {f.kind} | {f.target} | "
                   f"{f.effect} | {'; '.join(f.problems) or 'none'} |" for f in self.faults]
         lines += ["", f"At the end: H {H_run:.4e}, a fault-free run of the same team {H_clean:.4e} "
-                      f"({H_run / H_clean - 1:+.2%}); survivors {', '.join(self.present())}; "
+                      f"({H_run / H_clean - 1:+.2%}), after {self.settled_s:.0f} s of wall time without a fault; "
+                      f"survivors {', '.join(self.present())}; "
                       + ("; ".join(end_problems) if end_problems else "no problems")]
         (self.folder / "report.md").write_text("\n".join(lines) + "\n")
         try:
@@ -400,5 +410,6 @@ class Campaign:
         return save(fig, self.folder / "campaign.png")
 
 
-def run_campaign(config: Path, faults: int, seed: int, runs_root: Path) -> int:
-    return Campaign(config, faults, seed, runs_root).run()
+def run_campaign(config: Path, faults: int, seed: int, runs_root: Path, *, spacing_s: float = SPACING_S,
+                 settle_s: float = SETTLE_S) -> int:
+    return Campaign(config, faults, seed, runs_root, spacing_s=spacing_s, settle_s=settle_s).run()

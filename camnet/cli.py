@@ -93,7 +93,13 @@ def parser() -> argparse.ArgumentParser:
 
     cp = sub.add_parser("campaign", help="a seeded fault campaign against a secured `camnet up` run, with a report")
     cp.add_argument("config", type=Path, help="a scenario file (TOML) whose robots can join and leave")
-    cp.add_argument("--faults", type=int, default=10, help="how many faults, one every 7 s of wall time (default 10)")
+    cp.add_argument("--faults", type=int, default=10, help="how many faults (default 10)")
+    cp.add_argument("--spacing", type=float, default=7.0,
+                    help="wall seconds from one fault to the next, at least (default 7; a fault's check waits "
+                         "the Zenoh lease plus the reconnect grace and 2 s, 4.5 s by default, and a fault that "
+                         "lasts longer pushes the next one later)")
+    cp.add_argument("--settle", type=float, default=25.0,
+                    help="wall seconds the team gets after the last fault before its H is compared (default 25)")
     cp.add_argument("--seed", type=int, default=0, help="draws the faults and their targets (default 0)")
     cp.add_argument("--runs-dir", type=Path, default=Path("runs"), help=RUNS_DIR_HELP)
 
@@ -167,7 +173,9 @@ def _campaign(a: argparse.Namespace) -> int:
 
     if a.faults < 1:
         raise ValueError("--faults: at least 1")
-    return run_campaign(a.config, a.faults, a.seed, a.runs_dir)
+    if not (0 < a.spacing < 1e4 and 0 <= a.settle < 1e5):
+        raise ValueError("--spacing: more than 0 s; --settle: 0 s or more (finite)")
+    return run_campaign(a.config, a.faults, a.seed, a.runs_dir, spacing_s=a.spacing, settle_s=a.settle)
 
 
 def _inject(a: argparse.Namespace) -> int:

@@ -5,11 +5,15 @@ link, world and monitor stalls, a monitor kill); each had its effect
 and no other, nothing a fault did not aim at died, the robots it did not aim
 at kept their slot and control rates, no spoof took effect, the run
 completed with a recording that verifies, and the team left settled within
-5 % of a fault-free run of it. About 2.5 minutes."""
+5 % of a fault-free run of it. A fault every 5 s (the check after each waits
+the lease and the grace, 4.5 s) and 15 s to settle: about 90 s, make test's
+longest test (the 100-fault campaign, at 7 s, is `make bench-campaign`)."""
 
 from __future__ import annotations
 
 import json
+import os
+import signal
 import subprocess
 import sys
 
@@ -19,9 +23,17 @@ pytestmark = pytest.mark.realtime
 
 
 def test_a_ten_fault_campaign_has_no_collateral_damage(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "camnet", "campaign", "configs/indoor_coverage.toml", "--faults", "10",
-                          "--seed", "165", "--runs-dir", str(tmp_path)], capture_output=True, text=True, timeout=600)
-    assert out.returncode == 0, out.stdout + out.stderr
+    # in a process group of its own, so that a timeout stops the run it started as well
+    proc = subprocess.Popen([sys.executable, "-m", "camnet", "campaign", "configs/indoor_coverage.toml", "--faults",
+                             "10", "--seed", "165", "--spacing", "5", "--settle", "15", "--runs-dir", str(tmp_path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, process_group=0)
+    try:
+        said, _ = proc.communicate(timeout=400)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 0, said
     (folder,) = tmp_path.iterdir()  # runs/<id>-campaign/
     report = json.loads((folder / "report.json").read_text())
     kinds = {f["kind"] for f in report["faults"]}
@@ -32,5 +44,6 @@ def test_a_ten_fault_campaign_has_no_collateral_damage(tmp_path):
     assert report["collateral"] == 0 and report["spoofs_taking_effect"] == 0 and report["end_problems"] == []
     assert all(not f["problems"] for f in report["faults"]), report["faults"]
     assert abs(report["H_end"] / report["H_fault_free"] - 1) < 0.05
+    assert report["spacing_s"] == 5 and report["settled_s"] > 0
     assert "| kill | r1 | SIGKILL agent-r1" in (folder / "report.md").read_text()
     assert (folder / "campaign.png").stat().st_size > 0
