@@ -29,6 +29,7 @@ import subprocess
 import sys
 import time
 from collections import Counter
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,6 +42,8 @@ from camnet.runtime.runfolder import new_run_id, read_events, read_metrics
 SPACING_S = 7.0  # [s wall] between faults: a loss is noticed within lease + grace, and the team moves on
 SETTLE_S = 25.0  # [s wall] after the last fault, for the team that is left to settle
 FIRST_S = 4.0  # [s wall] from the run's start to the first fault
+CHECK_MARGIN_S = 1.0  # [s wall] a check waits this beyond the lease and the grace: the world's own delay in
+# noticing (a removal it makes later than that still shows: the next check, and the end, count every "left")
 KINDS = ("kill", "stop_short", "stop_long", "stall_world", "stall_router", "stall_monitor", "kill_monitor",
          "partition", "burst", "remove", "add", "spoof")
 BURST_S = 2.0  # [s wall] a loss burst: every frame on one link lost this long
@@ -234,13 +237,10 @@ class Campaign:
 
     def check(self, fault: Fault, expect_gone: set[str]) -> None:
         """After a fault, as long as a loss takes to be noticed: who left, who died, whether the folder reads."""
-        time.sleep(self.cfg.zenoh.lease_ms / 1000 + LOSS_GRACE_S + 2.0)
-        left = Counter(e["robot"] for e in read_events(self.run_dir)
-                       if e["source"] == "world" and e["action"] == "left")
+        time.sleep(self.cfg.zenoh.lease_ms / 1000 + LOSS_GRACE_S + CHECK_MARGIN_S)
         self.gone |= expect_gone
         self.left.update(expect_gone)
-        if left != self.left:
-            fault.problems.append(f"left the world: {dict(left)} times, expected {dict(self.left)}")
+        fault.problems += self.who_left()
         info = self.info()
         for name, pid in info["pids"].items():
             robot = name.removeprefix("agent-")
@@ -258,6 +258,11 @@ class Campaign:
             fault.problems.append(f"the run folder does not read: {err}")
         else:
             fault.problems += self.rates(fault, rows)
+
+    def who_left(self) -> list[str]:
+        left = Counter(e["robot"] for e in read_events(self.run_dir)
+                       if e["source"] == "world" and e["action"] == "left")
+        return [] if left == self.left else [f"left the world: {dict(left)} times, expected {dict(self.left)}"]
 
     def rates(self, fault: Fault, rows: list[tuple[float, str, str, float]]) -> list[str]:
         """The robots the fault did not aim at, over the last RATE_WINDOW_S of
@@ -302,19 +307,20 @@ class Campaign:
         self.summary = summary
         return problems
 
-    def fault_free_H(self) -> tuple[float, float]:
-        """H at the end of the run, and of a fault-free `camnet sim` of the team that is left."""
+    def fault_free_H(self) -> float:
+        """H at the end of a fault-free `camnet sim` of the team that is left (started from where each
+        robot of it was added last, a robot brought back from its new start)."""
         from camnet.sim import run_sim
 
         survivors = self.present()
         robots = {r.id: r.model_dump() for r in self.cfg.robots if r.id in survivors}
-        for e in read_events(self.run_dir):  # where each was added last (a robot brought back: its new start)
+        for e in read_events(self.run_dir):
             if e["action"] == "added" and e["robot"] in survivors:
                 x, y, z = (float(v) for v in e["detail"].split("(")[1].split(")")[0].split(","))
                 robots[e["robot"]] = {"id": e["robot"], "start": [x, y, z]}
         cfg = load_config(self.config, {"events": [], "robots": list(robots.values()), "run.duration_s": 60.0})
         clean = run_sim(cfg, runs_root=self.folder / "fault-free", quiet=True)
-        return float(self.summary["stages"][-1]["H_end"]), float(clean["stages"][-1]["H_end"])
+        return float(clean["stages"][-1]["H_end"])
 
     def run(self) -> int:
         print(f"campaign: {self.n_faults} faults, seed {self.seed}, on {self.config} (secured), into {self.folder}/",
@@ -343,8 +349,12 @@ class Campaign:
                       + (f"  PROBLEMS: {fault.problems}" if fault.problems else "  ok"), file=sys.stderr, flush=True)
             else:
                 self.settled_s = self.wall_s - (time.monotonic() - self.t0)  # from the last check to the end
-                end_problems = self.finish()
-                H_run, H_clean = self.fault_free_H()
+                # the fault-free run of the team that is left, in virtual time while the real one settles
+                with ThreadPoolExecutor(1) as pool:
+                    clean = pool.submit(self.fault_free_H)
+                    end_problems = self.finish() + self.who_left()
+                    H_clean = clean.result()
+                H_run = float(self.summary["stages"][-1]["H_end"])
                 if abs(H_run / H_clean - 1) > 0.05:
                     end_problems.append(f"the team left settled at H {H_run:.4e}, a fault-free run of it at "
                                         f"{H_clean:.4e} ({H_run / H_clean - 1:+.1%})")

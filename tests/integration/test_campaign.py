@@ -6,7 +6,7 @@ and no other, nothing a fault did not aim at died, the robots it did not aim
 at kept their slot and control rates, no spoof took effect, the run
 completed with a recording that verifies, and the team left settled within
 5 % of a fault-free run of it. A fault every 5 s (the check after each waits
-the lease and the grace, 4.5 s) and 15 s to settle: about 90 s, make test's
+the lease and the grace, 4.5 s) and 12 s to settle: about 80 s, make test's
 longest test (the 100-fault campaign, at 7 s, is `make bench-campaign`)."""
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ pytestmark = pytest.mark.realtime
 def test_a_ten_fault_campaign_has_no_collateral_damage(tmp_path):
     # in a process group of its own, so that a timeout stops the run it started as well
     proc = subprocess.Popen([sys.executable, "-m", "camnet", "campaign", "configs/indoor_coverage.toml", "--faults",
-                             "10", "--seed", "165", "--spacing", "5", "--settle", "15", "--runs-dir", str(tmp_path)],
+                             "10", "--seed", "165", "--spacing", "5", "--settle", "12", "--runs-dir", str(tmp_path)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, process_group=0)
     try:
         said, _ = proc.communicate(timeout=400)
