@@ -27,7 +27,8 @@ MIN_DISTANCE_M = 1e-6  # two robots at the same point: importance capped, not in
 
 def importance(own_pos: FloatArray, est_pos: FloatArray) -> FloatArray:
     """g_ij = 1 / ||p_i(t) - p_j(t_ij)|| of (33) for each row of est_pos (n, d)."""
-    d = np.linalg.norm(np.asarray(est_pos, float) - np.asarray(own_pos, float), axis=1)
+    diff = np.asarray(est_pos, float) - np.asarray(own_pos, float)
+    d = np.sqrt((diff * diff).sum(axis=1))  # np.linalg.norm(diff, axis=1), without its checks
     return 1.0 / np.maximum(d, MIN_DISTANCE_M)
 
 
@@ -75,6 +76,43 @@ def select_deterministic(
     return np.array(chosen, dtype=np.int64), c
 
 
+def select_deterministic_fast(
+    g: FloatArray,
+    available: npt.NDArray[np.bool_],
+    counters: FloatArray,
+    *,
+    own: int,
+    slot_len: int,
+) -> tuple[IntArray, FloatArray]:
+    """`select_deterministic` with the same arithmetic in fewer array passes
+    (the mesh model's 1000-robot runs spend most of their time here). The
+    counters work in one array where an index not (or no longer) selectable
+    holds inf, so a pick is one argmin and an update one multiply, by
+    1 - g/total with g zeroed off the selectable set (a factor of exactly 1
+    there); (34)'s normaliser is summed over all n as `selection_pmf` sums
+    it, so its rounding, every counter and every pick are the same."""
+    M = np.asarray(available, bool)
+    c = np.asarray(counters, float)
+    geff = np.where(M, np.asarray(g, float), 0.0)
+    w = np.where(M, c, np.inf)
+    own_open = bool(M[own])
+    chosen: list[int] = []
+    for _ in range(min(slot_len, int(M.sum()))):
+        if own_open:  # (34) puts all its mass on the own index: its counter becomes 0, the others stay
+            w[own] *= 0.0
+        else:
+            total = geff.sum()
+            if total > 0.0:
+                w *= 1.0 - geff / total
+        k = int(np.argmin(w))
+        w[k], geff[k] = np.inf, 0.0
+        own_open = own_open and k != own
+        chosen.append(k)
+    out = np.where(M, w, c)
+    out[chosen] = 1.0
+    return np.array(chosen, dtype=np.int64), out
+
+
 def select_probabilistic(
     g: FloatArray,
     available: npt.NDArray[np.bool_],
@@ -117,7 +155,7 @@ class DeterministicSelector:
         return cls(own=own, slot_len=slot_len, counters=np.ones(n))
 
     def select(self, g: FloatArray, available: npt.NDArray[np.bool_]) -> IntArray:
-        chosen, self.counters = select_deterministic(
+        chosen, self.counters = select_deterministic_fast(
             g, available, self.counters, own=self.own, slot_len=self.slot_len
         )
         return chosen

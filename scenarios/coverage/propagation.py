@@ -39,7 +39,9 @@ from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
+from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import shortest_path
+from scipy.spatial import cKDTree
 
 from camnet.mesh.links import LinkEmulator, LinkParams
 from camnet.mesh.selection import importance, make_selector
@@ -49,6 +51,7 @@ Method = Literal["deterministic", "probabilistic", "flooding"]
 Topology = Literal["line", "grid", "rgg"]
 METHODS: tuple[Method, ...] = ("deterministic", "probabilistic", "flooding")
 FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
 
 
 @dataclass(frozen=True)
@@ -87,10 +90,13 @@ def layout(topology: Topology, n: int, range_m: float, seed: int, speed_mps: flo
     raise ValueError(f"unknown topology {topology!r}: line, grid or rgg")
 
 
-def hops(pos: FloatArray, range_m: float) -> FloatArray:
-    """Hop distances (n, n) of the graph linking robots within range; inf where unreachable."""
-    d = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1)
-    return np.asarray(shortest_path((d <= range_m) & (d > 0), unweighted=True, directed=False))
+def hops(pos: FloatArray, range_m: float, sources: IntArray | None = None) -> FloatArray:
+    """Hop distances of the graph linking robots within range, (n, n) or
+    (len(sources), n) from the given sources; inf where unreachable."""
+    n = len(pos)
+    pairs = cKDTree(pos).query_pairs(range_m, output_type="ndarray")  # the links, each once (a k-d tree: O(n log n))
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)).tocsr()
+    return np.asarray(shortest_path(graph, unweighted=True, directed=False, indices=sources))
 
 
 @dataclass
@@ -142,10 +148,39 @@ class Result:
     samples: list[tuple[float, FloatArray]] = field(default_factory=list)  # (t, ages (n, n)) with keep_samples
 
 
+MAX_PAIRS = 40_000  # sampled (i, j) pairs per sample time: every pair up to 200 robots, beyond that a subset
+
+
+def pair_sample(n: int, seed: int, max_pairs: int = MAX_PAIRS) -> tuple[IntArray, IntArray]:
+    """The (i, j) pairs whose ages are sampled: all n (n - 1) of them if that
+    is at most `max_pairs`, otherwise every i against a set of sources j drawn
+    from the seed (the same for every method), as many as fit in max_pairs."""
+    if n * (n - 1) <= max_pairs:
+        i, j = np.nonzero(~np.eye(n, dtype=bool))
+        return i, j
+    sources = np.sort(np.random.default_rng([seed, n, 3]).choice(n, size=max(1, max_pairs // (n - 1)),
+                                                                    replace=False))
+    i, j = np.meshgrid(np.arange(n), sources, indexing="ij")
+    keep = i != j
+    return i[keep], j[keep]
+
+
+def _distances(pos: FloatArray) -> FloatArray:
+    diff = pos[:, None, :] - pos[None, :, :]
+    return np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+
+
 def propagate(team: Team, method: Method, *, slot_len: int, entry_airtime_s: float, link: LinkParams,
               duration_s: float, seed: int, sample_s: float, warmup_s: float, overlap_m: float = 0.0,
-              control_s: float = 1.0, keep_samples: bool = False) -> Result:
-    """Run the mesh of `team` under `method` for `duration_s` of world time."""
+              control_s: float = 1.0, keep_samples: bool = False, max_pairs: int = MAX_PAIRS) -> Result:
+    """Run the mesh of `team` under `method` for `duration_s` of world time.
+
+    Frame by frame: the link emulator decides a whole frame's (sender,
+    receiver) pairs at once (`LinkEmulator.decide_frame`, the same decisions
+    as `decide` per pair), a moving team's positions at every slot of the
+    frame are laid out first, and the ages are sampled over `pair_sample`'s
+    pairs (`keep_samples` keeps the whole (n, n) age matrix of every sample).
+    """
     n = len(team.positions)
     gamma = MeshCfg(selection=method, slot_len=slot_len, entry_airtime_s=entry_airtime_s).slot_entries(n)
     slot_s = gamma * entry_airtime_s
@@ -155,11 +190,21 @@ def propagate(team: Team, method: Method, *, slot_len: int, entry_airtime_s: flo
     rng = np.random.default_rng([seed, 34])  # (34)'s draws, one stream for the team
     selectors = [make_selector(method, n=n, own=o, slot_len=gamma, rng=rng) for o in range(n)]
     mover = Mover(team, np.random.default_rng([seed, 7]))
+    moving = team.speed_mps > 0.0
     S = np.full((n, n), -np.inf)  # S[i, j]: the stamp of j's newest state i holds [s]
     E = np.zeros((n, n, 2))  # E[i, j]: the position that state carried
     front: list[list[tuple[float, float]]] = [[] for _ in range(n)]  # per j: (t, min_i S[i, j]) as it rises
     stamps: list[list[float]] = [[] for _ in range(n)]  # per j: the stamps it gave its own state
-    static_hops = hops(team.positions, team.range_m) if team.speed_mps <= 0.0 else None
+    static_hops = hops(team.positions, team.range_m) if not moving else None
+    PI, PJ = pair_sample(n, seed, max_pairs)  # the sampled pairs (i, j)
+    sources = np.unique(PJ)
+    # the pairs the emulator decides each frame: those in range of a static team, every pair of a moving one
+    if moving:
+        LS, LR = np.nonzero(~np.eye(n, dtype=bool))
+    else:
+        D_static = _distances(team.positions)
+        LS, LR = np.nonzero((D_static <= team.range_m) & ~np.eye(n, dtype=bool))
+    bounds = np.searchsorted(LS, np.arange(n + 1))  # sender o's pairs: [bounds[o], bounds[o + 1])
     ages: dict[int, list[FloatArray]] = {}
     never, fresh, relevant = 0, 0, 0
     samples: list[tuple[float, FloatArray]] = []
@@ -168,41 +213,60 @@ def propagate(team: Team, method: Method, *, slot_len: int, entry_airtime_s: flo
     when = np.sort(np.random.default_rng([seed, 5]).uniform(warmup_s, duration_s,
                                                                 max(1, int((duration_s - warmup_s) / sample_s))))
     due = iter(list(when) + [np.inf])
-    off = ~np.eye(n, dtype=bool)  # the pairs (i, j), j not i
     t_next = next(due)
     n_slots = int(np.ceil(duration_s / slot_s))
+    P = np.empty((0, n, 2))  # a moving team: its positions at each slot of the frame
+    heard_by: list[IntArray] = []
     for s in range(n_slots + 1):
         t = s * slot_s
         f, o = divmod(s, n)
+        if o == 0:  # a new frame: where everyone is at each of its slots, and who hears whom
+            if moving:
+                P = np.empty((n, n, 2))
+                for k in range(n):
+                    P[k] = mover.pos
+                    mover.advance(slot_s)
+                # the distance at the sender's slot matters to the decision only under the range model;
+                # otherwise range is applied slot by slot below, over the sender's row alone
+                d = np.linalg.norm(P[LS, LS] - P[LS, LR], axis=1) if link.model == "range" else np.zeros(LS.size)
+            else:
+                d = D_static[LS, LR]
+            ok = emu.decide_frame(ids, f, LS, LR, d) & (d <= team.range_m)
+            heard_by = [LR[bounds[k]:bounds[k + 1]][ok[bounds[k]:bounds[k + 1]]] for k in range(n)]
+        pos = P[o] if moving else team.positions
         while t_next < t + slot_s:  # the samples in [t, t + slot): this slot's frames are heard only at its end
-            H = static_hops if static_hops is not None else hops(mover.pos, team.range_m)
-            A = t_next - S
-            heard = off & np.isfinite(A)
-            never += int((off & ~np.isfinite(A)).sum())
-            for k in np.unique(H[heard]):
-                if np.isfinite(k):
-                    ages.setdefault(int(k), []).append(A[heard & (H == k)])
+            A = t_next - S[PI, PJ]
+            if static_hops is not None:
+                H = static_hops[PI, PJ]
+            else:
+                H = hops(pos, team.range_m, sources)[np.searchsorted(sources, PJ), PI]
+            heard = np.isfinite(A)
+            never += int((~heard).sum())
+            hopped = heard & np.isfinite(H)  # (a moving team's graph may be cut: no hop distance)
+            order = np.argsort(H[hopped], kind="stable")  # by hop distance, each hop's pairs in their order
+            Hh, Ah = H[hopped][order], A[hopped][order]
+            cuts = np.flatnonzero(np.diff(Hh)) + 1
+            for k, chunk in zip(Hh[np.r_[0, cuts]] if Hh.size else [], np.split(Ah, cuts), strict=False):
+                ages.setdefault(int(k), []).append(chunk)
             if overlap_m > 0.0:
-                d = np.linalg.norm(mover.pos[:, None] - mover.pos[None, :], axis=-1)
-                near = off & (d <= overlap_m)
+                near = np.linalg.norm(pos[PI] - pos[PJ], axis=1) <= overlap_m
                 relevant += int(near.sum())
                 fresh += int((near & (A <= control_s)).sum())
             if keep_samples:
-                samples.append((t_next, A.copy()))
+                samples.append((t_next, t_next - S))
             t_next = next(due)
         if s == n_slots:
             break
-        S[o, o], E[o, o] = t, mover.pos[o]
+        S[o, o], E[o, o] = t, pos[o]
         stamps[o].append(t)
         avail = np.isfinite(S[o])
-        chosen = selectors[o].select(importance(mover.pos[o], E[o]), avail)
-        dist = np.linalg.norm(mover.pos - mover.pos[o], axis=1)
-        listeners = [r for r in np.flatnonzero(dist <= team.range_m) if r != o
-                     and emu.decide(ids[o], ids[r], f, float(dist[r])).delivered]
-        mover.advance(slot_s)
-        if not listeners:
+        chosen = selectors[o].select(importance(pos[o], E[o]), avail)
+        L = heard_by[o]
+        if moving and L.size:
+            gap = P[o, L] - pos[o]
+            L = L[np.sqrt((gap * gap).sum(axis=1)) <= team.range_m]  # as np.linalg.norm(gap, axis=1)
+        if L.size == 0:
             continue
-        L = np.array(listeners)
         newer = S[o, chosen][None, :] > S[np.ix_(L, chosen)]
         rows, cols = np.nonzero(newer)
         if rows.size == 0:

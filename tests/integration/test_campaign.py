@@ -6,7 +6,7 @@ and no other, nothing a fault did not aim at died, the robots it did not aim
 at kept their slot and control rates, no spoof took effect, the run
 completed with a recording that verifies, and the team left settled within
 5 % of a fault-free run of it. A fault every 5 s (the check after each waits
-the lease and the grace, 4.5 s) and 12 s to settle: about 80 s, make test's
+the lease, the grace and 1 s: 3.5 s) and 12 s to settle: about 80 s, make test's
 longest test (the 100-fault campaign, at 7 s, is `make bench-campaign`)."""
 
 from __future__ import annotations

@@ -110,3 +110,37 @@ def test_robots_in_no_group_hear_and_are_heard_by_everyone(assignment):
             if i != j:
                 free = assignment[i] < 0 or assignment[j] < 0
                 assert em.decide(a, b, 0, 1.0).delivered == (free or assignment[i] == assignment[j]), (a, b)
+
+
+def test_the_vector_draws_are_the_scalar_draws():
+    """uniforms (uint64 arrays, wrapping) against uniform (Python integers,
+    masked), over keys that exercise every bit, large seeds and frames."""
+    from camnet.mesh.links import uniform, uniforms
+
+    rng = np.random.default_rng(0)
+    keys = rng.integers(0, 2**32, 300, dtype=np.uint64)
+    for seed, sender, frame, stream in [(0, 0, 0, 0), (1, 2, 4, 1), (2**63 + 5, 2**32 - 1, 10**9, 2), (-3, 7, 1, 0)]:
+        vec = uniforms(seed, sender, keys, frame, stream)
+        assert np.array_equal(vec, [uniform(seed, sender, int(k), frame, stream) for k in keys])
+        assert ((vec >= 0) & (vec < 1)).all()
+
+
+def test_a_frame_decided_at_once_is_every_link_decided_alone():
+    """decide_frame (the in-process mesh model's) against decide per link, for
+    every model, over 80 consecutive frames (Gilbert-Elliott chains included),
+    with a link taken down and a partition set."""
+    n = 10
+    ids = [f"r{k}" for k in range(n)]
+    pos = np.random.default_rng(1).uniform(0, 10, (n, 2))
+    dist = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
+    senders, receivers = np.nonzero(~np.eye(n, dtype=bool))
+    for params in (LinkParams(), LinkParams(model="bernoulli", loss=0.3, range_m=6.0),
+                   LinkParams(model="range", loss=0.5, range_m=7.0),
+                   LinkParams(model="gilbert_elliott", ge_p_good_bad=0.2, range_m=8.0)):
+        one, many = LinkEmulator(params, seed=5), LinkEmulator(params, seed=5)
+        for em in (one, many):
+            em.set_link("r1", "r2", up=False)
+            em.set_partition([["r3", "r4"], ["r5"]])
+        for f in range(80):
+            alone = [one.decide(ids[a], ids[b], f, dist[a, b]).delivered for a, b in zip(senders, receivers)]
+            assert np.array_equal(many.decide_frame(ids, f, senders, receivers, dist[senders, receivers]), alone)

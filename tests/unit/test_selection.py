@@ -7,6 +7,7 @@ from hypothesis import strategies as st
 from camnet.mesh.selection import (
     importance,
     select_deterministic,
+    select_deterministic_fast,
     select_flooding,
     select_probabilistic,
     selection_pmf,
@@ -162,3 +163,25 @@ def test_probabilistic_draws_follow_34():
     expected = np.r_[0.0, (1.0 / d[1:]) / np.sum(1.0 / d[1:])]
     sd = np.sqrt(n * expected * (1 - expected))
     assert np.all(np.abs(counts - n * expected) <= 4 * sd + 1e-9), (counts / n, expected)
+
+
+@given(st.integers(1, 30), st.data())
+def test_the_fast_deterministic_selection_picks_and_counts_exactly_as_algorithm_2(n, data):
+    """select_deterministic_fast (the mesh's, and the 1000-robot model's)
+    against the per-index reference select_deterministic, over several frames
+    of persisting counters: the same picks in the same order and bit-equal
+    counters, for any held set, zero and tied importances and zero counters."""
+    floats = st.floats(0.0, 1e3, allow_nan=False)
+    own = data.draw(st.integers(0, n - 1))
+    slot_len = data.draw(st.integers(1, n + 1))
+    g = np.array(data.draw(st.lists(st.sampled_from([0.0, 1.0, 0.5]) | floats, min_size=n, max_size=n)))
+    g[own] = 1e6  # importance's own entry: 1 / MIN_DISTANCE_M
+    counters = np.array(data.draw(st.lists(st.sampled_from([0.0, 1.0]) | st.floats(0.0, 1.0), min_size=n,
+                                           max_size=n)))
+    fast_counters = counters.copy()
+    for _ in range(3):
+        held = np.array(data.draw(st.lists(st.booleans(), min_size=n, max_size=n)))
+        chosen, counters = select_deterministic(g, held, counters, own=own, slot_len=slot_len)
+        fast, fast_counters = select_deterministic_fast(g, held, fast_counters, own=own, slot_len=slot_len)
+        assert np.array_equal(chosen, fast)
+        assert np.array_equal(counters, fast_counters)
