@@ -11,13 +11,20 @@ frame, and at least four of its own frames (flooding's frame grows as n^2).
 
 --param sizes=[5,10,20,50,100] topologies=["line","grid","rgg"]
 motions=["static","moving"] links=["none","bernoulli-0.1","bernoulli-0.3","gilbert-elliott"]
-frames=200 seed=1. --quick: sizes 5, 10, 20, lines and graphs, static, no
-loss and 30 %, 40 frames.
+frames=200 seed=1 coverage=1. --quick: sizes 5, 10, 20, lines and graphs,
+static, no loss and 30 %, 40 frames.
+
+coverage=1 (the default) also runs §VII-B's outdoor removal experiment
+(configs/outdoor_coverage.toml: five cameras, two removed at 100 s, two more
+at 200 s; --quick: 30 s, removals at 10 and 20 s) on top of each method, in
+the experiment's mode (`--mode up`: one process per robot), and reports H at
+the end of each stage; coverage=0 leaves it out.
 """
 
 from __future__ import annotations
 
 import csv
+import json
 import time
 from pathlib import Path
 from typing import Any
@@ -48,9 +55,14 @@ LINKS = {
 }
 MESH = {m: MeshCfg(selection=m, slot_len=SLOT_LEN, entry_airtime_s=ENTRY_AIRTIME_S) for m in METHODS}  # frame_s(n)
 FULL = {"sizes": [5, 10, 20, 50, 100], "topologies": ["line", "grid", "rgg"], "motions": ["static", "moving"],
-        "links": list(LINKS), "frames": 200, "seed": 1}
+        "links": list(LINKS), "frames": 200, "seed": 1, "coverage": 1}
 QUICK = {"sizes": [5, 10, 20], "topologies": ["line", "rgg"], "motions": ["static"],
-         "links": ["none", "bernoulli-0.3"], "frames": 40, "seed": 1}
+         "links": ["none", "bernoulli-0.3"], "frames": 40, "seed": 1, "coverage": 1}
+COVERAGE_CONFIG = "outdoor_coverage.toml"  # §VII-B's removal run, on top of each method
+COVERAGE_QUICK = {"run.duration_s": 30.0, "events": [{"t_s": 10.0, "action": "remove", "robot": "r4"},
+                                                      {"t_s": 10.0, "action": "remove", "robot": "r5"},
+                                                      {"t_s": 20.0, "action": "remove", "robot": "r2"},
+                                                      {"t_s": 20.0, "action": "remove", "robot": "r3"}]}
 PAPER = ("§VI: deterministic propagation time is bounded by the longest path; the probabilistic (34) has no "
          "such bound: a positively skewed distribution and a larger mean; flooding's frame rate falls "
          "quadratically with n")
@@ -132,12 +144,39 @@ def run(t: Trials) -> dict[str, Any]:
                "frame_s": {m: {str(n): MESH[m].frame_s(n)
                                for n in p["sizes"]} for m in METHODS},
                "claims": claims(cases), "cases": cases, "experiment_dir": str(exp_dir)}
+    if p["coverage"]:
+        summary["coverage"] = coverage_on_top(t, exp_dir)
     write_summary(exp_dir, summary)
     write_metrics(exp_dir / "metrics.csv", cases)
     summary["plots"] = [str(x) for x in plot(exp_dir, cases, summary, reach)]
     write_summary(exp_dir, summary)
     print(format_summary(summary))
     return summary
+
+
+def coverage_on_top(t: Trials, exp_dir: Path) -> dict[str, Any]:
+    """§VII-B's outdoor removal run (five cameras, two removed, then two more)
+    on top of each method, in the trials' mode: the mesh as the controller
+    meets it (its range-model links, 3 s staleness). H at the end of each
+    stage, and the H series for the plot."""
+    from camnet.runtime.config import load, shipped_config
+    from camnet.runtime.runfolder import read_metrics
+    from camnet.scenarios.coverage.config import CoverageConfig
+
+    out: dict[str, Any] = {"config": COVERAGE_CONFIG, "methods": {}}
+    for method in METHODS:
+        overrides = {"mesh.selection": method, "run.name": f"{NAME}-coverage-{method}",
+                     **(COVERAGE_QUICK if t.quick else {})}
+        cfg = load(CoverageConfig, shipped_config(COVERAGE_CONFIG), overrides)
+        run_dir = t.run_folder(cfg, exp_dir / "coverage")
+        stages = json.loads((run_dir / "summary.json").read_text())["stages"]
+        H = sorted((ts, v) for ts, src, n, v in read_metrics(run_dir) if src == "world" and n == "H")
+        out["methods"][method] = {"run_dir": str(run_dir), "frame_s": cfg.mesh.frame_s(cfg.n_slots),
+                                  "stages": [{k: st[k] for k in ("n_robots", "t_start_s", "t_end_s", "H_start",
+                                                                 "H_end")} for st in stages], "H": H}
+        t.say(f"  coverage on top of {method}: H at the end of each stage "
+              + ", ".join(f"{st['H_end']:.4g}" for st in stages))
+    return out
 
 
 def claims(cases: list[dict[str, Any]]) -> dict[str, Any]:
@@ -242,7 +281,33 @@ def plot(out_dir: Path, cases: list[dict[str, Any]], summary: dict[str, Any],
     ax.legend()
     ax.grid(alpha=0.3, which="both")
     frames = save(fig, out_dir / f"{NAME}-frame.png")
-    return [ages, reach, frames]
+    out = [ages, reach, frames]
+    if "coverage" in summary:
+        out.append(plot_coverage(out_dir, summary["coverage"]))
+    return out
+
+
+def plot_coverage(out_dir: Path, cov: dict[str, Any]) -> Path:
+    """H over time of the outdoor removal run on top of each method, the
+    removals marked (cf. Fig. 13)."""
+    from camnet.runtime.plots import plt, save
+
+    fig, ax = plt.subplots(figsize=(7.5, 4.2), constrained_layout=True)
+    for method, m in cov["methods"].items():
+        if m["H"]:
+            t, H = zip(*m["H"])
+            ax.plot(t, H, color=COLORS[method], lw=1.2,
+                    label=f"{method} (frame {m['frame_s']:.3g} s): H at stage ends "
+                          + ", ".join(f"{st['H_end']:.3g}" for st in m["stages"]))
+    first = next(iter(cov["methods"].values()))
+    for st in first["stages"][1:]:
+        ax.axvline(st["t_start_s"], color="0.5", ls="--", lw=0.8)
+    ax.set_xlabel("world time [s]")
+    ax.set_ylabel("H (6) [m^2]")
+    ax.set_title(f"{NAME}: {cov['config']}'s removal run on top of each method (dashed: removals)", fontsize=9)
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    return save(fig, out_dir / f"{NAME}-coverage.png")
 
 
 def format_summary(s: dict[str, Any]) -> str:
@@ -260,6 +325,11 @@ def format_summary(s: dict[str, Any]) -> str:
         lines.append(f"  {c['n']:>4} {c['topology']:<8} {c['motion']:<7} {c['link']:<16} " + "".join(cells))
     for k, v in s["claims"].items():
         lines.append(f"  {k}: {v}")
+    if "coverage" in s:
+        lines.append(f"  coverage on top ({s['coverage']['config']}), H at the end of each stage:")
+        for method, m in s["coverage"]["methods"].items():
+            lines.append(f"    {method:<14} " + "  ".join(f"{st['n_robots']} robots {st['H_end']:.4g}"
+                                                       for st in m["stages"]))
     lines.append(f"  paper: {s['paper']}")
     lines.append(f"  summary: {s['experiment_dir']}/summary.json   plots: {', '.join(s.get('plots', []))}")
     return "\n".join(lines)

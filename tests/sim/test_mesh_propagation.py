@@ -31,3 +31,12 @@ def test_quick_mesh_propagation_writes_its_folder_and_respects_the_bounds(tmp_pa
     assert summary["frame_s"]["flooding"]["20"] == pytest.approx(20 / 3 * summary["frame_s"]["deterministic"]["20"])
     for plot in summary["plots"]:
         assert (folder / plot.split("/")[-1]).stat().st_size > 10_000
+    # the outdoor removal run on top of each method: its stages as the config's removals make them, and each
+    # method's mesh at equal capacity (flooding's slot carries all five robots' entries: frame 5/3 as long)
+    cov = summary["coverage"]["methods"]
+    assert set(cov) == {"deterministic", "probabilistic", "flooding"}
+    for m in cov.values():
+        assert [st["n_robots"] for st in m["stages"]] == [5, 3, 1]
+        assert all(st["H_end"] > 0 for st in m["stages"])
+    assert cov["flooding"]["frame_s"] == pytest.approx(5 / 3 * cov["deterministic"]["frame_s"])
+    assert len(summary["plots"]) == 4
