@@ -146,6 +146,9 @@ class Result:
     unreached: int  # new states (of the same window) not held by everyone by the end of the run
     relevant_fresh: float  # share of controller-relevant pairs sampled whose entry was younger than control_s
     samples: list[tuple[float, FloatArray]] = field(default_factory=list)  # (t, ages (n, n)) with keep_samples
+    # with own_slot_ages (a static team): hop -> the ages robot i held at the start of each of its own slots
+    # after the warm-up, the instants at which `camnet up`'s agents report their tables' ages
+    own_slot_age_by_hop: dict[int, FloatArray] = field(default_factory=dict)
 
 
 MAX_PAIRS = 40_000  # sampled (i, j) pairs per sample time: every pair up to 200 robots, beyond that a subset
@@ -172,7 +175,8 @@ def _distances(pos: FloatArray) -> FloatArray:
 
 def propagate(team: Team, method: Method, *, slot_len: int, entry_airtime_s: float, link: LinkParams,
               duration_s: float, seed: int, sample_s: float, warmup_s: float, overlap_m: float = 0.0,
-              control_s: float = 1.0, keep_samples: bool = False, max_pairs: int = MAX_PAIRS) -> Result:
+              control_s: float = 1.0, keep_samples: bool = False, max_pairs: int = MAX_PAIRS,
+              own_slot_ages: bool = False) -> Result:
     """Run the mesh of `team` under `method` for `duration_s` of world time.
 
     Frame by frame: the link emulator decides a whole frame's (sender,
@@ -206,6 +210,7 @@ def propagate(team: Team, method: Method, *, slot_len: int, entry_airtime_s: flo
         LS, LR = np.nonzero((D_static <= team.range_m) & ~np.eye(n, dtype=bool))
     bounds = np.searchsorted(LS, np.arange(n + 1))  # sender o's pairs: [bounds[o], bounds[o + 1])
     ages: dict[int, list[FloatArray]] = {}
+    own_ages: dict[int, list[float]] = {}
     never, fresh, relevant = 0, 0, 0
     samples: list[tuple[float, FloatArray]] = []
     # the sample times: uniform over the run after its warm-up, drawn from the seed alone, so every method is
@@ -257,6 +262,10 @@ def propagate(team: Team, method: Method, *, slot_len: int, entry_airtime_s: flo
             t_next = next(due)
         if s == n_slots:
             break
+        if own_slot_ages and static_hops is not None and t >= warmup_s:
+            for j in np.flatnonzero(np.isfinite(S[o])):
+                if j != o:
+                    own_ages.setdefault(int(static_hops[o, j]), []).append(t - S[o, j])
         S[o, o], E[o, o] = t, pos[o]
         stamps[o].append(t)
         avail = np.isfinite(S[o])
@@ -297,4 +306,5 @@ def propagate(team: Team, method: Method, *, slot_len: int, entry_airtime_s: flo
     return Result(method, n, slot_s, frame_s, duration_s,
                   {k: np.concatenate(v) for k, v in sorted(ages.items())}, never,
                   np.array(reach), np.array(bound), unreached,
-                  fresh / relevant if relevant else float("nan"), samples)
+                  fresh / relevant if relevant else float("nan"), samples,
+                  {k: np.array(v) for k, v in sorted(own_ages.items())})

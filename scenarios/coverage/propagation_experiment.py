@@ -36,7 +36,7 @@ from camnet.mesh.links import LinkParams
 from camnet.runtime.config import MeshCfg
 from camnet.runtime.runfolder import new_experiment_dir, write_summary
 from camnet.runtime.scenario import Experiment, Trials
-from camnet.scenarios.coverage.propagation import METHODS, Result, layout, propagate
+from camnet.scenarios.coverage.propagation import METHODS, Result, Team, hops, layout, propagate
 
 NAME = "mesh-propagation"
 FIGURE = "§VI's propagation claims (no figure)"
@@ -109,6 +109,11 @@ def case_row(r: Result) -> dict[str, Any]:
 
 def run(t: Trials) -> dict[str, Any]:
     p = settings(t.params, t.quick)
+    if t.mode == "up":  # processes: the teams a machine holds in real time, static (the model's layouts)
+        p["sizes"] = [n for n in p["sizes"] if n <= UP_MAX_N] or [min(p["sizes"] + [UP_MAX_N])]
+        p["motions"] = ["static"]
+        t.say(f"experiment {NAME} --mode up: teams of {p['sizes']} robots, static, each setting also run as "
+              "processes (`camnet up`, real time)")
     exp_dir = new_experiment_dir(t.runs_root, NAME, t.quick)
     n_cases = len(p["sizes"]) * len(p["topologies"]) * len(p["motions"]) * len(p["links"])
     t.say(f"experiment {NAME}: {n_cases} settings x {len(METHODS)} methods, in process -> {exp_dir}")
@@ -130,8 +135,15 @@ def run(t: Trials) -> dict[str, Any]:
                         r = propagate(team, method, slot_len=SLOT_LEN, entry_airtime_s=ENTRY_AIRTIME_S,
                                       link=LINKS[link], duration_s=duration, seed=p["seed"],
                                       sample_s=(duration - warmup) / SAMPLES, warmup_s=warmup,
-                                      overlap_m=OVERLAP_M, control_s=CONTROL_S)
+                                      overlap_m=OVERLAP_M, control_s=CONTROL_S, own_slot_ages=t.mode == "up")
                         case["methods"][method] = case_row(r)
+                        if t.mode == "up":
+                            up = compare_up(t, exp_dir, team, link, method, duration, warmup, p["seed"], r)
+                            case["methods"][method]["up"] = up
+                            t.say(f"    as processes, {method}: mean age by hop, up / model [s] "
+                                  + ", ".join(f"{k}: {v['up_mean_s']:.3g}/{v['model_mean_s']:.3g}"
+                                              for k, v in up["age_by_hop"].items())
+                                  + ("" if up["agrees"] else "   DISAGREES"))
                         reach[(n, topology, motion, link, method)] = r.reach_s
                     cases.append(case)
                     m = case["methods"]
@@ -152,6 +164,80 @@ def run(t: Trials) -> dict[str, Any]:
     write_summary(exp_dir, summary)
     print(format_summary(summary))
     return summary
+
+
+UP_MAX_N = 20  # --mode up runs teams up to this size as processes (static), beside the in-process model
+UP_TOLERANCE = 0.15  # their mean ages by hop agree within this share, plus one slot and one world tick, plus
+# three standard errors of the difference (batch means; (34)'s draws are the agents' own, not the model's)
+POSE_RATE_HZ = 20.0  # [Hz] every world tick (0.05 s): an agent stamps its state with its last pose's time, and
+# at the outdoor 4 Hz that pose is on average half a 0.25 s frame old when the slot comes (the model has none)
+
+
+def team_config(team: Team, method: str, link: str, duration_s: float, seed: int) -> Any:
+    """`team` as a coverage run whose robots hold their places (a vanishing
+    gain, no pose noise): r0 ... r(n-1) at the layout's points, 8 m up, over a
+    field just larger than the team, with the experiment's mesh and link, and
+    a staleness bound no age of the run reaches (the agents report every
+    entry they hold)."""
+    from camnet.runtime.config import load, shipped_config
+    from camnet.scenarios.coverage.config import CoverageConfig
+
+    lo, hi = team.positions.min(axis=0) - 5.0, team.positions.max(axis=0) + 5.0
+    lp = LINKS[link]
+    overrides = {
+        "run.name": f"{NAME}-up-n{len(team.positions)}-{method}", "run.seed": seed, "run.duration_s": duration_s,
+        "run.time_scale": 1.0, "events": [], "world.pose_noise_m": 0.0, "world.pose_rate_hz": POSE_RATE_HZ,
+        "controller.gain": 1e-12, "controller.yaw_gain": 0.0,
+        "world.environment.polygons": [{"vertices": [[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]],
+                                        "phi": 1.0}],
+        "robots": [{"id": f"r{k}", "start": [float(x), float(y), 8.0, 0.0]} for k, (x, y) in enumerate(team.positions)],
+        "mesh.selection": method, "mesh.slot_len": SLOT_LEN, "mesh.entry_airtime_s": ENTRY_AIRTIME_S,
+        "mesh.staleness_s": 3600.0,
+        "mesh.link": {"model": lp.model, "loss": lp.loss, "range_m": lp.range_m, "ge_p_good_bad": lp.ge_p_good_bad,
+                      "ge_p_bad_good": lp.ge_p_bad_good, "ge_loss_good": lp.ge_loss_good,
+                      "ge_loss_bad": lp.ge_loss_bad},
+    }
+    return load(CoverageConfig, shipped_config(COVERAGE_CONFIG), overrides)
+
+
+def up_ages(run_dir: Path, hop: np.ndarray, warmup_s: float) -> dict[int, np.ndarray]:
+    """The ages the agents of a `camnet up` run reported (telemetry age/rj
+    at robot ri's slot), by hop distance, after the warm-up."""
+    from camnet.runtime.runfolder import read_metrics
+
+    out: dict[int, list[float]] = {}
+    for ts, src, metric, value in read_metrics(run_dir):
+        if ts >= warmup_s and metric.startswith("age/r") and src.startswith("r"):
+            i, j = int(src[1:]), int(metric[5:])
+            out.setdefault(int(hop[i, j]), []).append(value)
+    return {k: np.array(v) for k, v in sorted(out.items())}
+
+
+def batch_se(x: np.ndarray, batches: int = 10) -> float:
+    """The standard error of the mean of a time series, from the means of
+    `batches` consecutive batches (the ages are a sawtooth: not independent)."""
+    if x.size < 2 * batches:
+        return float("inf") if x.size < 2 else float(x.std(ddof=1))  # too few to batch: no claim of precision
+    means = np.array([b.mean() for b in np.array_split(x, batches)])
+    return float(means.std(ddof=1) / np.sqrt(batches))
+
+
+def compare_up(t: Trials, exp_dir: Path, team: Team, link: str, method: str, duration_s: float, warmup_s: float,
+               seed: int, model: Result) -> dict[str, Any]:
+    """One setting as processes: the agents' reported ages by hop against the
+    in-process model's at the same instants (each robot's own slots)."""
+    run_dir = t.run_folder(team_config(team, method, link, duration_s, seed), exp_dir / "up")
+    up = up_ages(run_dir, hops(team.positions, team.range_m), warmup_s)
+    rows = {}
+    for k, v in model.own_slot_age_by_hop.items():
+        u = up.get(k, np.array([]))
+        row = {"model_mean_s": float(v.mean()), "up_mean_s": float(u.mean()) if u.size else float("nan"),
+               "up_n": int(u.size), "model_n": int(v.size), "se_s": float(np.hypot(batch_se(u), batch_se(v)))}
+        allowed = UP_TOLERANCE * row["model_mean_s"] + model.slot_s + 1.0 / POSE_RATE_HZ + 3.0 * row["se_s"]
+        row["allowed_s"] = allowed
+        row["agrees"] = bool(abs(row["up_mean_s"] - row["model_mean_s"]) <= allowed)
+        rows[str(k)] = row
+    return {"run_dir": str(run_dir), "age_by_hop": rows, "agrees": all(r["agrees"] for r in rows.values())}
 
 
 def coverage_on_top(t: Trials, exp_dir: Path) -> dict[str, Any]:

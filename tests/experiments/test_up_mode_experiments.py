@@ -47,3 +47,26 @@ def test_stereo_experiment_in_up_mode_matches_sim_mode(tmp_path):
         assert a["all_targets_in_view_every_image"] == b["all_targets_in_view_every_image"]
     runs = list((tmp_path / up["experiment_dir"].split("/")[-1] / "runs").iterdir())
     assert len(runs) == 4 and all(json.loads((r / "summary.json").read_text())["late_replies"] == 0 for r in runs)
+
+
+def test_mesh_propagation_as_processes_ages_as_the_model_does(tmp_path):
+    """`camnet experiment mesh-propagation --mode up` (issue 15, deliverable
+    3), one setting: ten robots of the random graph, 30 % Bernoulli loss,
+    each method as a `camnet up` team of ten agent processes in real time.
+    The ages the agents report by hop distance agree with the in-process
+    model's at the same instants (each robot's own slot) within 15 % plus a
+    slot, a world tick and three standard errors; at one hop, where the ages
+    are most precise, that bound is under a frame, so a table a frame late
+    fails it."""
+    from camnet.experiments import run_experiment
+
+    s = run_experiment("mesh-propagation", mode="up", runs_root=tmp_path, say=lambda x: None,
+                       params={"sizes": [10], "topologies": ["rgg"], "links": ["bernoulli-0.3"], "frames": 60,
+                               "coverage": 0})
+    (case,) = s["cases"]
+    for method, m in case["methods"].items():
+        rows = m["up"]["age_by_hop"]
+        assert rows and m["up"]["agrees"], (method, rows)
+        for hop, r in rows.items():
+            assert r["up_n"] > 50, (method, hop, r)
+        assert rows["1"]["allowed_s"] < m["frame_s"], (method, rows["1"])
