@@ -142,7 +142,7 @@ def run(t: Trials) -> dict[str, Any]:
                             case["methods"][method]["up"] = up
                             t.say(f"    as processes, {method}: mean age by hop, up / model [s] "
                                   + ", ".join(f"{k}: {v['up_mean_s']:.3g}/{v['model_mean_s']:.3g}"
-                                              for k, v in up["age_by_hop"].items())
+                                              + ("" if v["judged"] else " (few)") for k, v in up["age_by_hop"].items())
                                   + ("" if up["agrees"] else "   DISAGREES"))
                         reach[(n, topology, motion, link, method)] = r.reach_s
                     cases.append(case)
@@ -169,6 +169,7 @@ def run(t: Trials) -> dict[str, Any]:
 UP_MAX_N = 20  # --mode up runs teams up to this size as processes (static), beside the in-process model
 UP_TOLERANCE = 0.15  # their mean ages by hop agree within this share, plus one slot and one world tick, plus
 # three standard errors of the difference (batch means; (34)'s draws are the agents' own, not the model's)
+UP_MIN_SAMPLES = 20  # a hop with fewer ages on either side (a far entry (34) rarely relays) is shown, not judged
 POSE_RATE_HZ = 20.0  # [Hz] every world tick (0.05 s): an agent stamps its state with its last pose's time, and
 # at the outdoor 4 Hz that pose is on average half a 0.25 s frame old when the slot comes (the model has none)
 
@@ -235,7 +236,8 @@ def compare_up(t: Trials, exp_dir: Path, team: Team, link: str, method: str, dur
                "up_n": int(u.size), "model_n": int(v.size), "se_s": float(np.hypot(batch_se(u), batch_se(v)))}
         allowed = UP_TOLERANCE * row["model_mean_s"] + model.slot_s + 1.0 / POSE_RATE_HZ + 3.0 * row["se_s"]
         row["allowed_s"] = allowed
-        row["agrees"] = bool(abs(row["up_mean_s"] - row["model_mean_s"]) <= allowed)
+        row["judged"] = min(u.size, v.size) >= UP_MIN_SAMPLES
+        row["agrees"] = bool(abs(row["up_mean_s"] - row["model_mean_s"]) <= allowed) or not row["judged"]
         rows[str(k)] = row
     return {"run_dir": str(run_dir), "age_by_hop": rows, "agrees": all(r["agrees"] for r in rows.values())}
 

@@ -66,7 +66,7 @@ def test_mesh_propagation_as_processes_ages_as_the_model_does(tmp_path):
     (case,) = s["cases"]
     for method, m in case["methods"].items():
         rows = m["up"]["age_by_hop"]
-        assert rows and m["up"]["agrees"], (method, rows)
+        assert rows and m["up"]["agrees"] and all(r["judged"] for r in rows.values()), (method, rows)
         for hop, r in rows.items():
             assert r["up_n"] > 50, (method, hop, r)
         assert rows["1"]["allowed_s"] < m["frame_s"], (method, rows["1"])
