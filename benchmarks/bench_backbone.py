@@ -10,6 +10,10 @@ capacity    how many agent processes this machine holds at the indoor rates
             (4 Hz TDMA frames, 1 Hz waypoints, real time) before slots are missed
 stereo      a stereo camera's work per image (filters, team fusion, Algorithm 1
             or a baseline) against targets and teammates, in camnet sim
+meshmodel   mesh-propagation's in-process model at 1000 robots, 100 frames of
+            Algorithm 2 (random graph): each method static with 10 % loss, and
+            Algorithm 2 moving with Gilbert-Elliott bursts; one link decision
+            and one Algorithm 2 selection at n = 1000
 
 Results go to benchmarks/results/backbone.json and are printed as markdown.
 """
@@ -295,6 +299,39 @@ def bench_stereo(images: int = 40) -> list[dict]:
     return rows
 
 
+def bench_meshmodel() -> dict:
+    import timeit
+
+    from camnet.mesh.links import LinkEmulator, LinkParams
+    from camnet.mesh.selection import select_deterministic, select_deterministic_fast
+    from camnet.scenarios.coverage.propagation import layout, propagate
+    from camnet.scenarios.coverage.propagation_experiment import ENTRY_AIRTIME_S, LINKS, MESH, RANGE_M, SLOT_LEN
+
+    n, frames, out = 1000, 100, {"n": 1000, "frames_of_algorithm_2": 100, "runs": []}
+    for method, motion, link in [("deterministic", "static", "bernoulli-0.1"), ("probabilistic", "static",
+                                 "bernoulli-0.1"), ("flooding", "static", "bernoulli-0.1"),
+                                 ("deterministic", "moving", "gilbert-elliott")]:
+        team = layout("rgg", n, RANGE_M, 1, 3.0 if motion == "moving" else 0.0)
+        duration = max(frames * MESH["deterministic"].frame_s(n), 4 * MESH[method].frame_s(n))
+        t0 = time.perf_counter()
+        propagate(team, method, slot_len=SLOT_LEN, entry_airtime_s=ENTRY_AIRTIME_S, link=LINKS[link],
+                  duration_s=duration, seed=1, sample_s=0.75 * duration / 400, warmup_s=0.25 * duration,
+                  overlap_m=35.0)
+        wall = time.perf_counter() - t0
+        out["runs"].append({"method": method, "motion": motion, "link": link, "wall_s": wall,
+                            "frames": duration / MESH[method].frame_s(n)})
+        say(f"meshmodel: {method} {motion} {link}: {wall:.1f} s")
+    em = LinkEmulator(LinkParams(model="bernoulli", loss=0.3), 1)
+    out["decide_us"] = 1e6 * min(timeit.repeat(lambda: em.decide("r1", "r2", 5, 1.0), number=2000, repeat=5)) / 2000
+    g = np.random.default_rng(0).exponential(1.0, n)
+    g[3] = 1e6
+    held, c = np.ones(n, bool), np.ones(n)
+    for name, fn in (("select_reference_us", select_deterministic), ("select_fast_us", select_deterministic_fast)):
+        out[name] = 1e6 * min(timeit.repeat(lambda fn=fn: fn(g, held, c, own=3, slot_len=3), number=500,
+                                            repeat=5)) / 500
+    return out
+
+
 def markdown(results: dict) -> str:
     out = []
     if "controller" in results:
@@ -334,6 +371,15 @@ def markdown(results: dict) -> str:
                        f"{r['frames_sent'] + r['missed_slots']:.0f}) | {r.get('world_speed', float('nan')):.2f} | "
                        f"{r['world_overruns']:.0f} | {ag.get('cpu_pct_mean', float('nan')):.1f} | "
                        f"{ag.get('rss_mib_max', float('nan')):.0f} | {wo.get('cpu_pct_mean', float('nan')):.0f} |")
+    if "meshmodel" in results:
+        mm = results["meshmodel"]
+        out.append(f"\nmesh-propagation's model, {mm['n']} robots on the random graph, "
+                   f"{mm['frames_of_algorithm_2']} frames of Algorithm 2 (flooding: its own 4):\n")
+        out.append("| method | motion | link | wall [s] |\n|---|---|---|---|")
+        for r in mm["runs"]:
+            out.append(f"| {r['method']} | {r['motion']} | {r['link']} | {r['wall_s']:.1f} |")
+        out.append(f"\nOne link decision {mm['decide_us']:.1f} us; one Algorithm 2 selection at n = 1000, gamma = 3: "
+                   f"{mm['select_fast_us']:.0f} us (the reference as printed: {mm['select_reference_us']:.0f} us)")
     if "stereo" in results:
         out.append("\nStereo camera, work per image (`StereoCamera.on_sense`: filters, team fusion, the method), "
                    "median / p95 ms:\n")
@@ -355,7 +401,7 @@ def main() -> int:
     results["machine"] = {"cpus": os.cpu_count(), "python": platform.python_version(),
                           "date": time.strftime("%Y-%m-%d")}
     jobs = {"controller": bench_controller, "latency": bench_latency, "agent": bench_agent,
-            "capacity": bench_capacity, "stereo": bench_stereo}
+            "capacity": bench_capacity, "stereo": bench_stereo, "meshmodel": bench_meshmodel}
     for name, job in jobs.items():
         if which in (name, "all"):
             results[name] = job()

@@ -259,11 +259,17 @@ def coverage_on_top(t: Trials, exp_dir: Path) -> dict[str, Any]:
         run_dir = t.run_folder(cfg, exp_dir / "coverage")
         stages = json.loads((run_dir / "summary.json").read_text())["stages"]
         H = sorted((ts, v) for ts, src, n, v in read_metrics(run_dir) if src == "world" and n == "H")
-        out["methods"][method] = {"run_dir": str(run_dir), "frame_s": cfg.mesh.frame_s(cfg.n_slots),
-                                  "stages": [{k: st[k] for k in ("n_robots", "t_start_s", "t_end_s", "H_start",
-                                                                 "H_end")} for st in stages], "H": H}
-        t.say(f"  coverage on top of {method}: H at the end of each stage "
-              + ", ".join(f"{st['H_end']:.4g}" for st in stages))
+        rows = []
+        for st in stages:
+            row = {k: st[k] for k in ("n_robots", "t_start_s", "t_end_s", "H_start", "H_end")}
+            # H is noisy (GPS-like poses): its mean over the last fifth of the stage says more than its last sample
+            tail = [v for ts, v in H if st["t_end_s"] - 0.2 * (st["t_end_s"] - st["t_start_s"]) <= ts <= st["t_end_s"]]
+            row["H_settled"] = float(np.mean(tail)) if tail else float("nan")
+            rows.append(row)
+        out["methods"][method] = {"run_dir": str(run_dir), "frame_s": cfg.mesh.frame_s(cfg.n_slots), "stages": rows,
+                                  "H": H}
+        t.say(f"  coverage on top of {method}: H over the last fifth of each stage "
+              + ", ".join(f"{st['H_settled']:.4g}" for st in rows))
     return out
 
 
@@ -385,14 +391,14 @@ def plot_coverage(out_dir: Path, cov: dict[str, Any]) -> Path:
         if m["H"]:
             t, H = zip(*m["H"])
             ax.plot(t, H, color=COLORS[method], lw=1.2,
-                    label=f"{method} (frame {m['frame_s']:.3g} s): H at stage ends "
-                          + ", ".join(f"{st['H_end']:.3g}" for st in m["stages"]))
+                    label=f"{method} (frame {m['frame_s']:.3g} s): H over each stage's last fifth "
+                          + ", ".join(f"{st['H_settled']:.3g}" for st in m["stages"]))
     first = next(iter(cov["methods"].values()))
     for st in first["stages"][1:]:
         ax.axvline(st["t_start_s"], color="0.5", ls="--", lw=0.8)
     ax.set_xlabel("world time [s]")
     ax.set_ylabel("H (6) [m^2]")
-    ax.set_title(f"{NAME}: {cov['config']}'s removal run on top of each method (dashed: removals)", fontsize=9)
+    ax.set_title(f"{NAME}: {cov['config']} on each method (dashed: removals; cf. Fig. 13)", fontsize=9)
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
     return save(fig, out_dir / f"{NAME}-coverage.png")
@@ -414,10 +420,11 @@ def format_summary(s: dict[str, Any]) -> str:
     for k, v in s["claims"].items():
         lines.append(f"  {k}: {v}")
     if "coverage" in s:
-        lines.append(f"  coverage on top ({s['coverage']['config']}), H at the end of each stage:")
+        lines.append(f"  coverage on top ({s['coverage']['config']}), H at the end of each stage (its mean over "
+                     "the stage's last fifth):")
         for method, m in s["coverage"]["methods"].items():
-            lines.append(f"    {method:<14} " + "  ".join(f"{st['n_robots']} robots {st['H_end']:.4g}"
-                                                       for st in m["stages"]))
+            lines.append(f"    {method:<14} " + "  ".join(f"{st['n_robots']} robots {st['H_end']:.4g} "
+                                                       f"({st['H_settled']:.4g})" for st in m["stages"]))
     lines.append(f"  paper: {s['paper']}")
     lines.append(f"  summary: {s['experiment_dir']}/summary.json   plots: {', '.join(s.get('plots', []))}")
     return "\n".join(lines)

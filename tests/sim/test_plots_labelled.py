@@ -250,7 +250,11 @@ def mesh_propagation(out: Path) -> None:
                       seed=1, sample_s=0.1, warmup_s=3.0)
         case["methods"][m], reach[(5, "line", "static", "none", m)] = case_row(r), r.reach_s
     frame_s = {m: {"5": case["methods"][m]["frame_s"]} for m in METHODS}
-    plot(out, [case], {"frame_s": frame_s}, reach)
+    stages = [{"n_robots": k, "t_start_s": 10.0 * i, "H_end": 3.0 - i, "H_settled": 3.0 - i}
+              for i, k in enumerate((5, 3, 1))]
+    coverage = {"config": "outdoor_coverage.toml",
+                "methods": {m: {"frame_s": 0.25, "stages": stages, "H": [(0.0, 5.0), (10.0, 3.0)]} for m in METHODS}}
+    plot(out, [case], {"frame_s": frame_s, "coverage": coverage}, reach)
 
 
 EXPERIMENT_PLOTS = {
@@ -267,7 +271,7 @@ EXPERIMENT_PLOTS = {
 @pytest.mark.parametrize("name", EXPERIMENT_PLOTS)
 def test_experiment_plot_is_labelled_and_names_the_papers_figure(name, drawn, tmp_path):
     EXPERIMENT_PLOTS[name](tmp_path)
-    assert len(drawn) == (3 if name == "mesh-propagation" else 1)  # its ages, reach times and frame times
+    assert len(drawn) == (4 if name == "mesh-propagation" else 1)  # its ages, reach times, frames and coverage
     for fig in drawn:
         assert unlabelled(fig) == []
         assert off_the_figure(fig) == []
