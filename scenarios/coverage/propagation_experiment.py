@@ -291,7 +291,30 @@ def claims(cases: list[dict[str, Any]]) -> dict[str, Any]:
         "probabilistic_reach_skew_median": float(np.median(prob_skew)) if prob_skew else None,
         "deterministic_reach_skew_median": float(np.median(det_skew)) if det_skew else None,
         "flooding_frame_over_deterministic": "n / gamma (frame n^2 tau against 3 n tau)",
+        "one_hop_age_exponent": age_exponents(cases),
     }
+
+
+def age_exponents(cases: list[dict[str, Any]]) -> dict[str, Any]:
+    """How a neighbour's mean age grows with n, per method: the slope of log
+    (1-hop mean age) against log n over the sizes of each (topology, motion)
+    without loss, their median, and the same slope of the TDMA bound
+    (slot + frame / 2: n^1 for Algorithm 2 and (34), n^2 for flooding, once
+    n is large). §VI's quadratic fall of flooding, measured."""
+    out: dict[str, Any] = {}
+    for method in METHODS:
+        slopes, bounds = [], []
+        for key in sorted({(c["topology"], c["motion"]) for c in cases}):
+            pts = [(c["n"], c["methods"][method]["age_by_hop"]["1"]) for c in cases
+                   if (c["topology"], c["motion"]) == key and c["link"] == "none"
+                   and "1" in c["methods"][method]["age_by_hop"]]
+            if len({n for n, _ in pts}) >= 3:
+                n = np.log([p[0] for p in pts])
+                slopes.append(float(np.polyfit(n, np.log([p[1]["mean"] for p in pts]), 1)[0]))
+                bounds.append(float(np.polyfit(n, np.log([p[1]["bound_mean_s"] for p in pts]), 1)[0]))
+        out[method] = {"median": float(np.median(slopes)) if slopes else None,
+                       "bound_median": float(np.median(bounds)) if bounds else None, "fits": len(slopes)}
+    return out
 
 
 def write_metrics(path: Path, cases: list[dict[str, Any]]) -> None:

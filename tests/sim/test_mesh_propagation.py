@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import json
 
+import numpy as np
 import pytest
 
 
@@ -31,6 +32,13 @@ def test_quick_mesh_propagation_writes_its_folder_and_respects_the_bounds(tmp_pa
     assert summary["frame_s"]["flooding"]["20"] == pytest.approx(20 / 3 * summary["frame_s"]["deterministic"]["20"])
     for plot in summary["plots"]:
         assert (folder / plot.split("/")[-1]).stat().st_size > 10_000
+    # a neighbour's age grows as its bound does, slot + frame / 2, over sizes 5-20: for flooding (slot n tau,
+    # frame n^2 tau) d log(n + n^2 / 2) / d log n, near 2; for the others (slot 3 tau, frame 3 n tau) near 0.8
+    sizes = np.log([5, 10, 20])
+    for method, (slot, frame) in {"flooding": (lambda n: n, lambda n: n * n),
+                                  "deterministic": (lambda n: 3, lambda n: 3 * n)}.items():
+        closed = np.polyfit(sizes, np.log([slot(n) + frame(n) / 2 for n in (5, 10, 20)]), 1)[0]
+        assert summary["claims"]["one_hop_age_exponent"][method]["median"] == pytest.approx(closed, abs=0.05)
     # the outdoor removal run on top of each method: its stages as the config's removals make them, and each
     # method's mesh at equal capacity (flooding's slot carries all five robots' entries: frame 5/3 as long)
     cov = summary["coverage"]["methods"]
