@@ -14,6 +14,11 @@ motions=["static","moving"] links=["none","bernoulli-0.1","bernoulli-0.3","gilbe
 frames=200 seed=1 coverage=1. --quick: sizes 5, 10, 20, lines and graphs,
 static, no loss and 30 %, 40 frames.
 
+The default sizes stop at 100 (about 12 minutes here, static and moving);
+docs/coverage.md's static table adds `--param sizes=[5,10,20,50,100,300,1000]
+motions=["static"]` (37 minutes here, beside another job: a 1000-robot
+setting is about 2 minutes for the three methods' 200 frames).
+
 coverage=1 (the default) also runs §VII-B's outdoor removal experiment
 (configs/outdoor_coverage.toml: five cameras, two removed at 100 s, two more
 at 200 s; --quick: 30 s, removals at 10 and 20 s) on top of each method, in
