@@ -49,6 +49,7 @@ def test_stereo_experiment_in_up_mode_matches_sim_mode(tmp_path):
     assert len(runs) == 4 and all(json.loads((r / "summary.json").read_text())["late_replies"] == 0 for r in runs)
 
 
+@pytest.mark.realtime  # ten agents in real time: not beside another real-time team
 def test_mesh_propagation_as_processes_ages_as_the_model_does(tmp_path):
     """`camnet experiment mesh-propagation --mode up` (issue 15, deliverable
     3), one setting: ten robots of the random graph, 30 % Bernoulli loss,
