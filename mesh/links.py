@@ -58,11 +58,9 @@ def robot_key(robot: str) -> int:
     return zlib.crc32(robot.encode())
 
 
-_GOLDEN = 0x9E3779B97F4A7C15
-STREAM_LOSS, STREAM_JITTER, STREAM_BURST = 0, 1, 2
-
-
+_GOLDEN = 0x9E3779B97F4A7C15  # SplitMix64's increment
 _M64 = 2**64 - 1
+STREAM_LOSS, STREAM_JITTER, STREAM_BURST = 0, 1, 2
 
 
 def _mix_int(h: int) -> int:
@@ -75,7 +73,7 @@ def _mix_int(h: int) -> int:
 def uniform(seed: int, sender: int, receiver: int, frame: int, stream: int) -> float:
     """One U[0, 1) draw of (seed, sender, receiver, frame, stream): the
     finalizer over each word in turn, in Python integers (a few microseconds;
-    the reference `uniforms` is tested against)."""
+    the reference the array form, `uniforms`, is tested against)."""
     h = seed % 2**64
     for word in (sender, receiver, frame, stream):
         h = _mix_int((h + _GOLDEN + word) & _M64)
