@@ -140,6 +140,22 @@ def check_tables_drop(run_dir: Path, staleness_s: float, frame_s: float) -> None
             )
 
 
+def camnet_command(*args: str, timeout_s: float) -> tuple[int, str]:
+    """`python -m camnet ARGS` to its end: its exit code and its output (stdout
+    and stderr). In a process group of its own, killed with everything it
+    started (its run's processes die with their launcher) if it outlasts the
+    timeout."""
+    proc = subprocess.Popen([sys.executable, "-m", "camnet", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, process_group=0)
+    try:
+        out, _ = proc.communicate(timeout=timeout_s)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    return proc.returncode, out
+
+
 def wait_until(predicate, timeout_s: float, what: str, poll_s: float = 0.05):
     """Poll `predicate` until it returns something true, and return that; an
     AssertionError naming `what` once `timeout_s` [s wall] have passed

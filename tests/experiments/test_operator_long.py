@@ -15,7 +15,7 @@ import sys
 import time
 
 import pytest
-from helpers import screen
+from helpers import camnet_command, screen
 
 pytestmark = pytest.mark.realtime
 CONFIG = "configs/tracking_team.toml"
@@ -27,17 +27,9 @@ def test_quiet_verbose_and_a_log_file(tmp_path):
     the processes' logs and `--log-file` keep them; `-v` puts debug lines in
     every process's log; `--log-file` copies the command's own lines."""
     def up(*flags: str, events: str = "[]") -> str:
-        cmd = [sys.executable, "-m", "camnet", *flags, "up", "configs/indoor_coverage.toml", "--duration", "6",
-               "--set", f"events={events}", "--runs-dir", str(tmp_path / "runs")]
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                start_new_session=True)
-        try:
-            out, _ = proc.communicate(timeout=60)
-        finally:
-            if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
-        assert proc.returncode == 0, out
+        rc, out = camnet_command(*flags, "up", "configs/indoor_coverage.toml", "--duration", "6", "--set",
+                                 f"events={events}", "--runs-dir", str(tmp_path / "runs"), timeout_s=60)
+        assert rc == 0, out
         return out
 
     quiet_log = tmp_path / "quiet.log"

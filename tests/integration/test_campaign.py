@@ -12,28 +12,17 @@ longest test (the 100-fault campaign, at 7 s, is `make bench-campaign`)."""
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
-import sys
 
 import pytest
+from helpers import camnet_command
 
 pytestmark = pytest.mark.realtime
 
 
 def test_a_ten_fault_campaign_has_no_collateral_damage(tmp_path):
-    # in a process group of its own, so that a timeout stops the run it started as well
-    proc = subprocess.Popen([sys.executable, "-m", "camnet", "campaign", "configs/indoor_coverage.toml", "--faults",
-                             "10", "--seed", "165", "--spacing", "5", "--settle", "12", "--runs-dir", str(tmp_path)],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, process_group=0)
-    try:
-        said, _ = proc.communicate(timeout=400)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    assert proc.returncode == 0, said
+    rc, said = camnet_command("campaign", "configs/indoor_coverage.toml", "--faults", "10", "--seed", "165",
+                              "--spacing", "5", "--settle", "12", "--runs-dir", str(tmp_path), timeout_s=400)
+    assert rc == 0, said
     (folder,) = tmp_path.iterdir()  # runs/<id>-campaign/
     report = json.loads((folder / "report.json").read_text())
     kinds = {f["kind"] for f in report["faults"]}
