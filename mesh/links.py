@@ -84,25 +84,25 @@ _C1, _C2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
 _S11, _S27, _S30, _S31 = np.uint64(11), np.uint64(27), np.uint64(30), np.uint64(31)
 
 
+def _mix_into(h: npt.NDArray[np.uint64], word: npt.ArrayLike) -> None:
+    """h <- finalizer(h + golden + word), in place; uint64 sums and products wrap modulo 2^64 as the
+    reference's masked integers do."""
+    h += np.uint64(_GOLDEN)
+    h += np.asarray(word, dtype=np.uint64)
+    h ^= h >> _S30
+    h *= _C1
+    h ^= h >> _S27
+    h *= _C2
+    h ^= h >> _S31
+
+
 def uniforms(seed: int, senders: npt.ArrayLike, receivers: npt.ArrayLike, frame: int,
              stream: int) -> npt.NDArray[np.float64]:
-    """`uniform(seed, s, r, frame, stream)` for every (s, r) of the broadcast
-    key arrays, in uint64 arrays, whose sums and products wrap modulo 2^64 as
-    the reference's masked integers do."""
-    s = np.asarray(senders, dtype=np.uint64)
-    r = np.asarray(receivers, dtype=np.uint64)
-    h = np.empty(np.broadcast_shapes(s.shape, r.shape), dtype=np.uint64)
-    h[...] = s
-    for word in ((seed % 2**64 + _GOLDEN) & _M64, r, (_GOLDEN + frame) & _M64, (_GOLDEN + stream) & _M64):
-        if isinstance(word, int):
-            h += np.uint64(word)
-        else:
-            h += word + np.uint64(_GOLDEN)
-        h ^= h >> _S30
-        h *= _C1
-        h ^= h >> _S27
-        h *= _C2
-        h ^= h >> _S31
+    """`uniform(seed, s, r, frame, stream)` for every (s, r) of the broadcast key arrays."""
+    s, r = np.asarray(senders, dtype=np.uint64), np.asarray(receivers, dtype=np.uint64)
+    h = np.full(np.broadcast_shapes(s.shape, r.shape), seed % 2**64, dtype=np.uint64)
+    for word in (s, r, frame, stream):
+        _mix_into(h, word)
     return (h >> _S11).astype(np.float64) * 2.0**-53
 
 

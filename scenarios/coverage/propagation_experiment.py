@@ -38,9 +38,10 @@ import numpy as np
 from scipy.stats import skew
 
 from camnet.mesh.links import LinkParams
-from camnet.runtime.config import MeshCfg
-from camnet.runtime.runfolder import new_experiment_dir, write_summary
+from camnet.runtime.config import MeshCfg, load, shipped_config
+from camnet.runtime.runfolder import new_experiment_dir, read_metrics, write_summary
 from camnet.runtime.scenario import Experiment, Trials
+from camnet.scenarios.coverage.config import CoverageConfig
 from camnet.scenarios.coverage.propagation import METHODS, Result, Team, hops, layout, propagate
 
 NAME = "mesh-propagation"
@@ -185,9 +186,6 @@ def team_config(team: Team, method: str, link: str, duration_s: float, seed: int
     field just larger than the team, with the experiment's mesh and link, and
     a staleness bound no age of the run reaches (the agents report every
     entry they hold)."""
-    from camnet.runtime.config import load, shipped_config
-    from camnet.scenarios.coverage.config import CoverageConfig
-
     lo, hi = team.positions.min(axis=0) - 5.0, team.positions.max(axis=0) + 5.0
     lp = LINKS[link]
     overrides = {
@@ -209,8 +207,6 @@ def team_config(team: Team, method: str, link: str, duration_s: float, seed: int
 def up_ages(run_dir: Path, hop: np.ndarray, warmup_s: float) -> dict[int, np.ndarray]:
     """The ages the agents of a `camnet up` run reported (telemetry age/rj
     at robot ri's slot), by hop distance, after the warm-up."""
-    from camnet.runtime.runfolder import read_metrics
-
     out: dict[int, list[float]] = {}
     for ts, src, metric, value in read_metrics(run_dir):
         if ts >= warmup_s and metric.startswith("age/r") and src.startswith("r"):
@@ -252,10 +248,6 @@ def coverage_on_top(t: Trials, exp_dir: Path) -> dict[str, Any]:
     on top of each method, in the trials' mode: the mesh as the controller
     meets it (its range-model links, 3 s staleness). H at the end of each
     stage, and the H series for the plot."""
-    from camnet.runtime.config import load, shipped_config
-    from camnet.runtime.runfolder import read_metrics
-    from camnet.scenarios.coverage.config import CoverageConfig
-
     out: dict[str, Any] = {"config": COVERAGE_CONFIG, "methods": {}}
     for method in METHODS:
         overrides = {"mesh.selection": method, "run.name": f"{NAME}-coverage-{method}",
