@@ -70,6 +70,7 @@ class AgentProcess:
         self.clock = ClockSync(time_scale=cfg.run.time_scale, max_ahead_s=ahead_s,
                                stale_after_s=ahead_s / cfg.run.time_scale)
         self.now_s = 0.0  # world time of the last tick; never goes back
+        self.digest = cfg.digest()
 
     # --- messages in, one method per kind; each returns why to exit, if it should
 
@@ -112,6 +113,9 @@ class AgentProcess:
         if msg.src != "world":
             self.drops.count("roster_not_from_world")
             return None
+        if msg.body["config"] and msg.body["config"] != self.digest:
+            return (f"the world's config differs from this agent's (digest {msg.body['config']} against "
+                    f"{self.digest}): every host needs the same config")
         before = self.robot.node.slot
         self.robot.on_roster(msg.body["version"], slots_from_body(msg.body))
         if self.robot.node.slot != before:

@@ -93,7 +93,10 @@ class Campaign:
         self.wall_s = wall_s
         self.overrides = {"run.duration_s": round(wall_s * base.run.time_scale), "events": [],
                           "security.mode": "on", "security.spare_ids": self.spares,
-                          "mesh.slots": len(self.team) + len(self.spares)}
+                          "mesh.slots": len(self.team) + len(self.spares),
+                          # a robot a fault takes out stays out until an add fault brings it back, as each
+                          # fault's check expects (readmission is the multi-host test's: tests/integration)
+                          "run.readmit_lost": False}
         self.config, self.n_faults, self.seed = config, n_faults, seed
         self.folder = runs_root / new_run_id(f"{config.stem}-campaign")
         self.folder.mkdir(parents=True)

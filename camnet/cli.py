@@ -75,6 +75,13 @@ def parser() -> argparse.ArgumentParser:
     up.add_argument("--grpc-port", type=_port, default=None,
                     help="the live recording's port for the viewers (default: a free one); fix it to keep an SSH "
                          "tunnel across runs")
+    up.add_argument("--only", metavar="PROCESSES",
+                    help="this host's part of a run across hosts: a list of router, world, monitor, agents and "
+                         "robot ids, e.g. --only router,world,monitor here and --only router,r1,r2 on another "
+                         "host (default: every process; docs/deployment.md)")
+    up.add_argument("--run-id", default="",
+                    help="with --only and no world: the run to join (default: the one whose world the router "
+                         "reaches)")
 
     sim = sub.add_parser("sim", help="run a scenario in one process in virtual time")
     with_config(sim)
@@ -135,9 +142,10 @@ def parser() -> argparse.ArgumentParser:
     rs.add_argument("--limit", type=int, default=10, help="how many (default 10)")
     rs.add_argument("--runs-dir", type=Path, default=Path("runs"), help=RUNS_DIR_HELP)
 
-    rt = sub.add_parser("router", help="run a standalone camnet Zenoh router (multi-host runs)")
-    rt.add_argument("--endpoint", default="tcp/127.0.0.1:7447",
-                    help="where the router listens, tcp/ADDR:PORT (default: loopback only)")
+    rt = sub.add_parser("router", help="run a standalone camnet Zenoh router (multi-host runs: docs/deployment.md)")
+    from camnet.router import add_arguments
+
+    add_arguments(rt)
 
     return p
 
@@ -146,7 +154,7 @@ def _up(a: argparse.Namespace) -> int:
     from camnet.launcher import up
 
     return up(_load(a), runs_root=a.runs_dir, viewer=a.viewer, web_port=a.web_port if a.web else None,
-              grpc_port=a.grpc_port)
+              grpc_port=a.grpc_port, only=a.only, run_id=a.run_id)
 
 
 def _sim(a: argparse.Namespace) -> int:
@@ -230,7 +238,7 @@ def _runs(a: argparse.Namespace) -> int:
 def _router(a: argparse.Namespace) -> int:
     from camnet.router import run
 
-    return run(a.endpoint, 1000)
+    return run(a.endpoint, a.lease_ms, peers=a.connect, zenoh_file=a.zenoh_config)
 
 
 COMMANDS = {"up": _up, "sim": _sim, "sweep": _sweep, "campaign": _campaign, "inject": _inject,

@@ -36,7 +36,7 @@ import zenoh
 
 from camnet import __version__, registry
 from camnet.mesh import wire
-from camnet.report import report
+from camnet.report import part_report, report
 from camnet.runtime import security
 from camnet.runtime.bus import (
     Keys,
@@ -47,7 +47,7 @@ from camnet.runtime.bus import (
     loopback_port_free,
     session_config,
 )
-from camnet.runtime.config import Team
+from camnet.runtime.config import ROBOT_ID, Team
 from camnet.runtime.pace import Pace
 from camnet.runtime.proc import (
     LAUNCHER_PID_ENV,
@@ -58,12 +58,14 @@ from camnet.runtime.proc import (
     stop_event,
     subscribe_into,
     terminal_quiet,
+    watch_liveliness,
 )
 from camnet.runtime.runfolder import append_event, create_run_dir, new_run_id, provenance
 from camnet.runtime.scenario import Scenario
 from camnet.status import PLAIN_EVERY_S, REDRAW_S, Status
 
 STOP_GRACE_S = 1.5  # per group; three groups stay inside the 5 s bound
+JOIN_TIMEOUT_S = 120.0  # a host without the world waits this long for the run's router and world [s wall]
 MONITOR_RESTARTS = 3  # a monitor that dies is started again, unless it did so this many times within ...
 MONITOR_RESTART_WINDOW_S = 60.0  # ... this long [s wall]: then it crash-loops, and the run stops
 
@@ -90,6 +92,50 @@ class Child:
         return "\n".join("    " + line for line in lines)
 
 
+ROLE_NAMES = ("router", "world", "monitor", "agents")
+WORLD_WAIT_NOTE_S = 10.0  # a joining host says it is still waiting for the run's world this often [s wall]
+WORLD_GONE_S = 60.0  # a joining host whose world has been out of reach this long ends its part [s wall]
+
+
+@dataclass(frozen=True)
+class Placement:
+    """Which of a run's processes this host starts (`camnet up --only`):
+    the router, the world (with its SITL endpoints), the monitor, and the
+    agents of every robot (None) or of the robots named, also when one is
+    added again during the run. A host without the world joins the run
+    whose world it finds on its router."""
+
+    router: bool = True
+    world: bool = True
+    monitor: bool = True
+    robots: frozenset[str] | None = None
+
+    @classmethod
+    def parse(cls, only: str | None) -> Placement:
+        """From --only's list, e.g. "world,monitor,router" or "r1,r2,router"; None or "" is everything."""
+        if not only:
+            return cls()
+        items = [item.strip() for item in only.split(",") if item.strip()]
+        robots = {item for item in items if item not in ROLE_NAMES}
+        bad = sorted(r for r in robots if not re.fullmatch(ROBOT_ID, r))
+        if bad or not items:
+            raise ValueError(f"--only {only!r}: a list of {', '.join(ROLE_NAMES)} and robot ids, e.g. "
+                             "--only world,monitor,router or --only r1,r2")
+        return cls("router" in items, "world" in items, "monitor" in items,
+                   None if "agents" in items else frozenset(robots))
+
+    def owns(self, robot: str) -> bool:
+        """Whether this host runs `robot`'s agent."""
+        return self.robots is None or robot in self.robots
+
+    def describe(self) -> str:
+        parts = [name for name, here in (("router", self.router), ("world", self.world),
+                                         ("monitor", self.monitor)) if here]
+        parts.append("every agent" if self.robots is None else
+                     f"the agents of {', '.join(sorted(self.robots))}" if self.robots else "no agents")
+        return ", ".join(parts)
+
+
 @dataclass
 class Launcher:
     cfg: Team
@@ -100,6 +146,7 @@ class Launcher:
     viewer: bool = False
     web_port: int | None = None
     grpc_port: int | None = None  # the live recording's port for the viewers (None: a free one)
+    placement: Placement = field(default_factory=Placement)
     children: dict[str, Child] = field(default_factory=dict)
     joined: set[tuple[str, int]] = field(default_factory=set)  # (robot, roster version) spawned for
     origin: dict[str, object] = field(default_factory=dict)  # run.json's provenance, computed once
@@ -121,6 +168,22 @@ class Launcher:
         child = Child(name, role, proc, log_path)
         self.children[name] = child
         return child
+
+    def adopt(self, run_id: str) -> None:
+        """A joining host has found its run: its folder takes the run's id
+        (with -2, -3, ... where a folder of that name is here already, as when
+        two parts of one run share a disk)."""
+        self.run_id = run_id
+        target = self.run_dir.parent / run_id
+        n = 1
+        while target.exists():
+            n += 1
+            target = self.run_dir.parent / f"{run_id}-{n}"
+        self.run_dir.rename(target)
+        for child in self.children.values():
+            child.log_path = target / child.log_path.relative_to(self.run_dir)
+        self.run_dir = target
+        say(f"joined run {run_id}: run folder {target}", NOTE)
 
     def viewer_ports(self) -> int:
         """The live recording's gRPC port (`--grpc-port`, else a free one),
@@ -187,6 +250,10 @@ class Launcher:
                 "the operator; a process without them cannot join"
                 + (f"; TLS links, with the certificates of {own}" if tls_host and own else
                    "; TLS links, with a certificate authority made for this run" if tls_host else ""), NOTE)
+        if not self.placement.router:
+            say(f"this host starts no router (--only): waiting for the run's at {self.endpoint}")
+            wait_for_port(self.endpoint, timeout_s=JOIN_TIMEOUT_S, proc=None)
+            return
         if self.cfg.zenoh.router_endpoint and port_open(self.endpoint):
             if secured:
                 raise RuntimeError(f"a router already listens on {self.endpoint}, and a secured run needs the one "
@@ -194,7 +261,10 @@ class Launcher:
                                    "security.mode = \"off\"")
             say(f"using the router already listening on {self.endpoint}")
         else:
-            self.spawn("router", "router", "camnet.router", "--lease-ms", str(self.cfg.zenoh.lease_ms), *secured)
+            peers = [arg for peer in self.cfg.zenoh.connect for arg in ("--connect", peer)]
+            zfile = ["--zenoh-config", self.cfg.zenoh.config_file] if self.cfg.zenoh.config_file else []
+            self.spawn("router", "router", "camnet.router", "--lease-ms", str(self.cfg.zenoh.lease_ms), *secured,
+                       *peers, *zfile)
             wait_for_port(self.endpoint, timeout_s=10.0, proc=self.children["router"].proc)
 
     def start(self) -> None:
@@ -206,16 +276,20 @@ class Launcher:
             grpc_port = self.viewer_ports()
             mon_args += ["--grpc-port", str(grpc_port)]
         self.monitor_args = mon_args
-        self.spawn("monitor", "monitor", "camnet.roles", "monitor", *mon_args)
-        if grpc_port is not None and self.web_port is not None:
-            self.spawn_web_viewer(grpc_port)
-        if grpc_port is not None and self.viewer:
-            self.spawn_native_viewer(grpc_port)
+        here = self.placement
+        if here.monitor:
+            self.spawn("monitor", "monitor", "camnet.roles", "monitor", *mon_args)
+            if grpc_port is not None and self.web_port is not None:
+                self.spawn_web_viewer(grpc_port)
+            if grpc_port is not None and self.viewer:
+                self.spawn_native_viewer(grpc_port)
         for rid in self.cfg.roster:
-            self.spawn(f"agent-{rid}", "agent", "camnet.roles", "agent", "--config", cfgp, "--robot", rid)
-        urls = self.spawn_vehicles()
-        self.spawn("world", "world", "camnet.roles", "world", "--config", cfgp,
-                   *[arg for rid, url in urls.items() for arg in ("--vehicle-url", f"{rid}={url}")])
+            if here.owns(rid):
+                self.spawn(f"agent-{rid}", "agent", "camnet.roles", "agent", "--config", cfgp, "--robot", rid)
+        if here.world:
+            urls = self.spawn_vehicles()
+            self.spawn("world", "world", "camnet.roles", "world", "--config", cfgp,
+                       *[arg for rid, url in urls.items() for arg in ("--vehicle-url", f"{rid}={url}")])
         self.write_info()
 
     def spawn_vehicles(self) -> dict[str, str]:
@@ -252,7 +326,7 @@ class Launcher:
         joined): a robot that was killed is not brought back, one that left
         and was added again gets a new process."""
         for _, robot, joined, controls in members:
-            if joined == 0 or (robot, joined) in self.joined:
+            if joined == 0 or (robot, joined) in self.joined or not self.placement.owns(robot):
                 continue
             self.joined.add((robot, joined))
             old = self.children.get(f"agent-{robot}")
@@ -299,6 +373,7 @@ class Launcher:
             "run_id": self.run_id,
             "mode": "up",
             "endpoint": self.endpoint,
+            **({} if self.placement == Placement() else {"only": self.placement.describe()}),
             "launcher_pid": os.getpid(),
             "pids": {n: c.proc.pid for n, c in self.children.items()},
             **self.origin,
@@ -370,10 +445,11 @@ def port_open(endpoint: str, timeout_s: float = 0.5) -> bool:
         return False
 
 
-def wait_for_port(endpoint: str, *, timeout_s: float, proc: subprocess.Popen[bytes]) -> None:
+def wait_for_port(endpoint: str, *, timeout_s: float, proc: subprocess.Popen[bytes] | None) -> None:
+    """Until a router listens on `endpoint` (`proc`, the one just started, or another host's)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        if proc.poll() is not None:
+        if proc is not None and proc.poll() is not None:
             raise RuntimeError(f"the Zenoh router exited with code {proc.returncode} before listening")
         if port_open(endpoint, timeout_s=0.2):
             return
@@ -381,20 +457,100 @@ def wait_for_port(endpoint: str, *, timeout_s: float, proc: subprocess.Popen[byt
     raise RuntimeError(f"the Zenoh router did not listen on {endpoint} within {timeout_s:.0f} s")
 
 
+def find_run(session: zenoh.Session, endpoint: str, run_id: str, stop: threading.Event) -> str:
+    """The id of the run whose world this host's router reaches (`run_id`
+    where given), waiting for it up to JOIN_TIMEOUT_S: a joining host may
+    start before the world's."""
+    start = time.monotonic()
+    noted = start
+    while not stop.is_set():
+        ids = set()
+        for reply in session.liveliness().get("camnet/*/alive/world", timeout=1.0):
+            if reply.ok is not None:
+                ids.add(str(reply.ok.key_expr).split("/")[1])
+        if run_id in ids or (not run_id and len(ids) == 1):
+            return run_id or ids.pop()
+        if not run_id and len(ids) > 1:
+            raise RuntimeError(f"the router at {endpoint} serves several runs ({', '.join(sorted(ids))}): "
+                               "give the one to join with --run-id")
+        now = time.monotonic()
+        if now - start > JOIN_TIMEOUT_S:
+            raise RuntimeError(f"no world of {'run ' + run_id if run_id else 'a run'} on {endpoint} after "
+                               f"{JOIN_TIMEOUT_S:.0f} s: start the host with --only world first (or check the "
+                               "routers' zenoh.connect)")
+        if now - noted > WORLD_WAIT_NOTE_S:
+            noted = now
+            say(f"waiting for {'run ' + run_id if run_id else 'a run'}'s world on {endpoint} "
+                f"({now - start:.0f} s of at most {JOIN_TIMEOUT_S:.0f} s)")
+        stop.wait(0.2)
+    raise RuntimeError("interrupted while waiting for the run's world")
+
+
+def check_config(session: zenoh.Session, cfg: Team, run_id: str, stop: threading.Event) -> None:
+    """Refuse to join a run whose world has another config (its roster
+    carries the digest of everything but [zenoh] and [security])."""
+    got: queue.Queue[bytes] = queue.Queue()
+    sub = session.declare_subscriber(Keys(run_id).roster, lambda sample: got.put(sample.payload.to_bytes()))
+    try:
+        deadline = time.monotonic() + 5.0
+        while not stop.is_set() and time.monotonic() < deadline:
+            try:
+                msg = wire.decode(got.get(timeout=0.5), wire.DropCounter(), expect="roster")
+            except queue.Empty:
+                continue
+            if msg is None or msg.src != "world":
+                continue
+            theirs = msg.body["config"]
+            if theirs and theirs != cfg.digest():
+                raise RuntimeError(f"run {run_id}'s world has another config (digest {theirs}, this host's "
+                                   f"{cfg.digest()}): give every host the same config file and --set values "
+                                   "(only [zenoh] and [security] may differ)")
+            return
+        raise RuntimeError(f"run {run_id}'s world sent no roster within 5 s")
+    finally:
+        sub.undeclare()
+
+
 def up(cfg: Team, *, runs_root: Path = Path("runs"), viewer: bool = False, web_port: int | None = None,
-       grpc_port: int | None = None) -> int:
-    """Run the scenario distributed, in real time scaled by run.time_scale."""
+       grpc_port: int | None = None, only: str | None = None, run_id: str = "") -> int:
+    """Run the scenario distributed, in real time scaled by run.time_scale:
+    every process here, or (`only`) this host's part of a run across hosts
+    (a part without the world joins the run, `run_id` or the one its router
+    reaches)."""
+    placement = Placement.parse(only)
+    if not placement.router and not cfg.zenoh.router_endpoint:
+        raise ValueError("--only without router: set zenoh.router_endpoint to the router this host's processes "
+                         "reach (another host's, or one of this host's own), e.g. --set "
+                         "zenoh.router_endpoint=tcp/10.0.0.1:7447")
+    if not placement.world and cfg.secured:
+        raise ValueError("this run is secured by camnet (security.mode, on by default where the router listens "
+                         "beyond loopback), and its per-run credentials are made on the world's host: a host "
+                         "cannot join with them yet. Give every host a zenoh.config_file with your own "
+                         "user/password and TLS (docs/deployment.md), or set security.mode = \"off\" on a "
+                         "network you trust")
+    if run_id and placement.world:
+        raise ValueError("--run-id is for a host that joins a run (--only without world); the world's host names it")
     stop = stop_event()
-    run_id = new_run_id(cfg.run.name)
-    run_dir = create_run_dir(cfg, run_id, runs_root)
+    joining = not placement.world
+    run_id = run_id if joining else new_run_id(cfg.run.name)
+    # a joining host's folder takes the run's id once the run is found (Launcher.adopt)
+    run_dir = create_run_dir(cfg, new_run_id(cfg.run.name + "-joining") if joining else run_id, runs_root)
     endpoint = cfg.zenoh.router_endpoint or free_loopback_endpoint()
     if cfg.tls:  # the same address, over TLS (runtime/security.py)
         endpoint = "tls/" + endpoint.partition("/")[2]
     launcher = Launcher(cfg, registry.of(cfg), run_id, run_dir, endpoint, viewer=viewer, web_port=web_port,
-                        grpc_port=grpc_port)
+                        grpc_port=grpc_port, placement=placement)
     wall_s = cfg.run.duration_s / cfg.run.time_scale
-    say(f"run {run_id}: {len(cfg.roster)} robots, {cfg.run.duration_s:.0f} s of world time "
-        f"(about {wall_s:.0f} s wall), router {endpoint}", NOTE)
+    if joining:
+        say(f"joining {'run ' + run_id if run_id else 'the run'} on router {endpoint}: this host runs "
+            f"{placement.describe()}", NOTE)
+    else:
+        say(f"run {run_id}: {len(cfg.roster)} robots, {cfg.run.duration_s:.0f} s of world time "
+            f"(about {wall_s:.0f} s wall), router {endpoint}"
+            + ("" if placement == Placement() else f"; this host runs {placement.describe()}"), NOTE)
+    if cfg.beyond_loopback and cfg.zenoh.config_file and placement.router:
+        say(f"the router listens on {endpoint} with the Zenoh settings of {cfg.zenoh.config_file}: whoever "
+            "reaches it may join unless that file sets user/password (and TLS)", logging.WARNING)
     rc = 0
     try:
         launcher.start_router()
@@ -405,6 +561,7 @@ def up(cfg: Team, *, runs_root: Path = Path("runs"), viewer: bool = False, web_p
         rc = 1
     finally:
         launcher.stop_all()
+        run_dir = launcher.run_dir  # a joining host's, named after the run it joined
         security.forget(run_dir)  # the router is gone: the credentials open nothing now
         monitor = launcher.children.get("monitor")
         clean = monitor is not None and monitor.proc.returncode == 0
@@ -419,7 +576,10 @@ def up(cfg: Team, *, runs_root: Path = Path("runs"), viewer: bool = False, web_p
             note = finish_recording(run_dir, launcher.monitor_part, repair=not clean)
             if note:
                 say(note, NOTE)
-    report(cfg, run_dir, ended=ended)
+    if placement.monitor:
+        report(cfg, run_dir, ended=ended)
+    else:
+        part_report(run_dir, launcher.run_id, placement.describe(), ended)
     return rc
 
 
@@ -442,6 +602,9 @@ class Supervisor:
                      subscribe_into(session, keys.world, self.inbox, "world"),
                      subscribe_into(session, keys.roster, self.inbox, "roster"),
                      subscribe_into(session, keys.telemetry_all, self.inbox, "telemetry")]
+        if not launcher.placement.world:  # a joining host: its world is another host's
+            self.subs.append(watch_liveliness(session, keys.alive("world"), self.inbox))
+        self.world_gone_since: float | None = None  # [s monotonic] a joining host's world out of reach since
         self.clock_ended = False
         self.warmed = False
         cfg = launcher.cfg
@@ -497,6 +660,16 @@ class Supervisor:
             say(f"{action} {robot}: {what}" if done else f"{action} {robot} refused: {what}", NOTE)
             self.publish_event(action if done else "refused", robot, what, msg.body["request"])
 
+    def on_world_token(self, up: bool) -> None:
+        """A joining host: the world's liveliness token, which goes with the link to the world's host."""
+        if up and self.world_gone_since is not None:
+            say(f"the world is back after {time.monotonic() - self.world_gone_since:.1f} s", NOTE)
+            self.world_gone_since = None
+        elif not up and self.world_gone_since is None:
+            self.world_gone_since = time.monotonic()
+            say(f"t = {self.now_s:6.1f} s   the world is out of reach (its host, or the link to it): this host's "
+                f"agents keep going; its part ends if the world stays gone {WORLD_GONE_S:.0f} s", logging.WARNING)
+
     def on_event(self, msg: wire.Message) -> None:
         if msg.src != "world":
             return
@@ -522,6 +695,8 @@ class Supervisor:
                 tag, _, data = self.inbox.get(timeout=quiet_s)
             except queue.Empty:
                 return
+            if tag == "alive":
+                continue
             msg = wire.decode(data, self.drops, expect=tag)
             if msg is not None:
                 handlers[tag](msg)
@@ -544,11 +719,22 @@ class Supervisor:
                     launcher.ended = {"status": "crashed", "detail": f"{names} gone", "t_s": self.now_s}
                     rc = 1
                     break
-                if launcher.children["world"].proc.poll() == 0:
+                world = launcher.children.get("world")
+                if world is not None and world.proc.poll() == 0:
                     break  # the world finished; its end event may still be in flight
+                if self.world_gone_since is not None and time.monotonic() - self.world_gone_since > WORLD_GONE_S:
+                    say(f"the world has been out of reach for {WORLD_GONE_S:.0f} s: ending this host's part",
+                        logging.ERROR)
+                    launcher.ended = {"status": "crashed", "detail": f"the world out of reach for "
+                                      f"{WORLD_GONE_S:.0f} s", "t_s": self.now_s}
+                    rc = 1
+                    break
                 try:
                     tag, _, data = self.inbox.get(timeout=0.1)
                 except queue.Empty:
+                    continue
+                if tag == "alive":
+                    self.on_world_token(data == b"+")
                     continue
                 msg = wire.decode(data, self.drops, expect=tag)
                 if msg is not None:
@@ -588,8 +774,12 @@ def supervise(launcher: Launcher, stop: threading.Event) -> int:
     started, so the world's first notices (a vehicle's way to its start, which
     can be over before a late subscriber connects) reach the terminal."""
     conf = session_config(mode="client", endpoint=launcher.endpoint, lease_ms=launcher.cfg.zenoh.lease_ms,
-                          auth=security.credentials(launcher.run_dir, security.OPERATOR))
+                          auth=security.credentials(launcher.run_dir, security.OPERATOR),
+                          zenoh_file=launcher.cfg.zenoh.config_file)
     with zenoh.open(conf) as session:
+        if not launcher.placement.world:
+            launcher.adopt(find_run(session, launcher.endpoint, launcher.run_id, stop))
+            check_config(session, launcher.cfg, launcher.run_id, stop)
         supervisor = Supervisor(launcher, session, stop)
         launcher.start()
         say("processes: " + ", ".join(f"{n}={c.proc.pid}" for n, c in launcher.children.items()))

@@ -40,3 +40,25 @@ def report(cfg: Team, run_dir: Path, ended: dict[str, Any] | None = None) -> dic
                if (run_dir / n).exists()]
     print(f"run folder: {run_dir}/  ({', '.join(written)})")
     return summary
+
+
+def part_report(run_dir: Path, run_id: str, part: str, ended: dict[str, Any]) -> dict[str, Any]:
+    """The end of a host's part of a run across hosts that has no monitor
+    here (`camnet up --only`): each agent's own account from the last line
+    its log says it exited with, and where the run's figures are (the
+    monitor's host). Written to summary.json as well."""
+    agents = {}
+    for log in sorted((run_dir / "logs").glob("agent-*.log")):
+        lines = [line for line in log.read_text(errors="replace").splitlines() if "exiting (" in line]
+        agents[log.stem.removeprefix("agent-")] = lines[-1].split("] ", 1)[-1] if lines else "no exit line in its log"
+    summary = {"run_id": run_id, "part": part, "agents": agents, "ended": ended}
+    write_summary(run_dir, summary)
+    print(f"this host's part of run {run_id or '(none found)'}: {part}")
+    for robot, line in agents.items():
+        print(f"  {robot}: {line}")
+    if ended.get("status") != "completed":
+        print(f"ended:     {ended['status']} at t = {float(ended.get('t_s', 0.0)):.1f} s ({ended['detail']})")
+    print("coverage, recording and metrics: in the run folder on the monitor's host")
+    written = [n for n in ("config.toml", "events.jsonl", "summary.json", "logs/") if (run_dir / n).exists()]
+    print(f"run folder: {run_dir}/  ({', '.join(written)})")
+    return summary

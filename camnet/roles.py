@@ -56,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
         from camnet.monitor import Monitor
 
         stop = stop_event()  # holds the recording: SIGTERM, so it can close it
-        with open_client(a.endpoint, cfg.zenoh.lease_ms, auth) as session:
+        with open_client(a.endpoint, cfg.zenoh.lease_ms, auth, cfg.zenoh.config_file) as session:
             return Monitor(cfg, scenario, session, a.run_id, a.run_dir, stop, grpc_port=a.grpc_port,
                            part=a.part).run()
     stop = stop_event(death_signal=signal.SIGKILL)  # holds no data; may be frozen
@@ -66,14 +66,14 @@ def main(argv: list[str] | None = None) -> int:
         urls = dict(pair.split("=", 1) for pair in a.vehicle_url)
         side = scenario.world(cfg, vehicle_urls=urls, live=True)
         try:
-            with open_client(a.endpoint, cfg.zenoh.lease_ms, auth) as session:
+            with open_client(a.endpoint, cfg.zenoh.lease_ms, auth, cfg.zenoh.config_file) as session:
                 return WorldProcess(cfg, scenario, side, session, a.run_id, stop).run()
         finally:
             side.close()
     from camnet.agents.process import AgentProcess
 
     robot = scenario.robot(cfg, a.robot, controls=a.controls, joined=a.joined)
-    with open_client(a.endpoint, cfg.zenoh.lease_ms, auth) as session:
+    with open_client(a.endpoint, cfg.zenoh.lease_ms, auth, cfg.zenoh.config_file) as session:
         return AgentProcess(cfg, scenario, robot, a.robot, session, a.run_id, stop, joined=a.joined).run()
 
 

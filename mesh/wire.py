@@ -225,8 +225,9 @@ BASE_KINDS: dict[str, Kind] = {
     "event": Kind({"action": ident, "robot": text, "detail": text}, optional={"request": (text, "")}),
     "ctl": Kind({"action": ident, "robot": text, "args": list_of(text, MAX_ENTRIES)}, optional={"request": (text, "")}),
     "vehicle": Kind({"vehicles": map_of(_vehicle)}),
+    # config: the digest of the world's config (runtime.config.Team.digest), which every host's must match
     "roster": Kind({"version": count, "n_slots": count, "members": list_of(_member, MAX_ENTRIES)},
-                   consistent=_roster_consistent),
+                   optional={"config": (text, "")}, consistent=_roster_consistent),
 }
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import socket
+from collections.abc import Sequence
 
 import zenoh
 
@@ -30,45 +31,62 @@ LOSS_GRACE_S = CONNECT_RETRY["period_max_ms"] / 1000 + 0.5
 def session_config(*, mode: str, endpoint: str, lease_ms: int = 1000,
                    connect_timeout_ms: int = CONNECT_TIMEOUT_MS, auth: Credentials | None = None,
                    users_file: str | None = None, acl: dict[str, object] | None = None,
-                   tls_listen: tuple[str, str] | None = None) -> zenoh.Config:
-    """A router listens on `endpoint`; a client connects to it, retrying for
-    up to `connect_timeout_ms`. A secured run (runtime/security.py): `auth`,
-    the session's user and password (and, TLS on, the run's certificate
-    authority to trust); a router's `users_file` (the user-password
-    dictionary it admits), `acl` (its access_control block) and
-    `tls_listen` (its certificate's key and certificate files)."""
-    conf = zenoh.Config()
+                   tls_listen: tuple[str, str] | None = None, peers: Sequence[str] = (),
+                   zenoh_file: str = "") -> zenoh.Config:
+    """A router listens on `endpoint` and connects to `peers` (routers on
+    other hosts, retried for as long as it runs); a client connects to
+    `endpoint`, retrying for up to `connect_timeout_ms`. A secured run
+    (runtime/security.py): `auth`, the session's user and password (and,
+    TLS on, the run's certificate authority to trust); a router's
+    `users_file` (the user-password dictionary it admits), `acl` (its
+    access_control block) and `tls_listen` (its certificate's key and
+    certificate files). `zenoh_file` (zenoh.config_file): a Zenoh config
+    file to start from, whose settings stand where they differ from Zenoh's
+    defaults; the mode and the endpoints are always these."""
+    conf = zenoh.Config.from_file(zenoh_file) if zenoh_file else zenoh.Config()
+    default = zenoh.Config() if zenoh_file else None
+
+    def put(key: str, value: object) -> None:
+        """camnet's setting, unless the user's file gave the key one of its own."""
+        if default is None or conf.get_json(key) == default.get_json(key):
+            conf.insert_json5(key, json.dumps(value))
+
     conf.insert_json5("mode", json.dumps(mode))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("scouting/gossip/enabled", "false")
     conf.insert_json5("listen/endpoints", json.dumps([endpoint] if mode == "router" else []))
-    conf.insert_json5("connect/endpoints", json.dumps([] if mode == "router" else [endpoint]))
+    conf.insert_json5("connect/endpoints", json.dumps(list(peers) if mode == "router" else [endpoint]))
+    put("scouting/multicast/enabled", False)
+    put("scouting/gossip/enabled", False)
     if mode == "client":
-        conf.insert_json5("connect/timeout_ms", str(connect_timeout_ms))
-        conf.insert_json5("connect/retry", json.dumps(CONNECT_RETRY))
-    conf.insert_json5("transport/link/tx/lease", str(lease_ms))
-    conf.insert_json5("transport/link/tx/keep_alive", "4")
-    conf.insert_json5("adminspace/enabled", "false")
+        put("connect/timeout_ms", connect_timeout_ms)
+        put("connect/retry", CONNECT_RETRY)
+    elif peers:  # another host's router may be down or cut off for a while: keep trying
+        put("connect/timeout_ms", -1)
+        put("connect/exit_on_failure", False)
+        put("connect/retry", CONNECT_RETRY)
+    put("transport/link/tx/lease", lease_ms)
+    put("transport/link/tx/keep_alive", 4)
+    put("adminspace/enabled", False)
     if auth is not None or users_file is not None:
         usrpwd: dict[str, str] = {} if auth is None else {"user": auth.user, "password": auth.password}
         if users_file is not None:
             usrpwd["dictionary_file"] = users_file
-        conf.insert_json5("transport/auth/usrpwd", json.dumps(usrpwd))
+        put("transport/auth/usrpwd", usrpwd)
     tls: dict[str, str] = {}
     if auth is not None and auth.ca_file is not None:
         tls["root_ca_certificate"] = auth.ca_file
     if tls_listen is not None:
         tls["listen_private_key"], tls["listen_certificate"] = tls_listen
     if tls:
-        conf.insert_json5("transport/link/tls", json.dumps(tls))
+        put("transport/link/tls", tls)
     if acl is not None:
-        conf.insert_json5("access_control", json.dumps(acl))
+        put("access_control", acl)
     return conf
 
 
-def open_client(endpoint: str, lease_ms: int, auth: Credentials | None = None) -> zenoh.Session:
+def open_client(endpoint: str, lease_ms: int, auth: Credentials | None = None, zenoh_file: str = "") -> zenoh.Session:
     """A client session to the run's router (use it in a `with` block)."""
-    return zenoh.open(session_config(mode="client", endpoint=endpoint, lease_ms=lease_ms, auth=auth))
+    return zenoh.open(session_config(mode="client", endpoint=endpoint, lease_ms=lease_ms, auth=auth,
+                                     zenoh_file=zenoh_file))
 
 
 def free_loopback_port() -> int:

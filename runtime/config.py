@@ -11,12 +11,15 @@ slot table.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
+import re
 import tomllib
 from pathlib import Path
 from typing import Annotated, Any, Literal, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from camnet.mesh.links import LinkParams
 from camnet.mesh.node import MeshNode
@@ -69,6 +72,10 @@ class RunCfg(Strict):
     duration_s: float = Field(60.0, gt=0, le=MAX_DURATION_S)
     time_scale: float = Field(1.0, gt=0, le=MAX_TIME_SCALE, description="world seconds per wall second in "
                                                                        "`camnet up`")
+    readmit_lost: bool = Field(
+        True, description="a robot taken out because its agent was out of reach (its liveliness token gone past "
+                          "the grace) is taken back where it was when that agent is heard again, as after a "
+                          "host's link comes back; false: it stays out")
 
 
 class LinkCfg(Strict):
@@ -107,9 +114,32 @@ class MeshCfg(Strict):
         return n_robots * self.slot_entries(n_robots) * self.entry_airtime_s
 
 
+ENDPOINT = re.compile(r"tcp/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):[0-9]{1,5}")
+
+
+def _endpoint(value: str) -> str:
+    if not ENDPOINT.fullmatch(value):
+        hint = "; security.tls makes the run's links TLS" if value.startswith("tls/") else ""
+        raise ValueError(f"{value!r}: give it as tcp/HOST:PORT{hint}")
+    return value
+
+
 class ZenohCfg(Strict):
-    router_endpoint: str = Field("", description="tcp/127.0.0.1:PORT; empty picks a free port")
+    router_endpoint: str = Field("", description="where this host's processes reach the run's router, "
+                                                 "tcp/ADDR:PORT; empty picks a free port on 127.0.0.1")
     lease_ms: int = Field(1000, ge=100, le=60_000)
+    connect: list[Annotated[str, AfterValidator(_endpoint)]] = Field(
+        [], description="routers on other hosts that this host's router peers with, tcp/ADDR:PORT each (a run "
+                        "across hosts: docs/deployment.md); it retries them for as long as it runs")
+    config_file: str = Field(
+        "", description="a Zenoh config file (JSON5) every session of this host starts from: TLS, "
+                        "user/password, interfaces, anything Zenoh takes; camnet's own settings apply where the "
+                        "file leaves Zenoh's default, and the mode and endpoints are always camnet's")
+
+    @field_validator("router_endpoint")
+    @classmethod
+    def _router_endpoint(cls, value: str) -> str:
+        return value and _endpoint(value)
 
 
 class SecurityCfg(Strict):
@@ -191,7 +221,7 @@ class Team:
         """Whether the run's router takes only credentialed processes ([security])."""
         if self.security.mode != "auto":
             return self.security.mode == "on"
-        return self.beyond_loopback
+        return self.beyond_loopback and not self.zenoh.config_file  # with a Zenoh file, its own auth and TLS
 
     @property
     def beyond_loopback(self) -> bool:
@@ -255,9 +285,15 @@ class Team:
             if not self.tls:
                 raise ValueError("security.certificates is given, but this run's links are not TLS "
                                  "(security.tls, and a secured run)")
-        if self.zenoh.router_endpoint.startswith("tls/"):
-            raise ValueError(f"zenoh.router_endpoint = {self.zenoh.router_endpoint!r}: give it as tcp/HOST:PORT; "
-                             "security.tls makes the run's links TLS")
+        if self.zenoh.config_file and not Path(self.zenoh.config_file).is_file():
+            raise ValueError(f"zenoh.config_file = {self.zenoh.config_file!r}: no such file")
+
+    def digest(self) -> str:
+        """What every host of a run must agree on, in 16 hex digits: the
+        whole config but [zenoh] and [security], which are each host's own
+        (the world sends it with its roster; a joining host checks it)."""
+        text = json.dumps(self.model_dump(mode="json", exclude={"zenoh", "security"}), sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     def check_request(self, action: str, robot: str, args: list[str]) -> None:
         """Raise ValueError, with the reason, for a run-time request

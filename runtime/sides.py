@@ -152,6 +152,11 @@ class WorldSide(Protocol):
         """An `add` request: `added`, `waiting` or `refused` (with the reason)."""
         ...
 
+    def readmit(self, robot: str) -> list[Notice]:
+        """A robot taken out as lost whose agent is heard again (run.readmit_lost):
+        back where it was (`added`, `waiting`), or `refused` with the reason."""
+        ...
+
     def watch(self) -> tuple[list[Notice], list[tuple[str, str]]]:
         """Changes to report (a vehicle's phase), and robots that must leave
         (robot, why): a vehicle lost or failed."""
@@ -205,6 +210,9 @@ class WorldBase:
 
     def add(self, robot: str, args: list[str]) -> list[Notice]:
         return [Notice("refused", robot, "add is not available in this scenario")]
+
+    def readmit(self, robot: str) -> list[Notice]:
+        return [Notice("refused", robot, "its agent is heard again, but this scenario takes no robot back")]
 
     def watch(self) -> tuple[list[Notice], list[tuple[str, str]]]:
         return [], []

@@ -65,6 +65,8 @@ class WorldProcess:
         self.connected_since: float | None = time.monotonic()  # the router reached without a break since
         self.link_checked = 0.0
         self.monitor_up = False
+        self.digest = cfg.digest()
+        self.lost: dict[str, int] = {}  # robots taken out as lost -> the incarnation whose token went
         self.roster_sent = -1
         self.overruns = 0
 
@@ -93,6 +95,11 @@ class WorldProcess:
                 del self.gone[name]
                 log(NAME, f"t={self.side.t_s:.2f}s {name}'s agent is back after "
                           f"{time.monotonic() - back[1]:.1f} s (its token came back): it stays")
+            elif self.lost.get(name) == incarnation and self.cfg.run.readmit_lost:
+                del self.lost[name]
+                log(NAME, f"t={self.side.t_s:.2f}s {name}'s agent is heard again after it was taken out as lost: "
+                          "taking it back (run.readmit_lost)")
+                self.notify(self.side.readmit(name))
             self.publish_roster(force=True)  # a joining agent learns its slot at once
         elif role == "agent":
             self.alive.discard(name)
@@ -124,6 +131,7 @@ class WorldProcess:
                 del self.gone[name]  # back, or added again meanwhile (a new incarnation): not this loss
             elif now - max(since, self.connected_since) >= LOSS_GRACE_S:
                 del self.gone[name]
+                self.lost[name] = incarnation
                 self.leave(name, "lost")
 
     def on_reply(self, key: str, msg: wire.Message) -> None:
@@ -215,7 +223,7 @@ class WorldProcess:
         roster = self.side.roster
         if roster is not None and (force or roster.version != self.roster_sent):
             self.roster_sent = roster.version
-            self.pub["roster"].put(wire.encode("roster", NAME, self.side.t_s, **roster.body()))
+            self.pub["roster"].put(wire.encode("roster", NAME, self.side.t_s, **roster.body(), config=self.digest))
 
     def roster_due(self) -> bool:
         """True on the tick where the once-a-second republication (keyed to t = 0) falls."""
@@ -243,10 +251,14 @@ class WorldProcess:
         """Until every start-roster robot's agent and the monitor are alive,
         so the clock starts with everyone listening (at most `start_timeout_s`)."""
         deadline = time.monotonic() + self.start_timeout_s
+        sent = 0.0
         while not self.stop.is_set() and time.monotonic() < deadline:
             self.drain()
             if self.alive >= set(self.cfg.roster) and self.monitor_up:
                 break
+            if time.monotonic() - sent >= 1 / ROSTER_RATE_HZ:  # for a host that joins before the clock runs
+                sent = time.monotonic()
+                self.publish_roster(force=True)
             time.sleep(0.02)
         missing = set(self.cfg.roster) - self.alive
         if missing:

@@ -350,6 +350,7 @@ class CoverageWorld(WorldBase):
         self.roster = self.world.roster
         self.seen: dict[str, tuple[str, str, bool]] = {}  # vehicle -> (phase, mode, armed) last reported
         self.lost: set[str] = set()  # robots leaving because their vehicle is lost (a rejoin may bring them back)
+        self.left_at: dict[str, tuple[RobotCfg, FloatArray]] = {}  # robots that left: their config, last state
 
     @property
     def t_s(self) -> float:
@@ -398,6 +399,9 @@ class CoverageWorld(WorldBase):
         out = []
         if any(w.id == robot for w in self.world.waiting):
             out.append(Notice("refused", robot, f"{why} while waiting for a TDMA slot"))
+        body = self.world.bodies.get(robot)
+        if body is not None:
+            self.left_at[robot] = (self.world.robot_cfgs[robot], body.pos_m.copy())
         if self.world.remove(robot, for_loss=robot in self.lost):
             out.append(Notice("left", robot, why))
         self.lost.discard(robot)
@@ -412,6 +416,21 @@ class CoverageWorld(WorldBase):
         if slot is None:
             return [Notice("waiting", robot, "for a TDMA slot to come free")]
         return [self._joined(cfg, slot)]
+
+    def readmit(self, robot: str) -> list[Notice]:
+        """A robot taken out as lost, back where it was when it left, moving
+        what it moved; not one with a vehicle (landed when it left, or
+        brought back by its own rejoin)."""
+        if robot not in self.left_at or robot in self.world.bodies:
+            return [Notice("refused", robot, "its agent is heard again, but it is in the world or never left it")]
+        cfg, pos = self.left_at[robot]
+        if cfg.vehicle.kind != "integrator":
+            return [Notice("refused", robot, "its agent is heard again, but its vehicle was landed as it left")]
+        args = ["at=" + ",".join(f"{v:.6f}" for v in pos)] + (
+            [f"controls={','.join(cfg.controls)}"] if cfg.controls else [])
+        out = self.add(robot, args)
+        return [Notice(n.action, n.robot, n.detail + (": its agent is heard again" if n.action == "added" else ""))
+                for n in out]
 
     def watch(self) -> tuple[list[Notice], list[tuple[str, str]]]:
         """A `vehicle` notice when a vehicle's phase, mode or armed state

@@ -259,7 +259,8 @@ SPEC = {
     "event": ({"action": _id, "robot": _txt, "detail": _txt}, {"request": (_txt, "")}, None),
     "ctl": ({"action": _id, "robot": _txt, "args": lambda x: _list(x, _txt)}, {"request": (_txt, "")}, None),
     "vehicle": ({"vehicles": lambda x: _map(x, _vehicle_entry)}, {}, None),
-    "roster": ({"version": _count, "n_slots": _count, "members": lambda x: _list(x, _member)}, {}, _roster),
+    "roster": ({"version": _count, "n_slots": _count, "members": lambda x: _list(x, _member)},
+               {"config": (_txt, "")}, _roster),
 }
 
 
@@ -309,7 +310,8 @@ def rosters(draw):
     robots = draw(st.lists(st.from_regex(r"[A-Za-z0-9_-]{1,32}", fullmatch=True), unique=True,
                            min_size=len(slots), max_size=len(slots)))
     members = [[s, r, draw(COUNTS), draw(TEXTS)] for s, r in zip(slots, robots)]
-    return {"version": draw(COUNTS), "n_slots": n_slots, "members": members}
+    body = {"version": draw(COUNTS), "n_slots": n_slots, "members": members}
+    return {**body, "config": draw(TEXTS)} if draw(st.booleans()) else body
 
 
 def _with_optional(required, **optional):
