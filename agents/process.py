@@ -16,11 +16,13 @@ from __future__ import annotations
 import queue
 import threading
 import time
+from pathlib import Path
 
 import zenoh
 
 from camnet.mesh import wire
 from camnet.mesh.clock import ClockSync
+from camnet.mesh.links import Delivery
 from camnet.mesh.roster import slots_from_body
 from camnet.runtime.bus import Keys
 from camnet.runtime.config import Team
@@ -29,16 +31,18 @@ from camnet.runtime.scenario import Scenario
 from camnet.runtime.sides import RobotSide
 
 POLL_S = 0.2  # the longest the loop sleeps without looking at its clock
+LINKS_LOG_HEADER = "t_s,frame,sender,distance_m,delivered,reason,latency_s\n"  # logs/links-<robot>.csv
 
 
 class AgentProcess:
     """One robot's process: `run()` it in the process that holds the session."""
 
     def __init__(self, cfg: Team, scenario: Scenario, robot: RobotSide, robot_id: str, session: zenoh.Session,
-                 run_id: str, stop: threading.Event, *, joined: int = 0) -> None:
+                 run_id: str, stop: threading.Event, *, joined: int = 0, links_log: Path | None = None) -> None:
         """`joined` > 0: the robot joined the run at that roster version; it
         starts without a slot and takes the one a roster of that version or
-        later gives it (a re-added robot's old slot may belong to another)."""
+        later gives it (a re-added robot's old slot may belong to another).
+        `links_log`: where to append every link decision (mesh.link_log)."""
         self.cfg, self.robot, self.robot_id, self.stop = cfg, robot, robot_id, stop
         self.codec = scenario.codec()
         self.stepped = scenario.mode == "stepped"
@@ -71,6 +75,12 @@ class AgentProcess:
                                stale_after_s=ahead_s / cfg.run.time_scale)
         self.now_s = 0.0  # world time of the last tick; never goes back
         self.digest = cfg.digest()
+        self.links_log = None
+        if links_log is not None:
+            self.links_log = links_log.open("a", buffering=1)  # a line at a time: a killed agent loses none
+            if self.links_log.tell() == 0:
+                self.links_log.write(LINKS_LOG_HEADER)
+            robot.node.on_decision = self.log_decision
 
     # --- messages in, one method per kind; each returns why to exit, if it should
 
@@ -142,6 +152,11 @@ class AgentProcess:
             self.drops.count("stale_beacon")  # held up on its way (this process was stopped): not the time now
         return None
 
+    def log_decision(self, sender: str, frame: int, distance_m: float, verdict: Delivery) -> None:
+        assert self.links_log is not None
+        self.links_log.write(f"{self.now_s:.3f},{frame},{sender},{distance_m!r},{int(verdict.delivered)},"
+                             f"{verdict.reason},{verdict.latency_s!r}\n")
+
     # --- the robot's own time -------------------------------------------------
 
     def tick(self, t_s: float) -> None:
@@ -191,4 +206,6 @@ class AgentProcess:
             for sub in self.subs:
                 sub.undeclare()
             self.token.undeclare()
+            if self.links_log is not None:
+                self.links_log.close()
         return 0

@@ -74,7 +74,9 @@ def main(argv: list[str] | None = None) -> int:
 
     robot = scenario.robot(cfg, a.robot, controls=a.controls, joined=a.joined)
     with open_client(a.endpoint, cfg.zenoh.lease_ms, auth, cfg.zenoh.config_file) as session:
-        return AgentProcess(cfg, scenario, robot, a.robot, session, a.run_id, stop, joined=a.joined).run()
+        links_log = a.config.parent / "logs" / f"links-{a.robot}.csv" if cfg.mesh.link_log else None
+        return AgentProcess(cfg, scenario, robot, a.robot, session, a.run_id, stop, joined=a.joined,
+                            links_log=links_log).run()
 
 
 if __name__ == "__main__":

@@ -8,13 +8,14 @@ from __future__ import annotations
 
 import heapq
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
 
 from camnet.mesh import wire
-from camnet.mesh.links import LinkEmulator, LinkParams
+from camnet.mesh.links import Delivery, LinkEmulator, LinkParams
 from camnet.mesh.selection import DeterministicSelector, Selector, importance, make_selector
 from camnet.mesh.table import StateTable
 from camnet.mesh.tdma import TdmaSchedule
@@ -58,6 +59,8 @@ class MeshNode:
     )
     _seq: int = 0
     _last_frame_from: dict[str, int] = field(default_factory=dict)  # sender -> the newest frame number heard
+    # told of every link decision (sender, frame, distance, the delivery): mesh.link_log's record
+    on_decision: Callable[[str, int, float, Delivery], None] | None = None
 
     @classmethod
     def create(
@@ -172,6 +175,8 @@ class MeshNode:
         else:
             distance = 0.0
         verdict = self.links.decide(msg.src, self.own_id, frame, distance)
+        if self.on_decision is not None:
+            self.on_decision(msg.src, frame, distance, verdict)
         if not verdict.delivered:
             self.stats.link_drops[verdict.reason] += 1
             return

@@ -104,6 +104,8 @@ class MeshCfg(Strict):
                                                "as every slot is a wake-up of its robot's process")
     staleness_s: float = Field(2.0, gt=0, le=3600.0)
     link: LinkCfg = LinkCfg()
+    link_log: bool = Field(False, description="each agent writes every link decision (frame, sender, distance, "
+                                              "delivered, why, latency) to logs/links-<robot>.csv in its run folder")
 
     def slot_entries(self, n_robots: int) -> int:
         """gamma: simple flooding sends the whole table, so its slot is n long (§VI-A)."""

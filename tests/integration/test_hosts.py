@@ -9,13 +9,17 @@ for its part, as docs/deployment.md sets a deployment up:
 Every session of every host takes a Zenoh config file with the team's user
 and password (the routers admit only those), so the test also checks that
 Zenoh settings given in a file pass through, and that nothing listens
-beyond loopback but w's router. The run is the indoor coverage scenario;
-b's cable is pulled once the team has converged, and put back later.
+beyond loopback but w's router, and that every link decision an agent
+made on its host is the one the run's seed gives (mesh.link_log), as it
+would be on one host. The run is the indoor coverage scenario; b's cable
+is pulled once the team has converged, and put back later.
 """
 
 from __future__ import annotations
 
+import csv
 import json
+import math
 import secrets
 import sys
 from pathlib import Path
@@ -25,6 +29,7 @@ from helpers import wait_until
 from netns import Hosts, unavailable
 
 from camnet import registry
+from camnet.mesh.links import LinkEmulator
 from camnet.runtime.runfolder import read_events, read_metrics
 
 pytestmark = pytest.mark.realtime
@@ -67,7 +72,8 @@ def test_a_team_across_three_hosts_converges_drops_a_cut_off_host_and_takes_it_b
     password = secrets.token_urlsafe(12)
     with Hosts(["w", "a", "b"]) as hosts:
         w_router = f"tcp/{hosts.address('w')}:{PORT}"
-        common = ["configs/indoor_coverage.toml", "--duration", str(DURATION_S), "--set", "events=[]"]
+        common = ["configs/indoor_coverage.toml", "--duration", str(DURATION_S), "--set", "events=[]",
+                  "--set", "mesh.link_log=true"]
         parts = {"w": ["--only", "router,world,monitor", "--set", f"zenoh.router_endpoint={w_router}"],
                  "a": ["--only", "router,r1,r2", "--set", f"zenoh.router_endpoint=tcp/127.0.0.1:{PORT}",
                        "--set", f"zenoh.connect=[\"{w_router}\"]"],
@@ -145,7 +151,25 @@ def test_a_team_across_three_hosts_converges_drops_a_cut_off_host_and_takes_it_b
     for observer in ("r1", "r2"):
         assert [t for t in held(observer, "r3") if t > back["t_s"]], f"{observer} never heard r3 again"
     assert [t for t, src, name, _ in rows if src == "r3" and name == "frames_sent" and t > back["t_s"]]
+    # the link emulator across hosts: every decision each agent made (logs/links-<robot>.csv on its host) is
+    # the one its seed gives that sender, receiver, frame and distance, as it would be on one host
+    emulator = LinkEmulator(cfg.mesh.link.params(), cfg.run.seed)
+    decisions = lost = 0
+    for host, robots in (("a", ("r1", "r2")), ("b", ("r3",))):
+        (part,) = _run_dirs(tmp_path / host)
+        for robot in robots:
+            with (part / "logs" / f"links-{robot}.csv").open() as fh:
+                for row in csv.DictReader(fh):
+                    want = emulator.decide(row["sender"], robot, int(row["frame"]), float(row["distance_m"]))
+                    got = (row["delivered"] == "1", row["reason"], float(row["latency_s"]))
+                    assert got == (want.delivered, want.reason, want.latency_s), (host, robot, row)
+                    decisions += 1
+                    lost += not got[0]
+    assert decisions > 500, decisions
+    loss = cfg.mesh.link.loss
+    assert abs(lost / decisions - loss) < 4 * math.sqrt(loss * (1 - loss) / decisions), (lost, decisions)
     let_go = max(max(t for t in held(o, "r3") if t < t_restore) for o in ("r1", "r2")) - t_cut
     print(f"hosts: stage 1 H {stage1[0]:.4e} -> {stage1[-1]:.4e}; r3 taken out {drop_s / scale:.1f} s wall after "
           f"the cut; the others' tables let it go {let_go:.2f} s of world after it; H without r3 "
-          f"{without[0]:.4e} -> {without[-1]:.4e}; r3 back {rehear_s / scale:.1f} s wall after the link came back")
+          f"{without[0]:.4e} -> {without[-1]:.4e}; r3 back {rehear_s / scale:.1f} s wall after the link came back; "
+          f"{decisions} link decisions as the seed gives them, {lost / decisions:.3f} lost")
