@@ -32,13 +32,16 @@ from camnet import registry
 from camnet.mesh.links import LinkEmulator
 from camnet.runtime.runfolder import read_events, read_metrics
 
-pytestmark = pytest.mark.realtime
+# Not one of the `realtime` tests that take turns on one worker: its bounds are the lease, the grace and the
+# staleness, with margins of a second, and its team of three is light (about 0.8 of a core, most of it the
+# processes' start-up), so it runs on the other worker, beside the vehicle tests, in a group of its own.
+pytestmark = pytest.mark.xdist_group("hosts")
 
 PORT = 7447  # each host is a namespace of its own: nothing else listens there
-DURATION_S = 90.0  # world seconds, at time scale 2
-CUT_AT_S = 30.0  # world time b's cable is pulled: the team has settled by then (the indoor stage 1 converges in
+DURATION_S = 64.0  # world seconds, at time scale 2
+CUT_AT_S = 24.0  # world time b's cable is pulled: the team has settled by then (the indoor stage 1 converges in
 # about 20 s of world time)
-CUT_FOR_S = 24.0  # world seconds b stays cut off
+CUT_FOR_S = 20.0  # world seconds b stays cut off: r3 is out about 5 s after the cut, its slot free 2 s later
 
 
 def _run_dirs(root: Path) -> list[Path]:
@@ -121,6 +124,8 @@ def test_a_team_across_three_hosts_converges_drops_a_cut_off_host_and_takes_it_b
     cfg = registry.load_config(w_dir / "config.toml")
     rows = read_metrics(w_dir)
     staleness, frame = cfg.mesh.staleness_s, cfg.mesh.frame_s(cfg.n_slots)
+    # t_cut is the world time of the last metric recorded as the cable went: up to one metrics interval early
+    cut_early = 1 / cfg.world.metrics_rate_hz
     scale = cfg.run.time_scale
 
     def H(t0: float, t1: float) -> list[float]:
@@ -140,7 +145,7 @@ def test_a_team_across_three_hosts_converges_drops_a_cut_off_host_and_takes_it_b
     for observer in ("r1", "r2"):
         during = [t for t in held(observer, "r3") if t_cut < t < t_restore]
         assert held(observer, "r3")[0] < t_cut and during, observer
-        assert max(during) <= t_cut + staleness + 2 * frame, (observer, max(during) - t_cut)
+        assert max(during) <= t_cut + cut_early + staleness + 2 * frame, (observer, max(during) - t_cut)
     # the rest re-cover: H jumps as r3 leaves, then falls with two robots
     without = H(left["t_s"] + 1.0, t_restore)
     assert without[0] > stage1[-1] and without[-1] < without[0], (stage1[-1], without[::10])
