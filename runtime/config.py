@@ -116,13 +116,13 @@ class MeshCfg(Strict):
         return n_robots * self.slot_entries(n_robots) * self.entry_airtime_s
 
 
-ENDPOINT = re.compile(r"tcp/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):[0-9]{1,5}")
+ENDPOINT = re.compile(r"(tcp|tls)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):[0-9]{1,5}")
 
 
 def _endpoint(value: str) -> str:
     if not ENDPOINT.fullmatch(value):
-        hint = "; security.tls makes the run's links TLS" if value.startswith("tls/") else ""
-        raise ValueError(f"{value!r}: give it as tcp/HOST:PORT{hint}")
+        raise ValueError(f"{value!r}: give it as tcp/HOST:PORT (or tls/HOST:PORT with a zenoh.config_file that "
+                         "has the TLS certificates)")
     return value
 
 
@@ -289,6 +289,11 @@ class Team:
                                  "(security.tls, and a secured run)")
         if self.zenoh.config_file and not Path(self.zenoh.config_file).is_file():
             raise ValueError(f"zenoh.config_file = {self.zenoh.config_file!r}: no such file")
+        tls = [e for e in [self.zenoh.router_endpoint, *self.zenoh.connect] if e.startswith("tls/")]
+        if tls and not self.zenoh.config_file:
+            raise ValueError(f"{tls[0]!r} is a TLS endpoint, whose certificates come from a zenoh.config_file "
+                             "(docs/deployment.md); for camnet's own TLS give zenoh.router_endpoint as tcp/HOST:PORT "
+                             "and set security.tls")
 
     def digest(self) -> str:
         """What every host of a run must agree on, in 16 hex digits: the

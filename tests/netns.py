@@ -146,6 +146,11 @@ class Hosts:
         self.procs.append(proc)
         return proc
 
+    def run(self, host: str, cmd: list[str], timeout_s: float = 30.0) -> subprocess.CompletedProcess[str]:
+        """`cmd` inside `host` to its end."""
+        return subprocess.run(["ip", "netns", "exec", self.ns(host), *cmd], capture_output=True, text=True,
+                              timeout=timeout_s)
+
     def set_link(self, host: str, up: bool) -> None:
         """`host`'s cable to the bridge in (up) or out: its side of the veth on the bridge, up or down."""
         _ip("-n", self.ns("br"), "link", "set", self._veth(host, "b"), "up" if up else "down")

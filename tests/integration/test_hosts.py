@@ -2,13 +2,14 @@
 by a bridge, each host with its own Zenoh router and `camnet up --only`
 for its part, as docs/deployment.md sets a deployment up:
 
-    w 10.77.0.1   router on 10.77.0.1:7447, world, monitor
+    w 10.77.0.1   router on 10.77.0.1:7447 (TLS), world, monitor
     a 10.77.0.2   router on 127.0.0.1:7447 peering with w's, agents r1, r2
     b 10.77.0.3   router on 127.0.0.1:7447 peering with w's, agent r3
 
 Every session of every host takes a Zenoh config file with the team's user
-and password (the routers admit only those), so the test also checks that
-Zenoh settings given in a file pass through, and that nothing listens
+and password (the routers admit only those) and its certificate authority
+(the link to w's router is TLS), so the test also checks that Zenoh
+settings given in a file pass through, and that nothing listens
 beyond loopback but w's router, and that every link decision an agent
 made on its host is the one the run's seed gives (mesh.link_log), as it
 would be on one host. The run is the indoor coverage scenario; b's cable
@@ -31,6 +32,7 @@ from netns import Hosts, unavailable
 from camnet import registry
 from camnet.mesh.links import LinkEmulator
 from camnet.runtime.runfolder import read_events, read_metrics
+from camnet.runtime.security import tls_certificates
 
 # Not one of the `realtime` tests that take turns on one worker: its bounds are the lease, the grace and the
 # staleness, with margins of a second, and its team of three is light (about 0.8 of a core, most of it the
@@ -42,6 +44,16 @@ DURATION_S = 64.0  # world seconds, at time scale 2
 CUT_AT_S = 24.0  # world time b's cable is pulled: the team has settled by then (the indoor stage 1 converges in
 # about 20 s of world time)
 CUT_FOR_S = 20.0  # world seconds b stays cut off: r3 is out about 5 s after the cut, its slot free 2 s later
+
+
+NO_CREDENTIALS = """
+import sys, zenoh
+from camnet.runtime.bus import session_config
+try:
+    zenoh.open(session_config(mode="client", endpoint="{endpoint}", connect_timeout_ms=1500))
+except zenoh.ZError:
+    sys.exit(3)
+"""
 
 
 def _run_dirs(root: Path) -> list[Path]:
@@ -57,14 +69,20 @@ def _events(run_dir: Path, action: str, robot: str) -> list[dict]:
             and e["robot"] == robot]
 
 
-def _zenoh_file(folder: Path, password: str) -> Path:
-    """The team's Zenoh settings for one host: its user and password, and the dictionary its router admits."""
+def _zenoh_file(folder: Path, password: str, certificates: Path, listen_tls: bool) -> Path:
+    """The team's Zenoh settings for one host: its user and password, the dictionary its router admits, the
+    team's certificate authority to trust, and (`listen_tls`: the world's host) its router's certificate."""
     folder.mkdir(parents=True)
     users = folder / "users.txt"
     users.write_text(f"team:{password}\n")
+    tls = {"root_ca_certificate": str(certificates / "ca.pem")}
+    if listen_tls:
+        tls |= {"listen_certificate": str(certificates / "router.pem"),
+                "listen_private_key": str(certificates / "router.key")}
     path = folder / "zenoh.json5"
-    path.write_text(json.dumps({"transport": {"auth": {"usrpwd": {
-        "user": "team", "password": password, "dictionary_file": str(users)}}}}))
+    path.write_text(json.dumps({"transport": {
+        "auth": {"usrpwd": {"user": "team", "password": password, "dictionary_file": str(users)}},
+        "link": {"tls": tls}}}))
     return path
 
 
@@ -74,7 +92,10 @@ def test_a_team_across_three_hosts_converges_drops_a_cut_off_host_and_takes_it_b
         pytest.skip(f"the multi-host test needs network namespaces: {reason}")
     password = secrets.token_urlsafe(12)
     with Hosts(["w", "a", "b"]) as hosts:
-        w_router = f"tcp/{hosts.address('w')}:{PORT}"
+        certificates = tmp_path / "certificates"
+        certificates.mkdir()
+        tls_certificates(certificates, hosts.address("w"))  # the team's CA, and w's router's certificate
+        w_router = f"tls/{hosts.address('w')}:{PORT}"
         common = ["configs/indoor_coverage.toml", "--duration", str(DURATION_S), "--set", "events=[]",
                   "--set", "mesh.link_log=true"]
         parts = {"w": ["--only", "router,world,monitor", "--set", f"zenoh.router_endpoint={w_router}"],
@@ -84,7 +105,7 @@ def test_a_team_across_three_hosts_converges_drops_a_cut_off_host_and_takes_it_b
                        "--set", f"zenoh.connect=[\"{w_router}\"]"]}
         procs, logs = {}, {}
         for host, args in parts.items():  # the world's host first, as the docs say; the others join it
-            zfile = _zenoh_file(tmp_path / f"{host}-zenoh", password)
+            zfile = _zenoh_file(tmp_path / f"{host}-zenoh", password, certificates, listen_tls=host == "w")
             logs[host] = tmp_path / f"{host}.out"
             with logs[host].open("wb") as log:
                 procs[host] = hosts.popen(host, [sys.executable, "-m", "camnet", "up", *common, *args,
@@ -103,6 +124,9 @@ def test_a_team_across_three_hosts_converges_drops_a_cut_off_host_and_takes_it_b
                 a for a in hosts.listening("w") if a.startswith("127.")}
             for host in ("a", "b"):
                 assert all(a.startswith("127.") for a in hosts.listening(host)), (host, hosts.listening(host))
+            # a's router admits only the team's user: a client without the file's credentials is refused
+            probe = hosts.run("a", [sys.executable, "-c", NO_CREDENTIALS.format(endpoint=f"tcp/127.0.0.1:{PORT}")])
+            assert probe.returncode == 3, probe.stdout + probe.stderr
 
             wait_until(lambda: _world_time(w_dir) >= CUT_AT_S, 60, f"world time {CUT_AT_S} s")
             hosts.set_link("b", up=False)

@@ -75,9 +75,11 @@ def test_the_config_digest_ignores_only_what_each_host_sets_for_itself():
 
 def test_endpoints_in_the_config_are_tcp_host_port():
     for key, value in [("zenoh.router_endpoint", "10.0.0.1:7447"), ("zenoh.connect", ["udp/10.0.0.1:7447"]),
-                       ("zenoh.router_endpoint", "tls/10.0.0.1:7447")]:
+                       ("zenoh.router_endpoint", "tcp/10.0.0.1")]:
         with pytest.raises(ValueError, match="give it as tcp/HOST:PORT"):
             registry.load_config(CONFIG, {key: value})
+    with pytest.raises(ValueError, match="certificates come from a zenoh.config_file"):
+        registry.load_config(CONFIG, {"zenoh.connect": ["tls/10.0.0.1:7447"]})
     with pytest.raises(ValueError, match="no such file"):
         registry.load_config(CONFIG, {"zenoh.config_file": "/nonexistent/zenoh.json5"})
 

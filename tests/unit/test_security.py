@@ -78,7 +78,7 @@ def test_tls_needs_a_secured_run_and_is_on_by_default_beyond_loopback():
     assert not load_config(CONFIG, {"zenoh.router_endpoint": "tcp/10.0.0.5:7447", "security.tls": "off"}).tls
     with pytest.raises(ValueError, match="needs a secured run"):
         load_config(CONFIG, {"security.tls": "on"})
-    with pytest.raises(ValueError, match="give it as tcp/HOST:PORT"):
+    with pytest.raises(ValueError, match="set security.tls"):
         load_config(CONFIG, {"zenoh.router_endpoint": "tls/10.0.0.5:7447"})
 
 
