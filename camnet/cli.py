@@ -79,6 +79,9 @@ def parser() -> argparse.ArgumentParser:
                     help="this host's part of a run across hosts: a list of router, world, monitor, agents and "
                          "robot ids, e.g. --only router,world,monitor here and --only router,r1,r2 on another "
                          "host (default: every process; docs/deployment.md)")
+    up.add_argument("--secrets", type=Path, default=None, metavar="DIR",
+                    help="with --only and no world, in a run camnet secures: a copy of the run's "
+                         "runs/<run id>/secrets/ from the world's host")
     up.add_argument("--run-id", default="",
                     help="with --only and no world: the run to join (default: the one whose world the router "
                          "reaches)")
@@ -154,7 +157,7 @@ def _up(a: argparse.Namespace) -> int:
     from camnet.launcher import up
 
     return up(_load(a), runs_root=a.runs_dir, viewer=a.viewer, web_port=a.web_port if a.web else None,
-              grpc_port=a.grpc_port, only=a.only, run_id=a.run_id)
+              grpc_port=a.grpc_port, only=a.only, run_id=a.run_id, secrets=a.secrets)
 
 
 def _sim(a: argparse.Namespace) -> int:

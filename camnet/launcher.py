@@ -22,6 +22,7 @@ import logging
 import os
 import queue
 import re
+import shutil
 import signal
 import socket
 import subprocess
@@ -237,7 +238,12 @@ class Launcher:
 
     def start_router(self) -> None:
         """The run's router, unless one already listens on its endpoint; a
-        secured run's with the credentials and access-control list made for it."""
+        secured run's with the credentials and access-control list made for it.
+        A host whose --only leaves the router out waits for the one it names."""
+        if not self.placement.router:
+            say(f"this host starts no router (--only): waiting for the run's at {self.endpoint}")
+            wait_for_port(self.endpoint, timeout_s=JOIN_TIMEOUT_S, proc=None)
+            return
         secured = []
         if self.cfg.secured:
             tls_host = endpoint_host_port(self.endpoint)[0] if self.cfg.tls else None
@@ -246,14 +252,13 @@ class Launcher:
             acl = security.access_control(self.run_id, self.cfg.credentialed_ids)
             (folder / "acl.json").write_text(json.dumps(acl, indent=1))
             secured = ["--secrets", str(folder)]
+            if self.placement != Placement():
+                say(f"other hosts join with a copy of {folder}/ (camnet up CONFIG --only r1,r2 --secrets COPY); "
+                    "it holds every password of the run: copy it over SSH, and delete it after", NOTE)
             say(f"secured run: credentials for {len(self.cfg.credentialed_ids)} robots, the world, the monitor and "
                 "the operator; a process without them cannot join"
                 + (f"; TLS links, with the certificates of {own}" if tls_host and own else
                    "; TLS links, with a certificate authority made for this run" if tls_host else ""), NOTE)
-        if not self.placement.router:
-            say(f"this host starts no router (--only): waiting for the run's at {self.endpoint}")
-            wait_for_port(self.endpoint, timeout_s=JOIN_TIMEOUT_S, proc=None)
-            return
         if self.cfg.zenoh.router_endpoint and port_open(self.endpoint):
             if secured:
                 raise RuntimeError(f"a router already listens on {self.endpoint}, and a secured run needs the one "
@@ -465,7 +470,7 @@ def find_run(session: zenoh.Session, endpoint: str, run_id: str, stop: threading
     noted = start
     while not stop.is_set():
         ids = set()
-        for reply in session.liveliness().get("camnet/*/alive/world", timeout=1.0):
+        for reply in session.liveliness().get(Keys(run_id or "*").alive("world"), timeout=1.0):
             if reply.ok is not None:
                 ids.add(str(reply.ok.key_expr).split("/")[1])
         if run_id in ids or (not run_id and len(ids) == 1):
@@ -512,29 +517,43 @@ def check_config(session: zenoh.Session, cfg: Team, run_id: str, stop: threading
 
 
 def up(cfg: Team, *, runs_root: Path = Path("runs"), viewer: bool = False, web_port: int | None = None,
-       grpc_port: int | None = None, only: str | None = None, run_id: str = "") -> int:
+       grpc_port: int | None = None, only: str | None = None, run_id: str = "", secrets: Path | None = None) -> int:
     """Run the scenario distributed, in real time scaled by run.time_scale:
     every process here, or (`only`) this host's part of a run across hosts
     (a part without the world joins the run, `run_id` or the one its router
-    reaches)."""
+    reaches; a secured run's, the one whose `secrets` were copied here)."""
     placement = Placement.parse(only)
     if not placement.router and not cfg.zenoh.router_endpoint:
         raise ValueError("--only without router: set zenoh.router_endpoint to the router this host's processes "
                          "reach (another host's, or one of this host's own), e.g. --set "
                          "zenoh.router_endpoint=tcp/10.0.0.1:7447")
-    if not placement.world and cfg.secured:
-        raise ValueError("this run is secured by camnet (security.mode, on by default where the router listens "
-                         "beyond loopback), and its per-run credentials are made on the world's host: a host "
-                         "cannot join with them yet. Give every host a zenoh.config_file with your own "
-                         "user/password and TLS (docs/deployment.md), or set security.mode = \"off\" on a "
-                         "network you trust")
-    if run_id and placement.world:
-        raise ValueError("--run-id is for a host that joins a run (--only without world); the world's host names it")
-    stop = stop_event()
     joining = not placement.world
+    if joining and cfg.secured and (secrets is None or placement.router):
+        raise ValueError("this run is secured by camnet (security.mode; on by default where the router listens "
+                         "beyond loopback), with credentials made on the world's host for each run: copy that "
+                         "run's runs/<run id>/secrets/ here, give it with --secrets, and leave router out of "
+                         "--only (this host's processes connect to the run's router itself). Or give every host "
+                         "a zenoh.config_file with your own user/password and TLS (docs/deployment.md)")
+    if (run_id or secrets) and not joining:
+        raise ValueError("--run-id and --secrets are for a host that joins a run (--only without world)")
+    if secrets is not None and not cfg.secured:
+        raise ValueError("--secrets: this host's config does not secure the run (security.mode, zenoh.router_endpoint)")
+    stop = stop_event()
     run_id = run_id if joining else new_run_id(cfg.run.name)
     # a joining host's folder takes the run's id once the run is found (Launcher.adopt)
     run_dir = create_run_dir(cfg, new_run_id(cfg.run.name + "-joining") if joining else run_id, runs_root)
+    if secrets is not None:
+        needed = [security.OPERATOR, *(security.agent_identity(r) for r in cfg.credentialed_ids
+                                       if placement.owns(r))]
+        try:
+            found = security.adopt_copy(secrets, run_dir, needed, cfg.tls)
+        except ValueError:
+            shutil.rmtree(run_dir)
+            raise
+        if run_id and run_id != found:
+            shutil.rmtree(run_dir)
+            raise ValueError(f"--secrets {secrets} opens run {found}, not {run_id}")
+        run_id = found
     endpoint = cfg.zenoh.router_endpoint or free_loopback_endpoint()
     if cfg.tls:  # the same address, over TLS (runtime/security.py)
         endpoint = "tls/" + endpoint.partition("/")[2]

@@ -58,7 +58,7 @@ def part_report(run_dir: Path, run_id: str, part: str, ended: dict[str, Any]) ->
         print(f"  {robot}: {line}")
     if ended.get("status") != "completed":
         print(f"ended:     {ended['status']} at t = {float(ended.get('t_s', 0.0)):.1f} s ({ended['detail']})")
-    print("coverage, recording and metrics: in the run folder on the monitor's host")
+    print("the run's figures, recording and metrics: in the run folder on the monitor's host")
     written = [n for n in ("config.toml", "events.jsonl", "summary.json", "logs/") if (run_dir / n).exists()]
     print(f"run folder: {run_dir}/  ({', '.join(written)})")
     return summary

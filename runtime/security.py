@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import Any
 
 SECRETS_DIR = "secrets"
+RUN_FILE = "run_id"
 WORLD, MONITOR, OPERATOR = "world", "monitor", "operator"
 
 
@@ -81,6 +82,8 @@ def provision(run_dir: Path, robots: list[str], tls_host: str | None = None,
             _write_private(folder / name, (certificates / name).read_text())
     elif tls_host is not None:
         tls_certificates(folder, tls_host)
+    # last, so that its presence says the folder is whole; a copy on another host says which run it opens
+    (folder / RUN_FILE).write_text(run_dir.name + "\n")
     return folder
 
 
@@ -155,6 +158,29 @@ def folder_credentials(folder: Path, identity: str) -> Credentials:
     data = json.loads(path.read_text())
     ca = folder / "ca.pem"
     return Credentials(str(data["user"]), str(data["password"]), str(ca) if ca.exists() else None)
+
+
+def adopt_copy(copy: Path, run_dir: Path, needed: list[str], tls: bool) -> str:
+    """A secrets folder copied from the world's host, for a host that joins
+    the run: checked to hold `needed` identities' credentials (and, `tls`,
+    the run's certificate authority), copied into
+    run_dir/secrets (where this host's processes look), its run's id returned.
+    Raises ValueError naming what is missing."""
+    run_file = copy / RUN_FILE
+    if not run_file.is_file():
+        raise ValueError(f"--secrets {copy}: not a camnet run's secrets folder (no {RUN_FILE} in it); copy "
+                         "runs/<run id>/secrets/ from the world's host while its run goes")
+    missing = [f"{who}.json" for who in needed if not (copy / f"{who}.json").is_file()]
+    if tls and not (copy / "ca.pem").is_file():
+        missing.append("ca.pem (the run's certificate authority: its links are TLS)")
+    if missing:
+        raise ValueError(f"--secrets {copy} has no {', '.join(missing)}")
+    target = run_dir / SECRETS_DIR
+    target.mkdir(mode=0o700)
+    for path in copy.iterdir():
+        if path.is_file() and path.name not in ("users.txt", "acl.json", "router.key"):  # the router's own
+            _write_private(target / path.name, path.read_text())
+    return run_file.read_text().strip()
 
 
 def forget(run_dir: Path) -> None:

@@ -6,6 +6,7 @@ must share, and a lost robot taken back when its agent is heard again."""
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -111,3 +112,41 @@ def test_a_lost_robot_is_taken_back_where_it_was_and_a_vehicle_robot_is_not():
     sitl.remove("r1", "lost")
     refused = sitl.readmit("r1")
     assert refused[0].action == "refused" and "landed" in refused[0].detail
+
+
+def test_a_joining_host_takes_a_whole_copy_of_the_runs_secrets_and_not_the_routers_own(tmp_path):
+    from camnet.runtime import security
+
+    world_run = tmp_path / "20261217-000000-x-0000"
+    world_run.mkdir()
+    folder = security.provision(world_run, ["r1", "r2"], tls_host="10.0.0.1")
+    here = tmp_path / "joining"
+    here.mkdir()
+    needed = [security.OPERATOR, security.agent_identity("r2")]
+    assert security.adopt_copy(folder, here, needed, tls=True) == world_run.name
+    copied = {p.name for p in (here / "secrets").iterdir()}
+    assert {"operator.json", "agent-r2.json", "ca.pem"} <= copied
+    assert not copied & {"users.txt", "router.key"}  # the router's dictionary and key stay on its host
+    assert security.credentials(here, "agent-r2").ca_file == str(here / "secrets" / "ca.pem")
+    for missing, why in [("agent-r2.json", "agent-r2.json"), ("ca.pem", "ca.pem"), ("run_id", "not a camnet run")]:
+        partial = tmp_path / f"partial-{missing}"
+        shutil.copytree(folder, partial)
+        (partial / missing).unlink()
+        target = tmp_path / f"into-{missing}"
+        target.mkdir()
+        with pytest.raises(ValueError, match=why):
+            security.adopt_copy(partial, target, needed, tls=True)
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--only", "r1"], "set zenoh.router_endpoint"),
+    (["--only", "r1", "--set", "zenoh.router_endpoint=tcp/10.0.0.1:7447"], "--secrets"),
+    (["--run-id", "x"], "for a host that joins"),
+    (["--only", "world,bad id"], "--only"),
+])
+def test_up_refuses_a_part_it_cannot_run_before_starting_anything(args, says, tmp_path, capsys):
+    from camnet.cli import main
+
+    assert main(["up", CONFIG, "--runs-dir", str(tmp_path), *args]) == 2
+    assert says in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())  # no run folder for a run that never started
