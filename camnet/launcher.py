@@ -266,7 +266,8 @@ class Launcher:
                                    "security.mode = \"off\"")
             say(f"using the router already listening on {self.endpoint}")
         else:
-            peers = [arg for peer in self.cfg.zenoh.connect for arg in ("--connect", peer)]
+            peers = [arg for peer in self.cfg.zenoh.connect for arg in (  # camnet's TLS: over tls/, as its endpoint
+                "--connect", "tls/" + peer.partition("/")[2] if self.cfg.tls else peer)]
             zfile = ["--zenoh-config", self.cfg.zenoh.config_file] if self.cfg.zenoh.config_file else []
             self.spawn("router", "router", "camnet.router", "--lease-ms", str(self.cfg.zenoh.lease_ms), *secured,
                        *peers, *zfile)
@@ -529,11 +530,12 @@ def up(cfg: Team, *, runs_root: Path = Path("runs"), viewer: bool = False, web_p
                          "zenoh.router_endpoint=tcp/10.0.0.1:7447")
     joining = not placement.world
     if joining and cfg.secured and (secrets is None or placement.router):
-        raise ValueError("this run is secured by camnet (security.mode; on by default where the router listens "
-                         "beyond loopback), with credentials made on the world's host for each run: copy that "
-                         "run's runs/<run id>/secrets/ here, give it with --secrets, and leave router out of "
-                         "--only (this host's processes connect to the run's router itself). Or give every host "
-                         "a zenoh.config_file with your own user/password and TLS (docs/deployment.md)")
+        raise ValueError("this run is secured by camnet (security.mode; on by default where a run's links leave "
+                         "the host), with credentials made on the world's host for each run: copy that run's "
+                         "runs/<run id>/secrets/ here, give it with --secrets, and leave router out of --only "
+                         "(this host's processes connect to the run's router itself). Or give every host a "
+                         "zenoh.config_file with your own user/password and TLS, and a router each "
+                         "(docs/deployment.md)")
     if (run_id or secrets) and not joining:
         raise ValueError("--run-id and --secrets are for a host that joins a run (--only without world)")
     if secrets is not None and not cfg.secured:

@@ -22,6 +22,7 @@ def run(endpoint: str, lease_ms: int, secrets: Path | None = None, peers: Sequen
 
     from camnet.runtime.bus import session_config
 
+    zenoh.try_init_log_from_env()  # RUST_LOG=info (or debug) puts Zenoh's own log lines in logs/router.log
     stop = stop_event()
     secured = {}
     if secrets is not None:

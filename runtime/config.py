@@ -227,9 +227,10 @@ class Team:
 
     @property
     def beyond_loopback(self) -> bool:
-        """Whether zenoh.router_endpoint listens on an address other hosts can reach."""
-        host = self.zenoh.router_endpoint.partition("/")[2].rpartition(":")[0]
-        return bool(host) and host not in ("127.0.0.1", "localhost", "[::1]")
+        """Whether the run's links leave this host: zenoh.router_endpoint listens
+        on an address other hosts can reach, or zenoh.connect names their routers."""
+        hosts = [e.partition("/")[2].rpartition(":")[0] for e in [self.zenoh.router_endpoint, *self.zenoh.connect]]
+        return any(host and host not in ("127.0.0.1", "localhost", "[::1]") for host in hosts)
 
     @property
     def tls(self) -> bool:
