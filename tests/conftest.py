@@ -8,9 +8,9 @@ tests/experiments/  the long tier (`make test-long`): the papers' experiments in
 
 Each test gets its tier's marker. The tests marked `realtime` (a team of
 processes that must keep real time: late replies, start-up within a bound,
-stopping within 5 s) are the ones `make test` runs one at a time at normal
-priority, beside everything else at low priority; under pytest-xdist they
-share one worker (an xdist group), so two of them never share the cores.
+stopping within 5 s) share one pytest-xdist worker (an xdist group), so two
+of them never run at once; `make test` runs the process tests in a step of
+their own, after the computing ones.
 """
 
 import os
