@@ -83,7 +83,7 @@ def provision(run_dir: Path, robots: list[str], tls_host: str | None = None,
     elif tls_host is not None:
         tls_certificates(folder, tls_host)
     # last, so that its presence says the folder is whole; a copy on another host says which run it opens
-    (folder / RUN_FILE).write_text(run_dir.name + "\n")
+    _write_private(folder / RUN_FILE, run_dir.name + "\n")
     return folder
 
 

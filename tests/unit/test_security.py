@@ -23,7 +23,7 @@ def test_credentials_are_private_per_identity_and_gone_at_the_end(tmp_path):
     assert stat.S_IMODE(folder.stat().st_mode) == 0o700
     files = sorted(p.name for p in folder.iterdir())
     assert files == sorted(["agent-r1.json", "agent-r2.json", "world.json", "monitor.json", "operator.json",
-                            "router.json", "users.txt"])
+                            "router.json", "users.txt", "run_id"])
     assert all(stat.S_IMODE(p.stat().st_mode) == 0o600 for p in folder.iterdir())
     users = dict(line.split(":", 1) for line in (folder / "users.txt").read_text().splitlines())
     world = security.credentials(tmp_path, "world")
