@@ -130,7 +130,13 @@ class AgentProcess:
         self.robot.on_roster(msg.body["version"], slots_from_body(msg.body))
         if self.robot.node.slot != before:
             if before >= 0 and self.robot.node.slot < 0:  # the world took it out (lost, say after a long stall)
-                return "no longer in the world's roster"
+                if not self.cfg.run.readmit_lost:
+                    return "no longer in the world's roster"
+                # its next waypoint tells the world it is heard again; the world takes it back (its launcher
+                # then starts a new process for it) or says remove
+                log(self.name, f"t={msg.t_s:.2f}s taken out of the world's roster: waiting to be taken back "
+                               "(run.readmit_lost)")
+                return None
             log(self.name, f"t={msg.t_s:.2f}s slot {self.robot.node.slot} of {self.cfg.n_slots}")
         return None
 

@@ -37,6 +37,7 @@ ROSTER_RATE_HZ = 1.0  # the slot table is republished this often, and on every c
 LOCKSTEP_TIMEOUT_S = 5.0  # with lockstep, the longest the world waits for a robot's reply [s wall]
 VEHICLE_NOTE_S = 5.0  # while waiting for vehicles, how often the log says so [s wall]
 LINK_CHECK_S = 0.05  # how often the world asks its session whether it reaches the router [s wall]
+STALLED_S = 0.5  # a gap this long between the world's own checks: it was held up itself [s wall]
 
 
 class WorldProcess:
@@ -67,6 +68,8 @@ class WorldProcess:
         self.monitor_up = False
         self.digest = cfg.digest()
         self.lost: dict[str, int] = {}  # robots taken out as lost -> the incarnation whose token went
+        self.heard: dict[str, tuple[float, float]] = {}  # robot -> (its last reply, its longest gap) [s monotonic]
+        self.last_check = time.monotonic()
         self.roster_sent = -1
         self.overruns = 0
 
@@ -99,7 +102,7 @@ class WorldProcess:
                 del self.lost[name]
                 log(NAME, f"t={self.side.t_s:.2f}s {name}'s agent is heard again after it was taken out as lost: "
                           "taking it back (run.readmit_lost)")
-                self.notify(self.side.readmit(name))
+                self.readmit(name)
             self.publish_roster(force=True)  # a joining agent learns its slot at once
         elif role == "agent":
             self.alive.discard(name)
@@ -123,8 +126,13 @@ class WorldProcess:
             elif self.connected_since is None:
                 self.connected_since = now
                 log(NAME, f"t={self.side.t_s:.2f}s the router is back")
+        if now - self.last_check > STALLED_S:  # this process was held up itself: nobody's silence counts
+            self.connected_since = now if self.connected_since is not None else None
+        self.last_check = now
         if self.connected_since is None:
             return
+        if self.side.mode == "clock":  # a stepped world's robots reply to its readings: their silence is its own
+            self.check_silence(now)
         for name, (incarnation, since) in list(self.gone.items()):
             joined = self.side.roster.joined_of(name) if self.side.roster is not None else 0
             if name in self.alive or joined not in (None, incarnation):
@@ -134,9 +142,50 @@ class WorldProcess:
                 self.lost[name] = incarnation
                 self.leave(name, "lost")
 
+    def check_silence(self, now: float) -> None:
+        """Take out each robot whose agent has sent no reply for the lease,
+        the grace and a second (or three of its longest gaps between
+        replies, where longer) while the world reached its router and ran,
+        though its token stays: a router that
+        lost the link to another host's router does not always take that
+        host's tokens away (Zenoh 1.10, docs/notes.md), and a robot that
+        cannot be heard must not stay in the world as if it were there."""
+        assert self.connected_since is not None
+        bound_base = self.cfg.zenoh.lease_ms / 1000 + LOSS_GRACE_S + 1.0
+        for name, (last, longest) in list(self.heard.items()):
+            if name not in self.side.robots:
+                del self.heard[name]
+                continue
+            silent = now - max(last, self.connected_since)
+            if silent >= max(bound_base, 3 * longest):
+                del self.heard[name]
+                self.gone.pop(name, None)
+                joined = self.side.roster.joined_of(name) if self.side.roster is not None else None
+                self.lost[name] = joined or 0
+                log(NAME, f"t={self.side.t_s:.2f}s {name}'s agent has sent nothing for {silent:.1f} s, though its "
+                          "token stays: taking it out as lost", logging.WARNING)
+                self.leave(name, "lost")
+
+    def readmit(self, robot: str) -> None:
+        """A lost robot's agent heard again: back in, or (refused) told to go, so it does not wait for ever."""
+        notices = self.side.readmit(robot)
+        self.notify(notices)
+        if notices and notices[0].action == "refused":
+            self.pub["ctl"].put(wire.encode("ctl", NAME, self.side.t_s, action="remove", robot=robot, args=[]))
+
     def on_reply(self, key: str, msg: wire.Message) -> None:
-        if key.rsplit("/", 1)[-1] == msg.src:  # a robot answers for itself only
+        if key.rsplit("/", 1)[-1] != msg.src:  # a robot answers for itself only
+            return
+        now = time.monotonic()
+        last, longest = self.heard.get(msg.src, (now, 0.0))
+        if msg.src in self.side.robots:
+            self.heard[msg.src] = (now, max(longest, now - last))
             self.side.on_reply(msg.src, msg.body)
+        elif msg.src in self.lost and self.cfg.run.readmit_lost and msg.src not in self.side.joining:
+            del self.lost[msg.src]  # a robot taken out for its silence, heard again
+            log(NAME, f"t={self.side.t_s:.2f}s {msg.src}'s agent is heard again after it was taken out as lost: "
+                      "taking it back (run.readmit_lost)")
+            self.readmit(msg.src)
 
     def on_ctl(self, msg: wire.Message) -> None:
         """A request from outside (`camnet inject`): checked against the

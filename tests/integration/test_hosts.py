@@ -12,8 +12,8 @@ and password (the routers admit only those) and its certificate authority
 settings given in a file pass through, and that nothing listens
 beyond loopback but w's router, and that every link decision an agent
 made on its host is the one the run's seed gives (mesh.link_log), as it
-would be on one host. The run is the indoor coverage scenario; b's cable
-is pulled once the team has converged, and put back later.
+would be on one host. The run is the indoor coverage scenario at x4; b's
+cable is pulled once the team has converged, and put back later.
 """
 
 from __future__ import annotations
@@ -26,11 +26,13 @@ import sys
 from pathlib import Path
 
 import pytest
-from helpers import wait_until
+from exact_coverage import exact_H
+from helpers import stage_positions, wait_until
 from netns import Hosts, unavailable
 
 from camnet import registry
 from camnet.mesh.links import LinkEmulator
+from camnet.runtime.bus import LOSS_GRACE_S
 from camnet.runtime.runfolder import read_events, read_metrics
 from camnet.runtime.security import tls_certificates
 
@@ -40,10 +42,12 @@ from camnet.runtime.security import tls_certificates
 pytestmark = pytest.mark.xdist_group("hosts")
 
 PORT = 7447  # each host is a namespace of its own: nothing else listens there
-DURATION_S = 64.0  # world seconds, at time scale 2
+TIME_SCALE = 4.0  # world seconds per wall second: 16 s of wall for the run (three robots at 4 Hz frames: light)
+DURATION_S = 64.0  # world seconds
 CUT_AT_S = 24.0  # world time b's cable is pulled: the team has settled by then (the indoor stage 1 converges in
 # about 20 s of world time)
-CUT_FOR_S = 20.0  # world seconds b stays cut off: r3 is out about 5 s after the cut, its slot free 2 s later
+CUT_FOR_S = 24.0  # world seconds b stays cut off: r3 is out about 2.6 s of wall (10 s of world) after the cut,
+# its slot free 2 s of world later, and the two left re-cover
 
 
 NO_CREDENTIALS = """
@@ -97,6 +101,7 @@ def test_a_team_across_three_hosts_converges_drops_a_cut_off_host_and_takes_it_b
         tls_certificates(certificates, hosts.address("w"))  # the team's CA, and w's router's certificate
         w_router = f"tls/{hosts.address('w')}:{PORT}"
         common = ["configs/indoor_coverage.toml", "--duration", str(DURATION_S), "--set", "events=[]",
+                  "--set", f"run.time_scale={TIME_SCALE}",
                   "--set", "mesh.link_log=true"]
         parts = {"w": ["--only", "router,world,monitor", "--set", f"zenoh.router_endpoint={w_router}"],
                  "a": ["--only", "router,r1,r2", "--set", f"zenoh.router_endpoint=tcp/127.0.0.1:{PORT}",
@@ -136,7 +141,7 @@ def test_a_team_across_three_hosts_converges_drops_a_cut_off_host_and_takes_it_b
             hosts.set_link("b", up=True)
             t_restore = _world_time(w_dir)
             back = wait_until(lambda: _events(w_dir, "added", "r3"), 30, "r3 taken back")[0]
-            rcs = {host: proc.wait(timeout=DURATION_S / 2 + 60) for host, proc in procs.items()}
+            rcs = {host: proc.wait(timeout=DURATION_S / TIME_SCALE + 60) for host, proc in procs.items()}
         except BaseException:
             for host in procs:
                 print(f"--- host {host} ---\n{out(host)[-4000:]}")
@@ -161,18 +166,30 @@ def test_a_team_across_three_hosts_converges_drops_a_cut_off_host_and_takes_it_b
     # converged as on one host: stage 1 (three robots) lowers H as `make demo`'s does (0.70 of its start)
     stage1 = H(0.0, t_cut)
     assert stage1[-1] < 0.75 * stage1[0], stage1[::10]
-    # the cut: r3 is taken out as lost within the lease and the grace (and a margin for the world's tick)
+    # the cut: r3 is taken out as lost once its agent has been silent the lease, the grace and a second (the
+    # world's silence bound: the w router keeps the token of a robot behind a cut peer router), plus one of its
+    # 1 Hz waypoints and a second of margin for the world's tick and the cut's time read from the metrics
     assert left["detail"] == "lost"
     drop_s = left["t_s"] - t_cut
-    assert drop_s <= (cfg.zenoh.lease_ms / 1000 + 1.5 + 1.5) * scale, drop_s
+    assert drop_s <= (cfg.zenoh.lease_ms / 1000 + LOSS_GRACE_S + 1.0 + 1.0 + 1.0) * scale, drop_s
     # r1 and r2 let r3 go within the staleness bound of their last frame from it: held before, not after
     for observer in ("r1", "r2"):
         during = [t for t in held(observer, "r3") if t_cut < t < t_restore]
         assert held(observer, "r3")[0] < t_cut and during, observer
         assert max(during) <= t_cut + cut_early + staleness + 2 * frame, (observer, max(during) - t_cut)
-    # the rest re-cover: H jumps as r3 leaves, then falls with two robots
-    without = H(left["t_s"] + 1.0, t_restore)
-    assert without[0] > stage1[-1] and without[-1] < without[0], (stage1[-1], without[::10])
+    # the rest re-cover: from the cut (r3's entries stale in their tables 2 s later) the two move into its part,
+    # which lowers the H of the two alone, an exact computation from their recorded positions (tests/exact_coverage)
+    (poly,) = cfg.world.environment.polygons
+    cam = cfg.camera
+
+    def H_of_two(t_s: float) -> float:
+        at = stage_positions(rows, t_s)
+        return exact_H([at["r1"], at["r2"]], poly.vertices, poly.phi, a=cam.a, b=cam.b_m,
+                       half_angle_rad=math.radians(cam.half_angle_deg), w=cam.w_m2)
+
+    without = (H_of_two(t_cut), H_of_two(t_restore))
+    assert without[1] < 0.98 * without[0], without
+    assert H(left["t_s"] + 0.5, left["t_s"] + 1.0)[0] > stage1[-1]  # the world's H rises as r3 leaves it
     # the link back: r3 heard again, taken back where it was, and heard by the others once more
     assert "heard again" in back["detail"]
     rehear_s = back["t_s"] - t_restore
@@ -199,6 +216,7 @@ def test_a_team_across_three_hosts_converges_drops_a_cut_off_host_and_takes_it_b
     assert abs(lost / decisions - loss) < 4 * math.sqrt(loss * (1 - loss) / decisions), (lost, decisions)
     let_go = max(max(t for t in held(o, "r3") if t < t_restore) for o in ("r1", "r2")) - t_cut
     print(f"hosts: stage 1 H {stage1[0]:.4e} -> {stage1[-1]:.4e}; r3 taken out {drop_s / scale:.1f} s wall after "
-          f"the cut; the others' tables let it go {let_go:.2f} s of world after it; H without r3 "
-          f"{without[0]:.4e} -> {without[-1]:.4e}; r3 back {rehear_s / scale:.1f} s wall after the link came back; "
+          f"the cut; the others' tables let it go {let_go:.2f} s of world after it; the two's H "
+          f"{without[0]:.4e} at the cut -> {without[1]:.4e} at the restore; r3 back {rehear_s / scale:.1f} s wall "
+          f"after the link came back; "
           f"{decisions} link decisions as the seed gives them, {lost / decisions:.3f} lost")
