@@ -3,8 +3,8 @@ a world or router stopped for longer than the Zenoh lease takes every
 liveliness token away for a moment, and the world must not take that for
 the team leaving; an agent stopped for less than the lease and the world's
 grace stays; one stopped for longer is taken out ("lost"), and when it
-resumes it sees itself gone from the roster and exits cleanly instead of
-running on as a ghost; an agent that resumes sends no frame after its slot
+resumes it is taken back where it was, in a new process (run.readmit_lost),
+instead of running on as a ghost; an agent that resumes sends no frame after its slot
 (it drops the clock beacons that waited while it was stopped) and counts
 the slots it missed. One `camnet up` run, about 45 s."""
 
@@ -95,7 +95,7 @@ def test_stalls_of_the_world_the_router_and_agents(start):
         wait_until(lambda: sum(at > resumed for at, _, _ in watch.frames) > 10, 15, "r3's frames after its stall")
     finally:
         watch.close()
-    stall(pids["agent-r2"], lease_s + LOSS_GRACE_S + 2.0)  # past it: taken out, and exits when it resumes
+    stall(pids["agent-r2"], lease_s + LOSS_GRACE_S + 2.0)  # past it: taken out, and back when heard again
     assert run.finish(timeout_s=90) == 0, run.output
 
     after = [(frame, late) for at, frame, late in watch.frames if at > resumed]
@@ -108,14 +108,17 @@ def test_stalls_of_the_world_the_router_and_agents(start):
 
     left = left_times(run.run_dir)
     assert list(left) == ["r2"], (left, run.output)
-    n_robots = [(t, v) for t, src, name, v in read_metrics(run.run_dir) if src == "world" and name == "n_robots"]
-    assert all(v == 3 for t, v in n_robots if t < left["r2"]) and n_robots[-1][1] == 2, n_robots
-    assert tokens_back() >= 4, world_log.read_text()  # r1-r3 after a stall, r3 alone
-    r2_log = (run.run_dir / "logs" / "agent-r2.log").read_text()
-    assert "exiting (no longer in the world's roster)" in r2_log, r2_log
-    assert "agent-r2 (pid" not in run.output  # an exit the launcher does not report as a crash
     assert "r2 left (lost)" in run.output
-    exits = {e["robot"]: e["t_s"] for e in read_events(run.run_dir) if e["action"] == "exit"}
-    assert exits.get("r2") is not None and exits["r2"] < 60, exits  # gone long before the end of the clock
+    # run.readmit_lost (the default): r2's agent heard again as it resumes, r2 taken back where it was, in a
+    # new agent process its launcher starts (the old one stopped, not reported as a crash)
+    back = [e for e in read_events(run.run_dir) if e["source"] == "world" and e["action"] == "added"
+            and e["robot"] == "r2"]
+    assert back and back[0]["t_s"] > left["r2"] and "heard again" in back[0]["detail"], back
+    n_robots = [(t, v) for t, src, name, v in read_metrics(run.run_dir) if src == "world" and name == "n_robots"]
+    assert all(v == 3 for t, v in n_robots if t < left["r2"]) and n_robots[-1][1] == 3, n_robots
+    assert any(v == 2 for t, v in n_robots if left["r2"] <= t < back[0]["t_s"]), n_robots
+    assert tokens_back() >= 4, world_log.read_text()  # r1-r3 after a stall, r3 alone
+    assert "r2 joined: agent process pid" in run.output
+    assert "agent-r2 (pid" not in run.output  # an exit the launcher does not report as a crash
     stages = json.loads((run.run_dir / "summary.json").read_text())["stages"]
     assert stages[0]["H_end"] < 0.75 * stages[0]["H_start"], stages  # the team covered through the stalls
