@@ -19,10 +19,19 @@ import os
 import shutil
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import IO
 
+_NO_CREDENTIALS = """
+import sys, zenoh
+from camnet.runtime.bus import session_config
+try:
+    zenoh.open(session_config(mode="client", endpoint="{endpoint}", connect_timeout_ms=1500))
+except zenoh.ZError:
+    sys.exit(3)
+"""
 PREFIX = "camnet-t"  # namespaces camnet-t<pid>-<host>; the bridge's is camnet-t<pid>-br
 SUBNET = "10.77.0"
 
@@ -150,6 +159,11 @@ class Hosts:
         """`cmd` inside `host` to its end."""
         return subprocess.run(["ip", "netns", "exec", self.ns(host), *cmd], capture_output=True, text=True,
                               timeout=timeout_s)
+
+    def refuses_without_credentials(self, host: str, endpoint: str) -> subprocess.CompletedProcess[str]:
+        """A Zenoh client inside `host` with no credentials opens `endpoint`:
+        its return code is 3 where the router refused it."""
+        return self.run(host, [sys.executable, "-c", _NO_CREDENTIALS.format(endpoint=endpoint)])
 
     def set_link(self, host: str, up: bool) -> None:
         """`host`'s cable to the bridge in (up) or out: its side of the veth on the bridge, up or down."""

@@ -20,16 +20,6 @@ from camnet.runtime.runfolder import read_metrics
 
 pytestmark = pytest.mark.realtime
 
-NO_CREDENTIALS = """
-import sys, zenoh
-from camnet.runtime.bus import session_config
-try:
-    zenoh.open(session_config(mode="client", endpoint="{endpoint}", connect_timeout_ms=1500))
-except zenoh.ZError:
-    sys.exit(3)
-"""
-
-
 def test_a_secured_run_across_two_hosts_with_a_copy_of_its_secrets(tmp_path):
     reason = unavailable()
     if reason:
@@ -50,8 +40,7 @@ def test_a_secured_run_across_two_hosts_with_a_copy_of_its_secrets(tmp_path):
             a = hosts.popen("a", [sys.executable, "-m", "camnet", "up", *common, "--only", "r1,r2,r3",
                                   "--secrets", str(copy), "--runs-dir", str(tmp_path / "a")], log)
         try:
-            probe = hosts.run("a", [sys.executable, "-c", NO_CREDENTIALS.format(
-                endpoint=router.replace("tcp/", "tls/"))])
+            probe = hosts.refuses_without_credentials("a", router.replace("tcp/", "tls/"))
             assert probe.returncode == 3, probe.stdout + probe.stderr
             rcs = (w.wait(timeout=90), a.wait(timeout=90))
         except BaseException:

@@ -50,16 +50,6 @@ CUT_FOR_S = 24.0  # world seconds b stays cut off: r3 is out about 2.6 s of wall
 # its slot free 2 s of world later, and the two left re-cover
 
 
-NO_CREDENTIALS = """
-import sys, zenoh
-from camnet.runtime.bus import session_config
-try:
-    zenoh.open(session_config(mode="client", endpoint="{endpoint}", connect_timeout_ms=1500))
-except zenoh.ZError:
-    sys.exit(3)
-"""
-
-
 def _run_dirs(root: Path) -> list[Path]:
     return [p for p in root.glob("*") if (p / "run.json").exists()] if root.exists() else []
 
@@ -130,7 +120,7 @@ def test_a_team_across_three_hosts_converges_drops_a_cut_off_host_and_takes_it_b
             for host in ("a", "b"):
                 assert all(a.startswith("127.") for a in hosts.listening(host)), (host, hosts.listening(host))
             # a's router admits only the team's user: a client without the file's credentials is refused
-            probe = hosts.run("a", [sys.executable, "-c", NO_CREDENTIALS.format(endpoint=f"tcp/127.0.0.1:{PORT}")])
+            probe = hosts.refuses_without_credentials("a", f"tcp/127.0.0.1:{PORT}")
             assert probe.returncode == 3, probe.stdout + probe.stderr
 
             wait_until(lambda: _world_time(w_dir) >= CUT_AT_S, 60, f"world time {CUT_AT_S} s")
