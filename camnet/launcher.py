@@ -695,7 +695,7 @@ class Supervisor:
         if msg.src != "world":
             return
         b = msg.body
-        if b["action"] in ("left", "added", "refused", "waiting", "vehicle"):  # vehicles: each phase, mode, arming
+        if b["action"] in ("left", "added", "refused", "waiting", "absent", "vehicle"):  # vehicles: each phase...
             if b["action"] == "vehicle":
                 self.status.on_vehicle(b["robot"], b["detail"])
             say(f"t = {msg.t_s:6.1f} s   {b['robot']} {b['action']} ({b['detail']})",

@@ -313,6 +313,9 @@ class WorldProcess:
         if missing:
             log(NAME, f"starting without {sorted(missing)} (not alive after {self.start_timeout_s:.0f} s)",
                 logging.WARNING)
+            for robot in sorted(missing):  # the terminal's too: a host that starts late is a common cause
+                self.event("absent", robot, f"its agent is not up after {self.start_timeout_s:.0f} s: the clock "
+                                            "starts without it, and it takes its slot when it comes")
 
     def wait_until_ready(self) -> None:
         """Until the world side may start its clock (its vehicles fly), at
