@@ -196,6 +196,9 @@ def test_robots_join_while_running(start):
     full = run.inject("add", "r6", "--at", "1,1,0.6", timeout_s=20)  # the run's refusal, as the command's answer
     assert full.returncode == 1 and "refused add r6: no free TDMA slot: all 4 have owners" in full.stderr, full
     run.wait_for(lambda: world_event("refused", "r6"), 10, "r6 to be refused (every slot taken)")
+    # r5's first process transmits before it is removed (the checks above can take less than its first frames)
+    run.wait_for(lambda: max((v for _, src, name, v in read_metrics(run.run_dir)
+                              if src == "r5" and name == "frames_sent"), default=0) > 10, 20, "r5's frames")
     first_r5 = run.info()["pids"]["agent-r5"]
     inject(run, "remove", "r5")
     run.wait_for(lambda: world_event("left", "r5"), 10, "r5 to leave")
