@@ -237,6 +237,7 @@ class WorldProcess:
             request = ""
             log(NAME, f"t={self.side.t_s:.2f}s {n.robot} {n.action}" + (f": {n.detail}" if n.detail else ""))
             if n.action in ("added", "left"):
+                self.heard.pop(n.robot, None)  # a robot back in is judged from its new agent's first waypoint
                 self.publish_roster()
                 if self.side.roster is not None:
                     log(NAME, f"roster v{self.side.roster.version}: {self.side.roster.slots()}", logging.DEBUG)

@@ -73,6 +73,25 @@ def test_a_silent_robot_is_taken_out_within_its_bound_and_back_when_heard(world)
     assert "r3" in world.side.robots and "r3" not in world.lost
 
 
+def test_a_robot_removed_and_added_at_once_is_judged_from_its_new_agents_first_waypoint(world):
+    """The new agent of a robot added again takes a while to start; the old one's last waypoint does not count."""
+    for robot in ("r1", "r2", "r3"):
+        waypoint(world, robot)
+    world.leave("r3", "removed")
+    world.add("r3", ["at=2.0,1.0,1.0"])  # in the same tick: its slot comes free later, and then it is in
+    for _ in range(int(2 * world.cfg.mesh.staleness_s / world.side.dt_s) + 2):
+        world.publish(world.side.observe())
+        world.side.advance()
+    assert "r3" in world.side.robots
+    start = time.monotonic()
+    while time.monotonic() - start < world.cfg.zenoh.lease_ms / 1000 + LOSS_GRACE_S + 1.5:  # its agent starting
+        for robot in ("r1", "r2"):
+            waypoint(world, robot)
+        world.check_losses()
+        time.sleep(0.05)
+    assert "r3" in world.side.robots, "r3 taken out for the silence of the agent it had before"
+
+
 def test_the_worlds_own_stall_is_nobodys_silence(world):
     for robot in ("r1", "r2", "r3"):
         waypoint(world, robot)
