@@ -524,6 +524,10 @@ def up(cfg: Team, *, runs_root: Path = Path("runs"), viewer: bool = False, web_p
     (a part without the world joins the run, `run_id` or the one its router
     reaches; a secured run's, the one whose `secrets` were copied here)."""
     placement = Placement.parse(only)
+    strangers = sorted((placement.robots or set()) - set(cfg.credentialed_ids))
+    if strangers:
+        say(f"--only names {', '.join(strangers)}, not in this config's team (its roster, [[events]] adds, "
+            "security.spare_ids): an agent runs for it only if it is added during the run", logging.WARNING)
     if not placement.router and not cfg.zenoh.router_endpoint:
         raise ValueError("--only without router: set zenoh.router_endpoint to the router this host's processes "
                          "reach (another host's, or one of this host's own), e.g. --set "
@@ -676,7 +680,7 @@ class Supervisor:
 
     def on_ctl(self, msg: wire.Message) -> None:
         action, robot = msg.body["action"], msg.body["robot"]
-        if action in ("kill", "freeze"):
+        if action in ("kill", "freeze") and self.launcher.placement.owns(robot):  # its own host's to answer
             done, what = self.launcher.signal_robot(robot, action)
             say(f"{action} {robot}: {what}" if done else f"{action} {robot} refused: {what}", NOTE)
             self.publish_event(action if done else "refused", robot, what, msg.body["request"])

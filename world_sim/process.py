@@ -68,7 +68,8 @@ class WorldProcess:
         self.monitor_up = False
         self.digest = cfg.digest()
         self.lost: dict[str, int] = {}  # robots taken out as lost -> the incarnation whose token went
-        self.heard: dict[str, tuple[float, float]] = {}  # robot -> (its last reply, its longest gap) [s monotonic]
+        self.heard: dict[str, tuple[float, float, int]] = {}  # robot -> its last reply [s monotonic], longest gap
+        # [s], replies so far
         self.last_check = time.monotonic()
         self.roster_sent = -1
         self.overruns = 0
@@ -98,7 +99,7 @@ class WorldProcess:
                 del self.gone[name]
                 log(NAME, f"t={self.side.t_s:.2f}s {name}'s agent is back after "
                           f"{time.monotonic() - back[1]:.1f} s (its token came back): it stays")
-            elif self.lost.get(name) == incarnation and self.cfg.run.readmit_lost:
+            elif self.lost.get(name) == incarnation and self.cfg.run.readmit_lost and self.out_of_world(name):
                 del self.lost[name]
                 log(NAME, f"t={self.side.t_s:.2f}s {name}'s agent is heard again after it was taken out as lost: "
                           "taking it back (run.readmit_lost)")
@@ -126,7 +127,8 @@ class WorldProcess:
             elif self.connected_since is None:
                 self.connected_since = now
                 log(NAME, f"t={self.side.t_s:.2f}s the router is back")
-        if now - self.last_check > STALLED_S:  # this process was held up itself: nobody's silence counts
+        if now - self.last_check > STALLED_S + self.side.dt_s / self.cfg.run.time_scale:  # held up itself (more
+            # than a tick's sleep): nobody's silence counts
             self.connected_since = now if self.connected_since is not None else None
         self.last_check = now
         if self.connected_since is None:
@@ -152,9 +154,11 @@ class WorldProcess:
         cannot be heard must not stay in the world as if it were there."""
         assert self.connected_since is not None
         bound_base = self.cfg.zenoh.lease_ms / 1000 + LOSS_GRACE_S + 1.0
-        for name, (last, longest) in list(self.heard.items()):
+        for name, (last, longest, replies) in list(self.heard.items()):
             if name not in self.side.robots:
                 del self.heard[name]
+                continue
+            if replies < 3:  # its pace is not known yet (a slow time scale spaces waypoints seconds apart)
                 continue
             silent = now - max(last, self.connected_since)
             if silent >= max(bound_base, 3 * longest):
@@ -166,22 +170,25 @@ class WorldProcess:
                           "token stays: taking it out as lost", logging.WARNING)
                 self.leave(name, "lost")
 
+    def out_of_world(self, robot: str) -> bool:
+        return robot not in self.side.robots and robot not in self.side.joining
+
     def readmit(self, robot: str) -> None:
         """A lost robot's agent heard again: back in, or (refused) told to go, so it does not wait for ever."""
         notices = self.side.readmit(robot)
         self.notify(notices)
-        if notices and notices[0].action == "refused":
+        if notices and notices[0].action == "refused" and self.out_of_world(robot):
             self.pub["ctl"].put(wire.encode("ctl", NAME, self.side.t_s, action="remove", robot=robot, args=[]))
 
     def on_reply(self, key: str, msg: wire.Message) -> None:
         if key.rsplit("/", 1)[-1] != msg.src:  # a robot answers for itself only
             return
         now = time.monotonic()
-        last, longest = self.heard.get(msg.src, (now, 0.0))
+        last, longest, replies = self.heard.get(msg.src, (now, 0.0, 0))
         if msg.src in self.side.robots:
-            self.heard[msg.src] = (now, max(longest, now - last))
+            self.heard[msg.src] = (now, max(longest, now - last), replies + 1)
             self.side.on_reply(msg.src, msg.body)
-        elif msg.src in self.lost and self.cfg.run.readmit_lost and msg.src not in self.side.joining:
+        elif msg.src in self.lost and self.cfg.run.readmit_lost and self.out_of_world(msg.src):
             del self.lost[msg.src]  # a robot taken out for its silence, heard again
             log(NAME, f"t={self.side.t_s:.2f}s {msg.src}'s agent is heard again after it was taken out as lost: "
                       "taking it back (run.readmit_lost)")
@@ -201,12 +208,15 @@ class WorldProcess:
         try:
             self.cfg.check_request(action, robot, args)
             if action != "add":
-                known = self.side.robots + (self.side.joining if action == "remove" else [])
+                known = self.side.robots + (self.side.joining + list(self.lost) if action == "remove" else [])
                 self.cfg.check_request_robots(action, robot, args, known)
         except ValueError as err:
             self.answer(request, "refused", robot, str(err))
             return
-        if action == "remove":
+        if action == "remove" and robot in self.lost and self.out_of_world(robot):
+            del self.lost[robot]  # out already: it is not taken back when heard again
+            self.answer(request, "accepted", robot, f"{robot} is out already (lost): it will not be taken back")
+        elif action == "remove":
             self.notify(self.side.remove(robot, "removed"), request)
         elif action == "add":
             self.notify(self.side.add(robot, args), request)
@@ -238,6 +248,8 @@ class WorldProcess:
             log(NAME, f"t={self.side.t_s:.2f}s {n.robot} {n.action}" + (f": {n.detail}" if n.detail else ""))
             if n.action in ("added", "left"):
                 self.heard.pop(n.robot, None)  # a robot back in is judged from its new agent's first waypoint
+                if n.action == "added" or n.detail != "lost":
+                    self.lost.pop(n.robot, None)  # back in, or out for another reason: no readmission of it
                 self.publish_roster()
                 if self.side.roster is not None:
                     log(NAME, f"roster v{self.side.roster.version}: {self.side.roster.slots()}", logging.DEBUG)
@@ -246,6 +258,8 @@ class WorldProcess:
 
     def leave(self, robot: str, why: str) -> None:
         self.notify(self.side.remove(robot, why))
+        if why != "lost":  # (a vehicle that failed, one not ready): its agent would wait to be taken back
+            self.pub["ctl"].put(wire.encode("ctl", NAME, self.side.t_s, action="remove", robot=robot, args=[]))
 
     def add(self, robot: str, args: list[str]) -> None:
         self.notify(self.side.add(robot, args))

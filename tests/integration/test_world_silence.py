@@ -99,3 +99,21 @@ def test_the_worlds_own_stall_is_nobodys_silence(world):
     time.sleep(world.cfg.zenoh.lease_ms / 1000 + LOSS_GRACE_S + 1.5)  # the world itself held up (no checks)
     world.check_losses()
     assert world.side.robots == ["r1", "r2", "r3"]
+
+
+def test_a_lost_robot_removed_by_request_is_not_taken_back_when_heard(world):
+    for _ in range(5):
+        for robot in ("r1", "r2", "r3"):
+            waypoint(world, robot)
+        time.sleep(0.05)
+    world.lost["r3"] = 0  # as its silence or its token would have it ...
+    world.leave("r3", "lost")
+    assert world.side.robots == ["r1", "r2"] and "r3" in world.lost
+    request = wire.Message("ctl", "operator", world.side.t_s, {"action": "remove", "robot": "r3", "args": [],
+                                                                 "request": "req1"})
+    world.on_ctl(request)  # ... and then the operator removes it: it stays out
+    assert "r3" not in world.lost
+    waypoint(world, "r3")  # its agent heard again (the link back)
+    assert world.side.robots == ["r1", "r2"]
+    world.add("r3", ["at=2.0,1.0,1.0"])  # an add brings it back, and clears nothing it should not
+    assert "r3" not in world.lost
