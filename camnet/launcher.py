@@ -495,13 +495,14 @@ def find_run(session: zenoh.Session, endpoint: str, run_id: str, stop: threading
 def check_config(session: zenoh.Session, cfg: Team, run_id: str, stop: threading.Event) -> None:
     """Refuse to join a run whose world has another config (its roster
     carries the digest of everything but [zenoh] and [security])."""
-    got: queue.Queue[bytes] = queue.Queue()
-    sub = session.declare_subscriber(Keys(run_id).roster, lambda sample: got.put(sample.payload.to_bytes()))
+    drops = wire.DropCounter()
+    inbox = Inbox(drops)
+    sub = subscribe_into(session, Keys(run_id).roster, inbox, "roster")
     try:
         deadline = time.monotonic() + 5.0
         while not stop.is_set() and time.monotonic() < deadline:
             try:
-                msg = wire.decode(got.get(timeout=0.5), wire.DropCounter(), expect="roster")
+                msg = wire.decode(inbox.get(timeout=0.5)[2], drops, expect="roster")
             except queue.Empty:
                 continue
             if msg is None or msg.src != "world":

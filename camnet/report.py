@@ -36,10 +36,15 @@ def report(cfg: Team, run_dir: Path, ended: dict[str, Any] | None = None) -> dic
               + "   (native viewer with a display, else the web viewer on 127.0.0.1)")
     else:
         print("recording: none (the run stopped before its monitor recorded anything)")
+    print_folder(run_dir)
+    return summary
+
+
+def print_folder(run_dir: Path) -> None:
+    """The run folder, and what is in it (only what was written)."""
     written = [n for n in ("config.toml", "events.jsonl", "metrics.csv", "summary.json", "logs/")
                if (run_dir / n).exists()]
     print(f"run folder: {run_dir}/  ({', '.join(written)})")
-    return summary
 
 
 def part_report(run_dir: Path, run_id: str, part: str, ended: dict[str, Any]) -> dict[str, Any]:
@@ -59,6 +64,5 @@ def part_report(run_dir: Path, run_id: str, part: str, ended: dict[str, Any]) ->
     if ended.get("status") != "completed":
         print(f"ended:     {ended['status']} at t = {float(ended.get('t_s', 0.0)):.1f} s ({ended['detail']})")
     print("the run's figures, recording and metrics: in the run folder on the monitor's host")
-    written = [n for n in ("config.toml", "events.jsonl", "summary.json", "logs/") if (run_dir / n).exists()]
-    print(f"run folder: {run_dir}/  ({', '.join(written)})")
+    print_folder(run_dir)
     return summary

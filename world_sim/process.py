@@ -99,11 +99,8 @@ class WorldProcess:
                 del self.gone[name]
                 log(NAME, f"t={self.side.t_s:.2f}s {name}'s agent is back after "
                           f"{time.monotonic() - back[1]:.1f} s (its token came back): it stays")
-            elif self.lost.get(name) == incarnation and self.cfg.run.readmit_lost and self.out_of_world(name):
-                del self.lost[name]
-                log(NAME, f"t={self.side.t_s:.2f}s {name}'s agent is heard again after it was taken out as lost: "
-                          "taking it back (run.readmit_lost)")
-                self.readmit(name)
+            elif self.lost.get(name) == incarnation:
+                self.heard_again(name)
             self.publish_roster(force=True)  # a joining agent learns its slot at once
         elif role == "agent":
             self.alive.discard(name)
@@ -173,12 +170,22 @@ class WorldProcess:
     def out_of_world(self, robot: str) -> bool:
         return robot not in self.side.robots and robot not in self.side.joining
 
-    def readmit(self, robot: str) -> None:
-        """A lost robot's agent heard again: back in, or (refused) told to go, so it does not wait for ever."""
+    def heard_again(self, robot: str) -> None:
+        """A lost robot's agent heard again (its token, or a waypoint): back in
+        (run.readmit_lost), or (refused) told to go, so it does not wait for ever."""
+        if not self.cfg.run.readmit_lost or not self.out_of_world(robot):
+            return
+        del self.lost[robot]
+        log(NAME, f"t={self.side.t_s:.2f}s {robot}'s agent is heard again after it was taken out as lost: "
+                  "taking it back (run.readmit_lost)")
         notices = self.side.readmit(robot)
         self.notify(notices)
         if notices and notices[0].action == "refused" and self.out_of_world(robot):
-            self.pub["ctl"].put(wire.encode("ctl", NAME, self.side.t_s, action="remove", robot=robot, args=[]))
+            self.tell_to_go(robot)
+
+    def tell_to_go(self, robot: str) -> None:
+        """A robot out of the world for good: its agent exits on this (it would wait to be taken back)."""
+        self.pub["ctl"].put(wire.encode("ctl", NAME, self.side.t_s, action="remove", robot=robot, args=[]))
 
     def on_reply(self, key: str, msg: wire.Message) -> None:
         if key.rsplit("/", 1)[-1] != msg.src:  # a robot answers for itself only
@@ -188,11 +195,8 @@ class WorldProcess:
         if msg.src in self.side.robots:
             self.heard[msg.src] = (now, max(longest, now - last), replies + 1)
             self.side.on_reply(msg.src, msg.body)
-        elif msg.src in self.lost and self.cfg.run.readmit_lost and self.out_of_world(msg.src):
-            del self.lost[msg.src]  # a robot taken out for its silence, heard again
-            log(NAME, f"t={self.side.t_s:.2f}s {msg.src}'s agent is heard again after it was taken out as lost: "
-                      "taking it back (run.readmit_lost)")
-            self.readmit(msg.src)
+        elif msg.src in self.lost:  # a robot taken out for its silence, heard again
+            self.heard_again(msg.src)
 
     def on_ctl(self, msg: wire.Message) -> None:
         """A request from outside (`camnet inject`): checked against the
@@ -258,8 +262,8 @@ class WorldProcess:
 
     def leave(self, robot: str, why: str) -> None:
         self.notify(self.side.remove(robot, why))
-        if why != "lost":  # (a vehicle that failed, one not ready): its agent would wait to be taken back
-            self.pub["ctl"].put(wire.encode("ctl", NAME, self.side.t_s, action="remove", robot=robot, args=[]))
+        if why not in ("lost", "removed"):  # a vehicle that failed, one not ready (a removal's ctl says it already)
+            self.tell_to_go(robot)
 
     def add(self, robot: str, args: list[str]) -> None:
         self.notify(self.side.add(robot, args))
