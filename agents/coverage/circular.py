@@ -19,6 +19,7 @@ import numpy as np
 import numpy.typing as npt
 
 from camnet.agents.coverage.environment import Environment, SampledQ
+from camnet.agents.coverage.footprints import footprint_sum
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -51,9 +52,23 @@ def _inverse_f(q: FloatArray, states: FloatArray, cam: CircularCamera) -> FloatA
     return np.where(inside, 1.0 / area_per_pixel(states[:, 2], cam)[None, :], 0.0)
 
 
+def inverse_f_sum(q: FloatArray, states: FloatArray, cam: CircularCamera) -> FloatArray:
+    """(m,) sum over j of 1/f(p_j, q), the row sums of `_inverse_f`, camera by
+    camera over the points each FoV can hold (footprints.footprint_sum)."""
+    states = np.asarray(states, float).reshape(-1, 3)
+    radius = states[:, 2] * cam.tan_theta
+    inv_f = 1.0 / area_per_pixel(states[:, 2], cam)
+
+    def column(xs: FloatArray, ys: FloatArray, j: int) -> FloatArray:
+        dx, dy = xs - states[j, 0], ys - states[j, 1]
+        return np.where(np.sqrt(dx * dx + dy * dy) <= radius[j], inv_f[j], 0.0)
+
+    return footprint_sum(q, states[:, :2], radius, column)
+
+
 def area_per_pixel_h(q: FloatArray, states: FloatArray, cam: CircularCamera) -> FloatArray:
     """h_{N_q}(p_1..p_n, q) of (5) at points q (m, 2) for camera states (n, 3)."""
-    return 1.0 / (_inverse_f(q, states, cam).sum(axis=1) + 1.0 / cam.w_m2)
+    return 1.0 / (inverse_f_sum(q, states, cam) + 1.0 / cam.w_m2)
 
 
 def coverage_cost(states: FloatArray, grid: SampledQ, cam: CircularCamera) -> float:
@@ -99,7 +114,7 @@ def coverage_gradient(
     # Boundary integrals of (8) and the first term of (9).
     arc = env.arc_samples(c, radius, arc_spacing_m)
     qb, phib, ds = arc.points, arc.phi, arc.ds
-    h_wo = 1.0 / (_inverse_f(qb, others, cam).sum(axis=1) + 1.0 / cam.w_m2)
+    h_wo = 1.0 / (inverse_f_sum(qb, others, cam) + 1.0 / cam.w_m2)
     h_with = 1.0 / (1.0 / h_wo + 1.0 / f_i)
     weight = (h_with - h_wo) * phib * ds
     if len(qb):
@@ -110,9 +125,11 @@ def coverage_gradient(
     dH_dz = weight.sum() * cam.tan_theta
 
     # Interior integral of (9) over Q ∩ B_i.
-    inside = np.sum((grid.points - c) ** 2, axis=1) <= radius**2
-    qi, phii = grid.points[inside], grid.phi[inside]
-    h_n = 1.0 / (_inverse_f(qi, others, cam).sum(axis=1) + 1.0 / f_i + 1.0 / cam.w_m2)
+    rows = grid.band(c[1] - radius, c[1] + radius)
+    pts = grid.points[rows]
+    inside = np.sum((pts - c) ** 2, axis=1) <= radius**2
+    qi, phii = pts[inside], grid.phi[rows][inside]
+    h_n = 1.0 / (inverse_f_sum(qi, others, cam) + 1.0 / f_i + 1.0 / cam.w_m2)
     dH_dz -= np.sum(2.0 * h_n**2 / (cam.a * (cam.b_m - z) ** 3) * phii) * grid.cell_area_m2
 
     return Gradient(

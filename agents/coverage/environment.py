@@ -12,11 +12,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 import numpy.typing as npt
 import shapely
 from shapely.geometry import LineString, MultiPolygon, Polygon
+
+from camnet.agents.coverage.footprints import band, sorted_by_y
 
 # Points on one footprint circle, and on each of its arcs inside Q, at most: past it the arcs are sampled
 # more coarsely than the spacing asks (only a footprint thousands of times Q's size gets there).
@@ -221,6 +224,18 @@ class SampledQ:
     points: FloatArray
     phi: FloatArray
     cell_area_m2: float
+
+    @cached_property
+    def _ys(self) -> FloatArray | None:
+        """The points' y, where they are sorted by it (a grid's row order), else None."""
+        ys = np.ascontiguousarray(self.points[:, 1])
+        return ys if sorted_by_y(ys) else None
+
+    def band(self, y0: float, y1: float) -> slice:
+        """The points with y in [y0, y1] and perhaps others (all of them, where
+        the points are not sorted by y): where a footprint's points are."""
+        ys = self._ys
+        return slice(None) if ys is None else band(ys, y0, y1)
 
 
 def sample_grid(env: Environment, spacing_m: float) -> SampledQ:

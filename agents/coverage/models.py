@@ -123,11 +123,8 @@ def control_step(
 def covered_fraction(model: CoverageModel, states: FloatArray, grid: SampledQ) -> float:
     """Fraction of Q (weighted by phi) inside at least one field of view."""
     states = np.asarray(states, float).reshape(-1, model.state_dim)
-    if isinstance(model.cam, CircularCamera):
-        seen = circular._inverse_f(grid.points, states, model.cam) > 0
-    elif isinstance(model.cam, RectCamera):
-        seen = rectangular.in_fov(grid.points, states, model.cam)
-    else:
-        seen = sixdof.in_fov(grid.points, states, model.cam)
+    module = circular if isinstance(model.cam, CircularCamera) else \
+        rectangular if isinstance(model.cam, RectCamera) else sixdof
+    seen = module.inverse_f_sum(grid.points, states, model.cam) > 0  # every term is positive inside its FoV
     weight = grid.phi
-    return float(np.sum(weight * seen.any(axis=1)) / np.sum(weight)) if len(weight) else 0.0
+    return float(np.sum(weight * seen) / np.sum(weight)) if len(weight) else 0.0

@@ -24,6 +24,7 @@ import numpy.typing as npt
 
 from camnet.agents.coverage.circular import Gradient
 from camnet.agents.coverage.environment import BoundarySamples, Environment, SampledQ
+from camnet.agents.coverage.footprints import footprint_sum
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -73,10 +74,26 @@ def _inverse_f(q: FloatArray, states: FloatArray, cam: RectCamera) -> FloatArray
     return np.where(in_fov(q, states, cam), 1.0 / f[None, :], 0.0)
 
 
+def inverse_f_sum(q: FloatArray, states: FloatArray, cam: RectCamera) -> FloatArray:
+    """(m,) sum over j of 1/f(p_j, q), the row sums of `_inverse_f`, camera by
+    camera over the points each FoV can hold (footprints.footprint_sum)."""
+    states = np.asarray(states, float).reshape(-1, 4)
+    half = states[:, 2:3] * cam.tan_theta[None, :]  # (n, 2)
+    inv_f = 1.0 / (cam.a * (cam.b_m - states[:, 2]) ** 2)
+    cos, sin = np.cos(states[:, 3]), np.sin(states[:, 3])
+
+    def column(xs: FloatArray, ys: FloatArray, j: int) -> FloatArray:
+        dx, dy = xs - states[j, 0], ys - states[j, 1]
+        inside = (np.abs(cos[j] * dx + sin[j] * dy) <= half[j, 0]) & (np.abs(-sin[j] * dx + cos[j] * dy) <= half[j, 1])
+        return np.where(inside, inv_f[j], 0.0)
+
+    return footprint_sum(q, states[:, :2], np.hypot(half[:, 0], half[:, 1]), column)
+
+
 def coverage_cost(states: FloatArray, grid: SampledQ, cam: RectCamera) -> float:
     """H of (6) for rectangular-FoV cameras, by midpoint quadrature."""
     states = np.asarray(states, float).reshape(-1, 4)
-    h = 1.0 / (_inverse_f(grid.points, states, cam).sum(axis=1) + 1.0 / cam.w_m2)
+    h = 1.0 / (inverse_f_sum(grid.points, states, cam) + 1.0 / cam.w_m2)
     return float(np.sum(h * grid.phi) * grid.cell_area_m2)
 
 
@@ -119,16 +136,19 @@ def coverage_gradient(
         if not len(q):
             continue
         n_boundary += len(q)
-        h_wo = 1.0 / (_inverse_f(q, others, cam).sum(axis=1) + 1.0 / cam.w_m2)
+        h_wo = 1.0 / (inverse_f_sum(q, others, cam) + 1.0 / cam.w_m2)
         h_with = 1.0 / (1.0 / h_wo + 1.0 / f_i)  # i included explicitly on its own boundary
         weight = (h_with - h_wo) * phi * ds
         dH_dc += weight.sum() * (R_T @ n_k)  # (15)
         dH_dz += weight.sum() * float(cam.tan_theta @ np.abs(n_k))  # (16), erratum |n_k|
         dH_dpsi -= float(weight @ ((q - c) @ (R90_T @ n_k)))  # (17), erratum sign
 
-    inside = in_fov(grid.points, own[None, :], cam)[:, 0]
-    qi, phii = grid.points[inside], grid.phi[inside]
-    h_n = 1.0 / (_inverse_f(qi, others, cam).sum(axis=1) + 1.0 / f_i + 1.0 / cam.w_m2)
+    reach = float(np.hypot(*(z * cam.tan_theta)))
+    rows = grid.band(c[1] - reach, c[1] + reach)
+    pts = grid.points[rows]
+    inside = in_fov(pts, own[None, :], cam)[:, 0]
+    qi, phii = pts[inside], grid.phi[rows][inside]
+    h_n = 1.0 / (inverse_f_sum(qi, others, cam) + 1.0 / f_i + 1.0 / cam.w_m2)
     dH_dz -= np.sum(2.0 * h_n**2 / (cam.a * (cam.b_m - z) ** 3) * phii) * grid.cell_area_m2  # (16)
     return Gradient(
         dH_dp=np.array([dH_dc[0], dH_dc[1], dH_dz, dH_dpsi]),

@@ -22,6 +22,7 @@ import numpy.typing as npt
 
 from camnet.agents.coverage.circular import Gradient
 from camnet.agents.coverage.environment import Environment, SampledQ
+from camnet.agents.coverage.footprints import footprint_sum
 from camnet.agents.coverage.rectangular import TwoAngleOptics
 
 FloatArray = npt.NDArray[np.float64]
@@ -119,10 +120,61 @@ def _inverse_f(q: FloatArray, states: FloatArray, cam: PanTiltCamera) -> FloatAr
     return np.where(in_fov(q, states, cam), 1.0 / (cam.a * (cam.b_m - r) ** 2), 0.0)
 
 
+def rotations(angles: FloatArray) -> FloatArray:
+    """R of (21) for each row (psi_r, psi_p, psi_t) of `angles` (n, 3): (n, 3, 3)."""
+    angles = np.asarray(angles, float).reshape(-1, 3)
+    c, s = np.cos(angles), np.sin(angles)
+    one, zero = np.ones(len(angles)), np.zeros(len(angles))
+    Rr = np.stack([np.stack([c[:, 0], s[:, 0], zero], -1), np.stack([-s[:, 0], c[:, 0], zero], -1),
+                   np.stack([zero, zero, one], -1)], 1)
+    Rp = np.stack([np.stack([one, zero, zero], -1), np.stack([zero, c[:, 1], s[:, 1]], -1),
+                   np.stack([zero, -s[:, 1], c[:, 1]], -1)], 1)
+    Rt = np.stack([np.stack([c[:, 2], zero, -s[:, 2]], -1), np.stack([zero, one, zero], -1),
+                   np.stack([s[:, 2], zero, c[:, 2]], -1)], 1)
+    return Rt @ Rp @ Rr @ R_FLIP
+
+
+def reach(states: FloatArray, cam: PanTiltCamera, R: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
+    """A disc holding each camera's trapezoid B_j: about the point below
+    the lens, of radius z tan(alpha + delta), where alpha is the optical
+    axis's angle from the nadir and delta the pyramid's half diagonal (no
+    ray of the pyramid is further than delta from its axis); an infinite
+    radius where alpha + delta reaches the horizon (B_j is not bounded)."""
+    R = rotations(states[:, 3:6]) if R is None else R
+    t1, t2 = np.tan(np.asarray(cam.half_angles_rad, float))
+    delta = math.atan(math.hypot(t1, t2))
+    alpha = np.arccos(np.clip(-R[:, 2, 2], -1.0, 1.0))  # the lens axis in the world is R's last row
+    tilt = alpha + delta
+    bounded = (tilt < math.pi / 2 - 1e-6) & (states[:, 2] > 0.0)
+    radii = np.full(len(states), np.inf)
+    radii[bounded] = states[bounded, 2] * np.tan(tilt[bounded])
+    return np.array(states[:, :2], float), radii
+
+
+def inverse_f_sum(q: FloatArray, states: FloatArray, cam: PanTiltCamera) -> FloatArray:
+    """(m,) sum over j of 1/f(p_j, q), the row sums of `_inverse_f`, camera by
+    camera over the points each FoV can hold (footprints.footprint_sum)."""
+    states = np.asarray(states, float).reshape(-1, 6)
+    R = rotations(states[:, 3:6])
+    frames = np.swapaxes(R, 1, 2) @ cam.face_normals.T  # per camera: world vector -> the four faces' tests
+
+    def column(xs: FloatArray, ys: FloatArray, j: int) -> FloatArray:
+        dx, dy, dz = xs - states[j, 0], ys - states[j, 1], -states[j, 2]
+        F = frames[j]
+        inside = dx * F[0, 0] + dy * F[1, 0] <= -dz * F[2, 0]
+        for k in (1, 2, 3):
+            inside &= dx * F[0, k] + dy * F[1, k] <= -dz * F[2, k]
+        r = np.sqrt(dx * dx + dy * dy + dz * dz)
+        return np.where(inside, 1.0 / (cam.a * (cam.b_m - r) ** 2), 0.0)
+
+    centres, radii = reach(states, cam, R)
+    return footprint_sum(q, centres, radii, column)
+
+
 def coverage_cost(states: FloatArray, grid: SampledQ, cam: PanTiltCamera) -> float:
     """H of (6) for 6-DOF cameras, by midpoint quadrature."""
     states = np.asarray(states, float).reshape(-1, 6)
-    h = 1.0 / (_inverse_f(grid.points, states, cam).sum(axis=1) + 1.0 / cam.w_m2)
+    h = 1.0 / (inverse_f_sum(grid.points, states, cam) + 1.0 / cam.w_m2)
     return float(np.sum(h * grid.phi) * grid.cell_area_m2)
 
 
@@ -166,7 +218,7 @@ def coverage_gradient(
         n_boundary += len(q)
         Q3 = _lift(q)
         f_i = cam.a * (cam.b_m - np.linalg.norm(Q3 - rho, axis=1)) ** 2
-        h_wo = 1.0 / (_inverse_f(q, others, cam).sum(axis=1) + 1.0 / cam.w_m2)
+        h_wo = 1.0 / (inverse_f_sum(q, others, cam) + 1.0 / cam.w_m2)
         h_with = 1.0 / (1.0 / h_wo + 1.0 / f_i)  # i included explicitly on its own boundary
         weight = (h_with - h_wo) * phi * edge.ds
         Rm = R.T @ M[k]  # the face normal in the world frame
@@ -175,12 +227,15 @@ def coverage_gradient(
         for a, dRa in enumerate(dR):
             dH[3 + a] += float(weight @ ((rho - Q3) @ (dRa.T @ M[k]))) / scale  # (29)
 
-    inside = in_fov(grid.points, own[None, :], cam)[:, 0]
-    qi, phii = grid.points[inside], grid.phi[inside]
+    centre, radius = reach(own[None, :], cam)
+    rows = grid.band(centre[0, 1] - radius[0], centre[0, 1] + radius[0]) if np.isfinite(radius[0]) else slice(None)
+    pts = grid.points[rows]
+    inside = in_fov(pts, own[None, :], cam)[:, 0]
+    qi, phii = pts[inside], grid.phi[rows][inside]
     d = _lift(qi) - rho
     r = np.linalg.norm(d, axis=1)
     f_i = cam.a * (cam.b_m - r) ** 2
-    h_n = 1.0 / (_inverse_f(qi, others, cam).sum(axis=1) + 1.0 / f_i + 1.0 / cam.w_m2)
+    h_n = 1.0 / (inverse_f_sum(qi, others, cam) + 1.0 / f_i + 1.0 / cam.w_m2)
     coeff = 2.0 * h_n**2 / (cam.a * (cam.b_m - r) ** 3) * phii * grid.cell_area_m2
     dH[:3] += (coeff / r) @ d  # (28), interior term
     return Gradient(
