@@ -23,6 +23,7 @@ import zenoh
 from camnet.mesh import wire
 from camnet.mesh.clock import ClockSync
 from camnet.mesh.links import Delivery
+from camnet.mesh.node import MAX_FRAME_LAG, MAX_FRAME_LEAD
 from camnet.mesh.roster import slots_from_body
 from camnet.runtime.bus import Keys
 from camnet.runtime.config import Team
@@ -58,10 +59,19 @@ class AgentProcess:
         self.cmd_pub = session.declare_publisher(keys.cmd(robot_id))
         self.tel_pub = session.declare_publisher(keys.telemetry(robot_id))
         self.event_pub = session.declare_publisher(keys.exit(robot_id))
+        # Air frames, every robot's several times a second, wait in Zenoh's own queue (no Python callback, no
+        # wake of this loop for each) and are taken in at the loop's next turn: the robot reads its table only
+        # at its slot and control steps, and the frames due by then are in it (the node needs no wake for
+        # deliveries). The ring keeps the last MAX_FRAME_LAG + MAX_FRAME_LEAD frames of every slot: what it
+        # lets go when this process falls that far behind is what the node would drop as out of time.
+        robot.node.wake_for_deliveries = False
+        self.air = session.declare_subscriber(
+            keys.air_all, zenoh.handlers.RingChannel((MAX_FRAME_LAG + MAX_FRAME_LEAD) * max(1, cfg.n_slots)))
+        self.own_air = keys.air(robot_id)
         self.subs = [
             subscribe_stamped(session, keys.clock, self.inbox, "clock"),
             subscribe_into(session, keys.sense(robot_id), self.inbox, self.sense_kind),
-            subscribe_into(session, keys.air_all, self.inbox, "air"),
+            self.air,
             subscribe_into(session, keys.ctl, self.inbox, "ctl"),
             subscribe_into(session, keys.roster, self.inbox, "roster"),
         ]
@@ -85,8 +95,6 @@ class AgentProcess:
     # --- messages in, one method per kind; each returns why to exit, if it should
 
     def handle(self, tag: str, key: str, data: bytes) -> str | None:
-        if tag == "air":
-            return self.on_air(key, data)
         msg = self.codec.decode(data, self.drops, expect=tag)
         if msg is None:
             return None
@@ -96,18 +104,26 @@ class AgentProcess:
             return self.on_clock(msg, float(key))
         return {"roster": self.on_roster, "ctl": self.on_ctl}[tag](msg)
 
-    def on_air(self, key: str, data: bytes) -> str | None:
+    def take_in_air(self) -> None:
+        """Every air frame queued since the last turn, to the robot (its link emulator decides which it hears)."""
         est = self.clock.now(time.monotonic())
-        if est is None:
-            self.drops.count("before_clock")  # no world time yet to judge the frame by
-        elif not key.endswith("/" + self.robot_id):
-            self.robot.on_air(max(est, self.now_s), data, key.rsplit("/", 1)[-1])
-        return None
+        t_s = None if est is None else max(est, self.now_s)
+        while (sample := self.air.try_recv()) is not None:
+            key = str(sample.key_expr)
+            if key == self.own_air:
+                continue
+            if t_s is None:
+                self.drops.count("before_clock")  # no world time yet to judge the frame by
+            else:
+                self.guard(self.robot.on_air, t_s, sample.payload.to_bytes(), key.rsplit("/", 1)[-1])
 
     def on_sense(self, msg: wire.Message) -> str | None:
         if msg.src != "world":
             self.drops.count("sense_not_from_world")
             return None
+        self.take_in_air()  # a stepped robot reads its teammates' estimates as it answers
+        est = self.clock.now(time.monotonic())
+        self.robot.node.deliver_due(max(self.now_s, est if est is not None else 0.0, msg.t_s))
         if self.stepped:
             # the world applies the reply at its next step: answer at once. The
             # readings are stamped with world time as they leave the world, so
@@ -197,6 +213,7 @@ class AgentProcess:
                     if why is not None:
                         reason = why
                         break
+                self.take_in_air()
                 est = self.clock.now(time.monotonic())
                 if est is None or est < self.now_s or est < self.robot.next_wake_s(est):
                     continue

@@ -58,6 +58,19 @@ def robot_key(robot: str) -> int:
     return zlib.crc32(robot.encode())
 
 
+_KEYS: dict[str, int] = {}
+
+
+def _key(robot: str) -> int:
+    """`robot_key`, remembered (a receiver asks it for every frame); a run's ids are a few hundred at most."""
+    k = _KEYS.get(robot)
+    if k is None:
+        if len(_KEYS) > 4096:
+            _KEYS.clear()
+        k = _KEYS[robot] = robot_key(robot)
+    return k
+
+
 _GOLDEN = 0x9E3779B97F4A7C15  # SplitMix64's increment
 _M64 = 2**64 - 1
 STREAM_LOSS, STREAM_JITTER, STREAM_BURST = 0, 1, 2
@@ -172,11 +185,13 @@ class LinkEmulator:
         return chain
 
     def decide(self, sender: str, receiver: str, frame: int, distance_m: float) -> Delivery:
-        """Whether `receiver` hears `sender`'s frame `frame` from `distance_m` away, and how late."""
+        """Whether `receiver` hears `sender`'s frame `frame` from `distance_m` away, and how late.
+        A draw a decision does not use is not made (the draws are counter-based: leaving one out
+        changes no other): the perfect model's loss draw, the jitter draw where there is no jitter."""
         p = self.params
-        a, b, f = robot_key(sender), robot_key(receiver), max(frame, 0)
-        u_loss = uniform(self.seed, a, b, f, STREAM_LOSS)
-        latency = p.latency_s + p.jitter_s * uniform(self.seed, a, b, f, STREAM_JITTER)
+        a, b, f = _key(sender), _key(receiver), max(frame, 0)
+        u_loss = 0.0 if p.model == "perfect" else uniform(self.seed, a, b, f, STREAM_LOSS)
+        latency = p.latency_s + (p.jitter_s * uniform(self.seed, a, b, f, STREAM_JITTER) if p.jitter_s else 0.0)
         if frozenset((sender, receiver)) in self.down:
             return Delivery(False, latency, "down")
         if self.is_cut(sender, receiver):

@@ -7,6 +7,7 @@ in `camnet up` (bytes over Zenoh) and `camnet sim` (bytes passed in process).
 from __future__ import annotations
 
 import heapq
+import math
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -51,6 +52,12 @@ class MeshNode:
     selection: str
     seed: int
     roster_version: int = -1
+    # [s; world] how long before its slot the robot may hand its frame to the radio (mesh.queue_ahead_s): the
+    # frame's estimates are the ones it knows then, its air time the slot's start. 0: chosen in the slot itself
+    queue_ahead_s: float = 0.0
+    # whether next_wake_s names the next emulated delivery: a process that takes its frames in at each slot
+    # and control step needs no wake for them (the table is only read there)
+    wake_for_deliveries: bool = True
     stats: MeshStats = field(default_factory=MeshStats)
     last_frame_sent: int = -1
     heard_since_report: set[str] = field(default_factory=set)
@@ -61,6 +68,10 @@ class MeshNode:
     _last_frame_from: dict[str, int] = field(default_factory=dict)  # sender -> the newest frame number heard
     # told of every link decision (sender, frame, distance, the delivery): mesh.link_log's record
     on_decision: Callable[[str, int, float, Delivery], None] | None = None
+    _members: set[str] = field(default_factory=set)  # the roster's robots (a receiver asks for every frame)
+
+    def __post_init__(self) -> None:
+        self._members = set(self.roster)
 
     @classmethod
     def create(
@@ -74,15 +85,20 @@ class MeshNode:
         staleness_s: float,
         link: LinkParams,
         seed: int,
+        queue_ahead_s: float = 0.0,
     ) -> MeshNode:
         """A node for `own_id` with the roster (owner per slot) it starts
-        from; a robot not in it waits for a roster that gives it a slot."""
+        from; a robot not in it waits for a roster that gives it a slot.
+        `queue_ahead_s` is held below a frame less a slot (a frame is queued
+        after the robot's slot in the frame before)."""
         own = roster.index(own_id) if own_id in roster else -1
+        schedule = TdmaSchedule(frame_s=frame_s, n_slots=len(roster))
         return cls(
             own_id=own_id,
             roster=list(roster),
             slot=own,
-            schedule=TdmaSchedule(frame_s=frame_s, n_slots=len(roster)),
+            queue_ahead_s=min(max(queue_ahead_s, 0.0), 0.9 * (frame_s - schedule.slot_s)),
+            schedule=schedule,
             slot_len=slot_len,
             table=StateTable(own_id, staleness_s),
             selector=cls._selector(selection, len(roster), own, slot_len, seed),
@@ -100,6 +116,7 @@ class MeshNode:
         """Start over without a slot, adopting only rosters of version
         `min_version` or later (a robot that joined at that version)."""
         self.roster = [""] * self.schedule.n_slots
+        self._members = set()
         self.slot = -1
         self.roster_version = min_version - 1
         self.last_frame_sent = -1
@@ -122,6 +139,7 @@ class MeshNode:
             if rid != self.own_id:
                 self.table.entries.pop(rid, None)
         self.roster = list(roster)
+        self._members = set(roster)
         own = roster.index(self.own_id) if self.own_id in roster else -1
         if own != self.slot:
             self.slot = own
@@ -144,8 +162,8 @@ class MeshNode:
         its key, or repeats a frame number already heard from its sender (a
         replay), is dropped and counted."""
         msg = wire.decode(data, self.stats.wire_drops, expect="air")
-        if msg is None or msg.src == self.own_id or msg.src not in self.roster:
-            if msg is not None and msg.src not in self.roster:
+        if msg is None or msg.src == self.own_id or msg.src not in self._members:
+            if msg is not None and msg.src not in self._members:
                 self.stats.wire_drops.count("unknown_sender")
             return
         if sender and msg.src != sender:
@@ -171,7 +189,7 @@ class MeshNode:
         me = self.own_state()
         first = entries[0] if entries else None
         if me is not None and first is not None and first[0] == msg.src:
-            distance = float(np.linalg.norm(np.asarray(first[2][:3]) - me[:3]))
+            distance = math.dist(first[2][:3], me[:3].tolist())
         else:
             distance = 0.0
         verdict = self.links.decide(msg.src, self.own_id, frame, distance)
@@ -190,7 +208,7 @@ class MeshNode:
             self.stats.frames_heard += 1
             self.heard_since_report.add(src)
             for rid, stamp, state in entries:
-                if rid in self.roster and self.table.offer(rid, stamp, np.asarray(state)):
+                if rid in self._members and self.table.offer(rid, stamp, state):
                     self.stats.entries_accepted += 1
 
     # --- transmit --------------------------------------------------------
@@ -202,10 +220,11 @@ class MeshNode:
         me = self.own_state()
         if me is None or self.slot < 0:
             return None
-        frame = self.schedule.due_frame(now_s, self.slot)
+        frame = self.schedule.due_frame(now_s + self.queue_ahead_s, self.slot)
         if frame <= self.last_frame_sent or frame < 0:
             return None
-        slot_end = self.schedule.slot_start_s(frame, self.slot) + self.schedule.slot_s
+        slot_start = self.schedule.slot_start_s(frame, self.slot)
+        slot_end = slot_start + self.schedule.slot_s
         first = self.last_frame_sent < 0  # a slot that ended before the node had it is not missed
         self.stats.missed_slots += 0 if first else max(0, frame - self.last_frame_sent - 1)
         self.last_frame_sent = frame
@@ -223,18 +242,19 @@ class MeshNode:
             entries.append([rid, e.stamp_s, [float(v) for v in e.state]])
             self.stats.selected[rid] += 1
         self.stats.frames_sent += 1
-        return wire.encode("air", self.own_id, now_s, frame=frame, entries=entries)
+        return wire.encode("air", self.own_id, max(now_s, slot_start), frame=frame, entries=entries)
 
     def next_wake_s(self, now_s: float) -> float:
         """The next world time this node has something to do: its next slot
         start (once it knows its own state), or the next emulated delivery."""
         wake = float("inf")
         if self.own_state() is not None and self.slot >= 0:
-            frame = max(self.schedule.due_frame(now_s, self.slot), self.last_frame_sent)
+            ahead = self.queue_ahead_s
+            frame = max(self.schedule.due_frame(now_s + ahead, self.slot), self.last_frame_sent)
             if frame <= self.last_frame_sent:
                 frame = self.last_frame_sent + 1
-            wake = max(now_s, self.schedule.slot_start_s(frame, self.slot))  # an unsent due frame: now
-        if self._queue:
+            wake = max(now_s, self.schedule.slot_start_s(frame, self.slot) - ahead)  # an unsent due frame: now
+        if self._queue and self.wake_for_deliveries:
             wake = min(wake, self._queue[0][0])
         return wake
 

@@ -13,7 +13,7 @@ import re
 from collections import Counter
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import msgpack
 
@@ -32,8 +32,10 @@ class Invalid(Exception):
     """Raised inside validation only; turned into a counted drop."""
 
 
-@dataclass(frozen=True)
-class Message:
+class Message(NamedTuple):
+    """A validated message (a named tuple: built for every frame a receiver hears, at a third of a frozen
+    dataclass's cost)."""
+
     kind: str
     src: str
     t_s: float
@@ -251,7 +253,16 @@ class Codec:
         return data
 
     def decode(self, data: bytes, drops: DropCounter, *, expect: str | None = None) -> Message | None:
-        """Unpack and validate; on any fault count the reason and return None."""
+        """Unpack and validate; on any fault count the reason and return None.
+        An air frame (expect="air"), which every robot decodes from every
+        other many times a second, takes `decode_air`: the same checks in
+        the same order, written out for that one kind."""
+        if expect == "air":
+            return decode_air(data, drops)
+        return self.decode_generic(data, drops, expect=expect)
+
+    def decode_generic(self, data: bytes, drops: DropCounter, *, expect: str | None = None) -> Message | None:
+        """`decode` by the kinds' schemas (every kind; the reference `decode_air` is tested against)."""
         if len(data) > MAX_MESSAGE_BYTES:
             drops.count("oversized")
             return None
@@ -292,6 +303,60 @@ class Codec:
 
 
 BASE = Codec()
+
+
+def _air_state(x: Any) -> list[float]:
+    """`state` of an air entry, with a shortcut for the usual list of floats
+    whose sum is finite (then every element is); anything else takes `state`."""
+    if type(x) is list and MIN_STATE_DIM <= len(x) <= MAX_STATE_DIM and all(type(v) is float for v in x) \
+            and math.isfinite(sum(x)):
+        return x
+    return state(x)
+
+
+def decode_air(data: bytes, drops: DropCounter) -> Message | None:
+    """`Codec.decode(data, drops, expect="air")`: the schema's checks of an
+    air frame, in its order and with its drop reasons, without the generic
+    walk over the schema (a third of the cost of a frame at a receiver)."""
+    if len(data) > MAX_MESSAGE_BYTES:
+        drops.count("oversized")
+        return None
+    try:
+        raw = msgpack.unpackb(data, raw=False, strict_map_key=True, max_bin_len=0, max_ext_len=0)
+    except Exception:  # msgpack raises a family of errors on malformed input
+        drops.count("malformed")
+        return None
+    if not isinstance(raw, dict):
+        drops.count("malformed")
+        return None
+    if raw.get("v") != SCHEMA_VERSION:
+        drops.count("version")
+        return None
+    if raw.get("k") != "air":
+        drops.count("kind")
+        return None
+    try:
+        src = ident(raw.get("src"))
+        t_s = time_s(raw.get("t"))
+        number = frame(raw["frame"])
+        items = raw["entries"]
+        if not isinstance(items, list) or len(items) > MAX_ENTRIES:
+            raise Invalid("size")
+        entries = []
+        for x in items:
+            if not isinstance(x, list) or len(x) != 3:
+                raise Invalid("type")
+            entries.append((ident(x[0]), time_s(x[1]), _air_state(x[2])))
+    except KeyError:
+        drops.count("missing")
+        return None
+    except Invalid as err:
+        drops.count(str(err))
+        return None
+    except (TypeError, ValueError, RecursionError):
+        drops.count("type")
+        return None
+    return Message(kind="air", src=src, t_s=t_s, body={"frame": number, "entries": entries})
 
 
 def encode(kind: str, src: str, t_s: float, **body: Any) -> bytes:

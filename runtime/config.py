@@ -103,6 +103,12 @@ class MeshCfg(Strict):
                                    description="air time of one state estimate [s; world clock]; from 1 ms, "
                                                "as every slot is a wake-up of its robot's process")
     staleness_s: float = Field(2.0, gt=0, le=3600.0)
+    queue_ahead_s: float = Field(0.0, ge=0.0, le=10.0, description=(
+        "how long before its TDMA slot a robot hands its frame to the radio [s; world clock]: the frame carries "
+        "the estimates the robot knows then and goes on the air at its slot's start, as a radio with a transmit "
+        "queue sends it; 0 (default) chooses them in the slot itself, Algorithm 2 as printed. A robot process "
+        "woken late by its machine (many processes on few cores) still makes its slot if it wakes within "
+        "this much of it (docs/performance.md); held below a frame less a slot"))
     link: LinkCfg = LinkCfg()
     link_log: bool = Field(False, description="each agent writes every link decision (frame, sender, distance, "
                                               "delivered, why, latency) to logs/links-<robot>.csv in its run folder")
@@ -260,7 +266,8 @@ class Team:
         m = self.mesh
         return MeshNode.create(robot_id, self.initial_slots(), selection=m.selection,
                                slot_len=m.slot_entries(self.n_slots), frame_s=m.frame_s(self.n_slots),
-                               staleness_s=m.staleness_s, link=m.link.params(), seed=self.run.seed)
+                               staleness_s=m.staleness_s, link=m.link.params(), seed=self.run.seed,
+                               queue_ahead_s=m.queue_ahead_s)
 
     def check_events(self) -> None:
         """Raise ValueError for an event the scenario does not take, one that

@@ -108,3 +108,58 @@ def test_frames_out_of_time_are_dropped():
     node.receive(10.0, wire.encode("air", "b", 10.0, frame=33, entries=[["b", 10.0, state]]))
     node.deliver_due(10.0)
     assert "b" in node.table.neighbours(10.0) or node.stats.link_drops["burst"] == 1
+
+
+def queued_node(ahead_s):
+    """Robot b of three, 0.3 s frames (0.1 s slots): b's slot is [0.1, 0.2) of each frame."""
+    node = MeshNode.create("b", ["a", "b", "c"], selection="deterministic", slot_len=2, frame_s=0.3,
+                           staleness_s=5.0, link=LinkParams(), seed=4, queue_ahead_s=ahead_s)
+    node.table.set_own(0.0, np.array([1.0, 0.0, 1.0]))
+    return node
+
+
+def test_a_queued_frame_goes_on_the_air_at_its_slot():
+    """mesh.queue_ahead_s: the robot wakes that much before its slot, hands
+    the radio its frame then (its estimates as they are then) and the frame's
+    air time is the slot's start; a wake past the slot's end still misses."""
+    node = queued_node(0.05)
+    assert abs(node.next_wake_s(0.0) - 0.05) < 1e-9  # 0.05 s before the slot at 0.1
+    assert node.maybe_transmit(0.04) is None  # not yet
+    msg = wire.decode(node.maybe_transmit(0.06), wire.DropCounter(), expect="air")
+    assert msg.body["frame"] == 0 and abs(msg.t_s - 0.1) < 1e-12
+    assert all(stamp <= 0.06 for _, stamp, _ in msg.body["entries"])  # what it knew when it queued
+    assert node.maybe_transmit(0.15) is None  # one frame per slot
+    assert node.maybe_transmit(0.51) is None and node.stats.missed_slots == 1  # frame 1's slot ended at 0.5
+    late = wire.decode(node.maybe_transmit(0.65), wire.DropCounter(), expect="air")
+    assert late.body["frame"] == 2 and abs(late.t_s - 0.7) < 1e-12
+
+
+def test_without_a_queue_the_frame_is_chosen_in_the_slot():
+    node = queued_node(0.0)
+    assert abs(node.next_wake_s(0.0) - 0.1) < 1e-9
+    assert node.maybe_transmit(0.06) is None
+    msg = wire.decode(node.maybe_transmit(0.13), wire.DropCounter(), expect="air")
+    assert abs(msg.t_s - 0.13) < 1e-12
+
+
+def test_the_queue_never_reaches_into_the_frame_before():
+    """queue_ahead_s is held below a frame less a slot: after its slot in a frame, a robot queues the next
+    frame's only after that slot is over."""
+    node = queued_node(5.0)
+    assert node.queue_ahead_s < 0.3 - 0.1
+    assert node.maybe_transmit(0.0) is not None  # frame 0, queued at once
+    assert node.maybe_transmit(0.19) is None  # still frame 0's slot: frame 1 not yet
+
+
+def test_a_node_that_takes_frames_in_at_its_own_steps_needs_no_wake_for_deliveries():
+    node = queued_node(0.0)
+    other = MeshNode.create("a", ["a", "b", "c"], selection="deterministic", slot_len=2, frame_s=0.3,
+                            staleness_s=5.0, link=LinkParams(latency_s=0.02), seed=4)
+    other.table.set_own(0.0, np.array([0.0, 0.0, 1.0]))
+    node.links = other.links  # b hears with a's 20 ms latency
+    node.receive(0.0, other.maybe_transmit(0.0), "a")
+    assert abs(node.next_wake_s(0.0) - 0.02) < 1e-9  # the delivery at 0.02 comes before b's slot
+    node.wake_for_deliveries = False
+    assert abs(node.next_wake_s(0.0) - 0.1) < 1e-9
+    node.deliver_due(0.1)
+    assert "a" in node.table.neighbours(0.1)

@@ -412,6 +412,14 @@ def check_against_spec(msg):
     else:
         assert got is not None, f"a valid message was dropped as {dict(drops.by_reason)}: {msg}"
         assert drops.total == 0 and (got.kind, got.src, got.t_s, dict(got.body)) == want, (msg, got, want)
+    # an air frame's own decoder (what every receiver runs) against the schema's walk, expecting air
+    slow, fast = wire.DropCounter(), wire.DropCounter()
+    by_schema = wire.BASE.decode_generic(packed, slow, expect="air")
+    by_air = wire.decode(packed, fast, expect="air")
+    assert slow.by_reason == fast.by_reason, (msg, dict(slow.by_reason), dict(fast.by_reason))
+    assert (by_schema is None) == (by_air is None)
+    if by_schema is not None:
+        assert (by_air.src, by_air.t_s, dict(by_air.body)) == (by_schema.src, by_schema.t_s, dict(by_schema.body))
 
 
 @pytest.mark.parametrize("kind", sorted(BODIES))
