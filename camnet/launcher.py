@@ -36,6 +36,7 @@ from typing import Any
 import zenoh
 
 from camnet import __version__, registry
+from camnet.forkserver import Forked, ForkServer
 from camnet.mesh import wire
 from camnet.report import part_report, report
 from camnet.runtime import security
@@ -71,6 +72,9 @@ MONITOR_RESTARTS = 3  # a monitor that dies is started again, unless it did so t
 MONITOR_RESTART_WINDOW_S = 60.0  # ... this long [s wall]: then it crash-loops, and the run stops
 
 
+Proc = subprocess.Popen[bytes] | Forked  # a child process as the launcher handles it
+
+
 ANSI_ESCAPE = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
 
 
@@ -78,7 +82,7 @@ ANSI_ESCAPE = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
 class Child:
     name: str
     role: str
-    proc: subprocess.Popen[bytes]
+    proc: Proc
     log_path: Path
     frozen: bool = False
     expected_exit: bool = False
@@ -155,20 +159,39 @@ class Launcher:
     monitor_part: int = 0  # how many times the monitor was started again
     monitor_restarts: list[float] = field(default_factory=list)  # when, lately [s monotonic]
     ended: dict[str, object] = field(default_factory=dict)  # how the run ended: status, detail, t_s
+    fork_agents: bool = True  # agents forked from a fork server (camnet.forkserver), not each its own program
+    forks: ForkServer | None = None
 
     def spawn(self, name: str, role: str, module: str, *args: str, zenoh: bool = True) -> Child:
-        """`python -m module [--run-id R --endpoint E] args`, its output in logs/<name>.log."""
+        """`python -m module [--run-id R --endpoint E] args`, its output in
+        logs/<name>.log; an agent forked from the run's fork server
+        (camnet.forkserver), which is started with the first."""
         log_path = self.run_dir / "logs" / f"{name.replace(' ', '_')}.log"
-        fh = log_path.open("ab")  # a robot added again after it left appends to its log
         run_args = ["--run-id", self.run_id, "--endpoint", self.endpoint] if zenoh else []
-        cmd = [sys.executable, "-m", module, *run_args, *args]
         env = {**os.environ, LAUNCHER_PID_ENV: str(os.getpid())}
-        proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
-                                process_group=0)  # the terminal's Ctrl-C is the launcher's to act on
-        fh.close()
+        proc: Proc
+        if role == "agent" and module == "camnet.roles" and self.fork_agents:
+            proc = self.fork_server(env).spawn([*run_args, *args], log_path)
+        else:
+            fh = log_path.open("ab")  # a robot added again after it left appends to its log
+            proc = subprocess.Popen([sys.executable, "-m", module, *run_args, *args], stdout=fh,
+                                    stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+                                    process_group=0)  # the terminal's Ctrl-C is the launcher's to act on
+            fh.close()
         child = Child(name, role, proc, log_path)
         self.children[name] = child
         return child
+
+    def fork_server(self, env: dict[str, str]) -> ForkServer:
+        """The run's fork server, started (again, where it died) when an agent is to be started. Agents do
+        small linear algebra: one BLAS thread each, unless the environment says otherwise (and a server
+        that forks holds no BLAS threads of its own)."""
+        if self.forks is None or not self.forks.alive():
+            env = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", **env}
+            self.forks = ForkServer(self.run_dir / "logs" / "forkserver.log", env)
+            proc = self.forks.start()
+            self.children["forkserver"] = Child("forkserver", "forkserver", proc, self.forks.log_path)
+        return self.forks
 
     def adopt(self, run_id: str) -> None:
         """A joining host has found its run: its folder takes the run's id
@@ -427,7 +450,9 @@ class Launcher:
         for child in self.children.values():
             if child.frozen and child.proc.poll() is None:
                 child.proc.send_signal(signal.SIGCONT)
-        for group in (("world", "agent"), ("vehicle",), ("monitor", "viewer"), ("router",)):
+        if self.forks is not None:
+            self.forks.close()  # it ends once its agents have
+        for group in (("world", "agent"), ("vehicle", "forkserver"), ("monitor", "viewer"), ("router",)):
             members = [c for c in self.children.values() if c.role in group and c.proc.poll() is None]
             for c in members:
                 c.expected_exit = True
