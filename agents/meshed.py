@@ -28,5 +28,7 @@ class Meshed:
         air = self.node.maybe_transmit(t_s)
         if air is None:
             return TickOutput()
+        if not self.node.report_due(t_s):  # a large team reports once a second
+            return TickOutput(air=air)
         mesh, heard = self.node.report(t_s)
         return TickOutput(air=air, telemetry={**values(), **mesh}, heard=heard)

@@ -21,7 +21,7 @@ from pathlib import Path
 import zenoh
 
 from camnet.mesh import wire
-from camnet.mesh.clock import ClockSync
+from camnet.mesh.clock import ClockSync, beacon_period_s
 from camnet.mesh.links import Delivery
 from camnet.mesh.node import MAX_FRAME_LAG, MAX_FRAME_LEAD
 from camnet.mesh.roster import slots_from_body
@@ -68,19 +68,23 @@ class AgentProcess:
         self.air = session.declare_subscriber(
             keys.air_all, zenoh.handlers.RingChannel((MAX_FRAME_LAG + MAX_FRAME_LEAD) * max(1, cfg.n_slots)))
         self.own_air = keys.air(robot_id)
+        # A clock-driven robot acts on its readings at its own steps: they wait in a ring of their own too (the
+        # newest matter), where a stepped robot, which answers each at once, is woken by each.
+        self.senses = session.declare_subscriber(keys.sense(robot_id), zenoh.handlers.RingChannel(16)) \
+            if not self.stepped else subscribe_into(session, keys.sense(robot_id), self.inbox, self.sense_kind)
         self.subs = [
             subscribe_stamped(session, keys.clock, self.inbox, "clock"),
-            subscribe_into(session, keys.sense(robot_id), self.inbox, self.sense_kind),
+            self.senses,
             self.air,
             subscribe_into(session, keys.ctl, self.inbox, "ctl"),
             subscribe_into(session, keys.roster, self.inbox, "roster"),
         ]
         self.token = session.liveliness().declare_token(keys.alive("agent", f"{robot_id}/{joined}"))  # per incarnation
         # Clock messages are sync beacons; between them the loop extrapolates the
-        # world clock (at most two world ticks past the last beacon, then it waits
+        # world clock (at most two beacon periods past the last beacon, then it waits
         # for the world) and wakes at the robot's next slot, delivery or control step.
         # A beacon held up longer than that cap on its way is dropped (mesh.clock).
-        ahead_s = 2 * cfg.tick_s
+        ahead_s = 2 * beacon_period_s(cfg.tick_s)
         self.clock = ClockSync(time_scale=cfg.run.time_scale, max_ahead_s=ahead_s,
                                stale_after_s=ahead_s / cfg.run.time_scale)
         self.now_s = 0.0  # world time of the last tick; never goes back
@@ -104,8 +108,14 @@ class AgentProcess:
             return self.on_clock(msg, float(key))
         return {"roster": self.on_roster, "ctl": self.on_ctl}[tag](msg)
 
-    def take_in_air(self) -> None:
-        """Every air frame queued since the last turn, to the robot (its link emulator decides which it hears)."""
+    def take_in(self) -> None:
+        """The readings (clock-driven robots) and air frames queued since the last turn, to the robot (its link
+        emulator decides which frames it hears)."""
+        if not self.stepped:
+            while (sample := self.senses.try_recv()) is not None:
+                msg = self.codec.decode(sample.payload.to_bytes(), self.drops, expect=self.sense_kind)
+                if msg is not None:
+                    self.guard(self.on_sense, msg)
         est = self.clock.now(time.monotonic())
         t_s = None if est is None else max(est, self.now_s)
         while (sample := self.air.try_recv()) is not None:
@@ -121,10 +131,10 @@ class AgentProcess:
         if msg.src != "world":
             self.drops.count("sense_not_from_world")
             return None
-        self.take_in_air()  # a stepped robot reads its teammates' estimates as it answers
-        est = self.clock.now(time.monotonic())
-        self.robot.node.deliver_due(max(self.now_s, est if est is not None else 0.0, msg.t_s))
-        if self.stepped:
+        if self.stepped:  # it reads its teammates' estimates as it answers: the frames due by now first
+            self.take_in()
+            est = self.clock.now(time.monotonic())
+            self.robot.node.deliver_due(max(self.now_s, est if est is not None else 0.0, msg.t_s))
             # the world applies the reply at its next step: answer at once. The
             # readings are stamped with world time as they leave the world, so
             # they are a clock beacon too (the own estimate is stamped with it,
@@ -213,7 +223,7 @@ class AgentProcess:
                     if why is not None:
                         reason = why
                         break
-                self.take_in_air()
+                self.take_in()
                 est = self.clock.now(time.monotonic())
                 if est is None or est < self.now_s or est < self.robot.next_wake_s(est):
                     continue

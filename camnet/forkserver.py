@@ -41,6 +41,10 @@ from typing import Any
 from camnet.runtime.proc import LAUNCHER_PID_ENV, PR_SET_PDEATHSIG
 
 PRELOAD = ("zenoh", "camnet.roles", "camnet.agents.process")  # and every scenario's config and robot side
+# An agent runs at this niceness, below the world, the router, the monitor and the launcher: on a machine its
+# team fills, the world's ticks and the router's deliveries come first (at 100 robots on 2 cores the world, one
+# process among a hundred, ran at a third of the wall clock though it needed a tenth of a core)
+AGENT_NICE = 5
 START_TIMEOUT_S = 30.0  # the server's imports, on a machine busy with a starting team
 FORK_TIMEOUT_S = 10.0
 
@@ -77,6 +81,8 @@ def _child(argv: list[str], log: str, module: str, server: int) -> None:
         random.seed()
         if module == "camnet.roles":
             from camnet import roles
+
+            os.nice(AGENT_NICE)
 
             rc = roles.main(argv)
         else:

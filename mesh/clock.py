@@ -1,6 +1,8 @@
 """World-clock estimate between the world's clock messages.
 
-The world publishes its clock every tick; a node keeps the last (world time,
+The world publishes its clock every tick, or five times a second where it
+ticks faster (`beacon_due`: a hundred agents woken twenty times a second by
+it spent a quarter of both cores on it); a node keeps the last (world time,
 local monotonic time) pair and extrapolates at the run's time scale, so it
 can wake at the start of its TDMA slot however short the slot is compared
 with the world tick — the way a radio keeps slots from a synchronized clock.
@@ -26,12 +28,26 @@ where it agrees with the clock so far.
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
 
+BEACON_RATE_HZ = 5.0  # a world that ticks faster sends its clock at this rate (every agent wakes for each)
 DELAY_WINDOW_S = 3.0  # [s of the sender's clock] the least delay is taken over the beacons sent this recently
 SHIFT_S = 1.0  # [s] beacons stale this long by their arrivals (not a backlog, which comes at once): the path's
 # delay itself grew (a loaded host, a new route), and the least delay starts again from now
+
+
+def beacon_period_s(tick_s: float) -> float:
+    """[s; world] how often a world of tick `tick_s` sends its clock: every tick, or at BEACON_RATE_HZ."""
+    return max(tick_s, 1.0 / BEACON_RATE_HZ)
+
+
+def beacon_due(t_s: float, tick_s: float) -> bool:
+    """Whether the world's tick at t_s sends the clock: the first, then the ticks where t crosses a beacon
+    period (keyed to t = 0)."""
+    period = beacon_period_s(tick_s)
+    return t_s < tick_s / 2 or math.floor(t_s / period + 1e-9) > math.floor((t_s - tick_s) / period + 1e-9)
 
 
 @dataclass

@@ -26,6 +26,10 @@ FloatArray = npt.NDArray[np.float64]
 MAX_FRAME_LAG = 40  # frames; older frames are dropped as out of time
 MAX_FRAME_LEAD = 8  # frames a sender's clock may run ahead of the receiver's
 MAX_CLOCK_LEAD_S = 5.0
+MAX_AGES = 4096  # frame ages kept between two reports
+# A robot of a larger team reports once a second, not every TDMA frame: at 100 robots and 4 Hz, 400 reports a
+# second of 200 numbers each outran the monitor and the launcher, which fell a minute behind the world
+PAIR_MAPS_MAX_ROBOTS = 24
 
 
 @dataclass
@@ -37,6 +41,7 @@ class MeshStats:
     link_drops: Counter[str] = field(default_factory=Counter)
     selected: Counter[str] = field(default_factory=Counter)
     wire_drops: wire.DropCounter = field(default_factory=wire.DropCounter)
+    ages: list[float] = field(default_factory=list)  # [s; world] how old each frame was when taken in, lately
 
 
 @dataclass
@@ -69,6 +74,7 @@ class MeshNode:
     # told of every link decision (sender, frame, distance, the delivery): mesh.link_log's record
     on_decision: Callable[[str, int, float, Delivery], None] | None = None
     _members: set[str] = field(default_factory=set)  # the roster's robots (a receiver asks for every frame)
+    _report_second: int = -1  # the world second of the last report (a team of more than PAIR_MAPS_MAX_ROBOTS)
 
     def __post_init__(self) -> None:
         self._members = set(self.roster)
@@ -186,6 +192,8 @@ class MeshNode:
             self.stats.wire_drops.count("replayed")
             return
         self._last_frame_from[msg.src] = frame
+        if len(self.stats.ages) < MAX_AGES:
+            self.stats.ages.append(now_s - msg.t_s)
         me = self.own_state()
         first = entries[0] if entries else None
         if me is not None and first is not None and first[0] == msg.src:
@@ -260,24 +268,45 @@ class MeshNode:
 
     # --- run-time link control --------------------------------------------
 
+    def report_due(self, t_s: float) -> bool:
+        """Whether the robot's frame at t_s goes with a report: every frame, or in a team of more than
+        PAIR_MAPS_MAX_ROBOTS slots the first frame of each world second."""
+        if self.schedule.n_slots <= PAIR_MAPS_MAX_ROBOTS:
+            return True
+        if math.floor(t_s) == self._report_second:
+            return False
+        self._report_second = math.floor(t_s)
+        return True
+
     def report(self, t_s: float) -> tuple[dict[str, object], list[str]]:
         """The node's part of a robot's telemetry (neighbours, frames, drops,
         the table's ages, selections) and the robots heard since the last
         report."""
         s = self.stats
+        ages = self.table.ages(t_s)
         values: dict[str, object] = {
-            "neighbours": float(len(self.table.neighbours(t_s))),
+            "neighbours": float(len(ages)),
             "frames_sent": float(s.frames_sent),
             "frames_heard": float(s.frames_heard),
             "missed_slots": float(s.missed_slots),
             "link_drops": float(sum(s.link_drops.values())),
             "wire_drops": float(s.wire_drops.total),
-            "age": {rid: float(a) for rid, a in self.table.ages(t_s).items()},
-            "selected": {rid: float(n) for rid, n in s.selected.items()},
+            "age_max": float(max(ages.values(), default=0.0)),
+            **self._frame_ages(),
         }
+        values["age"] = {rid: float(a) for rid, a in ages.items()}
+        values["selected"] = {rid: float(n) for rid, n in s.selected.items()}
         heard = sorted(self.heard_since_report)
         self.heard_since_report.clear()
         return values, heard
+
+    def _frame_ages(self) -> dict[str, float]:
+        """The median and 99th percentile of the frames' ages at take-in since the last report [ms; world]."""
+        ages, self.stats.ages = self.stats.ages, []
+        if not ages:
+            return {}
+        p50, p99 = np.percentile(ages, [50, 99])
+        return {"air_age_p50_ms": 1e3 * float(p50), "air_age_p99_ms": 1e3 * float(p99)}
 
     def apply_ctl(self, action: str, robot: str, args: list[str]) -> bool:
         """cut/restore A B, partition 'a,b' 'c,d', heal. Returns True if handled."""

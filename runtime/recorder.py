@@ -12,7 +12,8 @@ world/links/<id>                 segments from each robot heard in <id>'s last f
 world/robots/<id>/setpoint       a MAVLink vehicle's position target, and a line to it
 metrics/vehicles/heartbeat_age_s/<id>, metrics/vehicles/setpoint_error_m/<id>, .../battery_pct/<id>
 vehicles/<id>                    a MAVLink vehicle's phase, mode and armed state, on change
-mesh/age_s/<observer>/<about>    age of observer's copy of about's state [s]
+mesh/age_s/<observer>/<about>    age of observer's copy of about's state [s] (a team of more than
+                                 PAIR_MAPS_MAX_ROBOTS: mesh/age_s/<observer>/oldest, its oldest)
 events                           text log: joins, removals, kills, link changes
 """
 
@@ -24,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
+from camnet.mesh.node import PAIR_MAPS_MAX_ROBOTS
 from camnet.mesh.wire import Message
 from camnet.runtime.blueprint import EVENTS, MESH_AGE, VEHICLE_METRICS, VEHICLES, WORLD
 from camnet.runtime.palette import LANDMARK_RGB, PALETTE, STATE_METRICS, TARGET_RGB, robot_color  # noqa: F401
@@ -51,6 +53,12 @@ class Recorder:
 
     def _style_robot(self, rid: str) -> None:
         """Series styles in the robot's colour (for the robots that join, too)."""
+
+    @property
+    def large(self) -> bool:
+        """A team past PAIR_MAPS_MAX_ROBOTS: its mesh ages are drawn as each robot's oldest, not n x n lines
+        (metrics.csv keeps them all)."""
+        return len(self.roster) > PAIR_MAPS_MAX_ROBOTS
 
     def on_message(self, msg: Message) -> None:
         self.rec.set_time(TIMELINE, duration=msg.t_s)
@@ -100,13 +108,19 @@ class Recorder:
             if isinstance(value, dict):
                 for about, v in value.items():
                     self.files.metric(msg.t_s, msg.src, f"{name}/{about}", v)
-                    if name == "age":
+                    if name == "age" and not self.large:
                         self._age(msg.src, about, v)
             else:
                 self.files.metric(msg.t_s, msg.src, name, value)
+                if name == "age_max" and self.large:
+                    self.rec.log(f"{MESH_AGE}/{msg.src}/oldest", rr.Scalars(value))
 
     def _links(self, msg: Message, radius: float) -> None:
-        """Segments from each robot this one heard in its last frame."""
+        """Segments from each robot this one heard in its last frame (not drawn for a large team: n x n
+        segments a second, most of the monitor's work at 100 robots, and no picture; metrics.csv has who
+        heard whom as frames_heard)."""
+        if self.large:
+            return
         rid = msg.src
         me = self.positions.get(rid)
         strips = [np.array([self.positions[s], me]) for s in msg.body["heard"]

@@ -39,7 +39,7 @@ class TickOutput:
 
     air: bytes | None = None  # a mesh frame for every robot's radio
     cmd: dict[str, Any] | None = None  # the body of a reply to the world (clock mode: e.g. a waypoint)
-    telemetry: dict[str, object] | None = None  # for the monitor, once per TDMA frame
+    telemetry: dict[str, object] | None = None  # for the monitor, with its frame (a large team: 1 Hz)
     heard: list[str] = field(default_factory=list)  # robots whose frames this robot heard in its last frame
 
 
@@ -93,6 +93,8 @@ class Observation:
     t_s: float
     senses: dict[str, dict[str, Any]] = field(default_factory=dict)
     world: dict[str, Any] | None = None
+    world_t_s: float | None = None  # the world message's own time, where it is older than t_s (metrics computed
+    # off the tick path: the message goes out when they are done, with the time of the states they score)
     vehicles: dict[str, Any] | None = None
     notices: list[Notice] = field(default_factory=list)
 

@@ -26,6 +26,7 @@ import time
 import zenoh
 
 from camnet.mesh import wire
+from camnet.mesh.clock import beacon_due
 from camnet.runtime.bus import LOSS_GRACE_S, Keys
 from camnet.runtime.config import EventCfg, Team
 from camnet.runtime.proc import Guard, Inbox, drain, log, subscribe_into, watch_liveliness
@@ -306,12 +307,14 @@ class WorldProcess:
             if robot not in self.sense:
                 self.sense[robot] = self.session.declare_publisher(self.keys.sense(robot))
             self.sense[robot].put(self.codec.encode(self.sense_kind, NAME, obs.t_s, **body))
-        self.pub["clock"].put(wire.encode("clock", NAME, obs.t_s, running=True, sent_mono_s=time.monotonic()))
+        if beacon_due(obs.t_s, self.side.dt_s):
+            self.pub["clock"].put(wire.encode("clock", NAME, obs.t_s, running=True, sent_mono_s=time.monotonic()))
         if obs.vehicles:
             self.pub["vehicle"].put(wire.encode("vehicle", NAME, obs.t_s, vehicles=obs.vehicles))
         if obs.world is not None:
             world = {**obs.world, "metrics": {**obs.world["metrics"], "overruns": float(self.overruns)}}
-            self.pub["world"].put(wire.encode("world", NAME, obs.t_s, **world))
+            t_s = obs.t_s if obs.world_t_s is None else obs.world_t_s
+            self.pub["world"].put(wire.encode("world", NAME, t_s, **world))
 
     # --- the run ------------------------------------------------------------
 
@@ -394,7 +397,7 @@ class WorldProcess:
             start = side.start()
             if start.senses or start.world is not None:
                 self.publish(start)
-            wall0 = time.monotonic()
+            wall0 = clock0 = time.monotonic()
             for _ in range(side.ticks):
                 if self.stop.is_set():
                     break
@@ -414,17 +417,19 @@ class WorldProcess:
             if side.mode == "stepped":  # the last replies and estimates
                 time.sleep(min(0.5, 2 * side.dt_s / scale))
                 self.drain()
-            self.finish(wall0)
+            self.finish(clock0)
         finally:
             for s in self.subs:
                 s.undeclare()
             self.token.undeclare()
         return 0
 
-    def finish(self, wall0: float) -> None:
+    def finish(self, clock0: float) -> None:
+        """The clock's end: `clock0` is when it started [s monotonic], so the end event's wall time is the whole
+        run's (the ticks it let slip included)."""
         self.pub["clock"].put(wire.encode("clock", NAME, self.side.t_s, running=False, sent_mono_s=time.monotonic()))
         note, lines = self.side.end_notes()
-        self.event("end", "", f"{time.monotonic() - wall0:.1f} s wall, {self.overruns} overruns, "
+        self.event("end", "", f"{time.monotonic() - clock0:.1f} s wall, {self.overruns} overruns, "
                               + (f"{note}, " if note else "") + f"{self.drops.total} bad messages")
         log(NAME, f"clock stopped at t={self.side.t_s:.2f}s ({self.overruns} ticks late, "
                   f"{dict(self.drops.by_reason)} dropped)")

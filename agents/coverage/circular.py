@@ -19,7 +19,7 @@ import numpy as np
 import numpy.typing as npt
 
 from camnet.agents.coverage.environment import Environment, SampledQ
-from camnet.agents.coverage.footprints import footprint_sum
+from camnet.agents.coverage.footprints import Column, footprint_sum, grid_sum
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -52,9 +52,8 @@ def _inverse_f(q: FloatArray, states: FloatArray, cam: CircularCamera) -> FloatA
     return np.where(inside, 1.0 / area_per_pixel(states[:, 2], cam)[None, :], 0.0)
 
 
-def inverse_f_sum(q: FloatArray, states: FloatArray, cam: CircularCamera) -> FloatArray:
-    """(m,) sum over j of 1/f(p_j, q), the row sums of `_inverse_f`, camera by
-    camera over the points each FoV can hold (footprints.footprint_sum)."""
+def terms(states: FloatArray, cam: CircularCamera) -> tuple[FloatArray, FloatArray, Column]:
+    """Each camera's disc (centre, radius) and its term 1/f at points, for footprints' sums."""
     states = np.asarray(states, float).reshape(-1, 3)
     radius = states[:, 2] * cam.tan_theta
     inv_f = 1.0 / area_per_pixel(states[:, 2], cam)
@@ -63,7 +62,13 @@ def inverse_f_sum(q: FloatArray, states: FloatArray, cam: CircularCamera) -> Flo
         dx, dy = xs - states[j, 0], ys - states[j, 1]
         return np.where(np.sqrt(dx * dx + dy * dy) <= radius[j], inv_f[j], 0.0)
 
-    return footprint_sum(q, states[:, :2], radius, column)
+    return states[:, :2], radius, column
+
+
+def inverse_f_sum(q: FloatArray, states: FloatArray, cam: CircularCamera) -> FloatArray:
+    """(m,) sum over j of 1/f(p_j, q), the row sums of `_inverse_f`, camera by
+    camera over the points each FoV can hold (footprints.footprint_sum)."""
+    return footprint_sum(q, *terms(states, cam))
 
 
 def area_per_pixel_h(q: FloatArray, states: FloatArray, cam: CircularCamera) -> FloatArray:
@@ -73,8 +78,7 @@ def area_per_pixel_h(q: FloatArray, states: FloatArray, cam: CircularCamera) -> 
 
 def coverage_cost(states: FloatArray, grid: SampledQ, cam: CircularCamera) -> float:
     """H of (6) by midpoint quadrature over the sampled Q."""
-    states = np.asarray(states, float).reshape(-1, 3)
-    h = area_per_pixel_h(grid.points, states, cam)
+    h = 1.0 / (grid_sum(grid, *terms(states, cam)) + 1.0 / cam.w_m2)
     return float(np.sum(h * grid.phi) * grid.cell_area_m2)
 
 
@@ -125,7 +129,7 @@ def coverage_gradient(
     dH_dz = weight.sum() * cam.tan_theta
 
     # Interior integral of (9) over Q ∩ B_i.
-    rows = grid.band(c[1] - radius, c[1] + radius)
+    rows = grid.near(c - radius, c + radius)
     pts = grid.points[rows]
     inside = np.sum((pts - c) ** 2, axis=1) <= radius**2
     qi, phii = pts[inside], grid.phi[rows][inside]

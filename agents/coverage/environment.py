@@ -224,12 +224,36 @@ class SampledQ:
     points: FloatArray
     phi: FloatArray
     cell_area_m2: float
+    # a grid's lattice, where the points are one (sample_grid): the first cell's centre (x, y) [m], the
+    # spacing [m], and each lattice cell's point (rows of y, columns of x; -1 where the cell is not in Q)
+    lattice: tuple[tuple[float, float], float, npt.NDArray[np.int64]] | None = None
+
+    def block(self, lo: FloatArray, hi: FloatArray) -> npt.NDArray[np.int64] | None:
+        """The points in the box [lo, hi] and perhaps a cell's width around it, as indices into `points`
+        (a lattice's block of cells); None where the points are no lattice."""
+        if self.lattice is None:
+            return None
+        (x0, y0), step, index = self.lattice
+        rows, cols = index.shape
+        c0 = max(0, int(math.floor((lo[0] - x0) / step)))
+        c1 = min(cols, int(math.ceil((hi[0] - x0) / step)) + 1)
+        r0 = max(0, int(math.floor((lo[1] - y0) / step)))
+        r1 = min(rows, int(math.ceil((hi[1] - y0) / step)) + 1)
+        if c0 >= c1 or r0 >= r1:
+            return np.zeros(0, np.int64)
+        cells = index[r0:r1, c0:c1].ravel()
+        return cells[cells >= 0]
 
     @cached_property
     def _ys(self) -> FloatArray | None:
         """The points' y, where they are sorted by it (a grid's row order), else None."""
         ys = np.ascontiguousarray(self.points[:, 1])
         return ys if sorted_by_y(ys) else None
+
+    def near(self, lo: FloatArray, hi: FloatArray) -> npt.NDArray[np.int64] | slice:
+        """The points in the box [lo, hi] and perhaps others, in y order: a lattice's block, else a band."""
+        cells = self.block(lo, hi)
+        return self.band(float(lo[1]), float(hi[1])) if cells is None else cells
 
     def band(self, y0: float, y1: float) -> slice:
         """The points with y in [y0, y1] and perhaps others (all of them, where
@@ -249,4 +273,8 @@ def sample_grid(env: Environment, spacing_m: float) -> SampledQ:
     pts = np.column_stack([gx.ravel(), gy.ravel()])
     phi = env.phi_at(pts)
     keep = phi > 0.0
-    return SampledQ(points=pts[keep], phi=phi[keep], cell_area_m2=spacing_m**2)
+    index = np.full(len(pts), -1, np.int64)
+    index[keep] = np.arange(int(keep.sum()))
+    lattice = ((float(xs[0]), float(ys[0])), spacing_m, index.reshape(len(ys), len(xs))) if len(xs) and len(ys) \
+        else None
+    return SampledQ(points=pts[keep], phi=phi[keep], cell_area_m2=spacing_m**2, lattice=lattice)

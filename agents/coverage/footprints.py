@@ -16,6 +16,7 @@ against 99 others, and the world every cell of Q against 100).
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -24,6 +25,14 @@ FloatArray = npt.NDArray[np.float64]
 
 # A camera's term at the points (xs, ys) given, as an array of their length: (xs, ys, j) -> values
 Column = Callable[[FloatArray, FloatArray, int], FloatArray]
+
+class Grid(Protocol):
+    """A grid's points and its lattice blocks (environment.SampledQ)."""
+
+    points: FloatArray
+
+    def block(self, lo: FloatArray, hi: FloatArray) -> npt.NDArray[np.int64] | None: ...
+
 
 MARGIN_M = 1e-9  # the bounding tests' slack: a camera exactly at the reach of a point is kept
 
@@ -57,6 +66,23 @@ def footprint_sum(q: FloatArray, centres: FloatArray, radii: FloatArray, column:
                 out[a:b] += column(xs[a:b], ys[a:b], int(j))
         else:
             out += column(xs, ys, int(j))
+    return out
+
+
+def grid_sum(grid: Grid, centres: FloatArray, radii: FloatArray, column: Column) -> FloatArray:
+    """`footprint_sum` over a grid's points: each camera visits only the
+    lattice block of cells under its disc (where the grid is a lattice;
+    cameras without a bound, and grids that are no lattice, visit them all)."""
+    out = np.zeros(len(grid.points))
+    for j in range(len(centres)):
+        reach = radii[j] + MARGIN_M
+        cells = grid.block(centres[j] - reach, centres[j] + reach) if np.isfinite(reach) else None
+        if cells is None:
+            out += footprint_sum(grid.points, centres[j:j + 1], radii[j:j + 1],
+                                 lambda xs, ys, _k, j=j: column(xs, ys, j))
+        elif len(cells):
+            pts = grid.points[cells]
+            out[cells] += column(np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1]), j)
     return out
 
 

@@ -24,7 +24,7 @@ import numpy.typing as npt
 
 from camnet.agents.coverage.circular import Gradient
 from camnet.agents.coverage.environment import BoundarySamples, Environment, SampledQ
-from camnet.agents.coverage.footprints import footprint_sum
+from camnet.agents.coverage.footprints import Column, footprint_sum, grid_sum
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -74,9 +74,8 @@ def _inverse_f(q: FloatArray, states: FloatArray, cam: RectCamera) -> FloatArray
     return np.where(in_fov(q, states, cam), 1.0 / f[None, :], 0.0)
 
 
-def inverse_f_sum(q: FloatArray, states: FloatArray, cam: RectCamera) -> FloatArray:
-    """(m,) sum over j of 1/f(p_j, q), the row sums of `_inverse_f`, camera by
-    camera over the points each FoV can hold (footprints.footprint_sum)."""
+def terms(states: FloatArray, cam: RectCamera) -> tuple[FloatArray, FloatArray, Column]:
+    """Each camera's bounding disc (centre, half diagonal) and its term 1/f at points, for footprints' sums."""
     states = np.asarray(states, float).reshape(-1, 4)
     half = states[:, 2:3] * cam.tan_theta[None, :]  # (n, 2)
     inv_f = 1.0 / (cam.a * (cam.b_m - states[:, 2]) ** 2)
@@ -87,13 +86,18 @@ def inverse_f_sum(q: FloatArray, states: FloatArray, cam: RectCamera) -> FloatAr
         inside = (np.abs(cos[j] * dx + sin[j] * dy) <= half[j, 0]) & (np.abs(-sin[j] * dx + cos[j] * dy) <= half[j, 1])
         return np.where(inside, inv_f[j], 0.0)
 
-    return footprint_sum(q, states[:, :2], np.hypot(half[:, 0], half[:, 1]), column)
+    return states[:, :2], np.hypot(half[:, 0], half[:, 1]), column
+
+
+def inverse_f_sum(q: FloatArray, states: FloatArray, cam: RectCamera) -> FloatArray:
+    """(m,) sum over j of 1/f(p_j, q), the row sums of `_inverse_f`, camera by
+    camera over the points each FoV can hold (footprints.footprint_sum)."""
+    return footprint_sum(q, *terms(states, cam))
 
 
 def coverage_cost(states: FloatArray, grid: SampledQ, cam: RectCamera) -> float:
     """H of (6) for rectangular-FoV cameras, by midpoint quadrature."""
-    states = np.asarray(states, float).reshape(-1, 4)
-    h = 1.0 / (inverse_f_sum(grid.points, states, cam) + 1.0 / cam.w_m2)
+    h = 1.0 / (grid_sum(grid, *terms(states, cam)) + 1.0 / cam.w_m2)
     return float(np.sum(h * grid.phi) * grid.cell_area_m2)
 
 
@@ -144,7 +148,7 @@ def coverage_gradient(
         dH_dpsi -= float(weight @ ((q - c) @ (R90_T @ n_k)))  # (17), erratum sign
 
     reach = float(np.hypot(*(z * cam.tan_theta)))
-    rows = grid.band(c[1] - reach, c[1] + reach)
+    rows = grid.near(c - reach, c + reach)
     pts = grid.points[rows]
     inside = in_fov(pts, own[None, :], cam)[:, 0]
     qi, phii = pts[inside], grid.phi[rows][inside]

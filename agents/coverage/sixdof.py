@@ -22,7 +22,7 @@ import numpy.typing as npt
 
 from camnet.agents.coverage.circular import Gradient
 from camnet.agents.coverage.environment import Environment, SampledQ
-from camnet.agents.coverage.footprints import footprint_sum
+from camnet.agents.coverage.footprints import Column, footprint_sum, grid_sum
 from camnet.agents.coverage.rectangular import TwoAngleOptics
 
 FloatArray = npt.NDArray[np.float64]
@@ -151,9 +151,9 @@ def reach(states: FloatArray, cam: PanTiltCamera, R: FloatArray | None = None) -
     return np.array(states[:, :2], float), radii
 
 
-def inverse_f_sum(q: FloatArray, states: FloatArray, cam: PanTiltCamera) -> FloatArray:
-    """(m,) sum over j of 1/f(p_j, q), the row sums of `_inverse_f`, camera by
-    camera over the points each FoV can hold (footprints.footprint_sum)."""
+def terms(states: FloatArray, cam: PanTiltCamera) -> tuple[FloatArray, FloatArray, Column]:
+    """Each camera's bounding disc (`reach`) and its term 1/f at points (slant range (27)), for footprints'
+    sums."""
     states = np.asarray(states, float).reshape(-1, 6)
     R = rotations(states[:, 3:6])
     frames = np.swapaxes(R, 1, 2) @ cam.face_normals.T  # per camera: world vector -> the four faces' tests
@@ -168,13 +168,18 @@ def inverse_f_sum(q: FloatArray, states: FloatArray, cam: PanTiltCamera) -> Floa
         return np.where(inside, 1.0 / (cam.a * (cam.b_m - r) ** 2), 0.0)
 
     centres, radii = reach(states, cam, R)
-    return footprint_sum(q, centres, radii, column)
+    return centres, radii, column
+
+
+def inverse_f_sum(q: FloatArray, states: FloatArray, cam: PanTiltCamera) -> FloatArray:
+    """(m,) sum over j of 1/f(p_j, q), the row sums of `_inverse_f`, camera by
+    camera over the points each FoV can hold (footprints.footprint_sum)."""
+    return footprint_sum(q, *terms(states, cam))
 
 
 def coverage_cost(states: FloatArray, grid: SampledQ, cam: PanTiltCamera) -> float:
     """H of (6) for 6-DOF cameras, by midpoint quadrature."""
-    states = np.asarray(states, float).reshape(-1, 6)
-    h = 1.0 / (inverse_f_sum(grid.points, states, cam) + 1.0 / cam.w_m2)
+    h = 1.0 / (grid_sum(grid, *terms(states, cam)) + 1.0 / cam.w_m2)
     return float(np.sum(h * grid.phi) * grid.cell_area_m2)
 
 
@@ -228,7 +233,7 @@ def coverage_gradient(
             dH[3 + a] += float(weight @ ((rho - Q3) @ (dRa.T @ M[k]))) / scale  # (29)
 
     centre, radius = reach(own[None, :], cam)
-    rows = grid.band(centre[0, 1] - radius[0], centre[0, 1] + radius[0]) if np.isfinite(radius[0]) else slice(None)
+    rows = grid.near(centre[0] - radius[0], centre[0] + radius[0]) if np.isfinite(radius[0]) else slice(None)
     pts = grid.points[rows]
     inside = in_fov(pts, own[None, :], cam)[:, 0]
     qi, phii = pts[inside], grid.phi[rows][inside]

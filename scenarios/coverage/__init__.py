@@ -44,7 +44,8 @@ class Coverage(Scenario):
     def world(self, cfg: Any, *, vehicle_urls: Mapping[str, str] | None = None, live: bool = False) -> Any:
         from camnet.scenarios.coverage.world import CoverageWorld, linked_vehicle_factory
 
-        return CoverageWorld(cfg, vehicle_factory=linked_vehicle_factory(cfg, vehicle_urls or {}) if live else None)
+        return CoverageWorld(cfg, vehicle_factory=linked_vehicle_factory(cfg, vehicle_urls or {}) if live else None,
+                             metrics_thread=live)
 
     def robot(self, cfg: Any, robot_id: str, *, controls: str = "", joined: int = 0) -> Any:
         from camnet.scenarios.coverage.robot import CoverageAgent

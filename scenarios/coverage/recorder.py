@@ -7,6 +7,8 @@ world/environment        outline of Q on the ground, z = 0 [m; ENU]
 world/robots/<id>        camera position [m; ENU]
 world/robots/<id>/fov    footprint of the field of view on the ground
 world/robots/<id>/cone   edges of the viewing cone, camera to footprint
+world/team, world/team/fov  a team of more than PAIR_MAPS_MAX_ROBOTS (mesh.node): every camera and footprint
+                         in one entity each, instead of the three above for each robot
 metrics/team/H, metrics/team/n_robots
 metrics/robots/grad_norm/<id>, metrics/robots/local_cost/<id>
 """
@@ -87,6 +89,7 @@ class CoverageRecorder(Recorder):
                 self.rec.log(f"{WORLD}/robots/{rid}", rr.Clear(recursive=True))
                 self.rec.log(f"{WORLD}/links/{rid}", rr.Clear(recursive=True))
                 del self.positions[rid]
+        team: list[tuple[str, np.ndarray, np.ndarray, list[int]]] = []  # a large team's, drawn at once below
         for rid, pose in robots.items():
             if rid not in self.roster:  # joined at run time (camnet inject add)
                 self.roster.append(rid)
@@ -97,6 +100,10 @@ class CoverageRecorder(Recorder):
             for axis, v in zip(STATE_METRICS, state):
                 self.files.metric(msg.t_s, "world", f"{axis}/{rid}", float(v))
             color = robot_color(self.roster, rid)
+            if self.large:
+                ring = self.model.footprint(state, n=24)
+                team.append((rid, p, np.column_stack([ring, np.zeros(len(ring))]), color))
+                continue
             ring = self.model.footprint(state)
             footprint = np.column_stack([ring, np.zeros(len(ring))])
             corners = footprint[:-1:max(1, (len(footprint) - 1) // 4)][:4]
@@ -107,6 +114,11 @@ class CoverageRecorder(Recorder):
                 f"{base}/cone",
                 rr.LineStrips3D([np.array([p, corner]) for corner in corners], colors=[color], radii=0.003),
             )
+        if team:  # one entity for the whole team, not three for each robot (each log is a conversion)
+            colors = [c for _, _, _, c in team]
+            self.rec.log(f"{WORLD}/team", rr.Points3D([p for _, p, _, _ in team], colors=colors, radii=0.05,
+                                                      labels=[rid for rid, _, _, _ in team]))
+            self.rec.log(f"{WORLD}/team/fov", rr.LineStrips3D([f for _, _, f, _ in team], colors=colors, radii=0.008))
         for name, value in msg.body["metrics"].items():
             if isinstance(value, float):
                 self.rec.log(f"metrics/team/{name}", rr.Scalars(value))

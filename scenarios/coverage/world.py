@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -284,10 +285,13 @@ class World:
     def truth(self) -> dict[str, FloatArray]:
         return {rid: b.pos_m.copy() for rid, b in self.bodies.items()}
 
-    def coverage_H(self) -> float:
-        """H of (6) at the true states of the robots in the world."""
-        states = np.array([b.pos_m for b in self.bodies.values()]).reshape(-1, self.model.state_dim)
-        return self.model.cost(states, self.metrics_grid)
+    def states(self) -> FloatArray:
+        """The true states of the robots in the world, (n, state_dim)."""
+        return np.array([b.pos_m for b in self.bodies.values()]).reshape(-1, self.model.state_dim)
+
+    def coverage_H(self, states: FloatArray | None = None) -> float:
+        """H of (6) at the true states of the robots in the world (or at `states`, a snapshot of them)."""
+        return self.model.cost(self.states() if states is None else states, self.metrics_grid)
 
 
 def vehicle_body(st: VehicleStatus) -> dict[str, Any]:
@@ -341,9 +345,14 @@ class CoverageWorld(WorldBase):
 
     mode = "clock"
 
-    def __init__(self, cfg: CoverageConfig, *, vehicle_factory: Callable[[RobotCfg], Vehicle | None] | None = None
-                 ) -> None:
+    def __init__(self, cfg: CoverageConfig, *, vehicle_factory: Callable[[RobotCfg], Vehicle | None] | None = None,
+                 metrics_thread: bool = False) -> None:
+        """`metrics_thread` (a live world): H is computed on a thread of its own, off the tick path, and the
+        world message goes out when it is done, with the time of the states it scores (at 100 robots H on
+        the 2 cm grid took a tick's worth of time and more)."""
         self.cfg = cfg
+        self.metrics = ThreadPoolExecutor(1, thread_name_prefix="metrics") if metrics_thread else None
+        self._scoring: tuple[float, dict[str, list[float]], Future[float]] | None = None
         self.world = World(cfg, np.random.default_rng([cfg.run.seed, 0]), vehicle_factory=vehicle_factory)
         self.dt_s = cfg.world.dt_s
         self.ticks = int(round(cfg.run.duration_s / cfg.world.dt_s)) + 1  # t = 0 to the duration, both ends
@@ -378,12 +387,21 @@ class CoverageWorld(WorldBase):
         obs = Observation(w.t_s, notices=[self._joined(robot, slot) for robot, slot in w.admit_waiting()])
         if w.pose_due():
             obs.senses = {rid: {"pose": [float(v) for v in w.sense_pose(rid)]} for rid in w.present}
+        last = w.t_s >= self.cfg.run.duration_s - self.dt_s / 2  # the run's last H is never left undone
         if w.metrics_due():
             vehicles = w.vehicle_status()
             if vehicles:
                 obs.vehicles = {r: vehicle_body(st) for r, st in vehicles.items()}
             robots = {rid: [float(v) for v in p] for rid, p in w.truth().items()}
-            obs.world = {"robots": robots, "metrics": {"H": w.coverage_H(), "n_robots": float(len(robots))}}
+            if self.metrics is None or last:
+                obs.world = {"robots": robots, "metrics": {"H": w.coverage_H(), "n_robots": float(len(robots))}}
+            elif self._scoring is None:  # one in hand at a time: a metrics tick while it runs is left out
+                self._scoring = (w.t_s, robots, self.metrics.submit(w.coverage_H, w.states()))
+        if self._scoring is not None and self._scoring[2].done() and obs.world is None:
+            t_s, robots, scored = self._scoring
+            self._scoring = None
+            obs.world = {"robots": robots, "metrics": {"H": scored.result(), "n_robots": float(len(robots))}}
+            obs.world_t_s = t_s
         return obs
 
     def advance(self) -> Observation:
@@ -487,4 +505,6 @@ class CoverageWorld(WorldBase):
         return [(r, f"vehicle not flying after {bound:.0f} s (still {st.phase})") for r, st in self._pending().items()]
 
     def close(self) -> None:
+        if self.metrics is not None:
+            self.metrics.shutdown(wait=False, cancel_futures=True)
         self.world.close()

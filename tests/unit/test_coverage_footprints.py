@@ -12,6 +12,7 @@ import pytest
 from camnet.agents.coverage import circular, rectangular, sixdof
 from camnet.agents.coverage.circular import CircularCamera
 from camnet.agents.coverage.environment import Environment, sample_grid
+from camnet.agents.coverage.footprints import grid_sum
 from camnet.agents.coverage.rectangular import RectCamera
 from camnet.agents.coverage.sixdof import PanTiltCamera
 
@@ -80,3 +81,18 @@ def test_every_bounded_disc_holds_its_footprint():
         pts = GRID.points[inside[:, j]]
         if len(pts):
             assert np.linalg.norm(pts - centres[j], axis=1).max() <= radii[j] + 1e-9
+
+
+@pytest.mark.parametrize("kind", sorted(CAMS))
+def test_a_grid_sums_over_its_lattice_blocks_as_the_dense_matrix_does(kind):
+    """H's sum over a grid (each camera visits only its lattice block) against the dense matrix, on a Q
+    with cells left out (an L), cameras in and around it."""
+    module, cam = CAMS[kind]
+    grid = sample_grid(Environment(polygons=(np.array([[0, 0], [4, 0], [4, 1.5], [2, 1.5], [2, 3], [0, 3]],
+                                                      float),), phi=(1.0,)), 0.03)
+    assert grid.lattice is not None and (grid.lattice[2] < 0).any()
+    rng = np.random.default_rng(3)
+    for n in (1, 9, 120):
+        s = states(kind, rng, n)
+        dense = module._inverse_f(grid.points, s, cam).sum(axis=1)
+        np.testing.assert_allclose(grid_sum(grid, *module.terms(s, cam)), dense, rtol=1e-12, atol=0.0)
