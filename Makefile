@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-fast test-long mutate bench bench-campaign browser clean
+.PHONY: demo test test-fast test-long mutate bench bench-scale bench-campaign browser clean
 
 # Two pytest workers per tier (this machine's two cores), one BLAS thread each.
 WORKERS ?= 2
@@ -82,6 +82,13 @@ mutate: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_backbone.py
+	$(BIN)/python benchmarks/bench_scale.py
+
+# How many robot processes this machine holds in real time (issue 16; about
+# 15 minutes): n = 10, 25, 50, 100 at 4 Hz and 1 Hz frames, with and without
+# mesh.queue_ahead_s; results and plot in benchmarks/results/scale.*.
+bench-scale: $(STAMP)
+	$(BIN)/python benchmarks/bench_scale.py
 
 # The 100-fault campaign of issue 21 (about 20 minutes): its figures go to
 # docs/performance.md and docs/experiments/campaign.png.
