@@ -46,6 +46,9 @@ from camnet.agents.coverage.sixdof import PanTiltCamera  # noqa: E402
 from camnet.runtime.bus import free_loopback_endpoint  # noqa: E402
 from camnet.runtime.runfolder import read_metrics  # noqa: E402
 
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from bench_scale import write_config  # noqa: E402  (the scale benchmark's team, at 4 Hz frames)
+
 RESULTS = ROOT / "benchmarks" / "results" / "backbone.json"
 CAM = CircularCamera(a=1e-5, b_m=0.1, half_angle_rad=math.radians(35), w_m2=1e-5)
 RECT = RectCamera(a=1e-5, b_m=0.1, half_angles_rad=(math.radians(35), math.radians(20)), w_m2=1e-5)
@@ -162,31 +165,10 @@ def bench_latency(n_frames: int = 2000, rate_hz: float = 200.0) -> dict:
     return result
 
 
-def write_config(path: Path, n: int, *, duration_s: float) -> None:
-    """The indoor scenario with n robots on a grid over a room scaled to hold
-    them, at the indoor rates and time scale 1."""
-    base = (ROOT / "configs" / "indoor_coverage.toml").read_text()
-    head = base.split("[[robots]]")[0]
-    scale = max(1.0, math.sqrt(n / 3))
-    verts = [[0.0, 0.0], [3.0 * scale, 0.0], [3.7 * scale, 2.2 * scale], [0.7 * scale, 2.2 * scale]]
-    head = head.replace("vertices = [[0.0, 0.0], [3.0, 0.0], [3.7, 2.2], [0.7, 2.2]]", f"vertices = {verts}")
-    head = head.replace("duration_s = 150.0", f"duration_s = {duration_s}")
-    head = head.replace("time_scale = 2.0", "time_scale = 1.0")
-    # 4 Hz frames at any team size: n slots of gamma = 2 estimates in 0.25 s
-    head = head.replace("entry_airtime_s = 0.04 ", f"entry_airtime_s = {0.25 / (2 * n):.6f} ")
-    cols = math.ceil(math.sqrt(n * 1.5))
-    robots = []
-    for k in range(n):
-        x = 0.8 * scale + (k % cols) * 2.4 * scale / cols
-        y = 0.3 * scale + (k // cols) * 1.6 * scale / math.ceil(n / cols)
-        robots.append(f'[[robots]]\nid = "r{k + 1}"\nstart = [{x:.3f}, {y:.3f}, 0.5]\n')
-    path.write_text(head + "\n".join(robots))
-
-
 def run_up(n: int, duration_s: float, sample: bool) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         cfg = Path(tmp) / f"n{n}.toml"
-        write_config(cfg, n, duration_s=duration_s)
+        write_config(cfg, n, duration_s=duration_s, frame_hz=4.0, queue_ahead_s=0.0)  # r1 removed at half time
         runs = Path(tmp) / "runs"
         t0 = time.monotonic()
         launcher = subprocess.Popen([sys.executable, "-m", "camnet", "up", str(cfg), "--runs-dir", str(runs)],

@@ -233,6 +233,36 @@ BASE_KINDS: dict[str, Kind] = {
 }
 
 
+FAULTS = (KeyError, Invalid, TypeError, ValueError, RecursionError)  # what a message's checks raise
+
+
+def reason(err: Exception) -> str:
+    """The drop reason of a fault a message's checks raised: a missing field, the check's own, or a type."""
+    if isinstance(err, KeyError):
+        return "missing"
+    return str(err) if isinstance(err, Invalid) else "type"
+
+
+def unpack(data: bytes, drops: DropCounter) -> dict[str, Any] | None:
+    """A message's envelope: its bytes within the bound, valid msgpack, a
+    map of this schema version; else None, the fault counted."""
+    if len(data) > MAX_MESSAGE_BYTES:
+        drops.count("oversized")
+        return None
+    try:
+        raw = msgpack.unpackb(data, raw=False, strict_map_key=True, max_bin_len=0, max_ext_len=0)
+    except Exception:  # msgpack raises a family of errors on malformed input
+        drops.count("malformed")
+        return None
+    if not isinstance(raw, dict):
+        drops.count("malformed")
+        return None
+    if raw.get("v") != SCHEMA_VERSION:
+        drops.count("version")
+        return None
+    return raw
+
+
 class Codec:
     """Encodes and validates the messages of one run: the base kinds and
     the scenario's own (`kinds`, by name)."""
@@ -263,19 +293,8 @@ class Codec:
 
     def decode_generic(self, data: bytes, drops: DropCounter, *, expect: str | None = None) -> Message | None:
         """`decode` by the kinds' schemas (every kind; the reference `decode_air` is tested against)."""
-        if len(data) > MAX_MESSAGE_BYTES:
-            drops.count("oversized")
-            return None
-        try:
-            raw = msgpack.unpackb(data, raw=False, strict_map_key=True, max_bin_len=0, max_ext_len=0)
-        except Exception:  # msgpack raises a family of errors on malformed input
-            drops.count("malformed")
-            return None
-        if not isinstance(raw, dict):
-            drops.count("malformed")
-            return None
-        if raw.get("v") != SCHEMA_VERSION:
-            drops.count("version")
+        raw = unpack(data, drops)
+        if raw is None:
             return None
         kind = raw.get("k")
         schema = self.kinds.get(kind) if isinstance(kind, str) else None
@@ -290,14 +309,8 @@ class Codec:
                 body[name] = check(raw[name]) if name in raw else default
             if schema.consistent is not None:
                 schema.consistent(body)
-        except KeyError:
-            drops.count("missing")
-            return None
-        except Invalid as err:
-            drops.count(str(err))
-            return None
-        except (TypeError, ValueError, RecursionError):
-            drops.count("type")
+        except FAULTS as err:
+            drops.count(reason(err))
             return None
         return Message(kind=kind, src=src, t_s=t_s, body=body)
 
@@ -318,19 +331,8 @@ def decode_air(data: bytes, drops: DropCounter) -> Message | None:
     """`Codec.decode(data, drops, expect="air")`: the schema's checks of an
     air frame, in its order and with its drop reasons, without the generic
     walk over the schema (a third of the cost of a frame at a receiver)."""
-    if len(data) > MAX_MESSAGE_BYTES:
-        drops.count("oversized")
-        return None
-    try:
-        raw = msgpack.unpackb(data, raw=False, strict_map_key=True, max_bin_len=0, max_ext_len=0)
-    except Exception:  # msgpack raises a family of errors on malformed input
-        drops.count("malformed")
-        return None
-    if not isinstance(raw, dict):
-        drops.count("malformed")
-        return None
-    if raw.get("v") != SCHEMA_VERSION:
-        drops.count("version")
+    raw = unpack(data, drops)
+    if raw is None:
         return None
     if raw.get("k") != "air":
         drops.count("kind")
@@ -347,14 +349,8 @@ def decode_air(data: bytes, drops: DropCounter) -> Message | None:
             if not isinstance(x, list) or len(x) != 3:
                 raise Invalid("type")
             entries.append((ident(x[0]), time_s(x[1]), _air_state(x[2])))
-    except KeyError:
-        drops.count("missing")
-        return None
-    except Invalid as err:
-        drops.count(str(err))
-        return None
-    except (TypeError, ValueError, RecursionError):
-        drops.count("type")
+    except FAULTS as err:
+        drops.count(reason(err))
         return None
     return Message(kind="air", src=src, t_s=t_s, body={"frame": number, "entries": entries})
 
