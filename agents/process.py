@@ -205,9 +205,13 @@ class AgentProcess:
         log(self.name, f"up, slot {slot} of {self.cfg.n_slots}" if slot >= 0
             else "up, waiting for the world's roster to give a slot")
         reason = "stopped"
+        last_turn = time.monotonic()
         try:
             while not self.stop.is_set():
                 mono = time.monotonic()
+                if mono - last_turn > self.clock.stale_after_s:  # stopped or starved meanwhile: wait for a beacon
+                    self.clock.hold()
+                last_turn = mono
                 est = self.clock.now(mono)
                 # Sleep until the next wake, measured from the later of the estimate
                 # and the last tick: when a beacon moves the estimate back, wait for

@@ -15,8 +15,8 @@ child's output), the server
 answers {"id", "pid"} and, when the child ends, {"exit": pid, "rc"} (rc as
 `subprocess` gives it: negative for a signal). A child gets a process group of
 its own, as the launcher's other children do, and dies with the server
-(its agent's death signal); the server ends when its stdin closes, once its
-children are gone.
+(its death signal), as the server dies with the launcher; the server ends
+when its stdin closes, once its children are gone.
 
 `ForkServer` is the launcher's side; `Forked` a child's handle, with the
 part of `subprocess.Popen`'s interface the launcher uses.
@@ -109,6 +109,13 @@ def serve() -> int:
     import importlib
 
     from camnet import registry
+
+    launcher = int(os.environ.get(LAUNCHER_PID_ENV, os.getppid()))
+    prctl = getattr(ctypes.CDLL(None, use_errno=True), "prctl", None)
+    if prctl is not None:
+        prctl(PR_SET_PDEATHSIG, signal.SIGKILL)  # a launcher killed outright takes the server, and so its children
+    if os.getppid() != launcher:
+        return 1  # the launcher died before the line above
 
     for name in PRELOAD:
         importlib.import_module(name)
@@ -225,9 +232,10 @@ class ForkServer:
             msg = json.loads(line)
             if "exit" in msg:
                 with self._lock:
-                    child = self.children.get(msg["exit"])
-                    if child is None:
-                        self._early[msg["exit"]] = int(msg["rc"])
+                    child = self.children.pop(msg["exit"], None)
+                    if child is None or child.returncode is not None:  # a child not yet handed out (a new
+                        self._early[msg["exit"]] = int(msg["rc"])  # one that reused an old pid, or died at once)
+                        child = None
                 if child is not None:
                     child._exited(int(msg["rc"]))
             else:
@@ -236,6 +244,7 @@ class ForkServer:
         with self._lock:
             for child in self.children.values():
                 child._exited(-signal.SIGKILL)
+            self.children.clear()
         self._replies.put({"gone": True})
 
     def _reply(self, timeout_s: float) -> dict[str, Any]:

@@ -367,8 +367,13 @@ class Launcher:
                 old.proc.wait()
             self.check_children(publish_event)  # report the old process before its entry is replaced
             args = ["--config", str(self.run_dir / "config.toml"), "--robot", robot, "--joined", str(joined)]
-            child = self.spawn(f"agent-{robot}", "agent", "camnet.roles", "agent", *args, *(
-                ["--controls", controls] if controls else []))
+            try:
+                child = self.spawn(f"agent-{robot}", "agent", "camnet.roles", "agent", *args, *(
+                    ["--controls", controls] if controls else []))
+            except (RuntimeError, OSError) as err:  # the fork server gone or stuck: this robot only
+                say(f"{robot} joined but its agent could not be started: {err}", logging.WARNING)
+                publish_event("crashed", f"agent-{robot}", f"not started: {err}")
+                continue
             say(f"{robot} joined: agent process pid {child.proc.pid}")
             self.write_info()
 

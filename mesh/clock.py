@@ -58,6 +58,7 @@ class ClockSync:
     t_world_s: float | None = None
     mono_s: float = 0.0
     stale: int = 0  # beacons dropped as stale
+    held: bool = False  # no estimate until the next beacon taken (`hold`)
     _delays: deque[tuple[float, float]] = field(default_factory=deque)  # (sent, delay), sent in order
     _stale_since: float | None = None  # arrival of the first of the stale beacons in a row
 
@@ -89,11 +90,18 @@ class ClockSync:
                 return False
         if self.t_world_s is None or t_world_s >= self.t_world_s:
             self.t_world_s, self.mono_s = t_world_s, mono_s
+        self.held = False
         return True
+
+    def hold(self) -> None:
+        """No estimate until the next beacon taken: the process was stopped (or starved) longer than a
+        beacon may be late, so extrapolating from the last one would run the node through slots that are
+        over; the beacons queued meanwhile come stale and are dropped, and the next current one resumes it."""
+        self.held = True
 
     def now(self, mono_s: float) -> float | None:
         """Estimated world time [s], never before the last beacon."""
-        if self.t_world_s is None:
+        if self.t_world_s is None or self.held:
             return None
         ahead = max(0.0, (mono_s - self.mono_s) * self.time_scale)
         return self.t_world_s + min(ahead, self.max_ahead_s)

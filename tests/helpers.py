@@ -242,6 +242,8 @@ class Run:
         for p in psutil.process_iter(["cmdline"]):
             try:
                 cmd = " ".join(p.info["cmdline"] or [])
+                if "camnet.forkserver" in cmd:  # a forked agent reads as its server: look at its log's path
+                    cmd += " " + " ".join(f.path for f in p.open_files())
                 if str(self.runs_dir) in cmd or any(
                     f"--run-id {run_id}" in cmd for run_id in [d.name for d in self.runs_dir.iterdir()]
                 ):

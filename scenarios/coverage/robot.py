@@ -119,11 +119,12 @@ class CoverageAgent:
         if t_s + 1e-9 >= self.next_control_s and self.node.own_state() is not None:
             waypoint = self.control(t_s)
             self.controls += waypoint is not None
-            # The team's control steps are spread over the period, each at the start of its robot's own
-            # TDMA slot (after its frame is out): all at once, a hundred robots' steps took both cores for
-            # tens of milliseconds every period, and every slot in that time was missed.
+            # The team's control steps are spread over the period, each in the middle of its robot's own
+            # TDMA slot (its frame went out at the slot's start, at a turn of its own): all at once, a hundred
+            # robots' steps took both cores for tens of milliseconds every period, and every slot in that
+            # time was missed.
             period = 1.0 / self.cfg.controller.rate_hz
-            phase = math.fmod(max(self.node.slot, 0) * self.node.schedule.slot_s, period)
+            phase = math.fmod((max(self.node.slot, 0) + 0.5) * self.node.schedule.slot_s, period)
             self.next_control_s = (math.floor((t_s - phase) / period + 1e-9) + 1) * period + phase
         telemetry = None
         heard: list[str] = []

@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -395,9 +395,11 @@ class CoverageWorld(WorldBase):
             robots = {rid: [float(v) for v in p] for rid, p in w.truth().items()}
             if self.metrics is None or last:
                 obs.world = {"robots": robots, "metrics": {"H": w.coverage_H(), "n_robots": float(len(robots))}}
+                self._scoring = None  # a newer H than the one in hand
             elif self._scoring is None:  # one in hand at a time: a metrics tick while it runs is left out
                 self._scoring = (w.t_s, robots, self.metrics.submit(w.coverage_H, w.states()))
-        if self._scoring is not None and self._scoring[2].done() and obs.world is None:
+        if self._scoring is not None and obs.world is None and (last or self._scoring[2].done()):
+            wait(self._scoring[2:], timeout=10.0)  # the run's last: never left undone
             t_s, robots, scored = self._scoring
             self._scoring = None
             obs.world = {"robots": robots, "metrics": {"H": scored.result(), "n_robots": float(len(robots))}}

@@ -6,6 +6,7 @@ them, and nothing outlives the server."""
 import os
 import signal
 import subprocess
+import sys
 import time
 
 import psutil
@@ -65,3 +66,32 @@ def test_children_die_with_the_server(tmp_path):
         while psutil.pid_exists(child.pid) and psutil.Process(child.pid).status() != psutil.STATUS_ZOMBIE:
             assert time.monotonic() < deadline, f"pid {child.pid} outlived the fork server"
             time.sleep(0.05)
+
+
+def test_the_server_and_its_children_die_with_a_launcher_killed_outright(tmp_path):
+    """The launcher SIGKILLed (an OOM kill, a closed terminal's SIGHUP): the server's own death signal takes
+    it, and its death signal takes its children (from the review: both outlived their parent before)."""
+    script = tmp_path / "launcher.py"
+    script.write_text(
+        "import os, sys, time\n"
+        "from pathlib import Path\n"
+        "from camnet.forkserver import ForkServer\n"
+        "env = {**os.environ, 'CAMNET_LAUNCHER_PID': str(os.getpid())}\n"
+        f"forks = ForkServer(Path({str(tmp_path / 'fs.log')!r}), env)\n"
+        "proc = forks.start()\n"
+        f"child = forks.spawn({SLEEP!r}, Path({str(tmp_path / 'c.log')!r}), module='timeit')\n"
+        "print(proc.pid, child.pid, flush=True)\n"
+        "time.sleep(60)\n")
+    launcher = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    try:
+        server_pid, child_pid = (int(x) for x in launcher.stdout.readline().split())
+        launcher.kill()
+        launcher.wait()
+        deadline = time.monotonic() + 10
+        for pid in (server_pid, child_pid):
+            while psutil.pid_exists(pid) and psutil.Process(pid).status() != psutil.STATUS_ZOMBIE:
+                assert time.monotonic() < deadline, f"pid {pid} outlived its launcher"
+                time.sleep(0.05)
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
