@@ -77,7 +77,12 @@ class MeshNode:
     _report_second: int = -1  # the world second of the last report (a team of more than PAIR_MAPS_MAX_ROBOTS)
 
     def __post_init__(self) -> None:
-        self._members = set(self.roster)
+        self._take(self.roster)
+
+    def _take(self, roster: list[str]) -> None:
+        """The slot table to hold, with its robots as a set (asked for every frame heard)."""
+        self.roster = list(roster)
+        self._members = set(roster)
 
     @classmethod
     def create(
@@ -121,8 +126,7 @@ class MeshNode:
     def leave_slot(self, min_version: int) -> None:
         """Start over without a slot, adopting only rosters of version
         `min_version` or later (a robot that joined at that version)."""
-        self.roster = [""] * self.schedule.n_slots
-        self._members = set()
+        self._take([""] * self.schedule.n_slots)
         self.slot = -1
         self.roster_version = min_version - 1
         self.last_frame_sent = -1
@@ -144,8 +148,7 @@ class MeshNode:
         for rid in set(self.roster) - set(roster):
             if rid != self.own_id:
                 self.table.entries.pop(rid, None)
-        self.roster = list(roster)
-        self._members = set(roster)
+        self._take(roster)
         own = roster.index(self.own_id) if self.own_id in roster else -1
         if own != self.slot:
             self.slot = own

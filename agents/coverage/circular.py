@@ -71,11 +71,6 @@ def inverse_f_sum(q: FloatArray, states: FloatArray, cam: CircularCamera) -> Flo
     return footprint_sum(q, *terms(states, cam))
 
 
-def area_per_pixel_h(q: FloatArray, states: FloatArray, cam: CircularCamera) -> FloatArray:
-    """h_{N_q}(p_1..p_n, q) of (5) at points q (m, 2) for camera states (n, 3)."""
-    return 1.0 / (inverse_f_sum(q, states, cam) + 1.0 / cam.w_m2)
-
-
 def coverage_cost(states: FloatArray, grid: SampledQ, cam: CircularCamera) -> float:
     """H of (6) by midpoint quadrature over the sampled Q."""
     h = 1.0 / (grid_sum(grid, *terms(states, cam)) + 1.0 / cam.w_m2)

@@ -30,6 +30,7 @@ class Grid(Protocol):
     """A grid's points and its lattice blocks (environment.SampledQ)."""
 
     points: FloatArray
+    lattice: object | None  # None: the points are no lattice
 
     def block(self, lo: FloatArray, hi: FloatArray) -> npt.NDArray[np.int64] | None: ...
 
@@ -60,10 +61,9 @@ def footprint_sum(q: FloatArray, centres: FloatArray, radii: FloatArray, column:
     banded = sorted_by_y(ys)
     for j in np.flatnonzero(near):
         if banded and np.isfinite(radii[j]):
-            a = int(np.searchsorted(ys, centres[j, 1] - radii[j] - MARGIN_M, side="left"))
-            b = int(np.searchsorted(ys, centres[j, 1] + radii[j] + MARGIN_M, side="right"))
-            if a < b:
-                out[a:b] += column(xs[a:b], ys[a:b], int(j))
+            rows = band(ys, centres[j, 1] - radii[j], centres[j, 1] + radii[j])
+            if rows.start < rows.stop:
+                out[rows] += column(xs[rows], ys[rows], int(j))
         else:
             out += column(xs, ys, int(j))
     return out
@@ -73,14 +73,16 @@ def grid_sum(grid: Grid, centres: FloatArray, radii: FloatArray, column: Column)
     """`footprint_sum` over a grid's points: each camera visits only the
     lattice block of cells under its disc (where the grid is a lattice;
     cameras without a bound, and grids that are no lattice, visit them all)."""
+    if grid.lattice is None:
+        return footprint_sum(grid.points, centres, radii, column)
     out = np.zeros(len(grid.points))
     for j in range(len(centres)):
         reach = radii[j] + MARGIN_M
-        cells = grid.block(centres[j] - reach, centres[j] + reach) if np.isfinite(reach) else None
-        if cells is None:
-            out += footprint_sum(grid.points, centres[j:j + 1], radii[j:j + 1],
-                                 lambda xs, ys, _k, j=j: column(xs, ys, j))
-        elif len(cells):
+        if not np.isfinite(reach):
+            out += column(np.ascontiguousarray(grid.points[:, 0]), np.ascontiguousarray(grid.points[:, 1]), j)
+            continue
+        cells = grid.block(centres[j] - reach, centres[j] + reach)
+        if cells is not None and len(cells):
             pts = grid.points[cells]
             out[cells] += column(np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1]), j)
     return out
