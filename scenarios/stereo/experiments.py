@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import csv
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
@@ -34,11 +35,12 @@ from camnet.agents.stereo.agent import METHODS, StereoParams
 from camnet.agents.stereo.kf import CHI2_3_95, tail_mean
 from camnet.agents.stereo.noise import NoiseModel, raw_covariance
 from camnet.runtime.config import load, shipped_config
+from camnet.runtime.cores import Report, cores, map_cores
 from camnet.runtime.runfolder import new_experiment_dir, read_metrics, world_series, write_summary
 from camnet.runtime.scenario import Experiment, Trials, mean_std
 from camnet.scenarios.stereo.config import NOT_CONFIGURED, StereoConfig
 from camnet.scenarios.stereo.report import camera_path
-from camnet.scenarios.stereo.single import NbvRun, run_nbv
+from camnet.scenarios.stereo.single import NbvRun, run_nbv, run_nbv_batch
 from camnet.world_sim.stereo import Distortion, StereoWorld, target_name, training_set
 from camnet.world_sim.stereo import make_world as stereo_world
 
@@ -366,6 +368,53 @@ def diverged(run: NbvRun) -> bool:
     return tail_nees(run) > CHI2_3_95
 
 
+def baseline_schedule(supremum: NbvRun, centroid: NbvRun) -> list[float]:
+    """§V-C: the baselines travel, at each iteration, the larger of the two NBV runs' distances."""
+    return [max(a, b) for a, b in zip(supremum.moves(), centroid.moves())]
+
+
+POOL_MIN_IMAGES = 2000  # simulations x images below which one process is quicker than spawning workers (~1 s each)
+
+
+def simulate_all(setup: Setup, p: StereoParams, images: int, sims: int, say: Report) -> dict[str, list[NbvRun]]:
+    """`simulate` of seeds 0 .. sims - 1, the seeds split over the cores
+    (`runtime.cores.map_cores`) when the work is large enough to pay for it."""
+    chunks = [[int(s) for s in c] for c in np.array_split(np.arange(sims), cores() if sims * images >= POOL_MIN_IMAGES
+                                                        else 1) if len(c)]
+    parts = map_cores(partial(simulate, setup, p, images), chunks, say)
+    return {m: [r for part in parts for r in part[m]] for m in METHODS}
+
+
+def simulate(setup: Setup, p: StereoParams, images: int, seeds: list[int], report: Report) -> dict[str, list[NbvRun]]:
+    """The four methods on each seed's targets in process, every seed's
+    cameras side by side (`single.run_nbv_batch`, the same runs as
+    `single.run_nbv` to round-off): supremum and centroid, then the
+    baselines on their schedule."""
+    wall0 = time.monotonic()
+    span = f"simulations {seeds[0] + 1}-{seeds[-1] + 1}" if len(seeds) > 1 else f"simulation {seeds[0] + 1}"
+    every = max(1, images // 5)
+
+    def progress(what: str) -> Callable[[int], None]:
+        def at(k: int) -> None:
+            if (k + 1) % every == 0:
+                report(f"  {span}, {what}: image {k + 1}/{images}   ({time.monotonic() - wall0:.0f} s)")
+        return at
+
+    def worlds(n: int) -> list[StereoWorld]:
+        return [make_world(setup, p, s) for s in seeds for _ in range(n)]
+
+    nbv = run_nbv_batch(p, ["supremum", "centroid"] * len(seeds), worlds(2), images,
+                        progress=progress("supremum and centroid"))
+    sup, cen = nbv[0::2], nbv[1::2]
+    schedules = [baseline_schedule(a, b) for a, b in zip(sup, cen) for _ in range(2)]
+    base = run_nbv_batch(p, ["straight", "circle"] * len(seeds), worlds(2), images, schedules,
+                         progress=progress("straight and circle"))
+    runs = {"supremum": sup, "centroid": cen, "straight": base[0::2], "circle": base[1::2]}
+    for k, s in enumerate(seeds):
+        report(f"  simulation {s + 1}: final error " + ", ".join(f"{m} {runs[m][k].error[-1]:.3f}" for m in METHODS))
+    return runs
+
+
 def run_setup(setup: Setup, t: Trials) -> dict[str, Any]:
     """§V's experiment `setup`: the four methods on the same targets per simulation."""
     name, quick, mode = setup.name, t.quick, t.mode
@@ -379,21 +428,21 @@ def run_setup(setup: Setup, t: Trials) -> dict[str, Any]:
     t.say(f"experiment {name} ({setup.figure}, --mode {mode}): {sims} simulations x {len(METHODS)} methods, "
         f"{images} images each, start {p.start} -> {exp_dir}")
     wall0 = time.monotonic()
-    runs: dict[str, list[NbvRun]] = {m: [] for m in METHODS}
-
-    def one(m: str, seed: int, schedule: list[float] | None = None) -> NbvRun:
-        return run_one(t, p, m, make_world(setup, p, seed), images, exp_dir / "runs", f"{name}-{m}-s{seed}",
-                       targets=setup.kind, n_targets=setup.n_targets, schedule=schedule)
-
-    for seed in range(sims):
-        for m in ("supremum", "centroid"):
-            runs[m].append(one(m, seed))
-        # §V-C: the baselines travel, at each iteration, the larger of the two NBV runs' distances
-        schedule = [max(a, b) for a, b in zip(runs["supremum"][-1].moves(), runs["centroid"][-1].moves())]
-        for m in ("straight", "circle"):
-            runs[m].append(one(m, seed, schedule))
-        t.say(f"  simulation {seed + 1}/{sims}: final error " + ", ".join(
-            f"{m} {runs[m][-1].error[-1]:.3f}" for m in METHODS) + f"   ({time.monotonic() - wall0:.0f} s)")
+    if mode == "sim":
+        runs = simulate_all(setup, p, images, sims, t.say)
+    else:
+        runs = {m: [] for m in METHODS}
+        for seed in range(sims):
+            for m in ("supremum", "centroid"):
+                runs[m].append(run_one(t, p, m, make_world(setup, p, seed), images, exp_dir / "runs",
+                                       f"{name}-{m}-s{seed}", targets=setup.kind, n_targets=setup.n_targets))
+            for m in ("straight", "circle"):
+                runs[m].append(run_one(t, p, m, make_world(setup, p, seed), images, exp_dir / "runs",
+                                       f"{name}-{m}-s{seed}", targets=setup.kind, n_targets=setup.n_targets,
+                                       schedule=baseline_schedule(runs["supremum"][-1], runs["centroid"][-1])))
+            t.say(f"  simulation {seed + 1}/{sims}: final error " + ", ".join(
+                f"{m} {runs[m][-1].error[-1]:.3f}" for m in METHODS) + f"   ({time.monotonic() - wall0:.0f} s)")
+    t.say(f"  {sims} simulations in {time.monotonic() - wall0:.1f} s")
     summary = summarize(setup, quick, sims, images, p, runs)
     summary["mode"] = mode
     summary["experiment_dir"] = str(exp_dir)
