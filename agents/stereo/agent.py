@@ -61,6 +61,7 @@ class StereoParams:
     # z = 17 b whatever the targets: the NBV camera could never come closer.
     # rho = 1 lets it approach to about 5 b with every target kept in view.
     rho: float = 1.0
+    phi_units: str = "b2"  # not printed: (29)'s phi as printed, in b^2; or "px2", "range" (flow.phi_scale)
     travel: float = 0.1  # per frame [b]
     dt: float = 0.1  # between frames (the filters' Dt)
     model: str = "static"  # or "accel" (5b)
@@ -172,7 +173,7 @@ class StereoAgent:
             # The barrier guards the estimates now in S: one outside (a noisy first
             # triangulation, a target that moved) would make every step infeasible.
             inside = np.array([x for x in xs if rig.in_view(self.R.T @ (x - self.r))]).reshape(-1, 3)
-            self.r, self.R = realize(self.r, self.R, r_star, z_hat, Barriers(rig, self.p.rho), inside,
+            self.r, self.R = realize(self.r, self.R, r_star, z_hat, Barriers(rig, self.p.rho, self.p.phi_units), inside,
                                      self.p.travel, dt=self.p.flow_dt, max_steps=self.p.flow_steps,
                                      on_ground=self.p.on_ground)
         elif self.method in GRIDS:

@@ -29,6 +29,7 @@ import numpy as np
 import numpy.typing as npt
 
 from camnet.agents.stereo.agent import METHODS, StereoParams
+from camnet.agents.stereo.flow import phi_scale
 from camnet.agents.stereo.kf import motion
 from camnet.agents.stereo.rig import StereoRig
 
@@ -128,8 +129,10 @@ class _Barrier:
     (alpha z + beta)^2 - gamma: alpha = (w / 2f, w / 2f, 1), beta = (-b / 2, 0, 0),
     gamma = (x^2, y^2, (b f / w)^2)."""
 
-    def __init__(self, rig: StereoRig, rho: float, xs: FloatArray, guarded: BoolArray) -> None:
+    def __init__(self, rig: StereoRig, rho: float, xs: FloatArray, guarded: BoolArray, units: str = "b2") -> None:
         b, f, w = rig.b, rig.f, rig.w
+        phi_scale(rig, units, np.ones(1))  # a known unit
+        self.rig, self.units = rig, units
         self.xs, self.guarded, self.all_guarded = xs, guarded, bool(guarded.all())
         self.alpha, self.beta = np.array([w / (2 * f), w / (2 * f), 1.0]), np.array([-b / 2, 0.0, 0.0])
         self.gamma_mask, self.gamma_add = np.array([1.0, 1.0, 0.0]), np.array([0.0, 0.0, (b * f / w) ** 2])
@@ -148,6 +151,8 @@ class _Barrier:
         z = P[..., 2:3]
         lin = z * self.alpha + self.beta
         ph = lin * lin - (P * P * self.gamma_mask + self.gamma_add)
+        if self.units != "b2":
+            ph = ph * phi_scale(self.rig, self.units, z)[0]
         front = z[..., 0] > self.z_min
         if not self.all_guarded:
             ph = np.where(self.unguarded, 1.0, ph)
@@ -163,8 +168,14 @@ class _Barrier:
         skew(w) with w = (rho / 2n) sum c_i x p_i, returned as w."""
         m = self.two / (ph * ph)  # -2 g'(phi)
         C = np.empty(P.shape)
-        C[..., :2] = m[..., :2] * P[..., :2]
-        C[..., 2] = np.add.reduce(m * lin * -self.alpha, -1)
+        if self.units == "b2":
+            C[..., :2] = m[..., :2] * P[..., :2]
+            C[..., 2] = np.add.reduce(m * lin * -self.alpha, -1)
+        else:  # phi scaled by s(z), ds/dz = -2 s / z (flow.phi_scale): d(s phi)/dz = s dphi/dz - 2 s phi / z
+            z = P[..., 2:3]
+            sc = phi_scale(self.rig, self.units, z)[0]
+            C[..., :2] = m[..., :2] * sc * P[..., :2]
+            C[..., 2] = -np.add.reduce(m * (sc * self.alpha * lin - ph / z), -1)
         g_r = (R @ np.add.reduce(C, 1)[..., None])[..., 0] * self.minus_k
         PC = (P.transpose(0, 2, 1) @ C).reshape(-1, 9)  # sum p_i c_i^T: its skew part is skew(sum c_i x p_i)
         return g_r, (PC[:, [7, 2, 3]] - PC[:, [5, 6, 1]]) * self.half_k
@@ -172,14 +183,14 @@ class _Barrier:
 
 def realize(rig: StereoRig, rho: float, r: FloatArray, R: FloatArray, r_star: FloatArray, z_hat: FloatArray,
             xs: FloatArray, guarded: BoolArray, max_travel: float, *, dt: float, max_steps: int,
-            tol: float = 1e-10, on_ground: bool = False) -> tuple[FloatArray, FloatArray]:
+            tol: float = 1e-10, on_ground: bool = False, phi_units: str = "b2") -> tuple[FloatArray, FloatArray]:
     """`flow.realize` for M flows at once: (24) on psi plus the barriers of
     each run's guarded targets xs (M, T, 3), each flow ending on its own
     (psi below tol, the travel used up, or no step that keeps its targets in view).
     The SO(3) gradients are skew-symmetric, kept as their vectors: (25) is
     a v^T - v a^T = skew(v x a) with a = R^T z_hat, v = a - e3, that is skew(a x e3)."""
     M = len(r)
-    barrier = _Barrier(rig, rho, xs, guarded)
+    barrier = _Barrier(rig, rho, xs, guarded, phi_units)
     r, R = r.copy(), R.copy()
     P, ph, lin, _ = barrier.at(r, R)
     zc = z_hat[:, :, None]
@@ -407,7 +418,7 @@ class Cameras:
         z_hat = d / np.linalg.norm(d, axis=-1, keepdims=True)  # (23)
         guarded = self.known[i] & in_view(rig, relative(R, r, xs))  # the estimates now in S
         self.r[i], self.R[i] = realize(rig, p.rho, r, R, r_star, z_hat, xs, guarded, p.travel, dt=p.flow_dt,
-                                       max_steps=p.flow_steps, on_ground=p.on_ground)
+                                       max_steps=p.flow_steps, on_ground=p.on_ground, phi_units=p.phi_units)
 
     def _straight(self, i: npt.NDArray[np.int64], xs: FloatArray, covs: FloatArray, travel: FloatArray) -> None:
         """Toward the estimated centroid, looking at it, until a step would

@@ -58,25 +58,52 @@ def psi_gradients(r: FloatArray, R: FloatArray, r_star: FloatArray, z_hat: Float
     return 2.0 * (r - r_star), np.outer(R.T @ z_hat, v) - np.outer(v, z_hat @ R)
 
 
+PHI_UNITS = ("b2", "px2", "range")
+
+
+def phi_scale(rig: StereoRig, units: str, z: FloatArray) -> tuple[FloatArray | float, FloatArray | float]:
+    """The factor s(z) that puts (29)'s phi in `units`, and ds/dz: "b2" as
+    printed (lengths squared, s = 1); "px2" the image's margins in pixels
+    squared (s = (f / z)^2: phi_1 (f / z)^2 = (w/2 - f b / 2z)^2 - (f x / z)^2, the
+    room left between the rig's outer image edge and the target's pixel);
+    "range" divided by z^2 (dimensionless: the margins as tangents of angles)."""
+    if units == "b2":
+        return 1.0, 0.0
+    if units == "px2":
+        s = (rig.f / z) ** 2
+    elif units == "range":
+        s = 1.0 / z**2
+    else:
+        raise ValueError(f"unknown phi units {units!r}: one of {', '.join(PHI_UNITS)}")
+    return s, -2.0 * s / z
+
+
 @dataclass(frozen=True)
 class Barriers:
     """(29)-(35): phi_i1 = ((w z - b f) / (2 f))^2 - x^2, phi_i2 = (w z / (2 f))^2 - y^2,
     phi_i3 = z^2 - (b f / w)^2 for each target estimate x_i at p_i = R^T (x_i - r),
-    the penalty (rho / n) sum g(phi) with g(a) = 1 / a."""
+    the penalty (rho / n) sum g(phi) with g(a) = 1 / a. `units`: phi as
+    printed, in b^2 ("b2"), or scaled by `phi_scale` (not printed: which
+    unit rho = 100 of §V is meant in)."""
 
     rig: StereoRig
     rho: float
+    units: str = "b2"
 
     def phis(self, p: FloatArray) -> FloatArray:
         """(29) at relative positions p (3,) or (n, 3): the last axis is phi_1..3."""
         p = np.asarray(p, float)
         x, y, z = p[..., 0], p[..., 1], p[..., 2]
         b, f, w = self.rig.b, self.rig.f, self.rig.w
-        return np.stack([((w * z - b * f) / (2 * f)) ** 2 - x**2, (w * z / (2 * f)) ** 2 - y**2,
-                         z**2 - (b * f / w) ** 2], axis=-1)
+        raw = np.stack([((w * z - b * f) / (2 * f)) ** 2 - x**2, (w * z / (2 * f)) ** 2 - y**2,
+                        z**2 - (b * f / w) ** 2], axis=-1)
+        if self.units == "b2":
+            return raw
+        return raw * np.asarray(phi_scale(self.rig, self.units, z)[0])[..., None]
 
     def dphi_dp(self, p: FloatArray) -> FloatArray:
-        """(33): d phi_ij / d(x, y, z), shape (..., 3 phis, 3 coordinates)."""
+        """(33): d phi_ij / d(x, y, z), shape (..., 3 phis, 3 coordinates)
+        (scaled: s dphi/dp + phi ds/dp, s a function of z alone)."""
         p = np.asarray(p, float)
         x, y, z = p[..., 0], p[..., 1], p[..., 2]
         b, f, w = self.rig.b, self.rig.f, self.rig.w
@@ -85,6 +112,12 @@ class Barriers:
         out[..., 0, 0], out[..., 0, 2] = -2 * x, a * w / f
         out[..., 1, 1], out[..., 1, 2] = -2 * y, w**2 * z / (2 * f**2)
         out[..., 2, 2] = 2 * z
+        if self.units == "b2":
+            return out
+        s, ds = (np.asarray(v)[..., None] for v in phi_scale(self.rig, self.units, z))
+        raw = Barriers(self.rig, self.rho).phis(p)
+        out = out * s[..., None]
+        out[..., 2] += raw * ds
         return out
 
     def value(self, r: FloatArray, R: FloatArray, xs: FloatArray) -> float:

@@ -15,6 +15,7 @@ Its parts, each in this package:
   recorder.py     targets, the cameras' views and 2-sigma ellipsoids, errors, traces, NEES in Rerun
   report.py       error, trace and NEES per camera (summary.json), stereo.png
   experiments.py  §V's and §VI's experiments (nbv-*) and nbv-team
+  readings.py     nbv-readings: §V-C's claims under each reading of what the paper leaves unprinted
   single.py       one camera in process, without mesh or messages, for the experiments
 The paper's mathematics it runs: agents/stereo/ (the rig, the KF, the NBV
 potential and its gradient, the SE(3) flow, the learned noise model, team
@@ -92,9 +93,10 @@ class Stereo(Scenario):
         return f"cameras {n:.0f}" if isinstance(n, float) else ""
 
     def experiments(self) -> dict[str, Experiment]:
+        from camnet.scenarios.stereo import readings
         from camnet.scenarios.stereo.experiments import EXPERIMENTS
 
-        return EXPERIMENTS
+        return {**EXPERIMENTS, readings.NAME: readings.EXPERIMENT}
 
 
 SCENARIO = Stereo()

@@ -21,6 +21,7 @@ import numpy.typing as npt
 from pydantic import Field, create_model, model_validator
 
 from camnet.agents.stereo.agent import GRIDS, METHODS, StereoParams, look_at
+from camnet.agents.stereo.flow import PHI_UNITS
 from camnet.agents.stereo.team import MAX_SHARED_TARGETS
 from camnet.runtime.config import ROBOT_ID, EventCfg, MeshCfg, RunCfg, SecurityCfg, SteppedTeam, Strict, ZenohCfg
 
@@ -31,7 +32,8 @@ assert set(typing.get_args(Method)) == {*METHODS, *GRIDS}
 
 def _params_fields() -> dict[str, Any]:
     hints = typing.get_type_hints(StereoParams)
-    return {f.name: (Literal["static", "accel"] if f.name == "model" else hints[f.name], f.default)
+    special = {"model": Literal["static", "accel"], "phi_units": Literal[PHI_UNITS]}
+    return {f.name: (special.get(f.name, hints[f.name]), f.default)
             for f in dataclasses.fields(StereoParams) if f.name not in NOT_CONFIGURED}
 
 

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydantic import ValidationError
 
 from camnet.agents.stereo.agent import METHODS, StereoParams
 from camnet.agents.stereo.kf import CHI2_3_95, tail_mean
@@ -38,7 +39,7 @@ from camnet.runtime.config import load, shipped_config
 from camnet.runtime.cores import Report, cores, map_cores
 from camnet.runtime.runfolder import new_experiment_dir, read_metrics, world_series, write_summary
 from camnet.runtime.scenario import Experiment, Trials, mean_std
-from camnet.scenarios.stereo.config import NOT_CONFIGURED, StereoConfig
+from camnet.scenarios.stereo.config import NOT_CONFIGURED, PARAMS_FIELDS, StereoCfg, StereoConfig
 from camnet.scenarios.stereo.report import camera_path
 from camnet.scenarios.stereo.single import NbvRun, run_nbv, run_nbv_batch
 from camnet.world_sim.stereo import Distortion, StereoWorld, target_name, training_set
@@ -415,13 +416,31 @@ def simulate(setup: Setup, p: StereoParams, images: int, seeds: list[int], repor
     return runs
 
 
+def with_params(p: StereoParams, params: dict[str, Any]) -> StereoParams:
+    """p with --param KEY=VALUE overrides of its fields, checked as the
+    config's [stereo] keys are (`config.StereoCfg`)."""
+    unknown = sorted(set(params) - set(PARAMS_FIELDS))
+    if unknown:
+        raise ValueError(f"--param {unknown[0]}: not a stereo parameter; one of {', '.join(sorted(PARAMS_FIELDS))}")
+    if not params:
+        return p
+    try:
+        cfg = StereoCfg.model_validate({**{k: getattr(p, k) for k in PARAMS_FIELDS}, **params})
+    except ValidationError as e:
+        raise ValueError(f"--param: {e.errors()[0]['loc'][0]}: {e.errors()[0]['msg']}") from None
+    return replace(p, **{k: getattr(cfg, k) for k in params})
+
+
 def run_setup(setup: Setup, t: Trials) -> dict[str, Any]:
-    """§V's experiment `setup`: the four methods on the same targets per simulation."""
+    """§V's experiment `setup`: the four methods on the same targets per
+    simulation, with --param overrides of StereoParams (the readings of
+    docs/freundlich_reading.md)."""
     name, quick, mode = setup.name, t.quick, t.mode
     p = StereoParams(model="accel" if setup.kind == "rings" else "static", start=setup.start,
                      on_ground=setup.on_ground)
     if quick:
         p = replace(p, start=setup.quick_start)
+    p = with_params(p, t.params)
     sims = t.trials or (setup.quick_sims if quick else setup.sims)
     images = setup.quick_images if quick else setup.images
     exp_dir = new_experiment_dir(t.runs_root, name, quick)
@@ -445,6 +464,7 @@ def run_setup(setup: Setup, t: Trials) -> dict[str, Any]:
     t.say(f"  {sims} simulations in {time.monotonic() - wall0:.1f} s")
     summary = summarize(setup, quick, sims, images, p, runs)
     summary["mode"] = mode
+    summary["overrides"] = dict(t.params)  # --param: the reading, where not the defaults
     summary["experiment_dir"] = str(exp_dir)
     write_summary(exp_dir, summary)
     with (exp_dir / "metrics.csv").open("w", newline="") as fh:
@@ -483,7 +503,8 @@ def summarize(setup: Setup, quick: bool, sims: int, images: int, p: StereoParams
 
 def format_summary(s: dict[str, Any]) -> str:
     lines = [f"{s['experiment']} ({s['figure']}), {s['simulations']} simulations x {s['images']} images"
-             + (" (quick)" if s["quick"] else ""),
+             + (" (quick)" if s["quick"] else "")
+             + ("".join(f", {k} = {v}" for k, v in s.get("overrides", {}).items())),
              "  method      final error [b]     final trace [b^2]    inconsistent   all in view   corr(error, trace)"]
     for m, r in s["methods"].items():
         lines.append(f"  {m:<10} {r['final_error_b']['mean']:8.4f} ± {r['final_error_b']['std']:6.4f}"
@@ -646,7 +667,8 @@ def plot_team(results: dict[str, list[dict[str, list[float]]]], out_dir: Path) -
 
 
 EXPERIMENTS = {
-    **{name: Experiment(name, setup.figure, partial(run_setup, setup)) for name, setup in SETUPS.items()},
+    **{name: Experiment(name, setup.figure, partial(run_setup, setup), takes_params=True)
+       for name, setup in SETUPS.items()},
     NOISE_EXPERIMENT: Experiment(NOISE_EXPERIMENT, "Figs. 10-11", run_noise_model),
     GRID_EXPERIMENT: Experiment(GRID_EXPERIMENT, "Figs. 14-15", run_grid),
     TEAM_EXPERIMENT: Experiment(TEAM_EXPERIMENT, "camnet's (one camera against three)", run_team),

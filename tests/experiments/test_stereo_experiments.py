@@ -114,3 +114,32 @@ def test_the_barrier_keeps_every_target_in_view_for_a_whole_run(rho):
         run = run_nbv(p, "supremum", make_world("static", p.rig(), seed, n=5, dt=p.dt), 120)
         assert all(run.all_in_view), (seed, run.seen)
         assert np.linalg.norm(run.poses[-1] - run.poses[0]) > 1.0  # it moved
+
+
+def test_readings_scale_of_q_changes_no_path_and_multiplies_nees(tmp_path):
+    """`camnet experiment nbv-readings` in a short form, two readings that
+    differ only in Q's scale (I against I/12, the rounding's own variance).
+    For static targets the filter starts from its first measurement, so
+    every covariance scales with Q: the views (9), (15) and the estimates
+    are the same, the traces 12 times smaller and the NEES 12 times larger.
+    Checks the experiment's plumbing and that the runs follow the theory."""
+    from camnet.experiments import run_experiment
+    from camnet.scenarios.stereo.readings import READINGS
+
+    names = ["rho 100, phi in pixels^2", "rho 100, phi in pixels^2, Q = I/12"]
+    assert READINGS[names[1]] == {**READINGS[names[0]], "Q": READINGS[names[1]]["Q"]}
+    s = run_experiment("nbv-readings", quick=True, trials=1, runs_root=tmp_path, say=lambda _: None,
+                       params={"reading": names})
+    a, b = (s["readings"][n]["nbv-static"] for n in names)
+    # supremum alone: under this reading the centroid's flow reaches psi's tolerance (1e-10), where
+    # round-off (1/12 is not exact in binary) decides one Euler step more or less, and its NBV direction
+    # amplifies that (seed 0: poses within 1e-13 b to image 162, 5e-3 b apart at image 180); the
+    # baselines travel on a schedule taken from both NBV runs
+    m = "supremum"
+    assert b["final_error_b"][m] == pytest.approx(a["final_error_b"][m], rel=1e-6)
+    assert b["final_trace_b2"][m] == pytest.approx(a["final_trace_b2"][m] / 12, rel=1e-6)
+    assert b["tail_nees"][m] == pytest.approx(12 * a["tail_nees"][m], rel=1e-6)
+    assert set(a["claims"]) == {"straight diverges once it stops", "circle, supremum and centroid do not diverge",
+                                "straight's trace below NBV's until it stops", "NBV ends below straight in error"}
+    out = tmp_path / s["experiment_dir"].split("/")[-1]
+    assert {"summary.json", "claims.csv", "nbv-readings.png"} <= {p.name for p in out.iterdir()}

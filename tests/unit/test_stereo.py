@@ -110,9 +110,12 @@ def test_so3_gradients_25_and_34_along_skew_directions():
         assert np.allclose(g_r, fd_r, atol=1e-6)
 
 
-def test_barrier_gradients_32_to_35_against_finite_differences():
+@pytest.mark.parametrize("units", ["b2", "px2", "range"])
+def test_barrier_gradients_32_to_35_against_finite_differences(units):
+    """(32)-(35) with phi as printed and in the other units the docs weigh
+    (flow.phi_scale), against central differences of the penalty (31)."""
     rng = np.random.default_rng(6)
-    bar = Barriers(RIG, rho=100.0)
+    bar = Barriers(RIG, rho=100.0, units=units)
     R = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # camera z along world +x
     r = np.array([-20.0, 0.0, 0.0])
     xs = rng.uniform(-0.5, 0.5, size=(4, 3))

@@ -72,15 +72,16 @@ def test_batched_flow_is_the_reference_flow_at_the_edges():
     xs[0, 0] = r[0] - 2.0 * R[0][:, 2]  # behind camera 0, and guarded: no step of its flow is feasible
     guarded[0, 0] = True
     halted = 0
-    for on_ground in (False, True):
-        br, bR = batch.realize(RIG, 1.0, r, R, r_star, z_hat, xs, guarded, 0.1, dt=0.1, max_steps=150,
-                               on_ground=on_ground)
+    for on_ground, units, rho in ((False, "b2", 1.0), (True, "b2", 1.0), (False, "px2", 100.0),
+                                  (False, "range", 0.01)):
+        br, bR = batch.realize(RIG, rho, r, R, r_star, z_hat, xs, guarded, 0.1, dt=0.1, max_steps=150,
+                               on_ground=on_ground, phi_units=units)
         for i in range(M):
-            ar, aR = flow.realize(r[i], R[i], r_star[i], z_hat[i], flow.Barriers(RIG, 1.0), xs[i][guarded[i]], 0.1,
-                                  dt=0.1, max_steps=150, on_ground=on_ground)
-            assert np.abs(br[i] - ar).max() < 1e-10 and np.abs(bR[i] - aR).max() < 1e-10, (i, on_ground)
+            ar, aR = flow.realize(r[i], R[i], r_star[i], z_hat[i], flow.Barriers(RIG, rho, units),
+                                  xs[i][guarded[i]], 0.1, dt=0.1, max_steps=150, on_ground=on_ground)
+            assert np.abs(br[i] - ar).max() < 1e-10 and np.abs(bR[i] - aR).max() < 1e-10, (i, on_ground, units)
             halted += int(np.array_equal(ar, r[i]) and np.array_equal(aR, R[i]))
-    assert halted == 2  # camera 0's flow, flat and on the ground, and no other
+    assert halted == 4  # camera 0's flow in each case, and no other
 
 
 def test_rodrigues_batched_matches_the_reference_at_every_scale():
