@@ -106,10 +106,15 @@ def skew(w: FloatArray) -> FloatArray:
     return (w @ _SKEW).reshape(-1, 3, 3)
 
 
+def _sq(v: FloatArray) -> FloatArray:
+    """|v|^2 of each row of v (M, 3) (quicker than a reduction over an axis of 3)."""
+    return v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1] + v[:, 2] * v[:, 2]
+
+
 def expm_skew(w: FloatArray) -> FloatArray:
     """exp(skew(w)) for vectors w (M, 3) (Rodrigues, as `flow.expm_so3`):
     I + (sin t / t) W + ((1 - cos t) / t^2) W^2, t = |w|, W^2 = w w^T - t^2 I."""
-    t2 = np.add.reduce(w * w, -1)
+    t2 = _sq(w)
     t = np.sqrt(t2)
     small = t < 1e-12
     if small.any():  # exp ~ I + W + W^2 / 2
@@ -170,7 +175,8 @@ class _Barrier:
         C = np.empty(P.shape)
         if self.units == "b2":
             C[..., :2] = m[..., :2] * P[..., :2]
-            C[..., 2] = np.add.reduce(m * lin * -self.alpha, -1)
+            ml = m * lin
+            C[..., 2] = -(ml[..., 0] * self.alpha[0] + ml[..., 1] * self.alpha[1] + ml[..., 2])  # alpha_3 = 1
         else:  # phi scaled by s(z), ds/dz = -2 s / z (flow.phi_scale): d(s phi)/dz = s dphi/dz - 2 s phi / z
             z = P[..., 2:3]
             sc = phi_scale(self.rig, self.units, z)[0]
@@ -200,12 +206,14 @@ def realize(rig: StereoRig, rho: float, r: FloatArray, R: FloatArray, r_star: Fl
         a = (R.transpose(0, 2, 1) @ zc)[..., 0]  # R^T z_hat (= (z_hat^T R)^T)
         v = a - E[2]
         d = r - r_star
-        running &= (np.add.reduce(d * d, -1) + np.add.reduce(v * v, -1) >= tol) & (travelled < max_travel - 1e-12)
+        running &= (_sq(d) + _sq(v) >= tol) & (travelled < max_travel - 1e-12)
         if not running.any():
             break
         b_r, b_w = barrier.gradients(R, P, ph, lin)
         g_r = 2.0 * d + b_r  # (26) corrected, plus (35)
-        g_w = np.column_stack([a[:, 1], -a[:, 0], np.zeros(M)]) + b_w  # (25) as a x e3, plus (34)
+        g_w = b_w  # (34), plus (25) as a x e3 = (a_y, -a_x, 0)
+        g_w[:, 0] += a[:, 1]
+        g_w[:, 1] -= a[:, 0]
         if on_ground:  # flow.planar: no vertical motion, turning about the world's vertical only
             u = R[:, 2, :]  # R^T e3
             g_r = g_r * np.array([1.0, 1.0, 0.0])
@@ -214,10 +222,11 @@ def realize(rig: StereoRig, rho: float, r: FloatArray, R: FloatArray, r_star: Fl
         while True:  # a step that would leave D (28) is halved until it does not
             hv = h if isinstance(h, float) else h[:, None]
             step = g_r * -hv
-            n = np.sqrt(np.add.reduce(step * step, -1))
+            n = np.sqrt(_sq(step))
             over = (travelled + n > max_travel) & (n > 0)  # n = 0: a flow that has stopped
             if over.any():
                 step[over] *= ((max_travel - travelled[over]) / n[over])[:, None]
+                n = np.where(over, max_travel - travelled, n)
             r1 = r + step
             R1 = R @ expm_skew(g_w * -hv)
             P1, ph1, lin1, ok = barrier.at(r1, R1)
@@ -230,12 +239,11 @@ def realize(rig: StereoRig, rho: float, r: FloatArray, R: FloatArray, r_star: Fl
             running &= ~stuck
             h[stuck] = 0.0
         if running.all():
-            travelled += np.sqrt(np.add.reduce(step * step, -1))
+            travelled += n  # the step's length
             r, R, P, ph, lin = r1, R1, P1, ph1, lin1
         else:
             m = running
-            dr = r1[m] - r[m]
-            travelled[m] += np.sqrt(np.add.reduce(dr * dr, -1))
+            travelled[m] += n[m]
             r[m], R[m], P[m], ph[m], lin[m] = r1[m], R1[m], P1[m], ph1[m], lin1[m]
     return r, R
 
@@ -244,18 +252,20 @@ def nbv_step(rig: StereoRig, R: FloatArray, Q: FloatArray, prior: FloatArray, p0
              max_travel: float, substeps: int = 50) -> FloatArray:
     """(15) for M potentials (`nbv.nbv_step`): equal Euler substeps along
     -K grad h, the gradient (16) with (18)-(19) as `nbv.NbvPotential.gradient`
-    has it, worked in the camera frame. With Sigma_c = J Q J^T (Sigma = R
-    Sigma_c R^T), Xi_c = R^T Xi R and G = Sigma_c^-1 Xi_c^2 Sigma_c^-1 (= R^T
-    Sigma^-1 Xi^2 Sigma^-1 R), dh/d[p]_j = tr(G (N_j + N_j^T)) = 2 sum(G o N_j)
-    with N_j = dJ_j Q J^T (G symmetric); dJ_x and dJ_y have one row,
-    c z (-1, 1, 0) in row 0 and row 1, and dJ_z = c B + c (0, 0, 0; 0, 0, 0;
-    -z, z, 0), where J = c z B, c = 1 / (f b) and B = (-(x - b/2), x + b/2, 0;
-    -y, y, b; -z, z, 0)."""
+    has it, worked in the camera frame. With S = J Q J^T (Sigma = R S R^T),
+    P = R^T (H U H^T) R and Xi_c = R^T Xi R = (P^-1 + S^-1)^-1, the matrix
+    G = S^-1 Xi_c^2 S^-1 (= R^T Sigma^-1 Xi^2 Sigma^-1 R) is A A^T with
+    A = S^-1 Xi_c = (S + P)^-1 P; dh/d[p]_j = tr(G (N_j + N_j^T)) = 2 sum(G o N_j)
+    with N_j = dJ_j Q J^T. J = c z B with c = 1 / (f b) and B = (-(x - b/2),
+    x + b/2, 0; -y, y, b; -z, z, 0): dJ_x and dJ_y are c z (-1, 1, 0) in row
+    0 and in row 1, so N_x and N_y are the row l = c z (-1, 1, 0) Q J^T in
+    row 0 and row 1; dJ_z = J / z + c (0; 0; (-z, z, 0)), so N_z = S / z plus
+    l in row 2."""
     b, c = rig.b, 1.0 / (rig.f * rig.b)
     p = p0.copy()
     ds = max_travel / substeps
     going = np.ones(len(p), bool)
-    prior_inv_c = R.transpose(0, 2, 1) @ np.linalg.inv(prior) @ R  # R^T prior^-1 R
+    P = R.transpose(0, 2, 1) @ prior @ R
     B = np.zeros((len(p), 3, 3))
     B[:, 1, 2] = b
     for _ in range(substeps):
@@ -266,20 +276,14 @@ def nbv_step(rig: StereoRig, R: FloatArray, Q: FloatArray, prior: FloatArray, p0
         cz = (c * z)[:, None, None]
         J = cz * B
         L = Q @ J.transpose(0, 2, 1)  # Q J^T
-        Sc = J @ L
-        Si = np.linalg.inv(0.5 * (Sc + Sc.transpose(0, 2, 1)))
-        SX = Si @ np.linalg.inv(prior_inv_c + Si)
-        G = SX @ SX.transpose(0, 2, 1)
-        dL = cz[:, 0] * (L[:, 1, :] - L[:, 0, :])  # (-1, 1, 0) L, times c z
-        dJz = c * B
-        dJz[:, 2, 0] -= c * z
-        dJz[:, 2, 1] += c * z
-        g = np.empty((len(p), 3))
-        g[:, 0] = np.add.reduce(G[:, 0, :] * dL, -1)
-        g[:, 1] = np.add.reduce(G[:, 1, :] * dL, -1)
-        g[:, 2] = np.add.reduce(G * (dJz @ L), (1, 2))
+        S = J @ L
+        A = np.linalg.solve(S + P, P)
+        G = A @ A.transpose(0, 2, 1)
+        dL = cz[:, 0] * (L[:, 1, :] - L[:, 0, :])  # (-1, 1, 0) Q J^T, times c z
+        g = (G @ dL[:, :, None])[..., 0]
+        g[:, 2] += np.add.reduce((G * S).reshape(-1, 9), -1) / z
         v = g * (-2.0 * K)
-        n = np.sqrt(np.add.reduce(v * v, -1))
+        n = np.sqrt(v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1] + v[:, 2] * v[:, 2])
         going &= n >= 1e-300
         if not going.all():
             if not going.any():

@@ -14,9 +14,14 @@ one-camera stereo scenario in lockstep (world, camera agent, monitor and
 router as processes), the results read back from its run folder.
 
 Not printed, and chosen here (`Setup`): five targets; the number of
-images; the Olympic rings' geometry (`world_sim.stereo`). As in §V-C the
-baselines travel, at each iteration, the larger of the two NBV runs'
-distances. rho is 1, not §V's 100 (`agents.stereo.agent.StereoParams`).
+images (nbv-static 1200: the straight baseline stops at about image 490,
+and the paper's Fig. 5 goes on long enough to show its filter diverge and
+the NBV methods end below it, which they do after about 600 images at 0.1
+b per image from 50 b; nbv-static-2d 300; `--param images=N` for another;
+docs/freundlich_reading.md, "Readings"); the Olympic rings' geometry
+(`world_sim.stereo`). As in §V-C the baselines travel, at each iteration,
+the larger of the two NBV runs' distances. rho is 1, not §V's 100
+(`agents.stereo.agent.StereoParams`; the readings weigh both).
 """
 
 from __future__ import annotations
@@ -72,7 +77,7 @@ SETUPS = {
               "lower trace until it stops at the FoV's edge, but supremum and centroid end with the lower "
               "error; once straight stops its filter diverges (error stalls or grows while the trace shrinks); "
               "circle, supremum and centroid do not diverge.",
-              "static", 50, 600, 3, 220, (-15.0, 0.0, 0.0), plot_cf="Fig. 5"),
+              "static", 50, 1200, 3, 220, (-15.0, 0.0, 0.0), plot_cf="Fig. 5"),
         Setup("nbv-mobile", "Figs. 6-8",
               "§V-D, Fig. 8 (50 simulations, targets on the Olympic rings, constant-acceleration filters): "
               "error and trace fall, the trace flattening (process noise (7)); centroid slightly ahead of "
@@ -83,7 +88,7 @@ SETUPS = {
               "reduction), then re-observes from one spot and its filter diverges; circle, supremum and centroid "
               "keep moving and their error keeps falling; supremum and centroid reduce the error by an order of "
               "magnitude against straight (before it diverges) after about 23 observations.",
-              "square", 10, 150, 2, 60, (-15.0, 0.0, 0.0), start=(-15.0, 0.0, 0.0), on_ground=True,
+              "square", 10, 300, 2, 60, (-15.0, 0.0, 0.0), start=(-15.0, 0.0, 0.0), on_ground=True,
               plot_cf="§V-C's 2-D example (paths: Fig. 3; error in the text)"),
     ]
 }
@@ -433,16 +438,19 @@ def with_params(p: StereoParams, params: dict[str, Any]) -> StereoParams:
 
 def run_setup(setup: Setup, t: Trials) -> dict[str, Any]:
     """§V's experiment `setup`: the four methods on the same targets per
-    simulation, with --param overrides of StereoParams (the readings of
-    docs/freundlich_reading.md)."""
+    simulation, with --param overrides of StereoParams and of the number of
+    images (`images`; the readings of docs/freundlich_reading.md)."""
     name, quick, mode = setup.name, t.quick, t.mode
     p = StereoParams(model="accel" if setup.kind == "rings" else "static", start=setup.start,
                      on_ground=setup.on_ground)
     if quick:
         p = replace(p, start=setup.quick_start)
-    p = with_params(p, t.params)
+    params = dict(t.params)
+    images = int(params.pop("images", setup.quick_images if quick else setup.images))
+    if images < 2:
+        raise ValueError(f"--param images={images}: at least 2")
+    p = with_params(p, params)
     sims = t.trials or (setup.quick_sims if quick else setup.sims)
-    images = setup.quick_images if quick else setup.images
     exp_dir = new_experiment_dir(t.runs_root, name, quick)
     t.say(f"experiment {name} ({setup.figure}, --mode {mode}): {sims} simulations x {len(METHODS)} methods, "
         f"{images} images each, start {p.start} -> {exp_dir}")

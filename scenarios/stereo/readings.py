@@ -2,13 +2,14 @@
 reading of what the paper leaves unprinted, and which of its claims hold
 under each (issue 19; docs/freundlich_reading.md, "Readings").
 
-A reading is a set of StereoParams overrides (the same as `camnet
-experiment nbv-static --param KEY=VALUE`): the barrier's weight rho and the
-unit of phi (29) it is meant in (`flow.phi_scale`), and the pixel covariance
-Q. For each reading both set-ups run in full (nbv-static: 50 simulations x
-600 images from 50 b; nbv-static-2d: 10 x 150 from 15 b), and the claims of
-§V-C's text are scored against the curves averaged over the simulations, as
-the paper's figures are:
+A reading (`READINGS`) is a set of StereoParams overrides (the same as
+`camnet experiment nbv-static --param KEY=VALUE`): the barrier's weight rho
+and the unit of phi (29) it is meant in (`flow.phi_scale`), the pixel
+covariance Q; and, not a parameter of the camera, the run's length and the
+2-D camera's start (neither printed). For each reading both set-ups run in
+full (nbv-static: 50 simulations x 1200 images from 50 b; nbv-static-2d: 10
+x 300 from 15 b, unless the reading says otherwise), and the claims of §V-C's text are scored against the
+curves averaged over the simulations, as the paper's figures are:
 
 - 3-D, "the straight baseline method outperforms the supremum and centroid
   objective in terms of the trace ... up to the point when it stops":
@@ -18,11 +19,12 @@ the paper's figures are:
   baseline method in terms of localization error": both NBV methods' mean
   final error below straight's;
 - "once the stereo rig following the straight baseline method stops moving
-  ... [it] causes the KF to diverge": straight inconsistent (tail NEES above
-  the chi-square 95 % point) in at least half the simulations;
-- "the KFs from the rigs following the circle baseline and the centroid and
-  supremum objectives do not diverge": each inconsistent in at most a
-  tenth;
+  ... [it] causes the KF to diverge", and "the KFs from the rigs following
+  the circle baseline and the centroid and supremum objectives do not
+  diverge", in two senses: inconsistent (tail NEES above the chi-square 95 %
+  point), and the paper's own picture of it, an error that stops falling
+  while the trace shrinks (`error_rises`): straight in at least half the
+  simulations, each of the others in at most a tenth;
 - 2-D, "the supremum and centroid objectives reduce noise by an order of
   magnitude compared to the straight baseline (before its KF diverges)
   after around 23 observations": straight's mean error at least 10 times
@@ -45,12 +47,14 @@ from camnet.scenarios.stereo.single import NbvRun
 
 NAME = "nbv-readings"
 QUANTIZATION_Q = [1 / 12, 0.0, 0.0, 0.0, 1 / 12, 0.0, 0.0, 0.0, 1 / 12]  # rounding's own variance, 1/12 px^2
-READINGS: dict[str, dict[str, Any]] = {
-    "camnet 0.x: rho 1, phi in b^2": {"rho": 1.0, "phi_units": "b2"},
-    "as printed: rho 100, phi in b^2": {"rho": 100.0, "phi_units": "b2"},
+READINGS: dict[str, dict[str, Any]] = {  # label -> StereoParams overrides, and "setup" overrides of a Setup's own
+    "camnet: rho 1, phi in b^2, 1200 / 300 images": {},
+    "camnet 0.x: 600 / 150 images": {"setup": {"images_scale": 0.5}},
+    "as printed: rho 100, phi in b^2": {"rho": 100.0},
     "rho 100, phi in pixels^2": {"rho": 100.0, "phi_units": "px2"},
     "rho 100, phi / z^2": {"rho": 100.0, "phi_units": "range"},
-    "rho 100, phi in pixels^2, Q = I/12": {"rho": 100.0, "phi_units": "px2", "Q": QUANTIZATION_Q},
+    "Q = I/12": {"Q": QUANTIZATION_Q},
+    "the 2-D camera from 5 b": {"setup": {"start_2d": (-5.0, 0.0, 0.0)}},
 }
 OBSERVATION_2D = 23  # §V-C: "after around 23 observations"
 
@@ -82,6 +86,15 @@ def disparity_rounding(setup: Setup, p: StereoParams, runs: list[NbvRun]) -> dic
             "lag1_correlation": float(np.mean(lag1)) if lag1 else float("nan")}
 
 
+def error_rises(run: NbvRun) -> bool:
+    """The paper's sense of a filter that diverges (§V-C: the error stops
+    falling while the trace shrinks): the error over the run's last tenth,
+    on average, more than 20 % above its lowest before then."""
+    e = np.asarray(run.error, float)
+    tail = max(2, len(e) // 10)
+    return bool(np.nanmean(e[-tail:]) > 1.2 * np.nanmin(e[:-tail]))
+
+
 def claims(setup: Setup, runs: dict[str, list[NbvRun]], s: dict[str, Any]) -> dict[str, Any]:
     """The figures behind §V-C's claims for one set-up's runs, and whether each holds."""
     err = {m: np.nanmean([r.error for r in rs], axis=0) for m, rs in runs.items()}
@@ -90,11 +103,13 @@ def claims(setup: Setup, runs: dict[str, list[NbvRun]], s: dict[str, Any]) -> di
     stops = [stop_image(r) for r in runs["straight"]]
     stop = int(np.median(stops))
     d = {m: s["methods"][m]["diverged"] for m in METHODS}
+    rises = {m: sum(error_rises(r) for r in rs) for m, rs in runs.items()}
     out: dict[str, Any] = {
         "straight_stop_image_median": stop, "straight_stopped": sum(k < len(err["straight"]) for k in stops),
         "final_error_b": {m: float(err[m][-1]) for m in METHODS},
         "final_trace_b2": {m: float(tr[m][-1]) for m in METHODS},
         "inconsistent": d,
+        "error_rises": rises,
         "tail_nees": {m: s["methods"][m]["final_mean_nees"]["mean"] for m in METHODS},
         "error_ratio_straight_to": {m: {str(k): float(err["straight"][k - 1] / err[m][k - 1])
                                         for k in (OBSERVATION_2D, 100, 200, 300) if k <= len(err[m])}
@@ -106,6 +121,9 @@ def claims(setup: Setup, runs: dict[str, list[NbvRun]], s: dict[str, Any]) -> di
         "straight diverges once it stops": d["straight"] >= sims / 2,
         "circle, supremum and centroid do not diverge": all(d[m] <= sims / 10 for m in ("circle", "supremum",
                                                                                          "centroid")),
+        "straight's error rises once it stops": rises["straight"] >= sims / 2,
+        "circle's, supremum's and centroid's errors keep falling": all(
+            rises[m] <= sims / 10 for m in ("circle", "supremum", "centroid")),
     }
     if setup.on_ground:
         ratio = [out["error_ratio_straight_to"][m][str(OBSERVATION_2D)] for m in ("supremum", "centroid")]
@@ -135,14 +153,17 @@ def run(t: Trials) -> dict[str, Any]:
     wall0 = time.monotonic()
     results: dict[str, dict[str, Any]] = {}
     curves: dict[str, dict[str, list[NbvRun]]] = {}
-    for label, overrides in readings.items():
-        results[label] = {"overrides": overrides}
+    for label, reading in readings.items():
+        overrides = {k: v for k, v in reading.items() if k != "setup"}
+        own = reading.get("setup", {})
+        results[label] = {"overrides": reading}
         for setup in setups:
-            p = StereoParams(model="static", start=setup.quick_start if quick else setup.start,
-                             on_ground=setup.on_ground)
-            p = with_params(p, overrides)
+            start = setup.quick_start if quick else setup.start
+            if setup.on_ground and "start_2d" in own:
+                start = own["start_2d"]
+            p = with_params(StereoParams(model="static", start=start, on_ground=setup.on_ground), overrides)
             sims = t.trials or (setup.quick_sims if quick else setup.sims)
-            images = setup.quick_images if quick else setup.images
+            images = int((setup.quick_images if quick else setup.images) * own.get("images_scale", 1))
             runs = simulate_all(setup, p, images, sims, lambda _: None)
             s = summarize(setup, quick, sims, images, p, runs)
             results[label][setup.name] = {"simulations": sims, "images": images, **claims(setup, runs, s)}
@@ -176,6 +197,8 @@ def format_table(s: dict[str, Any]) -> str:
         lines.append(f"    3-D final error [b]: supremum {e['supremum']:.4f}, centroid {e['centroid']:.4f}, straight "
                      f"{e['straight']:.4f}, circle {e['circle']:.4f}; inconsistent " + ", ".join(
                          f"{m} {d[m]}/{a['simulations']}" for m in METHODS))
+        lines.append("    3-D error rising at the end (last tenth > 1.2 x the lowest before): " + ", ".join(
+            f"{m} {a['error_rises'][m]}/{a['simulations']}" for m in METHODS))
         lines.append("    3-D mean NEES over the last quarter (3 expected): " + ", ".join(
             f"{m} {a['tail_nees'][m]:.1f}" for m in METHODS))
         lines.append("    3-D disparity rounding error over the last quarter (i.i.d.: bias 0, std 0.29 px, corr 0): "

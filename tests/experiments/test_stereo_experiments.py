@@ -126,20 +126,22 @@ def test_readings_scale_of_q_changes_no_path_and_multiplies_nees(tmp_path):
     from camnet.experiments import run_experiment
     from camnet.scenarios.stereo.readings import READINGS
 
-    names = ["rho 100, phi in pixels^2", "rho 100, phi in pixels^2, Q = I/12"]
-    assert READINGS[names[1]] == {**READINGS[names[0]], "Q": READINGS[names[1]]["Q"]}
+    names = ["camnet: rho 1, phi in b^2, 1200 / 300 images", "Q = I/12"]
+    assert READINGS[names[0]] == {} and set(READINGS[names[1]]) == {"Q"}
     s = run_experiment("nbv-readings", quick=True, trials=1, runs_root=tmp_path, say=lambda _: None,
                        params={"reading": names})
     a, b = (s["readings"][n]["nbv-static"] for n in names)
-    # supremum alone: under this reading the centroid's flow reaches psi's tolerance (1e-10), where
+    # supremum alone: under rho = 100 in pixels^2 the centroid's flow reached psi's tolerance (1e-10), where
     # round-off (1/12 is not exact in binary) decides one Euler step more or less, and its NBV direction
-    # amplifies that (seed 0: poses within 1e-13 b to image 162, 5e-3 b apart at image 180); the
+    # amplified that (seed 0: poses within 1e-13 b to image 162, 5e-3 b apart at image 180); the
     # baselines travel on a schedule taken from both NBV runs
     m = "supremum"
     assert b["final_error_b"][m] == pytest.approx(a["final_error_b"][m], rel=1e-6)
     assert b["final_trace_b2"][m] == pytest.approx(a["final_trace_b2"][m] / 12, rel=1e-6)
     assert b["tail_nees"][m] == pytest.approx(12 * a["tail_nees"][m], rel=1e-6)
     assert set(a["claims"]) == {"straight diverges once it stops", "circle, supremum and centroid do not diverge",
+                                "straight's error rises once it stops",
+                                "circle's, supremum's and centroid's errors keep falling",
                                 "straight's trace below NBV's until it stops", "NBV ends below straight in error"}
     out = tmp_path / s["experiment_dir"].split("/")[-1]
     assert {"summary.json", "claims.csv", "nbv-readings.png"} <= {p.name for p in out.iterdir()}
