@@ -145,3 +145,24 @@ def test_readings_scale_of_q_changes_no_path_and_multiplies_nees(tmp_path):
                                 "straight's trace below NBV's until it stops", "NBV ends below straight in error"}
     out = tmp_path / s["experiment_dir"].split("/")[-1]
     assert {"summary.json", "claims.csv", "nbv-readings.png"} <= {p.name for p in out.iterdir()}
+
+
+def test_nbv_static_claims_that_hold_at_1200_images_over_seeds():
+    """§V-C's 3-D claims that hold at camnet's defaults (issue 19's readings),
+    over six seeds of the full-length run (1200 images from 50 b): the NBV
+    methods end below straight in error in at least five of six; straight's
+    filter ends inconsistent and its error risen from its lowest in every
+    one; supremum's and centroid's filters end consistent in at least five
+    of six. (Not pinned: the claims that fail, said in freundlich_reading.md.)"""
+    from camnet.agents.stereo.agent import StereoParams
+    from camnet.scenarios.stereo.experiments import SETUPS, diverged, simulate
+    from camnet.scenarios.stereo.readings import error_rises
+
+    setup = SETUPS["nbv-static"]
+    assert setup.images == 1200
+    runs = simulate(setup, StereoParams(start=setup.start), setup.images, list(range(6)), lambda _: None)
+    for m in ("supremum", "centroid"):
+        below = sum(a.error[-1] < s.error[-1] for a, s in zip(runs[m], runs["straight"]))
+        assert below >= 5, (m, [r.error[-1] for r in runs[m]], [r.error[-1] for r in runs["straight"]])
+        assert sum(not diverged(r) for r in runs[m]) >= 5, (m, [r.nees[-1] for r in runs[m]])
+    assert all(diverged(r) and error_rises(r) for r in runs["straight"]), [r.nees[-1] for r in runs["straight"]]
