@@ -189,7 +189,10 @@ def test_robots_join_while_running(start):
                    for e in read_events(run.run_dir)) >= n
 
     run.wait_for(lambda: world_event("added", "r4", 2), 20, "r4 to join from [[events]], twice")
-    assert "world: added r5 (slot " in inject(run, "add", "r5", "--at", "0.5,1.9,0.7")
+    # the slot r4 left at t = 20 is handed out again only after the roster's hold (the staleness bound): an
+    # add that comes sooner waits for it, and is admitted once it is free (seen on a fresh clone)
+    answer = inject(run, "add", "r5", "--at", "0.5,1.9,0.7")
+    assert "world: added r5 (slot " in answer or "world: waiting r5 (for a TDMA slot to come free)" in answer, answer
     run.wait_for(lambda: world_event("added", "r5"), 10, "r5 to join from camnet inject")
     bad = run.inject("add", "r7", "--at", "1,2", timeout_s=20)
     assert bad.returncode == 2 and "at: List should have at least 3 items" in bad.stderr
