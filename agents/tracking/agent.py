@@ -43,7 +43,7 @@ class TrackingAgent:
                        Q_r=np.diag(np.square(p.odo_sigma)), R_t=R, R_l=R, sigma=p.target_sigma,
                        landmarks=p.landmarks())
         ctrl = VisibilityController(p.fov(), p.box(), p.dt, p.eta, p.epsilon) if method == "visibility" \
-            else PotentialController(p.fov(), p.box())
+            else PotentialController(p.fov(), p.box(), p.a_p, p.b_p, p.c_p)
         return cls(p, method, ekf, ctrl)
 
     def target_prediction(self, target: tuple[FloatArray, FloatArray] | None = None) -> tuple[FloatArray, FloatArray]:

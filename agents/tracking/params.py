@@ -36,6 +36,10 @@ class TrackingParams:
     landmark_spacing: float = 5.0  # not printed: a grid of known landmarks over W
     robot_start: tuple[float, float, float] = (-1.5, 0.0, 0.0)  # not printed: the target ahead, in view
     eta: float = 1.0
+    # not printed: the potential method's constants of (38)-(40); only a_p c_p and b_p c_p enter the law
+    a_p: float = 1.0
+    b_p: float = 1.0
+    c_p: float = 1.0
     epsilon: float = 1e-3
     triangle: bool = False  # optimize over the paper's triangle instead of the sector
 

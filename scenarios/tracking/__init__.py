@@ -15,6 +15,7 @@ Its parts, each in this package:
   recorder.py     the target, the trackers' sectors and 2-sigma estimates, beta, errors, P_d in Rerun
   report.py       beta, first loss and RMSE per tracker (summary.json), tracking.png
   experiments.py  §V's sweeps (visibility-*) and visibility-team
+  readings.py     visibility-readings: §V's claims under each reading of what the paper leaves unprinted
   single.py       one tracker in process, without mesh or messages, for the sweeps
 The paper's mathematics it runs: agents/tracking/ (models, EKF, P_d and its
 gradient, Alg. 1, the potential baseline, fusion) and world_sim/tracking.py
@@ -93,9 +94,10 @@ class Tracking(Scenario):
             else ""
 
     def experiments(self) -> dict[str, Experiment]:
+        from camnet.scenarios.tracking import readings
         from camnet.scenarios.tracking.experiments import EXPERIMENTS
 
-        return EXPERIMENTS
+        return {**EXPERIMENTS, readings.NAME: readings.EXPERIMENT}
 
 
 SCENARIO = Tracking()

@@ -54,3 +54,21 @@ def test_team_experiment_quick(tmp_path):
         assert 0.0 <= a["mean_beta_pct"]["mean"] <= a["team_beta_pct"]["mean"] <= 100.0
     single = arms["1 tracker"]
     assert single["team_beta_pct"]["mean"] == single["mean_beta_pct"]["mean"]
+
+
+def test_readings_quick(tmp_path):
+    """`camnet experiment visibility-readings --quick`: every reading scored in
+    every sense of a loss, the tuned constants from the tuning seeds alone;
+    a slower target (sigma 0.2) is tracked at least as well by both methods."""
+    from camnet.experiments import run_experiment
+    from camnet.scenarios.tracking.readings import LOSSES, READINGS, TUNING_SEEDS
+
+    s = run_experiment("visibility-readings", quick=True, runs_root=tmp_path, say=lambda _: None)
+    assert set(s["readings"]) == set(READINGS) and not set(s["seeds"]) & set(TUNING_SEEDS)
+    for r in s["readings"].values():
+        assert set(r["losses"]) == set(LOSSES)
+    slow = s["readings"]["sigma 0.2 (not the paper's: a slower target)"]["beta_pct"]
+    base = s["readings"]["camnet: sigma 0.5 a spectral density, a_p = b_p = c_p = 1"]["beta_pct"]
+    for m in ("visibility", "potential"):
+        assert slow[m]["mean"] >= base[m]["mean"], m
+    assert (tmp_path / s["experiment_dir"].split("/")[-1] / "losses.csv").exists()

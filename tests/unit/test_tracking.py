@@ -483,3 +483,18 @@ def test_covariance_intersection_with_different_estimates():
     Pn = np.linalg.inv(Ai + Bi)  # independence assumed
     en = errs @ np.hstack([Pn @ Ai, Pn @ Bi]).T
     assert np.linalg.eigvalsh(Pn - en.T @ en / n).min() < -10 * tol
+
+
+def test_a_runs_loss_step_in_each_sense():
+    """visibility-readings' three senses of losing the target, on detections
+    written out by hand (k counts from 1, as the paper's k)."""
+    from camnet.scenarios.tracking.readings import LOSSES, losses
+
+    first, gap, never = LOSSES
+    T, F = True, False
+    assert losses([T] * 10) == {first: None, gap: None, never: None}
+    assert losses([T, T, F, T, T, T]) == {first: 3, gap: None, never: None}
+    assert losses([T, F, T, F, F, F, F, F, T, T]) == {first: 2, gap: 4, never: None}
+    assert losses([T, T, T, F, F]) == {first: 4, gap: None, never: 4}
+    assert losses([F, F, F, F, F, F]) == {first: 1, gap: 1, never: 1}
+    assert losses([T, F, T, F, F, F, F, F]) == {first: 2, gap: 4, never: 4}
