@@ -36,7 +36,10 @@ class TrackingParams:
     landmark_spacing: float = 5.0  # not printed: a grid of known landmarks over W
     robot_start: tuple[float, float, float] = (-1.5, 0.0, 0.0)  # not printed: the target ahead, in view
     eta: float = 1.0
-    # not printed: the potential method's constants of (38)-(40); only a_p c_p and b_p c_p enter the law
+    # not printed: the potential method's constants of (38)-(40); only a_p c_p and b_p c_p enter the law.
+    # 1, the reading under which the paper's rankings hold. Tuned for the best mean beta on seeds 100-119
+    # (camnet experiment visibility-readings: a_p = 8, b_p = 4) the potential method ties optimized
+    # visibility at most apertures and radii (docs/tracking.md, "Readings")
     a_p: float = 1.0
     b_p: float = 1.0
     c_p: float = 1.0

@@ -6,9 +6,10 @@ A reading (`READINGS`) is a set of TrackingParams overrides (as `--param`
 of the visibility experiments): the target's noise (42) with sigma = 0.5 as
 a spectral density (camnet's) or as the per-step standard deviation of the
 velocity (the same model with sigma / sqrt(dt)), a slower target, and the
-potential method's constants a_p, b_p, c_p (not printed: 1, or tuned on
-seeds kept apart from the reported ones, `TUNING_SEEDS`; only a_p c_p and
-b_p c_p enter (38)-(40), so c_p stays 1). Each reading runs both methods on
+potential method's constants a_p, b_p, c_p (not printed: 1, camnet's
+default, or tuned for the best mean beta on seeds kept apart from the
+reported ones, `TUNING_SEEDS`, at alpha = pi/6, gamma = 2.5 m and sigma =
+0.5; only a_p c_p and b_p c_p enter (38)-(40), so c_p stays 1). Each reading runs both methods on
 the seeds 0-19 (alpha = pi/6, gamma = 2.5 m, 300 steps), and each run's
 loss is counted three ways (`losses`): the first step without a target
 measurement (camnet's), the first of five steps (1 s) in a row without one,
@@ -49,7 +50,9 @@ READINGS: dict[str, dict[str, Any]] = {
     "camnet: sigma 0.5 a spectral density, a_p = b_p = c_p = 1": {},
     "the potential's constants tuned on seeds 100-119": {"tune": True},
     "sigma 0.5 per step (density 0.5 / sqrt(dt))": {"target_sigma": 0.5 / math.sqrt(0.2)},
+    "sigma 0.5 per step, the potential tuned": {"target_sigma": 0.5 / math.sqrt(0.2), "tune": True},
     "sigma 0.2 (not the paper's: a slower target)": {"target_sigma": 0.2},
+    "sigma 0.2, the potential tuned": {"target_sigma": 0.2, "tune": True},
 }
 LOSSES = ("first step unseen", f"{GAP_STEPS} steps unseen", "never seen again")
 
