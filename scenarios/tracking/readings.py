@@ -81,15 +81,15 @@ def detections(p: TrackingParams, method: str, seeds: list[int], report: Report)
     return out
 
 
-def tune(p: TrackingParams, steps: int, say: Report) -> tuple[float, float, float]:
-    """a_p and b_p (c_p = 1) of the best mean beta on `TUNING_SEEDS`, and that beta."""
+def tune(p: TrackingParams, steps: int, say: Report, seeds: range = TUNING_SEEDS) -> tuple[float, float, float]:
+    """a_p and b_p (c_p = 1) of the best mean beta on `seeds` (never reported ones), and that beta."""
     best = (-1.0, 1.0, 1.0)
     for a in GAINS:
         for b in GAINS:
             q = replace(p, a_p=a, b_p=b, c_p=1.0, steps=steps)
-            beta = float(np.mean([run_tracking(q, "potential", s).beta for s in TUNING_SEEDS]))
+            beta = float(np.mean([run_tracking(q, "potential", s).beta for s in seeds]))
             best = max(best, (beta, a, b))
-    say(f"  potential tuned on seeds {TUNING_SEEDS.start}-{TUNING_SEEDS.stop - 1}: a_p = {best[1]:g}, b_p = {best[2]:g}"
+    say(f"  potential tuned on seeds {seeds.start}-{seeds.stop - 1}: a_p = {best[1]:g}, b_p = {best[2]:g}"
         f" (c_p = 1), mean beta {best[0]:.1f} %")
     return best[1], best[2], best[0]
 
@@ -124,7 +124,8 @@ def run(t: Trials) -> dict[str, Any]:
     t.say(f"experiment {NAME}: {len(READINGS)} readings x {len(seeds)} seeds x 2 methods, {steps} steps -> {exp_dir}")
     wall0 = time.monotonic()
     base = with_params(TrackingParams(steps=steps), t.params)
-    a_p, b_p, tuned_beta = tune(base, steps, t.say)
+    tuning_seeds = TUNING_SEEDS[:5] if quick else TUNING_SEEDS
+    a_p, b_p, tuned_beta = tune(base, steps, t.say, tuning_seeds)
     results: dict[str, Any] = {}
     done: dict[tuple[str, TrackingParams], list[list[bool]]] = {}  # runs that a reading shares with another
     half = [seeds[: len(seeds) // 2], seeds[len(seeds) // 2:]] if len(seeds) > 1 else [seeds]
@@ -146,7 +147,7 @@ def run(t: Trials) -> dict[str, Any]:
         t.say(f"  {label}: beta visibility {b['visibility']['mean']:.1f} %, potential {b['potential']['mean']:.1f} %"
               f"   ({time.monotonic() - wall0:.0f} s)")
     summary = {"experiment": NAME, "quick": quick, "steps": steps, "seeds": seeds,
-               "tuning": {"seeds": list(TUNING_SEEDS), "gains": list(GAINS), "a_p": a_p, "b_p": b_p,
+               "tuning": {"seeds": list(tuning_seeds), "gains": list(GAINS), "a_p": a_p, "b_p": b_p,
                           "mean_beta_pct": tuned_beta},
                "readings": results, "experiment_dir": str(exp_dir)}
     write_summary(exp_dir, summary)
