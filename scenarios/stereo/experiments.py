@@ -478,11 +478,12 @@ def run_setup(setup: Setup, t: Trials) -> dict[str, Any]:
     with (exp_dir / "metrics.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["method", "simulation", "image", "mean_error_b", "mean_trace_b2", "targets_in_view",
-                    "camera_x_b", "camera_y_b", "camera_z_b"])
+                    "camera_x_b", "camera_y_b", "camera_z_b", "mean_nees"])
         for m in METHODS:
             for k, r in enumerate(runs[m]):
                 for i, (e, tr, n, pose) in enumerate(zip(r.error, r.trace, r.seen, r.poses)):
-                    w.writerow([m, k, i, f"{e:.6g}", f"{tr:.6g}", n, *(f"{v:.9g}" for v in pose)])
+                    q = r.nees[i] if i < len(r.nees) else float("nan")
+                    w.writerow([m, k, i, f"{e:.6g}", f"{tr:.6g}", n, *(f"{v:.9g}" for v in pose), f"{q:.6g}"])
     summary["plot"] = str(plot(setup, runs, exp_dir))
     print(format_summary(summary))
     return summary
@@ -525,27 +526,34 @@ def format_summary(s: dict[str, Any]) -> str:
 
 
 def plot(setup: Setup, runs: dict[str, list[NbvRun]], out_dir: Path) -> Path:
-    """Mean localization error (top) and mean covariance trace (bottom)
+    """Mean localization error (top) and mean covariance trace (middle)
     against the images taken, over the simulations, log scale, as in the
-    paper's figure (`Setup.plot_cf`)."""
+    paper's figure (`Setup.plot_cf`); and the filters' mean NEES (bottom:
+    not in the paper; above the chi-square 95 % point a filter believes it
+    knows the targets better than it does)."""
     from camnet.runtime.plots import plt, save
 
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True, constrained_layout=True)
+    fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(8, 9.5), sharex=True, constrained_layout=True)
     for m, rs in runs.items():
         e = np.nanmean([r.error for r in rs], axis=0)
         t = np.nanmean([r.trace for r in rs], axis=0)
         images = np.arange(1, len(e) + 1)
         a1.semilogy(images, e, color=COLORS[m], label=m)
         a2.semilogy(images, t, color=COLORS[m], label=m)
+        if all(len(r.nees) == len(e) for r in rs):
+            a3.semilogy(images, np.nanmean([r.nees for r in rs], axis=0), color=COLORS[m], label=m)
+    a3.axhline(CHI2_3_95, color="black", ls="--", lw=0.8, label="chi-square 95 % point (3 dof)")
     a1.set_ylabel("mean localization error [b]")
     a2.set_ylabel("mean trace of the position covariance [b^2]")
-    a2.set_xlabel("images taken [images]")
+    a3.set_ylabel("mean NEES of the targets [dimensionless]")
+    a3.set_xlabel("images taken [images]")
     a1.set_title(f"{setup.name}, means over {len(next(iter(runs.values())))} simulations\n"
                  f"cf. Freundlich et al. {setup.plot_cf}")
     a2.set_title("mean covariance trace")
-    for a in (a1, a2):
+    a3.set_title("filter consistency (not in the paper)")
+    for a in (a1, a2, a3):
         a.grid(alpha=0.3, which="both")
-        a.legend()
+        a.legend(fontsize=8)
     return save(fig, out_dir / f"{setup.name}.png")
 
 
