@@ -222,8 +222,8 @@ def plot(curves: dict[str, dict[str, list[NbvRun]]], out_dir: Any) -> Any:
     """nbv-static's mean error and trace curves under each reading (cf. Fig. 5)."""
     from camnet.runtime.plots import plt, save
 
-    fig, axes = plt.subplots(2, len(curves), figsize=(4.2 * len(curves), 7), sharex=True, squeeze=False,
-                             constrained_layout=True)
+    fig, axes = plt.subplots(2, len(curves), figsize=(4.2 * len(curves), 7), sharex=True, sharey="row",
+                             squeeze=False, constrained_layout=True)
     for col, (label, runs) in enumerate(curves.items()):
         for m, rs in runs.items():
             images = np.arange(1, len(rs[0].error) + 1)
@@ -235,7 +235,7 @@ def plot(curves: dict[str, dict[str, list[NbvRun]]], out_dir: Any) -> Any:
             a.grid(alpha=0.3, which="both")
     axes[0, 0].set_ylabel("mean localization error [b]")
     axes[1, 0].set_ylabel("mean trace of the position covariance [b^2]")
-    axes[0, 0].legend(fontsize=8)
+    fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="outside lower center", ncols=len(COLORS), fontsize=9)
     fig.suptitle(f"{NAME}: nbv-static under each reading, means over the simulations (cf. Freundlich et al. Fig. 5)")
     return save(fig, out_dir / f"{NAME}.png")
 

@@ -38,7 +38,7 @@ import numpy as np
 from camnet.runtime.cores import Report, map_cores
 from camnet.runtime.runfolder import new_experiment_dir, write_summary
 from camnet.runtime.scenario import Experiment, Trials
-from camnet.scenarios.tracking.experiments import METHODS, with_params
+from camnet.scenarios.tracking.experiments import COLORS, METHODS, with_params
 from camnet.scenarios.tracking.single import TrackingParams, run_tracking
 
 NAME = "visibility-readings"
@@ -159,8 +159,39 @@ def run(t: Trials) -> dict[str, Any]:
                 for m, key in (("visibility", "visibility_loss_steps"), ("potential", "potential_loss_steps")):
                     for s, k in zip(seeds, v[key]):
                         w.writerow([label, sense, m, s, "" if k is None else k])
+    summary["plot"] = str(plot(summary, exp_dir))
     print(format_table(summary))
     return summary
+
+
+def plot(s: dict[str, Any], out_dir: Any) -> Any:
+    """Each reading's mean beta (one sample standard deviation as the bar)
+    and median loss step (the target never seen again; a run that keeps it
+    counted at the run's length) for both methods (cf. Figs. 3-6)."""
+    from camnet.runtime.plots import plt, save
+
+    labels = list(s["readings"])
+    y = np.arange(len(labels))
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(13, 0.6 * len(labels) + 2.5), sharey=True, constrained_layout=True)
+    for k, m in enumerate(METHODS):
+        beta = [s["readings"][r]["beta_pct"][m] for r in labels]
+        a1.barh(y + (k - 0.5) * 0.38, [b["mean"] for b in beta], 0.38, xerr=[b["std"] for b in beta],
+                color=COLORS[m], label=f"{m} (bar: one sample std)")
+        loss = [np.median([s["steps"] if v is None else v for v in s["readings"][r]["losses"][LOSSES[2]][
+            f"{m}_loss_steps"]]) for r in labels]
+        a2.barh(y + (k - 0.5) * 0.38, loss, 0.38, color=COLORS[m], label=m)
+    a1.set_yticks(y, labels, fontsize=8)
+    a1.set_ylabel("reading [label]")
+    a1.set_xlabel("detection percentage beta [%]")
+    a1.set_title("beta over the seeds (cf. Figs. 5-6)")
+    a2.axvline(170, color="grey", ls="--", lw=0.8, label="the paper's potential loss, k = 170 (Fig. 3)")
+    a2.set_xlabel(f"median step the target is never seen again [steps; {s['steps']}: kept]")
+    a2.set_title("loss (cf. Fig. 3)")
+    for a in (a1, a2):
+        a.grid(alpha=0.3, axis="x")
+        a.legend(fontsize=8)
+    fig.suptitle(f"{NAME}: Wei et al. §V under each reading, {len(s['seeds'])} seeds")
+    return save(fig, out_dir / f"{NAME}.png")
 
 
 def format_table(s: dict[str, Any]) -> str:
@@ -181,7 +212,7 @@ def format_table(s: dict[str, Any]) -> str:
                          + (f" (others at k = {int(np.median(vis))} median)" if vis else "")
                          + f", potential's median loss k = {v['potential_median_loss_step']:.0f}   "
                          + ", ".join(("holds " if ok else "fails ") + c for c, ok in v["claims"].items()))
-    lines.append(f"  summary: {s['experiment_dir']}/summary.json")
+    lines.append(f"  summary: {s['experiment_dir']}/summary.json   plot: {s.get('plot', '')}")
     return "\n".join(lines)
 
 

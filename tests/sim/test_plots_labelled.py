@@ -257,6 +257,25 @@ def mesh_propagation(out: Path) -> None:
     plot(out, [case], {"frame_s": frame_s, "coverage": coverage}, reach)
 
 
+def nbv_readings(out: Path) -> None:
+    from camnet.agents.stereo.agent import METHODS
+    from camnet.scenarios.stereo.readings import READINGS, plot
+
+    plot({label: nbv_runs(METHODS, 20) for label in list(READINGS)[:3]}, out)
+
+
+def visibility_readings(out: Path) -> None:
+    from camnet.scenarios.tracking.readings import LOSSES, READINGS, plot
+
+    def reading(k: int) -> dict[str, Any]:
+        beta = {"visibility": {"mean": 30.0 + k, "std": 5.0}, "potential": {"mean": 10.0 + k, "std": 3.0}}
+        steps = {"visibility_loss_steps": [20 + k, None, 40], "potential_loss_steps": [10, 12 + k, 14]}
+        return {"beta_pct": beta, "losses": {sense: steps for sense in LOSSES}}
+
+    plot({"steps": 300, "seeds": [0, 1, 2], "readings": {label: reading(k) for k, label in enumerate(READINGS)}},
+         out)
+
+
 EXPERIMENT_PLOTS = {
     "mesh-propagation": mesh_propagation,
     **{name: coverage(name) for name in ("coverage-corner-cameras", "coverage-nonconvex-5", "coverage-heterogeneous",
@@ -265,6 +284,7 @@ EXPERIMENT_PLOTS = {
     "nbv-grid-heuristic": nbv_grid, "nbv-noise-model": nbv_noise, "nbv-team": nbv_team,
     "visibility-single": visibility("visibility-single"), "visibility-aperture": visibility("visibility-aperture"),
     "visibility-radius": visibility("visibility-radius"), "visibility-team": visibility_team,
+    "nbv-readings": nbv_readings, "visibility-readings": visibility_readings,
 }
 
 
