@@ -5,7 +5,8 @@ own worker process (spawned: no state of the caller's is inherited, and a
 worker holds no Zenoh session or thread of the parent's) and returns the
 results in the chunks' order. What a worker passes to `report` reaches
 `say` in the calling process, as it happens. A worker's exception is
-raised in the caller (the others are cancelled); Ctrl-C stops the workers
+raised in the caller (chunks not started are cancelled, running ones finish
+first); Ctrl-C stops the workers
 too (they share the caller's process group). One chunk, or one core, runs
 in process.
 """

@@ -23,13 +23,13 @@ Array names: N runs, T targets; r (N, 3) and R (N, 3, 3) the rig's pose
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
 
 from camnet.agents.stereo.agent import METHODS, StereoParams
-from camnet.agents.stereo.flow import phi_scale
+from camnet.agents.stereo.flow import PHI_UNITS, phi_scale
 from camnet.agents.stereo.kf import motion
 from camnet.agents.stereo.rig import StereoRig
 
@@ -136,7 +136,8 @@ class _Barrier:
 
     def __init__(self, rig: StereoRig, rho: float, xs: FloatArray, guarded: BoolArray, units: str = "b2") -> None:
         b, f, w = rig.b, rig.f, rig.w
-        phi_scale(rig, units, np.ones(1))  # a known unit
+        if units not in PHI_UNITS:
+            raise ValueError(f"unknown phi units {units!r}: one of {', '.join(PHI_UNITS)}")
         self.rig, self.units = rig, units
         self.xs, self.guarded, self.all_guarded = xs, guarded, bool(guarded.all())
         self.alpha, self.beta = np.array([w / (2 * f), w / (2 * f), 1.0]), np.array([-b / 2, 0.0, 0.0])
@@ -310,6 +311,14 @@ class Cameras:
     schedule: FloatArray
     stopped: BoolArray
     moves: npt.NDArray[np.int64]
+    rig: StereoRig = field(init=False)
+    Q: FloatArray = field(init=False)  # the pixel covariance of (13)
+    Phi: FloatArray = field(init=False)
+    W: FloatArray = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.rig, self.Q = self.p.rig(), self.p.q()
+        self.Phi, self.W = motion(self.p.model, self.p.dt)  # (5), (7)
 
     @classmethod
     def create(cls, p: StereoParams, methods: list[str], looks: FloatArray, n_targets: int,
@@ -334,7 +343,7 @@ class Cameras:
         `seen` triangulated (1) and fused (6c)-(6e), or a filter started;
         no disparity left after rounding: not fused (`StereoAgent.observe`)."""
         p = self.p
-        rig, Q = p.rig(), p.q()
+        rig, Q = self.rig, self.Q
         use = seen & (px[..., 0] - px[..., 1] > 0)
         if not use.any():
             return
@@ -367,9 +376,9 @@ class Cameras:
 
     def predict(self) -> None:
         """(6a)-(6b) for every filter."""
-        Phi, W = motion(self.p.model, self.p.dt)
+        Phi = self.Phi
         self.z = np.einsum("ij,ntj->nti", Phi, self.z)
-        U = Phi @ self.U @ Phi.T + W
+        U = Phi @ self.U @ Phi.T + self.W
         self.U = 0.5 * (U + transpose(U))
 
     def travel(self) -> FloatArray:
@@ -397,13 +406,16 @@ class Cameras:
     def _centroids(self, i: npt.NDArray[np.int64], xs: FloatArray, covs: FloatArray) -> tuple[FloatArray, FloatArray]:
         """(10): the mean of each camera's known targets' estimates and covariances."""
         w = self.known[i]
-        n = w.sum(axis=-1)
-        return ((xs * w[..., None]).sum(axis=1) / n[:, None],
-                (covs * w[..., None, None]).sum(axis=1) / n[:, None, None])
+        return self._means(i, xs), (covs * w[..., None, None]).sum(axis=1) / w.sum(axis=-1)[:, None, None]
+
+    def _means(self, i: npt.NDArray[np.int64], xs: FloatArray) -> FloatArray:
+        """The mean of each camera's known targets' estimates (the baselines' centroid)."""
+        w = self.known[i]
+        return (xs * w[..., None]).sum(axis=1) / w.sum(axis=-1)[:, None]
 
     def _nbv(self, i: npt.NDArray[np.int64], xs: FloatArray, covs: FloatArray, travel: FloatArray) -> None:
         """Algorithm 1: the objective's target, the NBV step (15), the goal (21)-(23) and the flow (24)."""
-        p, rig = self.p, self.p.rig()
+        p, rig = self.p, self.rig
         r, R = self.r[i], self.R[i]
         x_o, prior = self._centroids(i, xs, covs)  # (10)
         sup = self.methods[i] == "supremum"
@@ -412,7 +424,7 @@ class Cameras:
             o = np.argmax(tr, axis=-1)
             x_o[sup], prior[sup] = xs[sup][np.arange(len(o)), o], covs[sup][np.arange(len(o)), o]
         p0 = np.einsum("nji,nj->ni", R, x_o - r)
-        dp = nbv_step(rig, R, p.q(), prior, p0, np.array(p.K, float), p.travel) - p0
+        dp = nbv_step(rig, R, self.Q, prior, p0, np.array(p.K, float), p.travel) - p0
         if p.on_ground:  # keep the camera's height: the world displacement -R dp made horizontal
             dr = -np.einsum("nij,nj->ni", R, dp)
             dr[:, 2] = 0.0
@@ -431,18 +443,18 @@ class Cameras:
         i, xs, covs, travel = i[going], xs[going], covs[going], travel[going]
         if not len(i):
             return
-        c, _ = self._centroids(i, xs, covs)
+        c = self._means(i, xs)
         d = c - self.r[i]
         r1 = self.r[i] + travel[:, None] * d / np.linalg.norm(d, axis=-1, keepdims=True)
         R1 = look_at(r1, c)
-        ok = np.all(in_view(self.p.rig(), relative(R1, r1, xs)) | ~self.known[i], axis=-1)
+        ok = np.all(in_view(self.rig, relative(R1, r1, xs)) | ~self.known[i], axis=-1)
         self.r[i[ok]], self.R[i[ok]] = r1[ok], R1[ok]
         self.stopped[i[~ok]] = True
 
     def _circle(self, i: npt.NDArray[np.int64], xs: FloatArray, covs: FloatArray, travel: FloatArray) -> None:
         """Round the estimated centroid in the horizontal plane at the
         current distance, counter-clockwise, looking at it."""
-        c, _ = self._centroids(i, xs, covs)
+        c = self._means(i, xs)
         d = self.r[i] - c
         rad = np.hypot(d[:, 0], d[:, 1])
         a = np.arctan2(d[:, 1], d[:, 0]) + travel / rad

@@ -90,16 +90,19 @@ class Barriers:
     rho: float
     units: str = "b2"
 
-    def phis(self, p: FloatArray) -> FloatArray:
-        """(29) at relative positions p (3,) or (n, 3): the last axis is phi_1..3."""
-        p = np.asarray(p, float)
+    def _raw(self, p: FloatArray) -> FloatArray:
+        """(29) as printed, in b^2, over the last axis of p."""
         x, y, z = p[..., 0], p[..., 1], p[..., 2]
         b, f, w = self.rig.b, self.rig.f, self.rig.w
-        raw = np.stack([((w * z - b * f) / (2 * f)) ** 2 - x**2, (w * z / (2 * f)) ** 2 - y**2,
-                        z**2 - (b * f / w) ** 2], axis=-1)
+        return np.stack([((w * z - b * f) / (2 * f)) ** 2 - x**2, (w * z / (2 * f)) ** 2 - y**2,
+                         z**2 - (b * f / w) ** 2], axis=-1)
+
+    def phis(self, p: FloatArray) -> FloatArray:
+        """(29) at relative positions p (3,) or (n, 3), in `units`: the last axis is phi_1..3."""
+        p = np.asarray(p, float)
         if self.units == "b2":
-            return raw
-        return raw * np.asarray(phi_scale(self.rig, self.units, z)[0])[..., None]
+            return self._raw(p)
+        return self._raw(p) * np.asarray(phi_scale(self.rig, self.units, p[..., 2])[0])[..., None]
 
     def dphi_dp(self, p: FloatArray) -> FloatArray:
         """(33): d phi_ij / d(x, y, z), shape (..., 3 phis, 3 coordinates)
@@ -115,9 +118,8 @@ class Barriers:
         if self.units == "b2":
             return out
         s, ds = (np.asarray(v)[..., None] for v in phi_scale(self.rig, self.units, z))
-        raw = Barriers(self.rig, self.rho).phis(p)
         out = out * s[..., None]
-        out[..., 2] += raw * ds
+        out[..., 2] += self._raw(p) * ds
         return out
 
     def value(self, r: FloatArray, R: FloatArray, xs: FloatArray) -> float:

@@ -433,7 +433,7 @@ def with_params(p: StereoParams, params: dict[str, Any]) -> StereoParams:
         cfg = StereoCfg.model_validate({**{k: getattr(p, k) for k in PARAMS_FIELDS}, **params})
     except ValidationError as e:
         raise ValueError(f"--param: {e.errors()[0]['loc'][0]}: {e.errors()[0]['msg']}") from None
-    return replace(p, **{k: getattr(cfg, k) for k in params})
+    return cfg.params(start=p.start)
 
 
 def run_setup(setup: Setup, t: Trials) -> dict[str, Any]:

@@ -88,6 +88,7 @@ def run_nbv_batch(p: StereoParams, methods: list[str], worlds: list[StereoWorld]
     runs = [NbvRun(m) for m in methods]
     poses: list[FloatArray] = []
     error, trace, nees, seen_n = [], [], [], []
+    last_nees: list[FloatArray] = []
 
     def image(k: int) -> None:
         X = np.array([w.targets for w in worlds])
@@ -107,6 +108,7 @@ def run_nbv_batch(p: StereoParams, methods: list[str], worlds: list[StereoWorld]
             safe = np.where(known[..., None, None], cov, np.eye(3))
             q = np.einsum("nti,nti->nt", e, np.linalg.solve(safe, e[..., None])[..., 0])
             nees.append(np.where(known, q, 0.0).sum(axis=-1) / n)
+        last_nees[:] = [q]  # each target's, at the image: the last image's are the runs' final NEES
         seen_n.append(seen.sum(axis=-1))
         poses.append(cams.r.copy())
         if progress is not None:
@@ -118,10 +120,7 @@ def run_nbv_batch(p: StereoParams, methods: list[str], worlds: list[StereoWorld]
         for w in worlds:
             w.step()
         image(k)
-    X = np.array([w.targets for w in worlds])
-    e = cams.z[..., :3] - X
-    safe = np.where(cams.known[..., None, None], cams.U[..., :3, :3], np.eye(3))
-    q = np.einsum("nti,nti->nt", e, np.linalg.solve(safe, e[..., None])[..., 0])
+    q = last_nees[0]
     T = len(worlds[0].targets)
     for i, run in enumerate(runs):
         run.error = [float(v[i]) for v in error]

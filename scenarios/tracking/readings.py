@@ -75,10 +75,9 @@ def losses(detected: list[bool]) -> dict[str, int | None]:
 
 
 def detections(p: TrackingParams, method: str, seeds: list[int], report: Report) -> list[list[bool]]:
-    """Each seed's per-step detections (a worker's share of the runs)."""
-    out = [run_tracking(p, method, s).detected for s in seeds]
-    report(f"  {method}, seeds {seeds[0]}-{seeds[-1]} done")
-    return out
+    """Each seed's per-step detections (a worker's share of the runs; the
+    caller says a line a reading, so `report` stays unused)."""
+    return [run_tracking(p, method, s).detected for s in seeds]
 
 
 def tune(p: TrackingParams, steps: int, say: Report, seeds: range = TUNING_SEEDS) -> tuple[float, float, float]:
@@ -98,8 +97,9 @@ def score(det: dict[str, list[list[bool]]]) -> dict[str, Any]:
     beta = {m: [100.0 * float(np.mean(d)) for d in det[m]] for m in METHODS}
     out: dict[str, Any] = {"beta_pct": {m: {"mean": float(np.mean(beta[m])), "std": float(np.std(beta[m]))}
                                         for m in METHODS}, "losses": {}}
+    lost = {m: [losses(d) for d in det[m]] for m in METHODS}
     for sense in LOSSES:
-        ks = {m: [losses(d)[sense] for d in det[m]] for m in METHODS}
+        ks = {m: [run[sense] for run in lost[m]] for m in METHODS}
         kept = sum(k is None for k in ks["visibility"])
         pot = [300 if k is None else k for k in ks["potential"]]
         med = float(np.median(pot))
@@ -138,7 +138,7 @@ def run(t: Trials) -> dict[str, Any]:
         for m in METHODS:
             key = (m, p if m == "potential" else replace(p, a_p=1.0, b_p=1.0, c_p=1.0))  # a_p..c_p: potential's
             if key not in done:
-                parts = map_cores(partial(detections, p, m), [c for c in half if c], lambda _: None)
+                parts = map_cores(partial(detections, p, m), half, lambda _: None)
                 done[key] = [d for part in parts for d in part]
             det[m] = done[key]
         results[label] = {"overrides": {**over, **({"a_p": a_p, "b_p": b_p} if reading.get("tune") else {})},

@@ -125,3 +125,24 @@ def test_a_camera_that_sees_nothing_stays_and_is_scored_nan():
     np.testing.assert_allclose(out[1].error, ref[1].error, rtol=1e-8)
     with pytest.raises(ValueError, match="unknown method"):
         batch.Cameras.create(p, ["grid-square"], np.zeros((1, 3)), 2)
+
+
+def test_batched_sensing_applies_the_worlds_calibration_error():
+    """A world with a calibration error (world_sim.stereo.Distortion, as
+    nbv-noise-model's): the batch's own sensing against `StereoWorld.sense`
+    through `run_nbv`, image for image."""
+    from camnet.world_sim.stereo import Distortion
+
+    p = StereoParams(start=(-10.0, 0.0, 0.0))
+    d = Distortion(dy_right=1.5, f_right_scale=1.003, y_per_disparity=0.02)
+
+    def world(seed):
+        return StereoWorld.static_cube(RIG, 5, seed, dt=p.dt, distortion=d)
+
+    methods = ["supremum", "straight"]
+    out = run_nbv_batch(p, methods, [world(4), world(4)], 15)
+    for m, b in zip(methods, out):
+        a = run_nbv(p, m, world(4), 15)
+        assert b.seen == a.seen
+        np.testing.assert_allclose(b.error, a.error, rtol=1e-8, err_msg=m)
+        assert np.abs(np.array(b.poses) - np.array(a.poses)).max() < 1e-10, m
