@@ -37,7 +37,7 @@ import numpy as np
 
 from camnet.runtime.cores import Report, map_cores
 from camnet.runtime.runfolder import new_experiment_dir, write_summary
-from camnet.runtime.scenario import Experiment, Trials
+from camnet.runtime.scenario import Experiment, Trials, mean_std
 from camnet.scenarios.tracking.experiments import COLORS, METHODS, with_params
 from camnet.scenarios.tracking.single import TrackingParams, run_tracking
 
@@ -80,12 +80,12 @@ def detections(p: TrackingParams, method: str, seeds: list[int], report: Report)
     return [run_tracking(p, method, s).detected for s in seeds]
 
 
-def tune(p: TrackingParams, steps: int, say: Report, seeds: range = TUNING_SEEDS) -> tuple[float, float, float]:
+def tune(p: TrackingParams, say: Report, seeds: range = TUNING_SEEDS) -> tuple[float, float, float]:
     """a_p and b_p (c_p = 1) of the best mean beta on `seeds` (never reported ones), and that beta."""
     best = (-1.0, 1.0, 1.0)
     for a in GAINS:
         for b in GAINS:
-            q = replace(p, a_p=a, b_p=b, c_p=1.0, steps=steps)
+            q = replace(p, a_p=a, b_p=b, c_p=1.0)
             beta = float(np.mean([run_tracking(q, "potential", s).beta for s in seeds]))
             best = max(best, (beta, a, b))
     say(f"  potential tuned on seeds {seeds.start}-{seeds.stop - 1}: a_p = {best[1]:g}, b_p = {best[2]:g}"
@@ -93,15 +93,16 @@ def tune(p: TrackingParams, steps: int, say: Report, seeds: range = TUNING_SEEDS
     return best[1], best[2], best[0]
 
 
-def score(det: dict[str, list[list[bool]]]) -> dict[str, Any]:
+def score(det: dict[str, list[list[bool]]], steps: int) -> dict[str, Any]:
+    """beta (mean and sample std over the seeds) and each sense's losses and claims; a run
+    that keeps the target counts at `steps` in the potential method's median loss step."""
     beta = {m: [100.0 * float(np.mean(d)) for d in det[m]] for m in METHODS}
-    out: dict[str, Any] = {"beta_pct": {m: {"mean": float(np.mean(beta[m])), "std": float(np.std(beta[m]))}
-                                        for m in METHODS}, "losses": {}}
+    out: dict[str, Any] = {"beta_pct": {m: mean_std(beta[m]) for m in METHODS}, "losses": {}}
     lost = {m: [losses(d) for d in det[m]] for m in METHODS}
     for sense in LOSSES:
         ks = {m: [run[sense] for run in lost[m]] for m in METHODS}
         kept = sum(k is None for k in ks["visibility"])
-        pot = [300 if k is None else k for k in ks["potential"]]
+        pot = [steps if k is None else k for k in ks["potential"]]
         med = float(np.median(pot))
         out["losses"][sense] = {
             "visibility_never_lost": kept,
@@ -120,12 +121,13 @@ def run(t: Trials) -> dict[str, Any]:
     quick = t.quick
     steps = 100 if quick else 300
     seeds = list(range(t.trials)) if t.trials else list(SEEDS)[: 4 if quick else None]
+    base = with_params(TrackingParams(steps=steps), t.params)
+    steps = base.steps  # --param steps=N runs N
     exp_dir = new_experiment_dir(t.runs_root, NAME, quick)
     t.say(f"experiment {NAME}: {len(READINGS)} readings x {len(seeds)} seeds x 2 methods, {steps} steps -> {exp_dir}")
     wall0 = time.monotonic()
-    base = with_params(TrackingParams(steps=steps), t.params)
     tuning_seeds = TUNING_SEEDS[:5] if quick else TUNING_SEEDS
-    a_p, b_p, tuned_beta = tune(base, steps, t.say, tuning_seeds)
+    a_p, b_p, tuned_beta = tune(base, t.say, tuning_seeds)
     results: dict[str, Any] = {}
     done: dict[tuple[str, TrackingParams], list[list[bool]]] = {}  # runs that a reading shares with another
     half = [seeds[: len(seeds) // 2], seeds[len(seeds) // 2:]] if len(seeds) > 1 else [seeds]
@@ -142,7 +144,7 @@ def run(t: Trials) -> dict[str, Any]:
                 done[key] = [d for part in parts for d in part]
             det[m] = done[key]
         results[label] = {"overrides": {**over, **({"a_p": a_p, "b_p": b_p} if reading.get("tune") else {})},
-                          **score(det)}
+                          **score(det, steps)}
         b = results[label]["beta_pct"]
         t.say(f"  {label}: beta visibility {b['visibility']['mean']:.1f} %, potential {b['potential']['mean']:.1f} %"
               f"   ({time.monotonic() - wall0:.0f} s)")
