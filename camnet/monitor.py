@@ -26,7 +26,8 @@ from camnet.runtime.proc import Guard, Inbox, log, subscribe_into, watch_livelin
 from camnet.runtime.scenario import Scenario
 
 NAME = "monitor"
-DRAIN_S = 0.5  # how long a stopping monitor keeps recording what is queued
+DRAIN_S = 0.5  # how long a stopping monitor keeps drawing what is queued; the rest goes to the files only
+BEHIND_ITEMS = 500  # a backlog past this (4 s of a 100-robot team's reports) pauses drawing until down to a tenth
 
 
 def recording_path(run_dir: Path, part: int = 0) -> Path:
@@ -90,6 +91,41 @@ class Monitor:
         self.now_s = max(self.now_s, msg.t_s)
         self.recorder.on_message(msg)
 
+    def step(self, item: tuple[str, str, bytes]) -> None:
+        """One message. A monitor behind its messages (on a full machine: 100 robots' reports) pauses
+        the drawing until it has caught up, so metrics.csv and events.jsonl keep pace with the run; the
+        Rerun log calls are most of its work."""
+        backlog = self.inbox.qsize()
+        drawing = self.recorder.rec
+        if not drawing.paused and backlog > BEHIND_ITEMS:
+            drawing.paused = True
+            log(NAME, f"{backlog} messages behind the run: recording them to the run folder, not drawing "
+                      f"them, until it has caught up")
+        elif drawing.paused and backlog < BEHIND_ITEMS // 10 and not self.stop.is_set():
+            drawing.paused = False
+            log(NAME, f"caught up: drawing again ({drawing.skipped} log calls left out so far)")
+        self.guard(self.handle, *item)
+
+    def drain(self) -> int:
+        """Stopping: everything that arrived is recorded (the inbox is bounded), drawn only for DRAIN_S.
+        How many messages went to the files only."""
+        for sub in self.subs:
+            sub.undeclare()
+        self.subs = []
+        deadline = time.monotonic() + DRAIN_S
+        undrawn = 0
+        while True:
+            try:
+                item = self.inbox.get_nowait()
+            except queue.Empty:
+                return undrawn
+            if time.monotonic() > deadline and not self.recorder.rec.paused:
+                self.recorder.rec.paused = True
+                log(NAME, f"stopping with {self.inbox.qsize() + 1} messages queued: recording them to the "
+                          f"run folder without drawing them")
+            undrawn += self.recorder.rec.paused
+            self.guard(self.handle, *item)
+
     def run(self) -> int:
         log(NAME, f"recording to {self.path}")
         try:
@@ -99,21 +135,19 @@ class Monitor:
                 except queue.Empty:
                     self.recorder.flush_if_due()
                     continue
-                self.guard(self.handle, *item)
-            # Stopping: record what already arrived, within a bound.
-            deadline = time.monotonic() + DRAIN_S
-            while time.monotonic() < deadline:
-                try:
-                    self.guard(self.handle, *self.inbox.get_nowait())
-                except queue.Empty:
-                    break
+                self.step(item)
+            undrawn = self.drain()
         finally:
             for sub in self.subs:
                 sub.undeclare()
             self.token.undeclare()
             self.recorder.close()
             self.rec.flush()
-            log(NAME, f"closed recording ({self.drops.total} bad messages dropped)")
+            skipped = self.recorder.rec.skipped
+            log(NAME, f"closed recording ({self.drops.total} bad messages dropped"
+                      + (f"; {skipped} log calls not drawn while behind" if skipped else "") + ")")
+        if undrawn:
+            log(NAME, f"{undrawn} messages of the run's end are in the run folder, not in the recording")
         return 0
 
 

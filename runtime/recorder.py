@@ -36,6 +36,27 @@ TRAIL = 150  # positions kept in a moving target's path
 WARN_ACTIONS = ("crashed", "kill", "freeze", "lost", "left", "gone", "cut", "partition")
 
 
+class Drawing:
+    """A recording stream whose drawing can be paused: while `paused`, a
+    non-static `log` is skipped and counted in `skipped` (what a recorder
+    behind its messages leaves out so the run folder's files stay complete);
+    static entities (layout, styles) and everything else pass through."""
+
+    def __init__(self, rec: rr.RecordingStream) -> None:
+        self.stream = rec
+        self.paused = False
+        self.skipped = 0
+
+    def log(self, path: str, *args: object, static: bool = False, **kwargs: object) -> None:
+        if self.paused and not static:
+            self.skipped += 1
+            return
+        self.stream.log(path, *args, static=static, **kwargs)  # type: ignore[arg-type]
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self.stream, name)
+
+
 class Recorder:
     """The run folder and the recording of one run, fed message by message."""
 
@@ -44,7 +65,7 @@ class Recorder:
         robots join, so colours stay put), the run files, the stream. A
         scenario's recorder then sends its layout and its static entities."""
         self.roster = roster
-        self.rec = rec
+        self.rec = Drawing(rec)  # type: ignore[assignment]  (a stream, with drawing that can pause)
         self.files = RunFiles.open(run_dir)
         self.positions: dict[str, np.ndarray] = {}
         self._styled: set[str] = set()
