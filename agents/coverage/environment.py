@@ -11,13 +11,14 @@ bugs.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
 import numpy.typing as npt
 import shapely
-from shapely.geometry import LineString, MultiPolygon, Polygon
+from shapely.geometry import MultiPolygon, Polygon
 
 from camnet.agents.coverage.footprints import band, sorted_by_y
 
@@ -73,6 +74,8 @@ class Environment:
     raster: Raster | None = None
     _shapes: tuple[Polygon, ...] = field(init=False, repr=False, compare=False)
     _union: MultiPolygon | Polygon = field(init=False, repr=False, compare=False)
+    # every ring's edges (exterior and holes, of every polygon): start points (E, 2), and end - start
+    _edges: tuple[FloatArray, FloatArray] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not self.polygons:
@@ -90,6 +93,9 @@ class Environment:
             shapely.prepare(poly)
             shapes.append(poly)
         object.__setattr__(self, "_shapes", tuple(shapes))
+        rings = [np.asarray(r.coords) for sh in shapes for r in (sh.exterior, *sh.interiors)]
+        starts = np.concatenate([r[:-1] for r in rings])
+        object.__setattr__(self, "_edges", (starts, np.concatenate([r[1:] for r in rings]) - starts))
         union = shapely.union_all(shapes)
         shapely.prepare(union)
         object.__setattr__(self, "_union", union)
@@ -111,71 +117,114 @@ class Environment:
         """phi(q) for points q (m, 2); 0 outside Q. Overlapping polygons: the
         largest constant; bumps and raster are added inside Q."""
         q = np.asarray(q, float).reshape(-1, 2)
+        base = self._polygon_phi(q)
+        return np.where(base > 0.0, base + self._extra_phi(q), 0.0)
+
+    def _polygon_phi(self, q: FloatArray) -> FloatArray:
+        """The largest constant phi of the polygons holding each point (0 outside Q)."""
         out = np.zeros(len(q))
         for shape, phi in zip(self._shapes, self.phi):
             inside = shapely.contains_xy(shape, q[:, 0], q[:, 1])
             out = np.where(inside, np.maximum(out, phi), out)
-        in_Q = out > 0.0
+        return out
+
+    def _extra_phi(self, q: FloatArray) -> FloatArray | float:
+        """What the bumps and the raster add at each point (inside Q)."""
+        if not self.bumps and self.raster is None:
+            return 0.0
         extra = np.zeros(len(q))
         for b in self.bumps:
             d2 = np.sum((q - np.asarray(b.center_m)) ** 2, axis=1)
             extra += b.peak * np.exp(-d2 / (2.0 * b.sigma_m**2))
         if self.raster is not None:
             extra += self.raster.at(q)
-        return np.where(in_Q, out + extra, 0.0)
+        return extra
+
+    def _pieces(self, cuts: FloatArray, lo: float, hi: float, at: Callable[[FloatArray], FloatArray],
+                cyclic: bool) -> list[tuple[float, float, float]]:
+        """The intervals of a curve's parameter in [lo, hi] between the places it crosses a ring of
+        Q (`cuts`), each with the constant phi of the polygons holding it (tested at its middle, `at`
+        giving the points of parameters), those inside Q only. `cyclic`: a closed curve of period
+        hi - lo, whose interval across lo is one (given as running past hi)."""
+        cuts = np.sort(cuts[(cuts >= lo) & (cuts < hi)])
+        if cyclic:
+            ends = np.append(cuts[1:], cuts[0] + (hi - lo)) if len(cuts) else np.array([hi])
+            starts = cuts if len(cuts) else np.array([lo])
+        else:
+            bounds = np.concatenate([[lo], cuts, [hi]])
+            starts, ends = bounds[:-1], bounds[1:]
+        keep = ends - starts > 1e-12 * max(1.0, abs(hi - lo))  # a tangent or a vertex crossed twice
+        starts, ends = starts[keep], ends[keep]
+        if not len(starts):
+            return []
+        phi = self._polygon_phi(at(0.5 * (starts + ends)))
+        return [(float(a), float(b), float(f)) for a, b, f in zip(starts, ends, phi) if f > 0.0]
 
     def contains(self, q: FloatArray) -> npt.NDArray[np.bool_]:
         return self.phi_at(q) > 0.0
 
-    def clip(self, line: FloatArray) -> list[FloatArray]:
-        """The parts of a polyline (V, 2) that lie in Q, each as (V', 2), cut
-        exactly where the line crosses Q's boundary (shapely), in the line's
-        own direction. Parts that only touch Q (zero length) are left out."""
-        piece = shapely.intersection(LineString(np.asarray(line, float)), self._union)
-        parts = [g for g in getattr(piece, "geoms", [piece]) if isinstance(g, LineString) and g.length > 0.0]
-        return [np.asarray(g.coords) for g in parts]
-
     def segment_samples(self, start: FloatArray, end: FloatArray, spacing_m: float) -> BoundarySamples:
-        """Algorithm 1's points on Q ∩ [start, end]: the segment clipped
-        against Q exactly, each part split into equal pieces of at most
-        `spacing_m`, a point at each piece's middle with the piece's length."""
+        """Algorithm 1's points on Q ∩ [start, end]: the segment cut exactly where it crosses an edge
+        of Q (of any polygon, so phi's constant is the same along each piece), each piece inside Q
+        split into equal parts of at most `spacing_m`, a point at each part's middle with the part's
+        length. A segment along Q's own boundary is not inside it."""
         start, end = np.asarray(start, float), np.asarray(end, float)
         if not np.all(np.isfinite(start)) or not np.all(np.isfinite(end)) or np.allclose(start, end):
             return BoundarySamples.empty()
-        pts, ds = [], []
-        for part in self.clip(np.array([start, end])):
-            a, b = part[0], part[-1]
-            length = float(np.linalg.norm(b - a))
-            m = max(1, math.ceil(length / spacing_m))
-            s = (np.arange(m) + 0.5) / m
-            pts.append(a[None, :] + s[:, None] * (b - a)[None, :])
-            ds.append(np.full(m, length / m))
-        return BoundarySamples.of(self, pts, ds)
+        d = end - start
+        e0, de = self._edges
+        den = de[:, 0] * d[1] - de[:, 1] * d[0]  # cross(de, d): 0 for parallel edges
+        w = e0 - start
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (de[:, 0] * w[:, 1] - de[:, 1] * w[:, 0]) / den  # along the segment
+            u = (d[0] * w[:, 1] - d[1] * w[:, 0]) / den  # along the edge
+        cross = (den != 0.0) & (u >= 0.0) & (u <= 1.0)
+        length = float(np.hypot(*d))
+        pts, ds, phis = [], [], []
+        for a, b, phi in self._pieces(t[cross], 0.0, 1.0, lambda s_: start + s_[:, None] * d, cyclic=False):
+            m = max(1, math.ceil(length * (b - a) / spacing_m))
+            s_ = a + (np.arange(m) + 0.5) * ((b - a) / m)
+            pts.append(start[None, :] + s_[:, None] * d[None, :])
+            ds.append(np.full(m, length * (b - a) / m))
+            phis.append(np.full(m, phi))
+        return BoundarySamples.pieces(self, pts, ds, phis)
 
     def arc_samples(self, center: FloatArray, radius_m: float, spacing_m: float) -> BoundarySamples:
         """Algorithm 1's points on Q ∩ (circle of `radius_m` about `center`):
-        the circle clipped against Q by shapely (on a polygon whose chords
-        stray less than 0.03 % of the radius from the arc, so a part that
-        only grazes Q's edge can be off by that much of the radius), each part's angle
-        interval split into equal arcs of at most `spacing_m`, a point at each
-        arc's middle, on the true circle, with the arc's length."""
+        the circle cut exactly where it crosses an edge of Q (of any polygon),
+        each arc inside Q split into equal arcs of at most `spacing_m`, a point
+        at each arc's middle, on the circle, with the arc's length. The points
+        go round in increasing angle (`theta`, from the first arc's start, so
+        they run past 2 pi where an arc crosses the angle 0)."""
         c = np.asarray(center, float)
         if not radius_m > 0.0 or not np.all(np.isfinite(c)):
             return BoundarySamples.empty()
-        n = min(MAX_ARC_POINTS, max(128, math.ceil(2.0 * math.pi * radius_m / spacing_m)))
-        ang = np.linspace(0.0, 2.0 * math.pi, n + 1)
-        ring = c[None, :] + radius_m * np.column_stack([np.cos(ang), np.sin(ang)])
-        pts, ds = [], []
-        for part in self.clip(ring):
-            theta = np.unwrap(np.arctan2(part[:, 1] - c[1], part[:, 0] - c[0]))
-            lo, hi = sorted((float(theta[0]), float(theta[-1])))
-            if np.allclose(part[0], part[-1]) and len(part) > 2:  # the whole circle lies in Q
-                lo, hi = 0.0, 2.0 * math.pi
-            m = min(MAX_ARC_POINTS, max(1, math.ceil(radius_m * (hi - lo) / spacing_m)))
-            t = lo + (np.arange(m) + 0.5) * ((hi - lo) / m)
-            pts.append(c[None, :] + radius_m * np.column_stack([np.cos(t), np.sin(t)]))
-            ds.append(np.full(m, radius_m * (hi - lo) / m))
-        return BoundarySamples.of(self, pts, ds)
+        e0, de = self._edges
+        w = e0 - c
+        qa = np.sum(de * de, axis=1)
+        qb = np.sum(de * w, axis=1)
+        disc = qb * qb - qa * (np.sum(w * w, axis=1) - radius_m * radius_m)
+        ok = disc >= 0.0
+        root = np.sqrt(np.where(ok, disc, 0.0))
+        u = np.concatenate([(-qb - root) / qa, (-qb + root) / qa])[np.concatenate([ok, ok])]
+        edge = np.concatenate([np.flatnonzero(ok), np.flatnonzero(ok)])
+        hit = (u >= 0.0) & (u <= 1.0)
+        q = e0[edge[hit]] + u[hit, None] * de[edge[hit]]
+        cuts = np.mod(np.arctan2(q[:, 1] - c[1], q[:, 0] - c[0]), 2.0 * math.pi)
+        cuts[cuts >= 2.0 * math.pi] = 0.0  # a tiny negative angle's remainder rounds to 2 pi
+
+        def at(t: FloatArray) -> FloatArray:
+            return c[None, :] + radius_m * np.column_stack([np.cos(t), np.sin(t)])
+
+        pts, ds, phis, thetas = [], [], [], []
+        for a, b, phi in self._pieces(cuts, 0.0, 2.0 * math.pi, at, cyclic=True):
+            m = min(MAX_ARC_POINTS, max(1, math.ceil(radius_m * (b - a) / spacing_m)))
+            t = a + (np.arange(m) + 0.5) * ((b - a) / m)
+            thetas.append(t)
+            pts.append(at(t))
+            ds.append(np.full(m, radius_m * (b - a) / m))
+            phis.append(np.full(m, phi))
+        return BoundarySamples.pieces(self, pts, ds, phis, thetas)
 
     def outlines(self) -> list[FloatArray]:
         """Closed rings (exterior and holes) as (V+1, 2) arrays, for display."""
@@ -195,19 +244,21 @@ class BoundarySamples:
     points: FloatArray
     phi: FloatArray
     ds: FloatArray
+    theta: FloatArray | None = None  # on a circle: each point's angle, increasing (Environment.arc_samples)
 
     @classmethod
     def empty(cls) -> BoundarySamples:
-        return cls(np.zeros((0, 2)), np.zeros(0), np.zeros(0))
+        return cls(np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros(0))
 
     @classmethod
-    def of(cls, env: Environment, pts: list[FloatArray], ds: list[FloatArray]) -> BoundarySamples:
+    def pieces(cls, env: Environment, pts: list[FloatArray], ds: list[FloatArray], phis: list[FloatArray],
+               thetas: list[FloatArray] | None = None) -> BoundarySamples:
+        """Samples of pieces inside Q, each with its polygons' constant phi (the additions added here)."""
         if not pts:
             return cls.empty()
         q = np.concatenate(pts)
-        phi = env.phi_at(q)
-        keep = phi > 0.0  # a point on Q's own boundary tests outside half the time
-        return cls(q[keep], phi[keep], np.concatenate(ds)[keep])
+        return cls(q, np.concatenate(phis) + env._extra_phi(q), np.concatenate(ds),
+                   None if thetas is None else np.concatenate(thetas))
 
     def __len__(self) -> int:
         return len(self.phi)

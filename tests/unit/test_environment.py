@@ -80,7 +80,32 @@ def test_segment_clipped_to_Q_exactly(start, end, inside_m):
 )
 def test_circle_clipped_to_Q(center, radius, fraction):
     s = TWO_ROOMS.arc_samples(np.array(center), radius, 0.01)
-    # The clip runs on a polygon with chords within 0.03 % of the arc.
-    assert s.ds.sum() == pytest.approx(fraction * 2 * np.pi * radius, rel=1e-3, abs=1e-9)
+    # The circle is cut where it crosses Q's edges, exactly.
+    assert s.ds.sum() == pytest.approx(fraction * 2 * np.pi * radius, rel=1e-12, abs=1e-9)
     assert np.allclose(np.linalg.norm(s.points - center, axis=1), radius)
     assert np.all(TWO_ROOMS.contains(s.points))
+    assert np.all(np.diff(s.theta) > 0) and (not len(s) or np.ptp(s.theta) < 2 * np.pi)  # round once, in order
+    assert np.allclose(s.points, np.array(center) + radius * np.column_stack([np.cos(s.theta), np.sin(s.theta)]))
+    np.testing.assert_array_equal(s.phi, TWO_ROOMS.phi_at(s.points))
+
+
+def test_a_circle_about_a_corner_keeps_its_quarter():
+    """Centred a hair off Q's corner: the crossing at angle -0 must not wrap to 2 pi and be lost."""
+    s = TWO_ROOMS.arc_samples(np.array([0.0, 0.0]), 0.5, 0.01)
+    assert s.ds.sum() == pytest.approx(0.5 * np.pi * 0.5, rel=1e-12)
+    s = TWO_ROOMS.arc_samples(np.array([0.0, 1e-300]), 0.5, 0.01)
+    assert s.ds.sum() == pytest.approx(0.5 * np.pi * 0.5, rel=1e-12)
+
+
+def test_overlapping_polygons_cut_the_boundary_where_phi_changes():
+    """Two overlapping rooms of phi 1 and 3 (the larger wins where both hold a point): each sample's phi
+    is phi_at's, on a circle and a segment crossing the overlap, and the lengths are Q's."""
+    env = Environment(polygons=(np.array([[0, 0], [2, 0], [2, 2], [0, 2]], float),
+                                np.array([[1, 0], [3, 0], [3, 2], [1, 2]], float)), phi=(1.0, 3.0))
+    arc = env.arc_samples(np.array([1.5, 1.0]), 0.8, 0.005)
+    np.testing.assert_array_equal(arc.phi, env.phi_at(arc.points))
+    assert set(np.unique(arc.phi)) == {1.0, 3.0} and arc.ds.sum() == pytest.approx(2 * np.pi * 0.8, rel=1e-12)
+    seg = env.segment_samples(np.array([-1.0, 1.0]), np.array([4.0, 1.0]), 0.01)
+    np.testing.assert_array_equal(seg.phi, env.phi_at(seg.points))
+    assert seg.ds.sum() == pytest.approx(3.0, rel=1e-12)
+    assert seg.ds[seg.phi == 1.0].sum() == pytest.approx(1.0, rel=1e-12)
