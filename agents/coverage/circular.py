@@ -19,7 +19,7 @@ import numpy as np
 import numpy.typing as npt
 
 from camnet.agents.coverage.environment import Environment, SampledQ
-from camnet.agents.coverage.footprints import Column, footprint_sum, grid_sum
+from camnet.agents.coverage.footprints import Column, footprint_sum, grid_sum, interval_sum, run_sum, window
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -109,34 +109,68 @@ def coverage_gradient(
     c, z = own[:2], own[2]
     radius = z * cam.tan_theta
     f_i = float(area_per_pixel(z, cam))
+    r_j = others[:, 2] * cam.tan_theta
+    inv_f_j = 1.0 / area_per_pixel(others[:, 2], cam)
 
-    # Boundary integrals of (8) and the first term of (9).
+    # Boundary integrals of (8) and the first term of (9), on the arcs of ∂B_i in Q; the others' sum by
+    # each one's arc of the circle (a disc holds one arc of a circle: the angles whose point lies within
+    # r_j of c_j, by the law of cosines).
     arc = env.arc_samples(c, radius, arc_spacing_m)
-    qb, phib, ds = arc.points, arc.phi, arc.ds
-    h_wo = 1.0 / (inverse_f_sum(qb, others, cam) + 1.0 / cam.w_m2)
-    h_with = 1.0 / (1.0 / h_wo + 1.0 / f_i)
-    weight = (h_with - h_wo) * phib * ds
-    if len(qb):
-        radial = (qb - c) / np.linalg.norm(qb - c, axis=1, keepdims=True)
-        dH_dc = weight @ radial
+    if len(arc):
+        S = interval_sum(arc.along, *_arcs_within(c, radius, others[:, :2], r_j, float(arc.along[0])),
+                         np.tile(inv_f_j, 2))
+        h_wo = 1.0 / (S + 1.0 / cam.w_m2)
+        h_with = 1.0 / (1.0 / h_wo + 1.0 / f_i)
+        weight = (h_with - h_wo) * arc.phi * arc.ds
+        dH_dc = weight @ (arc.points - c) / radius  # the outward normal
     else:
-        dH_dc = np.zeros(2)
+        weight, dH_dc = np.zeros(0), np.zeros(2)
     dH_dz = weight.sum() * cam.tan_theta
 
-    # Interior integral of (9) over Q ∩ B_i.
-    rows = grid.near(c - radius, c + radius)
-    pts = grid.points[rows]
-    inside = np.sum((pts - c) ** 2, axis=1) <= radius**2
-    qi, phii = pts[inside], grid.phi[rows][inside]
-    h_n = 1.0 / (inverse_f_sum(qi, others, cam) + 1.0 / f_i + 1.0 / cam.w_m2)
-    dH_dz -= np.sum(2.0 * h_n**2 / (cam.a * (cam.b_m - z) ** 3) * phii) * grid.cell_area_m2
+    # Interior integral of (9) over Q ∩ B_i: the grid's cells in B_i and the others' sum over them by
+    # rows (footprints.run_sum; a grid that is no lattice: camera by camera over the points).
+    if grid.lattice is not None:
+        win = window(grid.lattice, c - radius, c + radius)
+        inside = ((win.xs[None, :] - c[0]) ** 2 + (win.ys[:, None] - c[1]) ** 2 <= radius**2) & (win.index >= 0)
+        dy = win.ys[None, :] - others[:, 1:2]
+        with np.errstate(invalid="ignore"):
+            w = np.sqrt(r_j[:, None] ** 2 - dy * dy)  # NaN: the row misses the disc
+            S = run_sum(others[:, :1] - w, others[:, :1] + w, inv_f_j, win.xs)[inside]
+        phii = grid.phi[win.index[inside]]
+    else:
+        pts = grid.points
+        keep = np.sum((pts - c) ** 2, axis=1) <= radius**2
+        S, phii = inverse_f_sum(pts[keep], others, cam), grid.phi[keep]
+    h_n = 1.0 / (S + 1.0 / f_i + 1.0 / cam.w_m2)
+    dH_dz -= np.sum(h_n * h_n * phii) * (2.0 / (cam.a * (cam.b_m - z) ** 3)) * grid.cell_area_m2
 
     return Gradient(
         dH_dp=np.array([dH_dc[0], dH_dc[1], dH_dz]),
         local_cost=float(np.sum(h_n * phii) * grid.cell_area_m2),
-        n_interior=int(inside.sum()),
-        n_boundary=len(qb),
+        n_interior=len(phii),
+        n_boundary=len(arc),
     )
+
+
+def _arcs_within(c: FloatArray, radius: float, centres: FloatArray, radii: FloatArray,
+                 start: float) -> tuple[FloatArray, FloatArray]:
+    """For each disc j (centres (k, 2), radii (k,)), the angles of the circle of `radius` about c that lie
+    in it, as two intervals each (lo, hi of shape (2k,)) within [start, start + 2 pi): the arc and its
+    part past 2 pi brought round (empty intervals have lo > hi)."""
+    d_vec = centres - c
+    d = np.hypot(d_vec[:, 0], d_vec[:, 1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        kappa = (radius**2 + d * d - radii**2) / (2.0 * radius * d)  # cos of the half arc
+    kappa = np.where(d > 0.0, kappa, np.where(radius <= radii, -np.inf, np.inf))  # concentric: all or none
+    half = np.arccos(np.clip(kappa, -1.0, 1.0))
+    half = np.where(kappa > 1.0, -1.0, half)  # the circle misses the disc
+    full = kappa <= -1.0  # the disc holds the whole circle
+    lo = start + np.mod(np.arctan2(d_vec[:, 1], d_vec[:, 0]) - half - start, 2.0 * math.pi)
+    hi = lo + 2.0 * half
+    lo, hi = np.where(full, start, lo), np.where(full, start + 2.0 * math.pi, hi)
+    period = 2.0 * math.pi
+    lo2, hi2 = np.full_like(lo, start), np.where(full | (hi < start + period), start - 1.0, hi - period)
+    return np.concatenate([lo, lo2]), np.concatenate([hi, hi2])
 
 
 def control_step(

@@ -180,21 +180,22 @@ class Environment:
             u = (d[0] * w[:, 1] - d[1] * w[:, 0]) / den  # along the edge
         cross = (den != 0.0) & (u >= 0.0) & (u <= 1.0)
         length = float(np.hypot(*d))
-        pts, ds, phis = [], [], []
+        pts, ds, phis, along = [], [], [], []
         for a, b, phi in self._pieces(t[cross], 0.0, 1.0, lambda s_: start + s_[:, None] * d, cyclic=False):
             m = max(1, math.ceil(length * (b - a) / spacing_m))
             s_ = a + (np.arange(m) + 0.5) * ((b - a) / m)
+            along.append(s_)
             pts.append(start[None, :] + s_[:, None] * d[None, :])
             ds.append(np.full(m, length * (b - a) / m))
             phis.append(np.full(m, phi))
-        return BoundarySamples.pieces(self, pts, ds, phis)
+        return BoundarySamples.pieces(self, pts, ds, phis, along)
 
     def arc_samples(self, center: FloatArray, radius_m: float, spacing_m: float) -> BoundarySamples:
         """Algorithm 1's points on Q ∩ (circle of `radius_m` about `center`):
         the circle cut exactly where it crosses an edge of Q (of any polygon),
         each arc inside Q split into equal arcs of at most `spacing_m`, a point
         at each arc's middle, on the circle, with the arc's length. The points
-        go round in increasing angle (`theta`, from the first arc's start, so
+        go round in increasing angle (`along`, from the first arc's start, so
         they run past 2 pi where an arc crosses the angle 0)."""
         c = np.asarray(center, float)
         if not radius_m > 0.0 or not np.all(np.isfinite(c)):
@@ -214,17 +215,23 @@ class Environment:
         cuts[cuts >= 2.0 * math.pi] = 0.0  # a tiny negative angle's remainder rounds to 2 pi
 
         def at(t: FloatArray) -> FloatArray:
-            return c[None, :] + radius_m * np.column_stack([np.cos(t), np.sin(t)])
+            out = np.empty((len(t), 2))
+            np.cos(t, out=out[:, 0])
+            np.sin(t, out=out[:, 1])
+            out *= radius_m
+            out += c
+            return out
 
-        pts, ds, phis, thetas = [], [], [], []
-        for a, b, phi in self._pieces(cuts, 0.0, 2.0 * math.pi, at, cyclic=True):
-            m = min(MAX_ARC_POINTS, max(1, math.ceil(radius_m * (b - a) / spacing_m)))
-            t = a + (np.arange(m) + 0.5) * ((b - a) / m)
-            thetas.append(t)
-            pts.append(at(t))
-            ds.append(np.full(m, radius_m * (b - a) / m))
-            phis.append(np.full(m, phi))
-        return BoundarySamples.pieces(self, pts, ds, phis, thetas)
+        pieces = self._pieces(cuts, 0.0, 2.0 * math.pi, at, cyclic=True)
+        if not pieces:
+            return BoundarySamples.empty()
+        lo, hi, phi = (np.array(v) for v in zip(*pieces))
+        m = np.minimum(MAX_ARC_POINTS, np.maximum(1, np.ceil(radius_m * (hi - lo) / spacing_m))).astype(np.int64)
+        step = (hi - lo) / m
+        first = np.repeat(np.cumsum(m) - m, m)  # each point's piece's first index
+        t = np.repeat(lo, m) + (np.arange(int(m.sum())) - first + 0.5) * np.repeat(step, m)
+        q = at(t)
+        return BoundarySamples(q, np.repeat(phi, m) + self._extra_phi(q), np.repeat(radius_m * step, m), t)
 
     def outlines(self) -> list[FloatArray]:
         """Closed rings (exterior and holes) as (V+1, 2) arrays, for display."""
@@ -244,7 +251,8 @@ class BoundarySamples:
     points: FloatArray
     phi: FloatArray
     ds: FloatArray
-    theta: FloatArray | None = None  # on a circle: each point's angle, increasing (Environment.arc_samples)
+    # where each point is along its curve, increasing: its angle on a circle, its fraction of a segment
+    along: FloatArray | None = None
 
     @classmethod
     def empty(cls) -> BoundarySamples:
@@ -252,13 +260,13 @@ class BoundarySamples:
 
     @classmethod
     def pieces(cls, env: Environment, pts: list[FloatArray], ds: list[FloatArray], phis: list[FloatArray],
-               thetas: list[FloatArray] | None = None) -> BoundarySamples:
+               along: list[FloatArray] | None = None) -> BoundarySamples:
         """Samples of pieces inside Q, each with its polygons' constant phi (the additions added here)."""
         if not pts:
             return cls.empty()
         q = np.concatenate(pts)
         return cls(q, np.concatenate(phis) + env._extra_phi(q), np.concatenate(ds),
-                   None if thetas is None else np.concatenate(thetas))
+                   None if along is None else np.concatenate(along))
 
     def __len__(self) -> int:
         return len(self.phi)

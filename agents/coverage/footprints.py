@@ -15,7 +15,9 @@ against 99 others, and the world every cell of Q against 100).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
@@ -93,3 +95,72 @@ def band(ys: FloatArray, y0: float, y1: float) -> slice:
     a = int(np.searchsorted(ys, y0 - MARGIN_M, side="left"))
     b = int(np.searchsorted(ys, y1 + MARGIN_M, side="right"))
     return slice(a, b)
+
+
+# Row spans on a lattice: where every camera's term is one constant over its footprint (the circular and
+# the rectangular model's 1/f = 1/(a (b - z)^2)), and each footprint is convex, a camera's cells in a
+# lattice row are one run of columns, so the sum over cameras is a running sum along each row of +v at a
+# run's start and -v past its end: O(rows) a camera instead of O(cells). A cell is counted where its
+# centre's x lies in the camera's interval of that row's y, which is the model's own inside test up to
+# rounding at the footprint's edge (a centre within an ulp of it).
+
+
+@dataclass(frozen=True)
+class Window:
+    """A lattice's block of cells: rows of y `ys`, columns of x `xs`, and each cell's point in the grid
+    (`index`, -1 where the cell is not in Q)."""
+
+    xs: FloatArray
+    ys: FloatArray
+    index: npt.NDArray[np.int64]
+
+    @property
+    def step(self) -> float:
+        return float(self.xs[1] - self.xs[0]) if len(self.xs) > 1 else 1.0
+
+
+def window(lattice: tuple[tuple[float, float], float, npt.NDArray[np.int64]], lo: FloatArray,
+           hi: FloatArray) -> Window:
+    """The lattice's cells whose centres may lie in the box [lo, hi] (a cell's width around it)."""
+    (x0, y0), step, index = lattice
+    rows, cols = index.shape
+    c0 = max(0, int(math.floor((lo[0] - x0) / step)))
+    c1 = min(cols, int(math.ceil((hi[0] - x0) / step)) + 1)
+    r0 = max(0, int(math.floor((lo[1] - y0) / step)))
+    r1 = min(rows, int(math.ceil((hi[1] - y0) / step)) + 1)
+    c1, r1 = max(c0, c1), max(r0, r1)
+    return Window(x0 + step * np.arange(c0, c1), y0 + step * np.arange(r0, r1), index[r0:r1, c0:c1])
+
+
+def run_sum(x_lo: FloatArray, x_hi: FloatArray, values: FloatArray, xs: FloatArray) -> FloatArray:
+    """(rows, len(xs)) sums over cameras k of values[k] where x_lo[k, r] <= xs <= x_hi[k, r] (xs evenly
+    spaced, increasing; an empty interval, lo > hi or NaN, adds nothing)."""
+    k, rows = x_lo.shape
+    cols = len(xs)
+    if not k or not rows or not cols:
+        return np.zeros((rows, cols))
+    step = float(xs[1] - xs[0]) if cols > 1 else 1.0
+    with np.errstate(invalid="ignore"):
+        a = np.ceil((x_lo - xs[0]) / step - 1e-9)  # the first column inside (the slack: rounding in xs)
+        b = np.floor((x_hi - xs[0]) / step + 1e-9) + 1.0  # one past the last
+    a = np.clip(np.nan_to_num(a, nan=cols), 0, cols).astype(np.int64)
+    b = np.clip(np.nan_to_num(b, nan=0), 0, cols).astype(np.int64)
+    # the slack may take in a column whose centre lies just outside: test both ends exactly
+    a += (a < cols) & (xs[np.minimum(a, cols - 1)] < x_lo)
+    b -= (b > 0) & (xs[np.maximum(b - 1, 0)] > x_hi)
+    live = a < b
+    base = np.broadcast_to(np.arange(rows) * (cols + 1), (k, rows))[live]
+    v = np.broadcast_to(values[:, None], (k, rows))[live]
+    size = rows * (cols + 1)
+    out = np.bincount(base + a[live], v, size) - np.bincount(base + b[live], v, size)
+    return np.cumsum(out.reshape(rows, cols + 1), axis=1)[:, :cols]
+
+
+def interval_sum(t: FloatArray, lo: FloatArray, hi: FloatArray, values: FloatArray) -> FloatArray:
+    """(len(t),) sums over k of values[k] where lo[k] <= t <= hi[k] (t increasing; lo > hi: nothing)."""
+    a = np.searchsorted(t, lo, side="left")
+    b = np.searchsorted(t, hi, side="right")
+    live = a < b
+    v = values[live]
+    out = np.bincount(a[live], v, len(t) + 1) - np.bincount(b[live], v, len(t) + 1)
+    return np.cumsum(out)[:-1]

@@ -24,7 +24,7 @@ import numpy.typing as npt
 
 from camnet.agents.coverage.circular import Gradient
 from camnet.agents.coverage.environment import BoundarySamples, Environment, SampledQ
-from camnet.agents.coverage.footprints import Column, footprint_sum, grid_sum
+from camnet.agents.coverage.footprints import Column, footprint_sum, grid_sum, interval_sum, run_sum, window
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -101,8 +101,10 @@ def coverage_cost(states: FloatArray, grid: SampledQ, cam: RectCamera) -> float:
     return float(np.sum(h * grid.phi) * grid.cell_area_m2)
 
 
-def edge_samples(own: FloatArray, cam: RectCamera, env: Environment, spacing_m: float) -> list[BoundarySamples]:
-    """Points of Q ∩ l_k for each edge k, l_k clipped against Q exactly."""
+def edge_samples(own: FloatArray, cam: RectCamera, env: Environment,
+                 spacing_m: float) -> list[tuple[BoundarySamples, FloatArray, FloatArray]]:
+    """Points of Q ∩ l_k for each edge k, l_k clipped against Q exactly, with the edge's ends (a point's
+    `along` is its fraction of the way from the first to the second)."""
     c, z, psi = own[:2], own[2], own[3]
     half = z * cam.tan_theta
     R_T = rotation(psi).T
@@ -112,7 +114,7 @@ def edge_samples(own: FloatArray, cam: RectCamera, env: Environment, spacing_m: 
         mid = (np.abs(n) @ half) * n
         reach = float(np.abs(along) @ half) * along
         ends = c[None, :] + np.array([mid - reach, mid + reach]) @ R_T.T
-        out.append(env.segment_samples(ends[0], ends[1], spacing_m))
+        out.append((env.segment_samples(ends[0], ends[1], spacing_m), ends[0], ends[1]))
     return out
 
 
@@ -133,14 +135,17 @@ def coverage_gradient(
     f_i = cam.a * (cam.b_m - z) ** 2
     R_T = rotation(psi).T
     R90_T = rotation(psi + math.pi / 2).T
+    slabs = _slabs(others, cam)
+    inv_f_j = 1.0 / (cam.a * (cam.b_m - others[:, 2]) ** 2)
     dH_dc, dH_dz, dH_dpsi = np.zeros(2), 0.0, 0.0
     n_boundary = 0
-    for n_k, edge in zip(EDGE_NORMALS, edge_samples(own, cam, env, edge_spacing_m)):
+    for n_k, (edge, start, end) in zip(EDGE_NORMALS, edge_samples(own, cam, env, edge_spacing_m)):
         q, phi, ds = edge.points, edge.phi, edge.ds
         if not len(q):
             continue
         n_boundary += len(q)
-        h_wo = 1.0 / (inverse_f_sum(q, others, cam) + 1.0 / cam.w_m2)
+        # the others' sum along the edge, start + s (end - start): each rectangle holds one interval of s
+        h_wo = 1.0 / (interval_sum(edge.along, *_within(slabs, start, end - start), inv_f_j) + 1.0 / cam.w_m2)
         h_with = 1.0 / (1.0 / h_wo + 1.0 / f_i)  # i included explicitly on its own boundary
         weight = (h_with - h_wo) * phi * ds
         dH_dc += weight.sum() * (R_T @ n_k)  # (15)
@@ -148,15 +153,65 @@ def coverage_gradient(
         dH_dpsi -= float(weight @ ((q - c) @ (R90_T @ n_k)))  # (17), erratum sign
 
     reach = float(np.hypot(*(z * cam.tan_theta)))
-    rows = grid.near(c - reach, c + reach)
-    pts = grid.points[rows]
-    inside = in_fov(pts, own[None, :], cam)[:, 0]
-    qi, phii = pts[inside], grid.phi[rows][inside]
-    h_n = 1.0 / (inverse_f_sum(qi, others, cam) + 1.0 / f_i + 1.0 / cam.w_m2)
-    dH_dz -= np.sum(2.0 * h_n**2 / (cam.a * (cam.b_m - z) ** 3) * phii) * grid.cell_area_m2  # (16)
+    if grid.lattice is not None:  # the cells in B_i, the others' sum over them by rows (footprints.run_sum)
+        win = window(grid.lattice, c - reach, c + reach)
+        dx, dy = win.xs[None, :] - c[0], win.ys[:, None] - c[1]
+        half = z * cam.tan_theta
+        cos, sin = math.cos(psi), math.sin(psi)
+        inside = (np.abs(cos * dx + sin * dy) <= half[0]) & (np.abs(-sin * dx + cos * dy) <= half[1]) \
+            & (win.index >= 0)
+        lo, hi = _rows_within(slabs, win.ys)
+        S = run_sum(lo, hi, inv_f_j, win.xs)[inside]
+        phii = grid.phi[win.index[inside]]
+    else:
+        pts = grid.points
+        keep = in_fov(pts, own[None, :], cam)[:, 0]
+        S, phii = inverse_f_sum(pts[keep], others, cam), grid.phi[keep]
+    h_n = 1.0 / (S + 1.0 / f_i + 1.0 / cam.w_m2)
+    dH_dz -= np.sum(h_n * h_n * phii) * (2.0 / (cam.a * (cam.b_m - z) ** 3)) * grid.cell_area_m2  # (16)
     return Gradient(
         dH_dp=np.array([dH_dc[0], dH_dc[1], dH_dz, dH_dpsi]),
         local_cost=float(np.sum(h_n * phii) * grid.cell_area_m2),
-        n_interior=int(inside.sum()),
+        n_interior=len(phii),
         n_boundary=n_boundary,
     )
+
+
+def _slabs(states: FloatArray, cam: RectCamera) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """B_j of (14) as two slabs each, |u . (q - c_j)| <= h: the unit normals u (k, 2, 2), the centres
+    (k, 2) and the half widths h (k, 2)."""
+    cos, sin = np.cos(states[:, 3]), np.sin(states[:, 3])
+    u = np.stack([np.column_stack([cos, sin]), np.column_stack([-sin, cos])], axis=1)
+    return u, states[:, :2], states[:, 2:3] * cam.tan_theta[None, :]
+
+
+def _interval(alpha: FloatArray, beta: FloatArray, h: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The x with |alpha x + beta| <= h, elementwise, as (lo, hi); lo > hi where there is none."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a, b = (-h - beta) / alpha, (h - beta) / alpha
+    flat = alpha == 0.0
+    lo = np.where(flat, np.where(np.abs(beta) <= h, -np.inf, np.inf), np.minimum(a, b))
+    hi = np.where(flat, np.where(np.abs(beta) <= h, np.inf, -np.inf), np.maximum(a, b))
+    return lo, hi
+
+
+def _within(slabs: tuple[FloatArray, FloatArray, FloatArray], q0: FloatArray,
+            d: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Each rectangle's interval of s on the line q0 + s d (lo > hi: it misses)."""
+    u, centres, h = slabs
+    alpha = u @ d  # (k, 2)
+    beta = np.einsum("kij,kj->ki", u, q0[None, :] - centres)
+    lo, hi = _interval(alpha, beta, h)
+    return lo.max(axis=1), hi.min(axis=1)
+
+
+def _rows_within(slabs: tuple[FloatArray, FloatArray, FloatArray], ys: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Each rectangle's interval of x on each row y (k, rows)."""
+    u, centres, h = slabs
+    dy = ys[None, :] - centres[:, 1:2]  # (k, rows)
+    lo1, hi1 = _interval(u[:, 0, 0:1], u[:, 0, 1:2] * dy, h[:, 0:1])
+    lo2, hi2 = _interval(u[:, 1, 0:1], u[:, 1, 1:2] * dy, h[:, 1:2])
+    x = centres[:, 0:1]
+    lo = np.maximum(np.broadcast_to(lo1, dy.shape), lo2)
+    hi = np.minimum(np.broadcast_to(hi1, dy.shape), hi2)
+    return x + lo, x + hi

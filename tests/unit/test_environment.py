@@ -84,8 +84,8 @@ def test_circle_clipped_to_Q(center, radius, fraction):
     assert s.ds.sum() == pytest.approx(fraction * 2 * np.pi * radius, rel=1e-12, abs=1e-9)
     assert np.allclose(np.linalg.norm(s.points - center, axis=1), radius)
     assert np.all(TWO_ROOMS.contains(s.points))
-    assert np.all(np.diff(s.theta) > 0) and (not len(s) or np.ptp(s.theta) < 2 * np.pi)  # round once, in order
-    assert np.allclose(s.points, np.array(center) + radius * np.column_stack([np.cos(s.theta), np.sin(s.theta)]))
+    assert np.all(np.diff(s.along) > 0) and (not len(s) or np.ptp(s.along) < 2 * np.pi)  # round once, in order
+    assert np.allclose(s.points, np.array(center) + radius * np.column_stack([np.cos(s.along), np.sin(s.along)]))
     np.testing.assert_array_equal(s.phi, TWO_ROOMS.phi_at(s.points))
 
 

@@ -1,0 +1,117 @@
+"""The controller's sums by rows and by intervals (footprints.run_sum and
+interval_sum, the circular and rectangular gradients' fast path) against
+brute force: the dense (points x cameras) matrices over every grid point and
+every boundary sample, the gradient of Theorems 1 and 3 written out here with
+them. Teams are drawn so that other cameras miss B_i, cut it, hold it whole,
+or share its centre."""
+
+import math
+
+import numpy as np
+import pytest
+
+from camnet.agents.coverage import circular, rectangular
+from camnet.agents.coverage.circular import CircularCamera
+from camnet.agents.coverage.environment import Environment, sample_grid
+from camnet.agents.coverage.footprints import interval_sum, run_sum
+from camnet.agents.coverage.rectangular import EDGE_NORMALS, RectCamera
+
+OPTICS = dict(a=1e-5, b_m=0.1, w_m2=1e-5)
+CIRC = CircularCamera(half_angle_rad=math.radians(35), **OPTICS)
+RECT = RectCamera(half_angles_rad=(math.radians(35), math.radians(20)), **OPTICS)
+ENV = Environment(polygons=(np.array([[0, 0], [3, 0], [3, 1.2], [1.4, 1.2], [1.4, 2.4], [0, 2.4]], float),),
+                  phi=(1.0,))
+GRID = sample_grid(ENV, 0.01)
+
+
+def test_run_sum_is_the_brute_force_sum():
+    rng = np.random.default_rng(3)
+    xs = 0.05 + 0.1 * np.arange(40)
+    lo = rng.uniform(-1.0, 4.0, (7, 12))
+    hi = lo + rng.uniform(-0.5, 2.0, (7, 12))  # some empty
+    hi[0, :3] = np.nan
+    lo[1, 3:5], hi[1, 3:5] = -np.inf, np.inf
+    lo[2, 5] = hi[2, 5] = xs[7]  # a cell's centre exactly at both ends
+    values = rng.uniform(1.0, 1e6, 7)
+    with np.errstate(invalid="ignore"):
+        inside = (xs[None, None, :] >= lo[:, :, None]) & (xs[None, None, :] <= hi[:, :, None])
+    want = np.einsum("krc,k->rc", inside, values)
+    np.testing.assert_allclose(run_sum(lo, hi, values, xs), want, rtol=1e-12, atol=1e-9)
+    assert run_sum(lo, hi, values, xs)[5, 7] == pytest.approx(want[5, 7])
+
+
+def test_interval_sum_is_the_brute_force_sum():
+    rng = np.random.default_rng(4)
+    t = np.sort(rng.uniform(0.0, 10.0, 500))
+    lo = rng.uniform(-2.0, 11.0, 30)
+    hi = lo + rng.uniform(-1.0, 4.0, 30)
+    lo[0], hi[0] = t[10], t[20]  # ends on samples: both held
+    values = rng.uniform(1.0, 1e6, 30)
+    want = (((t[:, None] >= lo) & (t[:, None] <= hi)) * values).sum(axis=1)
+    np.testing.assert_allclose(interval_sum(t, lo, hi, values), want, rtol=1e-12, atol=1e-9)
+
+
+def _team(kind: str, rng: np.random.Generator, own: np.ndarray, n: int) -> np.ndarray:
+    xy = own[:2] + rng.uniform(-1.2, 1.2, (n, 2))
+    z = rng.uniform(0.2, 2.0, (n, 1))
+    xy[0] = own[:2]  # one camera above the same point
+    z[1] = 3.0  # one holding B_i whole
+    xy[2] += 20.0  # one far off
+    if kind == "circular":
+        return np.hstack([xy, z])
+    return np.hstack([xy, z, rng.uniform(-math.pi, math.pi, (n, 1))])
+
+
+def _dense_circular(own, others, spacing):
+    """Theorem 1, (8)-(9), with every grid point and the dense matrix."""
+    cam = CIRC
+    c, z = own[:2], own[2]
+    radius, f_i = z * cam.tan_theta, cam.a * (cam.b_m - z) ** 2
+    arc = ENV.arc_samples(c, radius, spacing)
+    h_wo = 1.0 / (circular._inverse_f(arc.points, others, cam).sum(axis=1) + 1.0 / cam.w_m2)
+    weight = (1.0 / (1.0 / h_wo + 1.0 / f_i) - h_wo) * arc.phi * arc.ds
+    radial = (arc.points - c) / np.linalg.norm(arc.points - c, axis=1, keepdims=True)
+    inside = np.linalg.norm(GRID.points - c, axis=1) <= radius
+    h_n = 1.0 / (circular._inverse_f(GRID.points[inside], others, cam).sum(axis=1) + 1.0 / f_i + 1.0 / cam.w_m2)
+    dz = weight.sum() * cam.tan_theta - np.sum(2.0 * h_n**2 / (cam.a * (cam.b_m - z) ** 3) * GRID.phi[inside]) \
+        * GRID.cell_area_m2
+    return np.array([*(weight @ radial), dz]), int(inside.sum())
+
+
+def _dense_rectangular(own, others, spacing):
+    """Theorem 3, (15)-(17) with the errata, with every grid point and the dense matrix."""
+    cam = RECT
+    c, z, psi = own[:2], own[2], own[3]
+    f_i = cam.a * (cam.b_m - z) ** 2
+    out = np.zeros(4)
+    for n_k, (edge, _, _) in zip(EDGE_NORMALS, rectangular.edge_samples(own, cam, ENV, spacing)):
+        if not len(edge):
+            continue
+        h_wo = 1.0 / (rectangular._inverse_f(edge.points, others, cam).sum(axis=1) + 1.0 / cam.w_m2)
+        weight = (1.0 / (1.0 / h_wo + 1.0 / f_i) - h_wo) * edge.phi * edge.ds
+        out[:2] += weight.sum() * (rectangular.rotation(psi).T @ n_k)
+        out[2] += weight.sum() * float(cam.tan_theta @ np.abs(n_k))
+        out[3] -= float(weight @ ((edge.points - c) @ (rectangular.rotation(psi + math.pi / 2).T @ n_k)))
+    inside = rectangular.in_fov(GRID.points, own[None, :], cam)[:, 0]
+    h_n = 1.0 / (rectangular._inverse_f(GRID.points[inside], others, cam).sum(axis=1) + 1.0 / f_i + 1.0 / cam.w_m2)
+    out[2] -= np.sum(2.0 * h_n**2 / (cam.a * (cam.b_m - z) ** 3) * GRID.phi[inside]) * GRID.cell_area_m2
+    return out, int(inside.sum())
+
+
+@pytest.mark.parametrize("kind", ["circular", "rectangular"])
+@pytest.mark.parametrize("seed", range(6))
+def test_the_gradient_by_rows_is_the_dense_one(kind, seed):
+    rng = np.random.default_rng(seed)
+    own = np.array([rng.uniform(0.2, 2.8), rng.uniform(0.2, 1.1), rng.uniform(0.4, 1.5)])
+    if kind == "rectangular":
+        own = np.append(own, rng.uniform(-math.pi, math.pi))
+    others = _team(kind, rng, own, 8)
+    spacing = 0.004
+    if kind == "circular":
+        g = circular.coverage_gradient(own, others, env=ENV, grid=GRID, cam=CIRC, arc_spacing_m=spacing)
+        want, n_in = _dense_circular(own, others, spacing)
+    else:
+        g = rectangular.coverage_gradient(own, others, env=ENV, grid=GRID, cam=RECT, edge_spacing_m=spacing)
+        want, n_in = _dense_rectangular(own, others, spacing)
+    assert g.n_interior == n_in and n_in > 0
+    np.testing.assert_allclose(g.dH_dp, want, rtol=1e-9, atol=1e-12 * np.abs(want).max())
