@@ -168,27 +168,44 @@ class Environment:
         of Q (of any polygon, so phi's constant is the same along each piece), each piece inside Q
         split into equal parts of at most `spacing_m`, a point at each part's middle with the part's
         length. A segment along Q's own boundary is not inside it."""
-        start, end = np.asarray(start, float), np.asarray(end, float)
-        if not np.all(np.isfinite(start)) or not np.all(np.isfinite(end)) or np.allclose(start, end):
-            return BoundarySamples.empty()
-        d = end - start
+        return self.segments_samples(np.asarray(start, float)[None, :], np.asarray(end, float)[None, :],
+                                     spacing_m)[0]
+
+    def segments_samples(self, starts: FloatArray, ends: FloatArray, spacing_m: float) -> list[BoundarySamples]:
+        """`segment_samples` of each segment [starts[k], ends[k]] (k, 2), all at once (a FoV's edges);
+        each point's `along` is its fraction of the way from its start to its end."""
+        starts, ends = np.asarray(starts, float).reshape(-1, 2), np.asarray(ends, float).reshape(-1, 2)
+        d = ends - starts
         e0, de = self._edges
-        den = de[:, 0] * d[1] - de[:, 1] * d[0]  # cross(de, d): 0 for parallel edges
-        w = e0 - start
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = (de[:, 0] * w[:, 1] - de[:, 1] * w[:, 0]) / den  # along the segment
-            u = (d[0] * w[:, 1] - d[1] * w[:, 0]) / den  # along the edge
-        cross = (den != 0.0) & (u >= 0.0) & (u <= 1.0)
-        length = float(np.hypot(*d))
-        pts, ds, phis, along = [], [], [], []
-        for a, b, phi in self._pieces(t[cross], 0.0, 1.0, lambda s_: start + s_[:, None] * d, cyclic=False):
-            m = max(1, math.ceil(length * (b - a) / spacing_m))
-            s_ = a + (np.arange(m) + 0.5) * ((b - a) / m)
-            along.append(s_)
-            pts.append(start[None, :] + s_[:, None] * d[None, :])
-            ds.append(np.full(m, length * (b - a) / m))
-            phis.append(np.full(m, phi))
-        return BoundarySamples.pieces(self, pts, ds, phis, along)
+        den = de[None, :, 0] * d[:, None, 1] - de[None, :, 1] * d[:, None, 0]  # (k, E); 0: parallel
+        w = e0[None, :, :] - starts[:, None, :]
+        safe = np.where(den == 0.0, 1.0, den)
+        t = (de[None, :, 0] * w[..., 1] - de[None, :, 1] * w[..., 0]) / safe  # along the segment
+        u = (d[:, None, 0] * w[..., 1] - d[:, None, 1] * w[..., 0]) / safe  # along the edge
+        cross = (den != 0.0) & (u >= 0.0) & (u <= 1.0) & (t > 0.0) & (t < 1.0)
+        cuts = np.sort(np.where(cross, t, 1.0), axis=1)
+        k = len(starts)
+        bounds = np.hstack([np.zeros((k, 1)), cuts, np.ones((k, 1))])
+        lo, hi = bounds[:, :-1], bounds[:, 1:]
+        usable = np.isfinite(starts).all(axis=1) & np.isfinite(ends).all(axis=1) \
+            & (np.abs(d) > 1e-8 + 1e-5 * np.abs(ends)).any(axis=1)  # np.isclose's tolerance
+        keep = (hi - lo > 1e-12) & usable[:, None]  # a vertex crossed twice, a segment of no length
+        seg, lo, hi = np.nonzero(keep)[0], lo[keep], hi[keep]
+        mid = 0.5 * (lo + hi)
+        phi = self._polygon_phi(starts[seg] + mid[:, None] * d[seg])
+        inside = phi > 0.0
+        seg, lo, hi, phi = seg[inside], lo[inside], hi[inside], phi[inside]
+        length = np.hypot(d[:, 0], d[:, 1])
+        m = np.maximum(1, np.ceil(length[seg] * (hi - lo) / spacing_m)).astype(np.int64)
+        step = (hi - lo) / m
+        first = np.repeat(np.cumsum(m) - m, m)
+        along = np.repeat(lo, m) + (np.arange(int(m.sum())) - first + 0.5) * np.repeat(step, m)
+        owner = np.repeat(seg, m)
+        q = starts[owner] + along[:, None] * d[owner]
+        phis = np.repeat(phi, m) + self._extra_phi(q)
+        ds = np.repeat(length[seg] * step, m)
+        cut = [0, *np.searchsorted(owner, np.arange(1, k)).tolist(), len(owner)]
+        return [BoundarySamples(q[a:b], phis[a:b], ds[a:b], along[a:b]) for a, b in zip(cut[:-1], cut[1:])]
 
     def arc_samples(self, center: FloatArray, radius_m: float, spacing_m: float) -> BoundarySamples:
         """Algorithm 1's points on Q ∩ (circle of `radius_m` about `center`):

@@ -140,7 +140,7 @@ def run_sum(x_lo: FloatArray, x_hi: FloatArray, values: FloatArray, xs: FloatArr
     if not k or not rows or not cols:
         return np.zeros((rows, cols))
     step = float(xs[1] - xs[0]) if cols > 1 else 1.0
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore", over="ignore"):  # NaN and infinite ends are clipped below
         a = np.ceil((x_lo - xs[0]) / step - 1e-9)  # the first column inside (the slack: rounding in xs)
         b = np.floor((x_hi - xs[0]) / step + 1e-9) + 1.0  # one past the last
     a = np.clip(np.nan_to_num(a, nan=cols), 0, cols).astype(np.int64)

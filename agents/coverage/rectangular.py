@@ -108,14 +108,15 @@ def edge_samples(own: FloatArray, cam: RectCamera, env: Environment,
     c, z, psi = own[:2], own[2], own[3]
     half = z * cam.tan_theta
     R_T = rotation(psi).T
-    out = []
+    starts, ends = [], []
     for n in EDGE_NORMALS:
         along = np.array([-n[1], n[0]])  # the edge's direction in the FoV frame
         mid = (np.abs(n) @ half) * n
         reach = float(np.abs(along) @ half) * along
-        ends = c[None, :] + np.array([mid - reach, mid + reach]) @ R_T.T
-        out.append((env.segment_samples(ends[0], ends[1], spacing_m), ends[0], ends[1]))
-    return out
+        e = c[None, :] + np.array([mid - reach, mid + reach]) @ R_T.T
+        starts.append(e[0])
+        ends.append(e[1])
+    return list(zip(env.segments_samples(np.array(starts), np.array(ends), spacing_m), starts, ends))
 
 
 def coverage_gradient(
@@ -187,7 +188,7 @@ def _slabs(states: FloatArray, cam: RectCamera) -> tuple[FloatArray, FloatArray,
 
 def _interval(alpha: FloatArray, beta: FloatArray, h: FloatArray) -> tuple[FloatArray, FloatArray]:
     """The x with |alpha x + beta| <= h, elementwise, as (lo, hi); lo > hi where there is none."""
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # alpha 0 or tiny: infinite ends
         a, b = (-h - beta) / alpha, (h - beta) / alpha
     flat = alpha == 0.0
     lo = np.where(flat, np.where(np.abs(beta) <= h, -np.inf, np.inf), np.minimum(a, b))

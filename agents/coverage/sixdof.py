@@ -215,8 +215,8 @@ def coverage_gradient(
     verts = vertices(own, cam)
     dH = np.zeros(6)
     n_boundary = 0
-    for k in range(4):  # leg l_k runs from v_k to v_{k+1}
-        edge = env.segment_samples(verts[k], verts[(k + 1) % 4], edge_spacing_m)  # clipped to Q exactly
+    legs = env.segments_samples(verts, np.roll(verts, -1, axis=0), edge_spacing_m)  # clipped to Q exactly
+    for k, edge in enumerate(legs):  # leg l_k runs from v_k to v_{k+1}
         q, phi = edge.points, edge.phi
         if not len(q):
             continue
