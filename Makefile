@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-fast test-long mutate bench bench-scale bench-campaign browser clean
+.PHONY: demo test test-fast test-long mutate bench bench-scale bench-floor bench-campaign browser clean
 
 # Two pytest workers per tier (this machine's two cores), one BLAS thread each.
 WORKERS ?= 2
@@ -83,12 +83,18 @@ mutate: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_backbone.py
 	$(BIN)/python benchmarks/bench_scale.py
+	$(BIN)/python benchmarks/bench_floor.py
 
 # How many robot processes this machine holds in real time (issue 16; about
 # 15 minutes): n = 10, 25, 50, 100 at 4 Hz and 1 Hz frames, with and without
 # mesh.queue_ahead_s; results and plot in benchmarks/results/scale.*.
 bench-scale: $(STAMP)
 	$(BIN)/python benchmarks/bench_scale.py
+
+# The floor under bench-scale (about 8 minutes): n processes that only keep
+# their TDMA slots over Zenoh, none of camnet's work; benchmarks/results/floor.json.
+bench-floor: $(STAMP)
+	$(BIN)/python benchmarks/bench_floor.py
 
 # The 100-fault campaign of issue 21 (about 20 minutes): its figures go to
 # docs/performance.md and docs/experiments/campaign.png.

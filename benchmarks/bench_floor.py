@@ -22,7 +22,11 @@ decode  as zenoh, and each frame heard is decoded (msgpack) and its sender
         and frame number checked, the least a receiver does with a frame
 
 A slot is missed when its process wakes after the slot has ended (as
-camnet's agents count it). CPU is each process's own (every thread) from
+camnet's agents count it). "Frames heard" is against n x n x frames, every
+frame to every process, its own included; a robot does not take in what
+comes after its last slot (about n (n - 1) / 2 frames a run), and the rest
+of a shortfall is frames the router dropped for a client too slow to take
+them (Zenoh's congestion control, drop mode for data). CPU is each process's own (every thread) from
 /proc, over the run, with the router's apart. Results go to
 <out>/floor.json with the machine and the commit, and a markdown table.
 """
@@ -33,9 +37,11 @@ import argparse
 import json
 import multiprocessing as mp
 import os
+import queue
 import subprocess
 import sys
 import time
+from importlib.metadata import version
 from pathlib import Path
 
 import msgpack
@@ -67,7 +73,7 @@ def cpu_s(pid: int) -> float:
 
 
 def robot(k: int, n: int, frame_s: float, epoch: float, frames: int, mode: str, endpoint: str,
-          out: mp.SimpleQueue) -> None:
+          out: mp.Queue) -> None:
     """Slot k of n: sleep to the slot, send, take in what was heard; report (sent, missed, heard, bad)."""
     slot_s = frame_s / n
     sent = missed = heard = bad = 0
@@ -115,7 +121,7 @@ def run_one(n: int, rate_hz: float, seconds: float, mode: str) -> dict:
         router = subprocess.Popen([sys.executable, "-c", ROUTER, endpoint, str(ROOT)])
         time.sleep(1.0)
     ctx = mp.get_context("fork")
-    out = ctx.SimpleQueue()
+    out = ctx.Queue()
     epoch = time.time() + START_AFTER_S + 0.02 * n
     procs = [ctx.Process(target=robot, args=(k, n, frame_s, epoch, frames, mode, endpoint, out)) for k in range(n)]
     for p in procs:
@@ -124,7 +130,16 @@ def run_one(n: int, rate_hz: float, seconds: float, mode: str) -> dict:
     cpu0 = {p.pid: cpu_s(p.pid) for p in procs}
     router0 = cpu_s(router.pid) if router else 0.0
     t0 = time.monotonic()
-    reports = [out.get() for _ in procs]
+    reports = []
+    deadline = time.monotonic() + frames * frame_s + 30.0
+    while len(reports) < n and time.monotonic() < deadline:
+        try:
+            reports.append(out.get(timeout=1.0))
+        except queue.Empty:
+            if not any(p.is_alive() for p in procs):
+                break
+    if len(reports) < n:
+        say(f"floor: n={n} {rate_hz:g} Hz {mode}: {n - len(reports)} processes did not report (see above)")
     wall = time.monotonic() - t0
     cpu1 = {}
     for p in procs:
@@ -154,7 +169,7 @@ def run_one(n: int, rate_hz: float, seconds: float, mode: str) -> dict:
 
 
 def markdown(rows: list[dict]) -> str:
-    out = ["| robots | frames | slot | mode | missed slots | robots' CPU | router CPU | frames heard |",
+    out = ["| robots | frames | slot | mode | missed slots | robots' CPU | router CPU | frames heard (of n x n) |",
            "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         heard = f"{r['heard']:,} of {r['heard_expected']:,}" if r["heard_expected"] else "-"
@@ -175,8 +190,8 @@ def main(argv: list[str] | None = None) -> int:
             for n in (int(x) for x in a.ns.split(","))]
     commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
                             text=True).stdout.strip()
-    machine = {"cpus": os.cpu_count(), "python": sys.version.split()[0], "zenoh": zenoh.__version__
-               if hasattr(zenoh, "__version__") else "", "commit": commit, "date": time.strftime("%Y-%m-%d %H:%M")}
+    machine = {"cpus": os.cpu_count(), "python": sys.version.split()[0], "zenoh": version("eclipse-zenoh"),
+               "commit": commit, "date": time.strftime("%Y-%m-%d %H:%M")}
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / "floor.json").write_text(json.dumps({"machine": machine, "runs": rows}, indent=2) + "\n")
     print(markdown(rows))

@@ -1,6 +1,6 @@
 """How many robot processes this machine holds in real time (issue 16).
 
-    python benchmarks/bench_scale.py [--ns 10,25,50,100] [--rates 4,1] [--queue-ahead 0,0.05]
+    python benchmarks/bench_scale.py [--ns 10,25,50,100] [--rates 4,1] [--queue-ahead 0,0.2]
                                      [--seconds 20] [--out benchmarks/results]
 
 For each team size n, TDMA frame rate and mesh.queue_ahead_s, one `camnet up`
@@ -279,7 +279,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--ns", default="10,25,50,100", help="team sizes, comma-separated")
     p.add_argument("--rates", default="4,1", help="TDMA frame rates [Hz], comma-separated")
-    p.add_argument("--queue-ahead", default="0,0.05", help="mesh.queue_ahead_s values [s], comma-separated")
+    p.add_argument("--queue-ahead", default="0,0.2", help="mesh.queue_ahead_s values [s], comma-separated")
     p.add_argument("--seconds", type=float, default=20.0, help="world time of each run [s]")
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
     a = p.parse_args(argv)
