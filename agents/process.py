@@ -31,7 +31,8 @@ from camnet.runtime.proc import Guard, Inbox, log, subscribe_into, subscribe_sta
 from camnet.runtime.scenario import Scenario
 from camnet.runtime.sides import RobotSide
 
-POLL_S = 0.2  # the longest the loop sleeps without looking at its clock
+POLL_S = 0.5  # the longest the loop sleeps without looking at its clock (and how late a stop can be seen)
+WAKE = ("wake", "", b"")  # an inbox item that only wakes the loop (a beacon came while it had no clock)
 LINKS_LOG_HEADER = "t_s,frame,sender,distance_m,delivered,reason,latency_s\n"  # logs/links-<robot>.csv
 
 
@@ -72,8 +73,13 @@ class AgentProcess:
         # newest matter), where a stepped robot, which answers each at once, is woken by each.
         self.senses = session.declare_subscriber(keys.sense(robot_id), zenoh.handlers.RingChannel(16)) \
             if not self.stepped else subscribe_into(session, keys.sense(robot_id), self.inbox, self.sense_kind)
+        # Beacons are stamped as they arrive and wait to be taken in at the loop's next turn, which they wake
+        # only while it has no clock to go by (before the first, or held): a beacon a fifth of a second would
+        # otherwise double a large team's turns (issue 16).
+        self.beacons: queue.SimpleQueue[tuple[str, str, bytes]] = queue.SimpleQueue()
+        self.wake_for_beacons = True
         self.subs = [
-            subscribe_stamped(session, keys.clock, self.inbox, "clock"),
+            subscribe_stamped(session, keys.clock, _Route(self), "clock"),
             self.senses,
             self.air,
             subscribe_into(session, keys.ctl, self.inbox, "ctl"),
@@ -99,6 +105,8 @@ class AgentProcess:
     # --- messages in, one method per kind; each returns why to exit, if it should
 
     def handle(self, tag: str, key: str, data: bytes) -> str | None:
+        if tag == "wake":
+            return self.take_beacons()
         msg = self.codec.decode(data, self.drops, expect=tag)
         if msg is None:
             return None
@@ -107,6 +115,17 @@ class AgentProcess:
         if tag == "clock":
             return self.on_clock(msg, float(key))
         return {"roster": self.on_roster, "ctl": self.on_ctl}[tag](msg)
+
+    def take_beacons(self) -> str | None:
+        """The beacons that arrived since the last turn, in order (their arrival stamped as they came)."""
+        while True:
+            try:
+                item = self.beacons.get_nowait()
+            except queue.Empty:
+                return None
+            why = self.guard(self.handle, *item)
+            if why is not None:
+                return why
 
     def take_in(self) -> None:
         """The readings (clock-driven robots) and air frames queued since the last turn, to the robot (its link
@@ -205,19 +224,26 @@ class AgentProcess:
         log(self.name, f"up, slot {slot} of {self.cfg.n_slots}" if slot >= 0
             else "up, waiting for the world's roster to give a slot")
         reason = "stopped"
-        last_turn = time.monotonic()
+        due = time.monotonic()  # when the loop meant to turn next
+        turns = 0
         try:
             while not self.stop.is_set():
+                turns += 1
                 mono = time.monotonic()
-                if mono - last_turn > self.clock.stale_after_s:  # stopped or starved meanwhile: wait for a beacon
+                if mono - due > self.clock.stale_after_s:  # overslept: stopped or starved, wait for a beacon
                     self.clock.hold()
-                last_turn = mono
+                why = self.take_beacons()
+                if why is not None:
+                    reason = why
+                    break
                 est = self.clock.now(mono)
+                self.wake_for_beacons = est is None
                 # Sleep until the next wake, measured from the later of the estimate
                 # and the last tick: when a beacon moves the estimate back, wait for
                 # it to catch up instead of spinning.
                 wake = None if est is None else self.robot.next_wake_s(max(est, self.now_s))
                 timeout = POLL_S if wake is None else min(POLL_S, self.clock.wall_until(wake, mono))
+                due = mono + max(0.0, timeout)
                 try:
                     item = self.inbox.get(timeout=timeout) if timeout > 0 else self.inbox.get_nowait()
                 except queue.Empty:
@@ -236,7 +262,7 @@ class AgentProcess:
             s = self.robot.node.stats
             log(self.name, f"exiting ({reason}): sent {s.frames_sent} frames, heard {s.frames_heard}, missed "
                            f"{s.missed_slots} slots, dropped {dict(s.link_drops)} by link, "
-                           f"{dict(self.drops.by_reason)} bad")
+                           f"{dict(self.drops.by_reason)} bad; {turns} turns of its loop")
             self.event_pub.put(wire.encode("event", self.robot_id, self.now_s, action="exit", robot=self.robot_id,
                                            detail=reason))
         finally:
@@ -246,3 +272,16 @@ class AgentProcess:
             if self.links_log is not None:
                 self.links_log.close()
         return 0
+
+
+class _Route:
+    """A beacon as it arrives: into the beacons' queue (in order), taken in at the loop's next turn; while
+    the loop has no clock to go by, a wake in its inbox too."""
+
+    def __init__(self, agent: AgentProcess) -> None:
+        self.agent = agent
+
+    def put(self, item: tuple[str, str, bytes]) -> None:
+        self.agent.beacons.put(item)
+        if self.agent.wake_for_beacons:
+            self.agent.inbox.offer(WAKE)
