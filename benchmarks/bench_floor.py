@@ -52,6 +52,7 @@ sys.path.insert(0, str(ROOT))
 
 from camnet.runtime.bus import free_loopback_endpoint, session_config  # noqa: E402
 
+RUNTIME_ENV = "FLOOR_ZENOH_RUNTIME"  # set: the robots' ZENOH_RUNTIME
 START_AFTER_S = 3.0  # [s] from the fork to the first frame: every session connected
 ROUTER = r"""
 import sys, time, zenoh
@@ -79,6 +80,8 @@ def robot(k: int, n: int, frame_s: float, epoch: float, frames: int, mode: str, 
     sent = missed = heard = bad = 0
     session = pub = sub = None
     if mode != "sleep":
+        if RUNTIME_ENV in os.environ:  # the robots' Zenoh runtime threads (ZENOH_RUNTIME), not the router's
+            os.environ["ZENOH_RUNTIME"] = os.environ[RUNTIME_ENV]
         session = zenoh.open(session_config(mode="client", endpoint=endpoint))
     if mode in ("send", "zenoh", "decode"):
         pub = session.declare_publisher(f"floor/air/{k}")

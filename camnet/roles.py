@@ -18,7 +18,7 @@ from pathlib import Path
 
 from camnet import registry
 from camnet.runtime import security
-from camnet.runtime.bus import open_client
+from camnet.runtime.bus import one_thread_runtime, open_client
 from camnet.runtime.proc import stop_event
 
 
@@ -73,6 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     from camnet.agents.process import AgentProcess
 
     robot = scenario.robot(cfg, a.robot, controls=a.controls, joined=a.joined)
+    one_thread_runtime()
     with open_client(a.endpoint, cfg.zenoh.lease_ms, auth, cfg.zenoh.config_file) as session:
         links_log = a.config.parent / "logs" / f"links-{a.robot}.csv" if cfg.mesh.link_log else None
         return AgentProcess(cfg, scenario, robot, a.robot, session, a.run_id, stop, joined=a.joined,

@@ -10,6 +10,7 @@ in about a second.
 from __future__ import annotations
 
 import json
+import os
 import socket
 from collections.abc import Sequence
 
@@ -81,6 +82,18 @@ def session_config(*, mode: str, endpoint: str, lease_ms: int = 1000,
     if acl is not None:
         put("access_control", acl)
     return conf
+
+
+# An agent's Zenoh runtime: its receive and transmit work on the one thread of the app pool, not threads of
+# their own. A frame that arrives then wakes one thread instead of handing over between two; with a hundred
+# agents on two cores that is about a third of each agent's Zenoh CPU (benchmarks/bench_floor.py, issue 16).
+# Read by Zenoh when a process opens its first session; a ZENOH_RUNTIME of the user's own stands.
+AGENT_RUNTIME = "(rx: (handover: app), tx: (handover: app), app: (worker_threads: 1))"
+
+
+def one_thread_runtime() -> None:
+    """Before this process's first session: Zenoh's runtime on one thread (AGENT_RUNTIME)."""
+    os.environ.setdefault("ZENOH_RUNTIME", AGENT_RUNTIME)
 
 
 def open_client(endpoint: str, lease_ms: int, auth: Credentials | None = None, zenoh_file: str = "") -> zenoh.Session:
