@@ -2,8 +2,9 @@
 on this machine cost and miss when they do nothing but what every TDMA
 robot must, with none of camnet's work.
 
-    python benchmarks/bench_floor.py [--ns 10,25,50,100] [--rates 4,1] [--seconds 12]
-                                     [--modes sleep,idle,send,zenoh,decode] [--out benchmarks/results]
+    python benchmarks/bench_floor.py [--ns 10,25,50,100] [--rates 4,1] [--seconds 8]
+                                     [--modes sleep,idle,send,zenoh,decode] [--runtimes default,agents]
+                                     [--out benchmarks/results]
 
 Each of n processes (forked from one that has imported zenoh and msgpack,
 as camnet's fork server forks agents) owns slot k of n in a frame of
@@ -20,6 +21,10 @@ zenoh   a Zenoh client session to one router (a router-mode session in a
         counting them (no decode; its own frame comes back too, as an agent's does)
 decode  as zenoh, and each frame heard is decoded (msgpack) and its sender
         and frame number checked, the least a receiver does with a frame
+
+Each mode with a session runs under Zenoh's default runtime threads and
+under camnet's agents' (`runtime.bus.AGENT_RUNTIME`: one thread), the
+router under its default always.
 
 A slot is missed when its process wakes after the slot has ended (as
 camnet's agents count it). "Frames heard" is against n x n x frames, every
@@ -50,9 +55,10 @@ import zenoh
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from camnet.runtime.bus import free_loopback_endpoint, session_config  # noqa: E402
+from camnet.runtime.bus import AGENT_RUNTIME, free_loopback_endpoint, session_config  # noqa: E402
 
 RUNTIME_ENV = "FLOOR_ZENOH_RUNTIME"  # set: the robots' ZENOH_RUNTIME
+RUNTIMES = {"default": None, "agents": AGENT_RUNTIME}
 START_AFTER_S = 3.0  # [s] from the fork to the first frame: every session connected
 ROUTER = r"""
 import sys, time, zenoh
@@ -115,8 +121,12 @@ def robot(k: int, n: int, frame_s: float, epoch: float, frames: int, mode: str, 
         session.close()
 
 
-def run_one(n: int, rate_hz: float, seconds: float, mode: str) -> dict:
+def run_one(n: int, rate_hz: float, seconds: float, mode: str, runtime: str = "default") -> dict:
     frame_s = 1.0 / rate_hz
+    if RUNTIMES[runtime] is None:
+        os.environ.pop(RUNTIME_ENV, None)
+    else:
+        os.environ[RUNTIME_ENV] = RUNTIMES[runtime]
     frames = max(1, int(seconds * rate_hz))
     endpoint = free_loopback_endpoint()
     router = None
@@ -160,23 +170,26 @@ def run_one(n: int, rate_hz: float, seconds: float, mode: str) -> dict:
         router.wait(timeout=10)
     sent = sum(r[0] for r in reports)
     missed = sum(r[1] for r in reports)
-    row = {"n": n, "rate_hz": rate_hz, "mode": mode, "slot_ms": 1e3 * frame_s / n, "frames": frames,
+    row = {"n": n, "rate_hz": rate_hz, "mode": mode, "runtime": runtime, "slot_ms": 1e3 * frame_s / n, "frames": frames,
            "sent": sent, "missed": missed, "missed_pct": 100.0 * missed / max(1, sent + missed),
            "heard": sum(r[2] for r in reports), "bad": sum(r[3] for r in reports),
            "heard_expected": n * n * frames if mode in ("zenoh", "decode") else 0,
            "robots_cores": sum(cpu1[p.pid] - cpu0[p.pid] for p in procs) / wall,
            "router_cores": router_cpu / wall, "wall_s": wall}
-    say(f"floor: n={n} {rate_hz:g} Hz {mode}: missed {row['missed_pct']:.2f} % ({missed}/{sent + missed}), "
+    say(f"floor: n={n} {rate_hz:g} Hz {mode} ({runtime} runtime): missed {row['missed_pct']:.2f} % "
+        f"({missed}/{sent + missed}), "
         f"robots {row['robots_cores']:.2f} cores, router {row['router_cores']:.2f}, heard {row['heard']}")
     return row
 
 
 def markdown(rows: list[dict]) -> str:
-    out = ["| robots | frames | slot | mode | missed slots | robots' CPU | router CPU | frames heard (of n x n) |",
-           "|---|---|---|---|---|---|---|---|"]
+    out = ["| robots | frames | slot | mode | robots' Zenoh threads | missed slots | robots' CPU | router CPU | "
+           "frames heard (of n x n) |", "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         heard = f"{r['heard']:,} of {r['heard_expected']:,}" if r["heard_expected"] else "-"
-        out.append(f"| {r['n']} | {r['rate_hz']:g} Hz | {r['slot_ms']:.1f} ms | {r['mode']} | {r['missed_pct']:.2f} % "
+        threads = "-" if r["mode"] == "sleep" else {"default": "Zenoh's", "agents": "one"}[r.get("runtime", "default")]
+        out.append(f"| {r['n']} | {r['rate_hz']:g} Hz | {r['slot_ms']:.1f} ms | {r['mode']} | {threads} | "
+                   f"{r['missed_pct']:.2f} % "
                    f"| {r['robots_cores']:.2f} cores | {r['router_cores']:.2f} cores | {heard} |")
     return "\n".join(out)
 
@@ -185,12 +198,14 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--ns", default="10,25,50,100")
     p.add_argument("--rates", default="4,1")
-    p.add_argument("--seconds", type=float, default=12.0)
+    p.add_argument("--seconds", type=float, default=8.0)
     p.add_argument("--modes", default="sleep,idle,send,zenoh,decode")
+    p.add_argument("--runtimes", default="default,agents", help="the robots' Zenoh runtime: default, agents")
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
     a = p.parse_args(argv)
-    rows = [run_one(n, float(hz), a.seconds, mode) for hz in a.rates.split(",") for mode in a.modes.split(",")
-            for n in (int(x) for x in a.ns.split(","))]
+    rows = [run_one(n, float(hz), a.seconds, mode, runtime) for hz in a.rates.split(",")
+            for mode in a.modes.split(",") for runtime in a.runtimes.split(",")
+            if mode != "sleep" or runtime == a.runtimes.split(",")[0] for n in (int(x) for x in a.ns.split(","))]
     commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
                             text=True).stdout.strip()
     machine = {"cpus": os.cpu_count(), "python": sys.version.split()[0], "zenoh": version("eclipse-zenoh"),

@@ -28,3 +28,21 @@ def test_the_scale_benchmark_runs_ten_robots_and_writes_its_results(tmp_path, ca
     assert len(row["stages"]) == 2  # r1 removed at half time
     assert (tmp_path / "scale.png").stat().st_size > 0
     assert "| 10 | 4 Hz |" in capsys.readouterr().out
+
+
+def test_the_floor_benchmark_runs_and_counts_every_frame(tmp_path, capsys):
+    """bench_floor's small form: three processes keep their slots over Zenoh for 2 s at 4 Hz, decoding what
+    they hear; each hears every frame of the others' (all on one loopback router) save those after its
+    own last slot, and none is bad."""
+    import bench_floor
+
+    assert bench_floor.main(["--ns", "3", "--rates", "4", "--seconds", "2", "--modes", "sleep,decode",
+                             "--runtimes", "agents", "--out", str(tmp_path)]) == 0
+    results = json.loads((tmp_path / "floor.json").read_text())
+    assert results["machine"]["zenoh"] and results["machine"]["commit"]
+    sleep, decode = results["runs"]
+    assert sleep["mode"] == "sleep" and sleep["sent"] + sleep["missed"] == 3 * 8
+    assert decode["runtime"] == "agents" and decode["bad"] == 0
+    n = 3  # every frame sent reaches all three (its sender too), less those after a receiver's last slot
+    assert n * decode["sent"] - n * (n - 1) // 2 - n <= decode["heard"] <= n * decode["sent"]
+    assert "| 3 | 4 Hz |" in capsys.readouterr().out
