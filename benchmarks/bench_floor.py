@@ -16,7 +16,7 @@ idle    a Zenoh client session open (below), nothing sent or heard
 send    the session, and at its slot one frame put on its air key, nothing heard
 zenoh   a Zenoh client session to one router (a router-mode session in a
         process of its own, loopback, no scouting: camnet's settings); at
-        its slot it puts one 400-byte frame on its air key, and takes every
+        its slot it puts one frame (370 bytes of msgpack) on its air key, and takes every
         frame heard since from a ring channel subscribed to all air keys,
         counting them (no decode; its own frame comes back too, as an agent's does)
 decode  as zenoh, and each frame heard is decoded (msgpack) and its sender
@@ -104,14 +104,14 @@ def robot(k: int, n: int, frame_s: float, epoch: float, frames: int, mode: str, 
         if pub is None:
             sent += 1
             continue
-        pub.put(msgpack.packb({"src": k, "frame": f, "entries": [[j, 1.0, 2.0, 3.0, 0.5] for j in range(8)]})
-                + b"\0" * 40)
+        pub.put(msgpack.packb({"src": k, "frame": f, "entries": [[j, 1.0, 2.0, 3.0, 0.5] for j in range(8)],
+                               "pad": bytes(40)}))
         sent += 1
         while sub is not None and (sample := sub.try_recv()) is not None:
             heard += 1
             if mode == "decode":
                 try:
-                    msg = msgpack.unpackb(sample.payload.to_bytes().rstrip(b"\0"))
+                    msg = msgpack.unpackb(sample.payload.to_bytes())
                     src = int(str(sample.key_expr).rsplit("/", 1)[-1])
                     bad += msg["src"] != src or not 0 <= msg["frame"] <= f + 1
                 except (ValueError, KeyError, msgpack.ExtraData):

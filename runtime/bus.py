@@ -86,7 +86,7 @@ def session_config(*, mode: str, endpoint: str, lease_ms: int = 1000,
 
 # An agent's Zenoh runtime: its receive and transmit work on the one thread of the app pool, not threads of
 # their own. A frame that arrives then wakes one thread instead of handing over between two; with a hundred
-# agents on two cores that is about a third of each agent's Zenoh CPU (benchmarks/bench_floor.py, issue 16).
+# agents on two cores that is a sixth to a third less of their CPU (benchmarks/bench_floor.py, issue 16).
 # Read by Zenoh when a process opens its first session; a ZENOH_RUNTIME of the user's own stands.
 AGENT_RUNTIME = "(rx: (handover: app), tx: (handover: app), app: (worker_threads: 1))"
 
