@@ -230,12 +230,12 @@ class AgentProcess:
             while not self.stop.is_set():
                 turns += 1
                 mono = time.monotonic()
-                if mono - due > self.clock.stale_after_s:  # overslept: stopped or starved, wait for a beacon
-                    self.clock.hold()
-                why = self.take_beacons()
+                why = self.take_beacons()  # those that came before a stop too, so none of them lifts its hold
                 if why is not None:
                     reason = why
                     break
+                if mono - due > self.clock.stale_after_s:  # overslept: stopped or starved, wait for a beacon
+                    self.clock.hold()
                 est = self.clock.now(mono)
                 self.wake_for_beacons = est is None
                 # Sleep until the next wake, measured from the later of the estimate

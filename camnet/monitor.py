@@ -27,6 +27,9 @@ from camnet.runtime.scenario import Scenario
 
 NAME = "monitor"
 DRAIN_S = 0.5  # how long a stopping monitor keeps drawing what is queued; the rest goes to the files only
+# How long it records what is queued at all: within the launcher's grace (launcher.STOP_GRACE_S, 1.5 s) with
+# time left to close the files and the recording; what is left then is counted, not recorded
+DRAIN_MAX_S = 1.0
 BEHIND_ITEMS = 500  # a backlog past this (4 s of a 100-robot team's reports) pauses drawing until down to a tenth
 
 
@@ -107,17 +110,24 @@ class Monitor:
         self.guard(self.handle, *item)
 
     def drain(self) -> int:
-        """Stopping: everything that arrived is recorded (the inbox is bounded), drawn only for DRAIN_S.
-        How many messages went to the files only."""
+        """Stopping: what arrived is recorded, drawn only for DRAIN_S, for DRAIN_MAX_S in all (what is still
+        queued then is counted as `unrecorded_at_stop`, so the monitor closes its files before the launcher's
+        grace is over). How many messages went to the files only."""
         for sub in self.subs:
             sub.undeclare()
         self.subs = []
-        deadline = time.monotonic() + DRAIN_S
+        start = time.monotonic()
+        deadline = start + DRAIN_S
         undrawn = 0
         while True:
             try:
                 item = self.inbox.get_nowait()
             except queue.Empty:
+                return undrawn
+            if time.monotonic() > start + DRAIN_MAX_S:
+                left = self.inbox.qsize() + 1
+                self.drops.by_reason["unrecorded_at_stop"] += left
+                log(NAME, f"stopping: {left} messages still queued after {DRAIN_MAX_S:.1f} s were not recorded")
                 return undrawn
             if time.monotonic() > deadline and not self.recorder.rec.paused:
                 self.recorder.rec.paused = True

@@ -40,7 +40,8 @@ class Drawing:
     """A recording stream whose drawing can be paused: while `paused`, a
     non-static `log` is skipped and counted in `skipped` (what a recorder
     behind its messages leaves out so the run folder's files stay complete);
-    static entities (layout, styles) and everything else pass through."""
+    static entities (layout, styles), clears (a robot taken out) and
+    everything else pass through."""
 
     def __init__(self, rec: rr.RecordingStream) -> None:
         self.stream = rec
@@ -48,7 +49,7 @@ class Drawing:
         self.skipped = 0
 
     def log(self, path: str, *args: object, static: bool = False, **kwargs: object) -> None:
-        if self.paused and not static:
+        if self.paused and not static and not (args and isinstance(args[0], rr.Clear)):  # a removal stays
             self.skipped += 1
             return
         self.stream.log(path, *args, static=static, **kwargs)  # type: ignore[arg-type]

@@ -110,7 +110,7 @@ def coverage_gradient(
     radius = z * cam.tan_theta
     f_i = float(area_per_pixel(z, cam))
     r_j = others[:, 2] * cam.tan_theta
-    inv_f_j = 1.0 / area_per_pixel(others[:, 2], cam)
+    inv_f_j = np.where(r_j >= 0.0, 1.0 / area_per_pixel(others[:, 2], cam), 0.0)  # below the ground: no FoV
 
     # Boundary integrals of (8) and the first term of (9), on the arcs of ∂B_i in Q; the others' sum by
     # each one's arc of the circle (a disc holds one arc of a circle: the angles whose point lies within

@@ -25,6 +25,10 @@ from camnet.agents.coverage.footprints import band, sorted_by_y
 # Points on one footprint circle, and on each of its arcs inside Q, at most: past it the arcs are sampled
 # more coarsely than the spacing asks (only a footprint thousands of times Q's size gets there).
 MAX_ARC_POINTS = 20_000
+# How far past its ends a crossing may lie on an edge of Q and still cut the curve: where the curve passes a
+# vertex, each of its two edges' parameters is rounded on its own and both may land just outside [0, 1]; an
+# extra cut beside the vertex costs nothing, a lost one merges a piece inside Q with one outside.
+EDGE_SLACK = 1e-9
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -95,7 +99,9 @@ class Environment:
         object.__setattr__(self, "_shapes", tuple(shapes))
         rings = [np.asarray(r.coords) for sh in shapes for r in (sh.exterior, *sh.interiors)]
         starts = np.concatenate([r[:-1] for r in rings])
-        object.__setattr__(self, "_edges", (starts, np.concatenate([r[1:] for r in rings]) - starts))
+        steps = np.concatenate([r[1:] for r in rings]) - starts
+        real = np.any(steps != 0.0, axis=1)  # a repeated vertex is no edge
+        object.__setattr__(self, "_edges", (starts[real], steps[real]))
         union = shapely.union_all(shapes)
         shapely.prepare(union)
         object.__setattr__(self, "_union", union)
@@ -175,6 +181,8 @@ class Environment:
         """`segment_samples` of each segment [starts[k], ends[k]] (k, 2), all at once (a FoV's edges);
         each point's `along` is its fraction of the way from its start to its end."""
         starts, ends = np.asarray(starts, float).reshape(-1, 2), np.asarray(ends, float).reshape(-1, 2)
+        if not len(starts):
+            return []
         d = ends - starts
         e0, de = self._edges
         den = de[None, :, 0] * d[:, None, 1] - de[None, :, 1] * d[:, None, 0]  # (k, E); 0: parallel
@@ -182,7 +190,7 @@ class Environment:
         safe = np.where(den == 0.0, 1.0, den)
         t = (de[None, :, 0] * w[..., 1] - de[None, :, 1] * w[..., 0]) / safe  # along the segment
         u = (d[:, None, 0] * w[..., 1] - d[:, None, 1] * w[..., 0]) / safe  # along the edge
-        cross = (den != 0.0) & (u >= 0.0) & (u <= 1.0) & (t > 0.0) & (t < 1.0)
+        cross = (den != 0.0) & (u >= -EDGE_SLACK) & (u <= 1.0 + EDGE_SLACK) & (t > 0.0) & (t < 1.0)
         cuts = np.sort(np.where(cross, t, 1.0), axis=1)
         k = len(starts)
         bounds = np.hstack([np.zeros((k, 1)), cuts, np.ones((k, 1))])
@@ -226,7 +234,7 @@ class Environment:
         root = np.sqrt(np.where(ok, disc, 0.0))
         u = np.concatenate([(-qb - root) / qa, (-qb + root) / qa])[np.concatenate([ok, ok])]
         edge = np.concatenate([np.flatnonzero(ok), np.flatnonzero(ok)])
-        hit = (u >= 0.0) & (u <= 1.0)
+        hit = (u >= -EDGE_SLACK) & (u <= 1.0 + EDGE_SLACK)
         q = e0[edge[hit]] + u[hit, None] * de[edge[hit]]
         cuts = np.mod(np.arctan2(q[:, 1] - c[1], q[:, 0] - c[0]), 2.0 * math.pi)
         cuts[cuts >= 2.0 * math.pi] = 0.0  # a tiny negative angle's remainder rounds to 2 pi

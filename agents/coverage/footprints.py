@@ -157,10 +157,10 @@ def run_sum(x_lo: FloatArray, x_hi: FloatArray, values: FloatArray, xs: FloatArr
 
 
 def interval_sum(t: FloatArray, lo: FloatArray, hi: FloatArray, values: FloatArray) -> FloatArray:
-    """(len(t),) sums over k of values[k] where lo[k] <= t <= hi[k] (t increasing; lo > hi: nothing)."""
+    """(len(t),) sums over k of values[k] where lo[k] <= t <= hi[k] (t increasing; lo > hi or NaN: nothing)."""
     a = np.searchsorted(t, lo, side="left")
     b = np.searchsorted(t, hi, side="right")
-    live = a < b
+    live = (a < b) & ~np.isnan(lo) & ~np.isnan(hi)  # searchsorted puts NaN past the end
     v = values[live]
     out = np.bincount(a[live], v, len(t) + 1) - np.bincount(b[live], v, len(t) + 1)
     return np.cumsum(out)[:-1]

@@ -137,7 +137,7 @@ def coverage_gradient(
     R_T = rotation(psi).T
     R90_T = rotation(psi + math.pi / 2).T
     slabs = _slabs(others, cam)
-    inv_f_j = 1.0 / (cam.a * (cam.b_m - others[:, 2]) ** 2)
+    inv_f_j = np.where(others[:, 2] >= 0.0, 1.0 / (cam.a * (cam.b_m - others[:, 2]) ** 2), 0.0)  # below: no FoV
     dH_dc, dH_dz, dH_dpsi = np.zeros(2), 0.0, 0.0
     n_boundary = 0
     for n_k, (edge, start, end) in zip(EDGE_NORMALS, edge_samples(own, cam, env, edge_spacing_m)):

@@ -88,3 +88,32 @@ def test_far_behind_it_records_without_drawing_then_draws_again(tmp_path):
     mon.stop.set()
     mon.run()
     assert _probes(tmp_path) == [float(k) for k in range(n)]
+
+
+def test_a_backlog_past_the_stop_bound_is_counted_and_the_recording_closed(tmp_path, monkeypatch):
+    """What is still queued after DRAIN_MAX_S (0 here: all of it) is counted as unrecorded, and the monitor
+    closes its files and recording within the launcher's grace instead of being killed mid-way."""
+    monkeypatch.setattr(monitor_mod, "DRAIN_MAX_S", 0.0)
+    mon = _monitor(tmp_path)
+    for k in range(300):
+        mon.inbox.offer(_telemetry(k))
+    mon.stop.set()
+    assert mon.run() == 0
+    assert mon.drops.by_reason["unrecorded_at_stop"] == 300
+    assert (tmp_path / "recording.rrd").stat().st_size > 0 and (tmp_path / "metrics.csv").exists()
+
+
+def test_a_paused_drawing_still_clears_what_left():
+    """A robot taken out while the monitor is behind must not stay drawn for the rest of the recording."""
+    import rerun as rr
+
+    from camnet.runtime.recorder import Drawing
+
+    logged = []
+    stream = type("Stream", (), {"log": lambda self, path, *a, **k: logged.append(path)})()
+    drawing = Drawing(stream)
+    drawing.paused = True
+    drawing.log("world/robots/r1", rr.Clear(recursive=True))
+    drawing.log("world/robots/r2", rr.Points3D([[0.0, 0.0, 0.0]]))
+    drawing.log("world/layout", rr.Points3D([[0.0, 0.0, 0.0]]), static=True)
+    assert logged == ["world/robots/r1", "world/layout"] and drawing.skipped == 1

@@ -46,8 +46,10 @@ def test_interval_sum_is_the_brute_force_sum():
     lo = rng.uniform(-2.0, 11.0, 30)
     hi = lo + rng.uniform(-1.0, 4.0, 30)
     lo[0], hi[0] = t[10], t[20]  # ends on samples: both held
+    hi[1], lo[2] = np.nan, np.nan  # a NaN end is no interval (searchsorted puts NaN past the end)
     values = rng.uniform(1.0, 1e6, 30)
-    want = (((t[:, None] >= lo) & (t[:, None] <= hi)) * values).sum(axis=1)
+    with np.errstate(invalid="ignore"):
+        want = (((t[:, None] >= lo) & (t[:, None] <= hi)) * values).sum(axis=1)
     np.testing.assert_allclose(interval_sum(t, lo, hi, values), want, rtol=1e-12, atol=1e-9)
 
 
@@ -57,6 +59,7 @@ def _team(kind: str, rng: np.random.Generator, own: np.ndarray, n: int) -> np.nd
     xy[0] = own[:2]  # one camera above the same point
     z[1] = 3.0  # one holding B_i whole
     xy[2] += 20.0  # one far off
+    z[3] = -0.1  # one below the ground (a vehicle's pose before it takes off): no FoV, as the dense test says
     if kind == "circular":
         return np.hstack([xy, z])
     return np.hstack([xy, z, rng.uniform(-math.pi, math.pi, (n, 1))])
@@ -115,3 +118,19 @@ def test_the_gradient_by_rows_is_the_dense_one(kind, seed):
         want, n_in = _dense_rectangular(own, others, spacing)
     assert g.n_interior == n_in and n_in > 0
     np.testing.assert_allclose(g.dH_dp, want, rtol=1e-9, atol=1e-12 * np.abs(want).max())
+
+
+def test_a_segment_through_a_vertex_is_cut_there():
+    """From inside a convex Q out through one of its corners: the part inside ends at the corner, however the
+    two edges' parameters round there (each on its own; a crossing lost at both merged the outside in)."""
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        centre = rng.uniform(-5.0, 5.0, 2)
+        angles = np.sort(rng.uniform(0.0, 2 * math.pi, 5))
+        corners = centre + rng.uniform(0.3, 3.0) * np.column_stack([np.cos(angles), np.sin(angles)])
+        env = Environment(polygons=(corners,), phi=(1.0,))
+        k = int(rng.integers(5))
+        inside = corners.mean(axis=0)
+        end = corners[k] + rng.uniform(0.1, 2.0) * (corners[k] - inside)
+        s = env.segment_samples(inside, end, 0.01)
+        assert s.ds.sum() == pytest.approx(np.linalg.norm(corners[k] - inside), rel=1e-9)
