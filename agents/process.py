@@ -27,7 +27,7 @@ from camnet.mesh.node import MAX_FRAME_LAG, MAX_FRAME_LEAD
 from camnet.mesh.roster import slots_from_body
 from camnet.runtime.bus import Keys
 from camnet.runtime.config import Team
-from camnet.runtime.proc import Guard, Inbox, log, subscribe_into, subscribe_stamped
+from camnet.runtime.proc import Guard, Inbox, drain, log, subscribe_into, subscribe_stamped
 from camnet.runtime.scenario import Scenario
 from camnet.runtime.sides import RobotSide
 
@@ -118,14 +118,7 @@ class AgentProcess:
 
     def take_beacons(self) -> str | None:
         """The beacons that arrived since the last turn, in order (their arrival stamped as they came)."""
-        while True:
-            try:
-                item = self.beacons.get_nowait()
-            except queue.Empty:
-                return None
-            why = self.guard(self.handle, *item)
-            if why is not None:
-                return why
+        return drain(self.beacons, self.guard, self.handle)
 
     def take_in(self) -> None:
         """The readings (clock-driven robots) and air frames queued since the last turn, to the robot (its link

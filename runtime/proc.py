@@ -249,15 +249,19 @@ def watch_liveliness(session: Any, key: str, inbox: Any) -> Any:
     return session.liveliness().declare_subscriber(key, on_sample, history=True)
 
 
-def drain(inbox: Any, guard: Any, handle: Any) -> None:
-    """Handle every message queued in `inbox` now, each through `guard`."""
+def drain(inbox: Any, guard: Any, handle: Any) -> Any:
+    """Handle every message queued in `inbox` now, each through `guard`; the first answer a handler gives
+    that is not None (an agent's reason to exit) ends it and is returned."""
     import queue
 
     while True:
         try:
-            guard(handle, *inbox.get_nowait())
+            item = inbox.get_nowait()
         except queue.Empty:
-            return
+            return None
+        why = guard(handle, *item)
+        if why is not None:
+            return why
 
 
 # A resource error too (an input that asks for an array bigger than memory): one message's, not the process's

@@ -138,9 +138,10 @@ def coverage_gradient(
             S = run_sum(others[:, :1] - w, others[:, :1] + w, inv_f_j, win.xs)[inside]
         phii = grid.phi[win.index[inside]]
     else:
-        pts = grid.points
+        rows = grid.near(c - radius, c + radius)
+        pts = grid.points[rows]
         keep = np.sum((pts - c) ** 2, axis=1) <= radius**2
-        S, phii = inverse_f_sum(pts[keep], others, cam), grid.phi[keep]
+        S, phii = inverse_f_sum(pts[keep], others, cam), grid.phi[rows][keep]
     h_n = 1.0 / (S + 1.0 / f_i + 1.0 / cam.w_m2)
     dH_dz -= np.sum(h_n * h_n * phii) * (2.0 / (cam.a * (cam.b_m - z) ** 3)) * grid.cell_area_m2
 

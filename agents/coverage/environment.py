@@ -20,7 +20,7 @@ import numpy.typing as npt
 import shapely
 from shapely.geometry import MultiPolygon, Polygon
 
-from camnet.agents.coverage.footprints import band, sorted_by_y
+from camnet.agents.coverage.footprints import band, sorted_by_y, window
 
 # Points on one footprint circle, and on each of its arcs inside Q, at most: past it the arcs are sampled
 # more coarsely than the spacing asks (only a footprint thousands of times Q's size gets there).
@@ -146,20 +146,15 @@ class Environment:
             extra += self.raster.at(q)
         return extra
 
-    def _pieces(self, cuts: FloatArray, lo: float, hi: float, at: Callable[[FloatArray], FloatArray],
-                cyclic: bool) -> list[tuple[float, float, float]]:
-        """The intervals of a curve's parameter in [lo, hi] between the places it crosses a ring of
-        Q (`cuts`), each with the constant phi of the polygons holding it (tested at its middle, `at`
-        giving the points of parameters), those inside Q only. `cyclic`: a closed curve of period
-        hi - lo, whose interval across lo is one (given as running past hi)."""
-        cuts = np.sort(cuts[(cuts >= lo) & (cuts < hi)])
-        if cyclic:
-            ends = np.append(cuts[1:], cuts[0] + (hi - lo)) if len(cuts) else np.array([hi])
-            starts = cuts if len(cuts) else np.array([lo])
-        else:
-            bounds = np.concatenate([[lo], cuts, [hi]])
-            starts, ends = bounds[:-1], bounds[1:]
-        keep = ends - starts > 1e-12 * max(1.0, abs(hi - lo))  # a tangent or a vertex crossed twice
+    def _arcs(self, cuts: FloatArray, at: Callable[[FloatArray], FloatArray]) -> list[tuple[float, float, float]]:
+        """The intervals of a circle's angle between the places it crosses a ring of Q (`cuts`, in
+        [0, 2 pi)), each with the constant phi of the polygons holding it (tested at its middle, `at` giving
+        the points of angles), those inside Q only; the interval across the angle 0 is one, running past
+        2 pi."""
+        cuts = np.sort(cuts)
+        starts = cuts if len(cuts) else np.array([0.0])
+        ends = np.append(cuts[1:], cuts[0] + 2.0 * math.pi) if len(cuts) else np.array([2.0 * math.pi])
+        keep = ends - starts > 2e-12 * math.pi  # a tangent or a vertex crossed twice
         starts, ends = starts[keep], ends[keep]
         if not len(starts):
             return []
@@ -205,9 +200,7 @@ class Environment:
         seg, lo, hi, phi = seg[inside], lo[inside], hi[inside], phi[inside]
         length = np.hypot(d[:, 0], d[:, 1])
         m = np.maximum(1, np.ceil(length[seg] * (hi - lo) / spacing_m)).astype(np.int64)
-        step = (hi - lo) / m
-        first = np.repeat(np.cumsum(m) - m, m)
-        along = np.repeat(lo, m) + (np.arange(int(m.sum())) - first + 0.5) * np.repeat(step, m)
+        along, step = _parts(lo, hi, m)
         owner = np.repeat(seg, m)
         q = starts[owner] + along[:, None] * d[owner]
         phis = np.repeat(phi, m) + self._extra_phi(q)
@@ -247,14 +240,12 @@ class Environment:
             out += c
             return out
 
-        pieces = self._pieces(cuts, 0.0, 2.0 * math.pi, at, cyclic=True)
+        pieces = self._arcs(cuts, at)
         if not pieces:
             return BoundarySamples.empty()
         lo, hi, phi = (np.array(v) for v in zip(*pieces))
         m = np.minimum(MAX_ARC_POINTS, np.maximum(1, np.ceil(radius_m * (hi - lo) / spacing_m))).astype(np.int64)
-        step = (hi - lo) / m
-        first = np.repeat(np.cumsum(m) - m, m)  # each point's piece's first index
-        t = np.repeat(lo, m) + (np.arange(int(m.sum())) - first + 0.5) * np.repeat(step, m)
+        t, step = _parts(lo, hi, m)
         q = at(t)
         return BoundarySamples(q, np.repeat(phi, m) + self._extra_phi(q), np.repeat(radius_m * step, m), t)
 
@@ -265,6 +256,14 @@ class Environment:
             rings.append(np.asarray(shape.exterior.coords))
             rings.extend(np.asarray(r.coords) for r in shape.interiors)
         return rings
+
+
+def _parts(lo: FloatArray, hi: FloatArray, m: npt.NDArray[np.int64]) -> tuple[FloatArray, FloatArray]:
+    """Each interval [lo_p, hi_p] split into m_p equal parts: every part's middle, in order, and each
+    interval's part length."""
+    step = (hi - lo) / m
+    first = np.repeat(np.cumsum(m) - m, m)  # each part's interval's first index
+    return np.repeat(lo, m) + (np.arange(int(m.sum())) - first + 0.5) * np.repeat(step, m), step
 
 
 @dataclass(frozen=True)
@@ -282,16 +281,6 @@ class BoundarySamples:
     @classmethod
     def empty(cls) -> BoundarySamples:
         return cls(np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros(0))
-
-    @classmethod
-    def pieces(cls, env: Environment, pts: list[FloatArray], ds: list[FloatArray], phis: list[FloatArray],
-               along: list[FloatArray] | None = None) -> BoundarySamples:
-        """Samples of pieces inside Q, each with its polygons' constant phi (the additions added here)."""
-        if not pts:
-            return cls.empty()
-        q = np.concatenate(pts)
-        return cls(q, np.concatenate(phis) + env._extra_phi(q), np.concatenate(ds),
-                   None if along is None else np.concatenate(along))
 
     def __len__(self) -> int:
         return len(self.phi)
@@ -317,15 +306,7 @@ class SampledQ:
         (a lattice's block of cells); None where the points are no lattice."""
         if self.lattice is None:
             return None
-        (x0, y0), step, index = self.lattice
-        rows, cols = index.shape
-        c0 = max(0, int(math.floor((lo[0] - x0) / step)))
-        c1 = min(cols, int(math.ceil((hi[0] - x0) / step)) + 1)
-        r0 = max(0, int(math.floor((lo[1] - y0) / step)))
-        r1 = min(rows, int(math.ceil((hi[1] - y0) / step)) + 1)
-        if c0 >= c1 or r0 >= r1:
-            return np.zeros(0, np.int64)
-        cells = index[r0:r1, c0:c1].ravel()
+        cells = window(self.lattice, lo, hi).index.ravel()
         return cells[cells >= 0]
 
     @cached_property

@@ -114,10 +114,6 @@ class Window:
     ys: FloatArray
     index: npt.NDArray[np.int64]
 
-    @property
-    def step(self) -> float:
-        return float(self.xs[1] - self.xs[0]) if len(self.xs) > 1 else 1.0
-
 
 def window(lattice: tuple[tuple[float, float], float, npt.NDArray[np.int64]], lo: FloatArray,
            hi: FloatArray) -> Window:

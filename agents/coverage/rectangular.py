@@ -165,9 +165,10 @@ def coverage_gradient(
         S = run_sum(lo, hi, inv_f_j, win.xs)[inside]
         phii = grid.phi[win.index[inside]]
     else:
-        pts = grid.points
+        rows = grid.near(c - reach, c + reach)
+        pts = grid.points[rows]
         keep = in_fov(pts, own[None, :], cam)[:, 0]
-        S, phii = inverse_f_sum(pts[keep], others, cam), grid.phi[keep]
+        S, phii = inverse_f_sum(pts[keep], others, cam), grid.phi[rows][keep]
     h_n = 1.0 / (S + 1.0 / f_i + 1.0 / cam.w_m2)
     dH_dz -= np.sum(h_n * h_n * phii) * (2.0 / (cam.a * (cam.b_m - z) ** 3)) * grid.cell_area_m2  # (16)
     return Gradient(
