@@ -89,7 +89,7 @@ def bench_controller() -> list[dict]:
                 if fov == "pantilt":
                     others = np.column_stack([others, rng.uniform(-0.3, 0.3, (n - 1, 2))])
                     own = np.append(own, [0.0, 0.0])
-                reps = max(3, int(2e5 / (m * n)))
+                reps = max(15, int(2e5 / (m * n)))  # the median of a few is the machine's noise
                 times = []
                 for _ in range(reps):
                     t0 = time.perf_counter()

@@ -88,6 +88,23 @@ class Gradient:
     n_boundary: int
 
 
+def boundary_weight(others_sum: FloatArray, inv_f_i: FloatArray | float, w_m2: float,
+                    phi_ds: FloatArray) -> FloatArray:
+    """(h_N - h_N\\i) phi ds at boundary points of B_i, with i included explicitly: h_N\\i = 1/A with A the
+    others' sum of 1/f plus 1/w, h_N = 1/(A + g) with g = 1/f_i, so the difference is -g / (A (A + g)),
+    formed as one expression (the two h's are close where the others see the point much better than i)."""
+    A = others_sum + 1.0 / w_m2
+    return -(inv_f_i * phi_ds) / (A * (A + inv_f_i))
+
+
+def interior_sums(others_sum: FloatArray, inv_f_i: float, w_m2: float, phi: FloatArray) -> tuple[float, float]:
+    """Over points of B_i where i's 1/f is the constant inv_f_i: the sums of h_N^2 phi and of h_N phi, with
+    h_N = 1/(others' sum + 1/f_i + 1/w) (5)."""
+    h = 1.0 / (others_sum + (inv_f_i + 1.0 / w_m2))
+    h_phi = h * phi
+    return float(h @ h_phi), float(h_phi.sum())
+
+
 def coverage_gradient(
     own: FloatArray,
     others: FloatArray,
@@ -119,10 +136,8 @@ def coverage_gradient(
     if len(arc):
         S = interval_sum(arc.along, *_arcs_within(c, radius, others[:, :2], r_j, float(arc.along[0])),
                          np.tile(inv_f_j, 2))
-        h_wo = 1.0 / (S + 1.0 / cam.w_m2)
-        h_with = 1.0 / (1.0 / h_wo + 1.0 / f_i)
-        weight = (h_with - h_wo) * arc.phi * arc.ds
-        dH_dc = weight @ (arc.points - c) / radius  # the outward normal
+        weight = boundary_weight(S, 1.0 / f_i, cam.w_m2, arc.phi * arc.ds)
+        dH_dc = (arc.points.T @ weight - weight.sum() * c) / radius  # sum of weight (q - c) / r, the outward normal
     else:
         weight, dH_dc = np.zeros(0), np.zeros(2)
     dH_dz = weight.sum() * cam.tan_theta
@@ -142,12 +157,12 @@ def coverage_gradient(
         pts = grid.points[rows]
         keep = np.sum((pts - c) ** 2, axis=1) <= radius**2
         S, phii = inverse_f_sum(pts[keep], others, cam), grid.phi[rows][keep]
-    h_n = 1.0 / (S + 1.0 / f_i + 1.0 / cam.w_m2)
-    dH_dz -= np.sum(h_n * h_n * phii) * (2.0 / (cam.a * (cam.b_m - z) ** 3)) * grid.cell_area_m2
+    h2_phi, h_phi = interior_sums(S, 1.0 / f_i, cam.w_m2, phii)
+    dH_dz -= h2_phi * (2.0 / (cam.a * (cam.b_m - z) ** 3)) * grid.cell_area_m2
 
     return Gradient(
         dH_dp=np.array([dH_dc[0], dH_dc[1], dH_dz]),
-        local_cost=float(np.sum(h_n * phii) * grid.cell_area_m2),
+        local_cost=h_phi * grid.cell_area_m2,
         n_interior=len(phii),
         n_boundary=len(arc),
     )

@@ -232,21 +232,13 @@ class Environment:
         cuts = np.mod(np.arctan2(q[:, 1] - c[1], q[:, 0] - c[0]), 2.0 * math.pi)
         cuts[cuts >= 2.0 * math.pi] = 0.0  # a tiny negative angle's remainder rounds to 2 pi
 
-        def at(t: FloatArray) -> FloatArray:
-            out = np.empty((len(t), 2))
-            np.cos(t, out=out[:, 0])
-            np.sin(t, out=out[:, 1])
-            out *= radius_m
-            out += c
-            return out
-
-        pieces = self._arcs(cuts, at)
+        pieces = self._arcs(cuts, lambda t: np.column_stack([c[0] + radius_m * np.cos(t), c[1] + radius_m * np.sin(t)]))
         if not pieces:
             return BoundarySamples.empty()
         lo, hi, phi = (np.array(v) for v in zip(*pieces))
         m = np.minimum(MAX_ARC_POINTS, np.maximum(1, np.ceil(radius_m * (hi - lo) / spacing_m))).astype(np.int64)
         t, step = _parts(lo, hi, m)
-        q = at(t)
+        q = _on_circle(c, radius_m, lo, step, m)
         return BoundarySamples(q, np.repeat(phi, m) + self._extra_phi(q), np.repeat(radius_m * step, m), t)
 
     def outlines(self) -> list[FloatArray]:
@@ -262,8 +254,30 @@ def _parts(lo: FloatArray, hi: FloatArray, m: npt.NDArray[np.int64]) -> tuple[Fl
     """Each interval [lo_p, hi_p] split into m_p equal parts: every part's middle, in order, and each
     interval's part length."""
     step = (hi - lo) / m
+    if len(m) <= 16:  # a few pieces (the usual FoV boundary): one range each, not repeats of every part
+        ks = [np.arange(0.5, m_p) for m_p in m.tolist()]
+        return np.concatenate([k * s + a for k, s, a in zip(ks, step.tolist(), lo.tolist())] or [np.zeros(0)]), step
     first = np.repeat(np.cumsum(m) - m, m)  # each part's interval's first index
     return np.repeat(lo, m) + (np.arange(int(m.sum())) - first + 0.5) * np.repeat(step, m), step
+
+
+def _on_circle(c: FloatArray, radius: float, lo: FloatArray, step: FloatArray,
+               m: npt.NDArray[np.int64]) -> FloatArray:
+    """The points c + radius (cos t, sin t) at `_parts`' middles t = lo_p + (k + 1/2) step_p, k < m_p, as
+    complex numbers c + radius e^(i t) viewed as (x, y) pairs. Each piece's angles are split as a coarse
+    part and a fine one, t = u + v, and e^(i t) = e^(i u) e^(i v): about 2 sqrt(m_p) evaluations of cos and
+    sin a piece instead of m_p (numpy's take about 20 ns a point here, a complex product 2), within a few
+    ulp of them."""
+    out = np.empty(int(m.sum()), np.complex128)
+    first = 0
+    for lo_p, step_p, m_p in zip(lo.tolist(), step.tolist(), m.tolist()):
+        width = math.isqrt(max(m_p - 1, 0)) + 1  # about sqrt(m_p), at least 1
+        coarse = radius * np.exp(1j * (lo_p + step_p * (0.5 + width * np.arange(-(-m_p // width)))))
+        fine = np.exp(1j * step_p * np.arange(width))
+        out[first:first + m_p] = np.multiply.outer(coarse, fine).ravel()[:m_p]
+        first += m_p
+    out += complex(c[0], c[1])
+    return out.view(np.float64).reshape(-1, 2)
 
 
 @dataclass(frozen=True)

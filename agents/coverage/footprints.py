@@ -139,8 +139,8 @@ def run_sum(x_lo: FloatArray, x_hi: FloatArray, values: FloatArray, xs: FloatArr
     with np.errstate(invalid="ignore", over="ignore"):  # NaN and infinite ends are clipped below
         a = np.ceil((x_lo - xs[0]) / step - 1e-9)  # the first column inside (the slack: rounding in xs)
         b = np.floor((x_hi - xs[0]) / step + 1e-9) + 1.0  # one past the last
-    a = np.clip(np.nan_to_num(a, nan=cols), 0, cols).astype(np.int64)
-    b = np.clip(np.nan_to_num(b, nan=0), 0, cols).astype(np.int64)
+    a = np.clip(np.where(np.isnan(a), cols, a), 0, cols).astype(np.int64)
+    b = np.clip(np.where(np.isnan(b), 0, b), 0, cols).astype(np.int64)
     # the slack may take in a column whose centre lies just outside: test both ends exactly
     a += (a < cols) & (xs[np.minimum(a, cols - 1)] < x_lo)
     b -= (b > 0) & (xs[np.maximum(b - 1, 0)] > x_hi)

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from camnet.agents.coverage.circular import Gradient
+from camnet.agents.coverage.circular import Gradient, boundary_weight, interior_sums
 from camnet.agents.coverage.environment import BoundarySamples, Environment, SampledQ
 from camnet.agents.coverage.footprints import Column, footprint_sum, grid_sum, interval_sum, run_sum, window
 
@@ -146,9 +146,8 @@ def coverage_gradient(
             continue
         n_boundary += len(q)
         # the others' sum along the edge, start + s (end - start): each rectangle holds one interval of s
-        h_wo = 1.0 / (interval_sum(edge.along, *_within(slabs, start, end - start), inv_f_j) + 1.0 / cam.w_m2)
-        h_with = 1.0 / (1.0 / h_wo + 1.0 / f_i)  # i included explicitly on its own boundary
-        weight = (h_with - h_wo) * phi * ds
+        weight = boundary_weight(interval_sum(edge.along, *_within(slabs, start, end - start), inv_f_j), 1.0 / f_i,
+                                 cam.w_m2, phi * ds)
         dH_dc += weight.sum() * (R_T @ n_k)  # (15)
         dH_dz += weight.sum() * float(cam.tan_theta @ np.abs(n_k))  # (16), erratum |n_k|
         dH_dpsi -= float(weight @ ((q - c) @ (R90_T @ n_k)))  # (17), erratum sign
@@ -169,11 +168,11 @@ def coverage_gradient(
         pts = grid.points[rows]
         keep = in_fov(pts, own[None, :], cam)[:, 0]
         S, phii = inverse_f_sum(pts[keep], others, cam), grid.phi[rows][keep]
-    h_n = 1.0 / (S + 1.0 / f_i + 1.0 / cam.w_m2)
-    dH_dz -= np.sum(h_n * h_n * phii) * (2.0 / (cam.a * (cam.b_m - z) ** 3)) * grid.cell_area_m2  # (16)
+    h2_phi, h_phi = interior_sums(S, 1.0 / f_i, cam.w_m2, phii)
+    dH_dz -= h2_phi * (2.0 / (cam.a * (cam.b_m - z) ** 3)) * grid.cell_area_m2  # (16)
     return Gradient(
         dH_dp=np.array([dH_dc[0], dH_dc[1], dH_dz, dH_dpsi]),
-        local_cost=float(np.sum(h_n * phii) * grid.cell_area_m2),
+        local_cost=h_phi * grid.cell_area_m2,
         n_interior=len(phii),
         n_boundary=n_boundary,
     )

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from camnet.agents.coverage.circular import Gradient
+from camnet.agents.coverage.circular import Gradient, boundary_weight
 from camnet.agents.coverage.environment import Environment, SampledQ
-from camnet.agents.coverage.footprints import Column, footprint_sum, grid_sum
+from camnet.agents.coverage.footprints import Column, footprint_sum, grid_sum, window
 from camnet.agents.coverage.rectangular import TwoAngleOptics
 
 FloatArray = npt.NDArray[np.float64]
@@ -123,15 +123,12 @@ def _inverse_f(q: FloatArray, states: FloatArray, cam: PanTiltCamera) -> FloatAr
 def rotations(angles: FloatArray) -> FloatArray:
     """R of (21) for each row (psi_r, psi_p, psi_t) of `angles` (n, 3): (n, 3, 3)."""
     angles = np.asarray(angles, float).reshape(-1, 3)
-    c, s = np.cos(angles), np.sin(angles)
-    one, zero = np.ones(len(angles)), np.zeros(len(angles))
-    Rr = np.stack([np.stack([c[:, 0], s[:, 0], zero], -1), np.stack([-s[:, 0], c[:, 0], zero], -1),
-                   np.stack([zero, zero, one], -1)], 1)
-    Rp = np.stack([np.stack([one, zero, zero], -1), np.stack([zero, c[:, 1], s[:, 1]], -1),
-                   np.stack([zero, -s[:, 1], c[:, 1]], -1)], 1)
-    Rt = np.stack([np.stack([c[:, 2], zero, -s[:, 2]], -1), np.stack([zero, one, zero], -1),
-                   np.stack([s[:, 2], zero, c[:, 2]], -1)], 1)
-    return Rt @ Rp @ Rr @ R_FLIP
+    (cr, cp, ct), (sr, sp, st) = np.cos(angles).T, np.sin(angles).T
+    zero, one = np.zeros(len(angles)), np.ones(len(angles))
+    Rr = np.array([[cr, sr, zero], [-sr, cr, zero], [zero, zero, one]])  # (3, 3, n): _rot_r's entries
+    Rp = np.array([[one, zero, zero], [zero, cp, sp], [zero, -sp, cp]])
+    Rt = np.array([[ct, zero, -st], [zero, one, zero], [st, zero, ct]])
+    return Rt.transpose(2, 0, 1) @ Rp.transpose(2, 0, 1) @ Rr.transpose(2, 0, 1) @ R_FLIP
 
 
 def reach(states: FloatArray, cam: PanTiltCamera, R: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
@@ -184,15 +181,16 @@ def coverage_cost(states: FloatArray, grid: SampledQ, cam: PanTiltCamera) -> flo
 
 
 def vertices(state: FloatArray, cam: PanTiltCamera) -> FloatArray:
-    """v_1..v_4 of (26): v_k lies on legs l_{k-1} and l_k (ground plane, world)."""
-    R = rotation(*state[3:6])
-    M = cam.face_normals
+    """v_1..v_4 of (26): v_k lies on legs l_{k-1} and l_k (ground plane, world): the 2 x 2 system
+    [m_{k-1} m_k]^T R I_{3,2} v = [m_{k-1} m_k]^T R rho solved by Cramer's rule (no finite vertex where the
+    two legs are parallel on the ground: the FoV reaches the horizon)."""
     rho = np.asarray(state[:3], float)
-    out = np.zeros((4, 2))
-    for k in range(4):
-        A = np.vstack([M[k - 1], M[k]]) @ R  # [m_{k-1} m_k]^T R
-        out[k] = np.linalg.solve(A[:, :2], A @ rho)  # A I_{3,2} v = A rho
-    return out
+    A = cam.face_normals @ rotation(*state[3:6])  # row k: m_k^T R
+    P, b = np.roll(A, 1, axis=0), A @ rho  # P's row k is m_{k-1}^T R
+    bp = np.roll(b, 1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        det = P[:, 0] * A[:, 1] - P[:, 1] * A[:, 0]
+        return np.column_stack([(bp * A[:, 1] - b * P[:, 1]) / det, (P[:, 0] * b - A[:, 0] * bp) / det])
 
 
 def coverage_gradient(
@@ -209,9 +207,10 @@ def coverage_gradient(
     own = np.asarray(own, float)
     others = np.asarray(others, float).reshape(-1, 6)
     rho = own[:3]
-    R = rotation(*own[3:6])
-    dR = rotation_derivatives(*own[3:6])
-    M = cam.face_normals
+    states = np.vstack([own, others])
+    R_all = rotations(states[:, 3:6])
+    frames = np.swapaxes(R_all, 1, 2) @ cam.face_normals.T  # per camera, the faces' normals in the world
+    R, dR, M = R_all[0], rotation_derivatives(*own[3:6]), cam.face_normals
     verts = vertices(own, cam)
     dH = np.zeros(6)
     n_boundary = 0
@@ -221,31 +220,110 @@ def coverage_gradient(
         if not len(q):
             continue
         n_boundary += len(q)
-        Q3 = _lift(q)
-        f_i = cam.a * (cam.b_m - np.linalg.norm(Q3 - rho, axis=1)) ** 2
-        h_wo = 1.0 / (inverse_f_sum(q, others, cam) + 1.0 / cam.w_m2)
-        h_with = 1.0 / (1.0 / h_wo + 1.0 / f_i)  # i included explicitly on its own boundary
-        weight = (h_with - h_wo) * phi * edge.ds
+        d = _lift(q) - rho
+        br = np.sqrt(np.einsum("ij,ij->i", d, d)) - cam.b_m
+        lo, hi = _within(others, frames[1:], verts[k][None, :], verts[(k + 1) % 4] - verts[k])
+        S = _sum_along(q, edge.along, lo[:, 0], hi[:, 0], others, cam)
+        weight = boundary_weight(S, 1.0 / (cam.a * br * br), cam.w_m2, phi * edge.ds)  # i's own f by (27)
         Rm = R.T @ M[k]  # the face normal in the world frame
         scale = float(np.linalg.norm(Rm[:2]))  # |I_{2,3} R^T m_k|
         dH[:3] += weight.sum() * Rm / scale  # (28), boundary term
         for a, dRa in enumerate(dR):
-            dH[3 + a] += float(weight @ ((rho - Q3) @ (dRa.T @ M[k]))) / scale  # (29)
+            dH[3 + a] -= float(weight @ (d @ (dRa.T @ M[k]))) / scale  # (29): (rho - q)^T dR^T m_k
 
-    centre, radius = reach(own[None, :], cam)
-    rows = grid.near(centre[0] - radius[0], centre[0] + radius[0]) if np.isfinite(radius[0]) else slice(None)
-    pts = grid.points[rows]
-    inside = in_fov(pts, own[None, :], cam)[:, 0]
-    qi, phii = pts[inside], grid.phi[rows][inside]
-    d = _lift(qi) - rho
-    r = np.linalg.norm(d, axis=1)
-    f_i = cam.a * (cam.b_m - r) ** 2
-    h_n = 1.0 / (inverse_f_sum(qi, others, cam) + 1.0 / f_i + 1.0 / cam.w_m2)
-    coeff = 2.0 * h_n**2 / (cam.a * (cam.b_m - r) ** 3) * phii * grid.cell_area_m2
-    dH[:3] += (coeff / r) @ d  # (28), interior term
+    if grid.lattice is not None:  # the cells in B_i, each other camera's term over its rows in B_i
+        centre, radius = reach(own[None, :], cam, R_all[:1])
+        if np.isfinite(radius[0]):
+            win = window(grid.lattice, centre[0] - radius[0], centre[0] + radius[0])
+        else:
+            win = window(grid.lattice, grid.points.min(axis=0), grid.points.max(axis=0))
+        lo, hi = _within(states, frames, np.column_stack([np.zeros(len(win.ys)), win.ys]), np.array([1.0, 0.0]))
+        inside = (win.xs[None, :] >= lo[0][:, None]) & (win.xs[None, :] <= hi[0][:, None]) & (win.index >= 0)
+        S = _sum_by_rows(win.xs, win.ys, lo, hi, states, cam)[inside]
+        row, col = np.nonzero(inside)
+        dx, dy = win.xs[col] - rho[0], win.ys[row] - rho[1]
+        phii = grid.phi[win.index[inside]]
+    else:
+        centre, radius = reach(own[None, :], cam)
+        rows = grid.near(centre[0] - radius[0], centre[0] + radius[0]) if np.isfinite(radius[0]) else slice(None)
+        pts = grid.points[rows]
+        keep = in_fov(pts, own[None, :], cam)[:, 0]
+        qi, phii = pts[keep], grid.phi[rows][keep]
+        S = inverse_f_sum(qi, others, cam)
+        dx, dy = qi[:, 0] - rho[0], qi[:, 1] - rho[1]
+    r = np.sqrt(dx * dx + dy * dy + rho[2] * rho[2])
+    br = r - cam.b_m
+    inv_f = 1.0 / (cam.a * br * br)  # 1/f_i, slant range (27)
+    h_n = 1.0 / (S + inv_f + 1.0 / cam.w_m2)
+    # 2 h^2 phi / (a (b - r)^3) over r, times the cell: the interior term's weight of (q - rho) in (28)
+    h_phi = h_n * phii
+    w = (-2.0 * grid.cell_area_m2) * h_n * h_phi * inv_f / (br * r)
+    dH[:3] += np.array([w @ dx, w @ dy, -rho[2] * w.sum()])
     return Gradient(
         dH_dp=dH,
-        local_cost=float(np.sum(h_n * phii) * grid.cell_area_m2),
-        n_interior=int(inside.sum()),
+        local_cost=float(h_phi.sum() * grid.cell_area_m2),
+        n_interior=len(phii),
         n_boundary=n_boundary,
     )
+
+
+def _within(states: FloatArray, frames: FloatArray, p0: FloatArray, d: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Each camera's interval of t in its trapezoid B_j on the lines p0[l] + t d (p0 (L, 2), d (2,)): (lo,
+    hi), each (n, L), lo > hi where a line misses it. `in_fov`'s four face tests on the ground, (q - rho_j)
+    . R_j^T m_k <= 0 with the point's z = 0, are (q - xy_j) . F_k <= z_j F_2k (F = R_j^T M^T, F_k its
+    first two rows' column k), so along a line each is t (d . F_k) <= z_j F_2k - (p0 - xy_j) . F_k: a
+    bound on t on the side of d . F_k's sign, or the whole line or none of it where d . F_k = 0."""
+    F = np.moveaxis(frames, 2, 0)  # (4, n, 3): the faces first, so the bounds reduce over the first axis
+    slope = (F[:, :, 0] * d[0] + F[:, :, 1] * d[1])[:, :, None]  # (4, n, 1)
+    rel = p0[None, :, :] - states[:, None, :2]  # (n, L, 2)
+    rhs = (states[:, 2] * F[:, :, 2])[:, :, None] - F[:, :, 0, None] * rel[..., 0] - F[:, :, 1, None] * rel[..., 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bound = rhs / slope  # (4, n, L)
+    hi = np.where(slope > 0.0, bound, np.where((slope == 0.0) & (rhs < 0.0), -np.inf, np.inf)).min(axis=0)
+    lo = np.where(slope < 0.0, bound, -np.inf).max(axis=0)
+    return lo, hi
+
+
+def _sum_along(q: FloatArray, along: FloatArray, lo: FloatArray, hi: FloatArray, others: FloatArray,
+               cam: PanTiltCamera) -> FloatArray:
+    """(len(q),) sum over the cameras j of 1/f(p_j, q) (27) at points q of a line at `along` (increasing),
+    camera j's trapezoid holding those with lo[j] <= along <= hi[j] (`_within`)."""
+    out = np.zeros(len(q))
+    a = np.searchsorted(along, lo, side="left")
+    b = np.searchsorted(along, hi, side="right")
+    for j in np.flatnonzero((a < b) & ~np.isnan(lo) & ~np.isnan(hi)):  # searchsorted puts NaN past the end
+        x, y, z = others[j, :3]
+        part = q[a[j]:b[j]]
+        dx, dy = part[:, 0] - x, part[:, 1] - y
+        br = np.sqrt(dx * dx + dy * dy + z * z) - cam.b_m
+        out[a[j]:b[j]] += 1.0 / (cam.a * br * br)
+    return out
+
+
+def _sum_by_rows(xs: FloatArray, ys: FloatArray, lo: FloatArray, hi: FloatArray, states: FloatArray,
+                 cam: PanTiltCamera) -> FloatArray:
+    """(rows, cols) sum over the cameras j >= 1 of 1/f(p_j, q) (27) at the lattice cells (xs, ys), where
+    cells outside camera 0's rows (lo[0], hi[0]) may hold anything: each camera evaluated only over the
+    block of cells its rows share with camera 0's, its slant range from the x and y parts of the block."""
+    out = np.zeros((len(ys), len(xs)))
+    if len(xs) == 0:
+        return out
+    both_lo, both_hi = np.maximum(lo[1:], lo[0]), np.minimum(hi[1:], hi[0])
+    live = both_lo <= both_hi  # (n - 1, rows): the rows a camera shares with camera 0
+    first_row, end_row = np.argmax(live, axis=1), live.shape[1] - np.argmax(live[:, ::-1], axis=1)
+    first_col = np.searchsorted(xs, np.where(live, both_lo, np.inf).min(axis=1), side="left")
+    end_col = np.searchsorted(xs, np.where(live, both_hi, -np.inf).max(axis=1), side="right")
+    root_a_b = math.sqrt(cam.a) * cam.b_m
+    for j, r0, r1, c0, c1 in zip(range(1, len(states)), first_row.tolist(), end_row.tolist(), first_col.tolist(),
+                                 end_col.tolist()):
+        if c0 >= c1:  # no row shared (c0 = len(xs), c1 = 0), or none holds a cell's centre
+            continue
+        bx, rows_lo, rows_hi = xs[c0:c1], lo[j, r0:r1, None], hi[j, r0:r1, None]
+        x, y, z = states[j, :3]
+        r = np.sqrt(np.add.outer(cam.a * ((ys[r0:r1] - y) ** 2 + z * z), cam.a * (bx - x) ** 2))  # sqrt(a) r
+        r -= root_a_b
+        r *= r  # a (r - b)^2 = f (27)
+        np.divide(1.0, r, out=r)
+        block = out[r0:r1, c0:c1]
+        np.add(block, r, out=block, where=(bx >= rows_lo) & (bx <= rows_hi))
+    return out

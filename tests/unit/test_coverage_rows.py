@@ -1,24 +1,27 @@
 """The controller's sums by rows and by intervals (footprints.run_sum and
-interval_sum, the circular and rectangular gradients' fast path) against
-brute force: the dense (points x cameras) matrices over every grid point and
-every boundary sample, the gradient of Theorems 1 and 3 written out here with
-them. Teams are drawn so that other cameras miss B_i, cut it, hold it whole,
-or share its centre."""
+interval_sum, the circular and rectangular gradients' fast path; the pan/tilt
+gradient's rows and legs cut by each trapezoid) against brute force: the dense
+(points x cameras) matrices over every grid point and every boundary sample,
+the gradient of Theorems 1, 3 and 4 written out here with them. Teams are
+drawn so that other cameras miss B_i, cut it, hold it whole, or share its
+centre."""
 
 import math
 
 import numpy as np
 import pytest
 
-from camnet.agents.coverage import circular, rectangular
+from camnet.agents.coverage import circular, rectangular, sixdof
 from camnet.agents.coverage.circular import CircularCamera
 from camnet.agents.coverage.environment import Environment, sample_grid
 from camnet.agents.coverage.footprints import interval_sum, run_sum
 from camnet.agents.coverage.rectangular import EDGE_NORMALS, RectCamera
+from camnet.agents.coverage.sixdof import PanTiltCamera
 
 OPTICS = dict(a=1e-5, b_m=0.1, w_m2=1e-5)
 CIRC = CircularCamera(half_angle_rad=math.radians(35), **OPTICS)
 RECT = RectCamera(half_angles_rad=(math.radians(35), math.radians(20)), **OPTICS)
+PANTILT = PanTiltCamera(half_angles_rad=(math.radians(35), math.radians(20)), **OPTICS)
 ENV = Environment(polygons=(np.array([[0, 0], [3, 0], [3, 1.2], [1.4, 1.2], [1.4, 2.4], [0, 2.4]], float),),
                   phi=(1.0,))
 GRID = sample_grid(ENV, 0.01)
@@ -62,7 +65,9 @@ def _team(kind: str, rng: np.random.Generator, own: np.ndarray, n: int) -> np.nd
     z[3] = -0.1  # one below the ground (a vehicle's pose before it takes off): no FoV, as the dense test says
     if kind == "circular":
         return np.hstack([xy, z])
-    return np.hstack([xy, z, rng.uniform(-math.pi, math.pi, (n, 1))])
+    if kind == "rectangular":
+        return np.hstack([xy, z, rng.uniform(-math.pi, math.pi, (n, 1))])
+    return np.hstack([xy, z, rng.uniform(-math.pi, math.pi, (n, 1)), rng.uniform(-0.5, 0.5, (n, 2))])
 
 
 def _dense_circular(own, others, spacing):
@@ -101,22 +106,58 @@ def _dense_rectangular(own, others, spacing):
     return out, int(inside.sum())
 
 
-@pytest.mark.parametrize("kind", ["circular", "rectangular"])
+def _dense_sixdof(own, others, spacing):
+    """Theorem 4, (28)-(29), with every grid point, the dense matrix, and the vertices (26) by solving each
+    2 x 2 system."""
+    cam = PANTILT
+    rho, R, M = own[:3], sixdof.rotation(*own[3:6]), cam.face_normals
+    dR = sixdof.rotation_derivatives(*own[3:6])
+    verts = np.array([np.linalg.solve((np.vstack([M[k - 1], M[k]]) @ R)[:, :2], np.vstack([M[k - 1], M[k]]) @ R @ rho)
+                      for k in range(4)])
+    out = np.zeros(6)
+    for k, edge in enumerate(ENV.segments_samples(verts, np.roll(verts, -1, axis=0), spacing)):
+        if not len(edge):
+            continue
+        q3 = np.column_stack([edge.points, np.zeros(len(edge))])
+        f_i = cam.a * (cam.b_m - np.linalg.norm(q3 - rho, axis=1)) ** 2
+        h_wo = 1.0 / (sixdof._inverse_f(edge.points, others, cam).sum(axis=1) + 1.0 / cam.w_m2)
+        weight = (1.0 / (1.0 / h_wo + 1.0 / f_i) - h_wo) * edge.phi * edge.ds
+        normal = R.T @ M[k]
+        scale = np.linalg.norm(normal[:2])
+        out[:3] += weight.sum() * normal / scale
+        out[3:] += [weight @ ((rho - q3) @ (dRa.T @ M[k])) / scale for dRa in dR]
+    inside = sixdof.in_fov(GRID.points, own[None, :], cam)[:, 0]
+    d = np.column_stack([GRID.points[inside], np.zeros(inside.sum())]) - rho
+    r = np.linalg.norm(d, axis=1)
+    h_n = 1.0 / (sixdof._inverse_f(GRID.points[inside], others, cam).sum(axis=1)
+                 + 1.0 / (cam.a * (cam.b_m - r) ** 2) + 1.0 / cam.w_m2)
+    coeff = 2.0 * h_n**2 / (cam.a * (cam.b_m - r) ** 3) * GRID.phi[inside] * GRID.cell_area_m2
+    out[:3] += (coeff / r) @ d
+    return out, int(inside.sum())
+
+
+@pytest.mark.parametrize("kind", ["circular", "rectangular", "pantilt"])
 @pytest.mark.parametrize("seed", range(6))
 def test_the_gradient_by_rows_is_the_dense_one(kind, seed):
     rng = np.random.default_rng(seed)
     own = np.array([rng.uniform(0.2, 2.8), rng.uniform(0.2, 1.1), rng.uniform(0.4, 1.5)])
-    if kind == "rectangular":
+    if kind != "circular":
         own = np.append(own, rng.uniform(-math.pi, math.pi))
+    if kind == "pantilt":
+        own = np.append(own, rng.uniform(-0.4, 0.4, 2))
     others = _team(kind, rng, own, 8)
     spacing = 0.004
     if kind == "circular":
         g = circular.coverage_gradient(own, others, env=ENV, grid=GRID, cam=CIRC, arc_spacing_m=spacing)
         want, n_in = _dense_circular(own, others, spacing)
-    else:
+    elif kind == "rectangular":
         g = rectangular.coverage_gradient(own, others, env=ENV, grid=GRID, cam=RECT, edge_spacing_m=spacing)
         want, n_in = _dense_rectangular(own, others, spacing)
+    else:
+        g = sixdof.coverage_gradient(own, others, env=ENV, grid=GRID, cam=PANTILT, edge_spacing_m=spacing)
+        want, n_in = _dense_sixdof(own, others, spacing)
     assert g.n_interior == n_in and n_in > 0
+    assert g.n_boundary > 0
     np.testing.assert_allclose(g.dH_dp, want, rtol=1e-9, atol=1e-12 * np.abs(want).max())
 
 

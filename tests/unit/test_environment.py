@@ -109,3 +109,27 @@ def test_overlapping_polygons_cut_the_boundary_where_phi_changes():
     np.testing.assert_array_equal(seg.phi, env.phi_at(seg.points))
     assert seg.ds.sum() == pytest.approx(3.0, rel=1e-12)
     assert seg.ds[seg.phi == 1.0].sum() == pytest.approx(1.0, rel=1e-12)
+
+
+def test_arc_points_lie_at_their_own_angles_to_rounding():
+    """The circle's points (formed piece by piece from a coarse and a fine angle by the sum formulas) are
+    c + r (cos t, sin t) at their own `along` t, to a few ulp, one part's length apart along each arc: on
+    a comb of 20 strips a circle crosses more than 16 times (the parts then laid out by repeats), on a
+    room a few times."""
+    comb = Environment(polygons=tuple(np.array([[x, -5.0], [x + 0.2, -5.0], [x + 0.2, 5.0], [x, 5.0]])
+                                      for x in np.arange(-4.0, 4.0, 0.4)), phi=(1.0,) * 20)
+    rng = np.random.default_rng(11)
+    pieces = []
+    for env in (comb, TWO_ROOMS):
+        for _ in range(20):
+            c, r = rng.uniform(-1.0, 5.0, 2), rng.uniform(0.3, 3.5)
+            s = env.arc_samples(c, r, rng.uniform(0.0005, 0.02))
+            if not len(s):
+                continue
+            want = c + r * np.column_stack([np.cos(s.along), np.sin(s.along)])
+            np.testing.assert_allclose(s.points, want, rtol=0.0, atol=8e-16 * (abs(c).max() + r))
+            # consecutive points of one arc lie their parts' mean length apart; a larger step is a gap
+            gap = np.diff(s.along) - (s.ds[:-1] + s.ds[1:]) / (2.0 * r)
+            assert np.all(gap > -1e-12)
+            pieces.append(int(np.sum(gap > 1e-9)) + 1)
+    assert max(pieces) > 16 and min(pieces) <= 4
