@@ -186,12 +186,14 @@ class Environment:
         t = (de[None, :, 0] * w[..., 1] - de[None, :, 1] * w[..., 0]) / safe  # along the segment
         u = (d[:, None, 0] * w[..., 1] - d[:, None, 1] * w[..., 0]) / safe  # along the edge
         cross = (den != 0.0) & (u >= -EDGE_SLACK) & (u <= 1.0 + EDGE_SLACK) & (t > 0.0) & (t < 1.0)
-        cuts = np.sort(np.where(cross, t, 1.0), axis=1)
         k = len(starts)
-        bounds = np.hstack([np.zeros((k, 1)), cuts, np.ones((k, 1))])
+        bounds = np.empty((k, den.shape[1] + 2))
+        bounds[:, 0], bounds[:, -1] = 0.0, 1.0
+        bounds[:, 1:-1] = np.where(cross, t, 1.0)
+        bounds[:, 1:-1].sort(axis=1)
         lo, hi = bounds[:, :-1], bounds[:, 1:]
-        usable = np.isfinite(starts).all(axis=1) & np.isfinite(ends).all(axis=1) \
-            & (np.abs(d) > 1e-8 + 1e-5 * np.abs(ends)).any(axis=1)  # np.isclose's tolerance
+        usable = np.isfinite(d).all(axis=1) & (np.abs(d) > 1e-8 + 1e-5 * np.abs(ends)).any(axis=1)  # finite ends
+        # (d is finite exactly where both are, short of overflow), not one point (np.isclose's tolerance)
         keep = (hi - lo > 1e-12) & usable[:, None]  # a vertex crossed twice, a segment of no length
         seg, lo, hi = np.nonzero(keep)[0], lo[keep], hi[keep]
         mid = 0.5 * (lo + hi)

@@ -28,6 +28,7 @@ from camnet.agents.coverage.rectangular import TwoAngleOptics
 FloatArray = npt.NDArray[np.float64]
 
 R_FLIP = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # R^f of (20)
+PREVIOUS, NEXT = np.array([3, 0, 1, 2]), np.array([1, 2, 3, 0])  # the faces (and vertices) k - 1 and k + 1
 
 
 @dataclass(frozen=True)
@@ -138,8 +139,7 @@ def reach(states: FloatArray, cam: PanTiltCamera, R: FloatArray | None = None) -
     ray of the pyramid is further than delta from its axis); an infinite
     radius where alpha + delta reaches the horizon (B_j is not bounded)."""
     R = rotations(states[:, 3:6]) if R is None else R
-    t1, t2 = np.tan(np.asarray(cam.half_angles_rad, float))
-    delta = math.atan(math.hypot(t1, t2))
+    delta = math.atan(math.hypot(*(math.tan(t) for t in cam.half_angles_rad)))
     alpha = np.arccos(np.clip(-R[:, 2, 2], -1.0, 1.0))  # the lens axis in the world is R's last row
     tilt = alpha + delta
     bounded = (tilt < math.pi / 2 - 1e-6) & (states[:, 2] > 0.0)
@@ -180,14 +180,14 @@ def coverage_cost(states: FloatArray, grid: SampledQ, cam: PanTiltCamera) -> flo
     return float(np.sum(h * grid.phi) * grid.cell_area_m2)
 
 
-def vertices(state: FloatArray, cam: PanTiltCamera) -> FloatArray:
+def vertices(state: FloatArray, cam: PanTiltCamera, R: FloatArray | None = None) -> FloatArray:
     """v_1..v_4 of (26): v_k lies on legs l_{k-1} and l_k (ground plane, world): the 2 x 2 system
     [m_{k-1} m_k]^T R I_{3,2} v = [m_{k-1} m_k]^T R rho solved by Cramer's rule (no finite vertex where the
     two legs are parallel on the ground: the FoV reaches the horizon)."""
     rho = np.asarray(state[:3], float)
-    A = cam.face_normals @ rotation(*state[3:6])  # row k: m_k^T R
-    P, b = np.roll(A, 1, axis=0), A @ rho  # P's row k is m_{k-1}^T R
-    bp = np.roll(b, 1)
+    A = cam.face_normals @ (rotation(*state[3:6]) if R is None else R)  # row k: m_k^T R
+    b = A @ rho
+    P, bp = A[PREVIOUS], b[PREVIOUS]  # row k: m_{k-1}^T R
     with np.errstate(divide="ignore", invalid="ignore"):
         det = P[:, 0] * A[:, 1] - P[:, 1] * A[:, 0]
         return np.column_stack([(bp * A[:, 1] - b * P[:, 1]) / det, (P[:, 0] * b - A[:, 0] * bp) / det])
@@ -211,10 +211,10 @@ def coverage_gradient(
     R_all = rotations(states[:, 3:6])
     frames = np.swapaxes(R_all, 1, 2) @ cam.face_normals.T  # per camera, the faces' normals in the world
     R, dR, M = R_all[0], rotation_derivatives(*own[3:6]), cam.face_normals
-    verts = vertices(own, cam)
+    verts = vertices(own, cam, R)
     dH = np.zeros(6)
     n_boundary = 0
-    legs = env.segments_samples(verts, np.roll(verts, -1, axis=0), edge_spacing_m)  # clipped to Q exactly
+    legs = env.segments_samples(verts, verts[NEXT], edge_spacing_m)  # clipped to Q exactly
     for k, edge in enumerate(legs):  # leg l_k runs from v_k to v_{k+1}
         q, phi = edge.points, edge.phi
         if not len(q):
@@ -273,7 +273,7 @@ def _within(states: FloatArray, frames: FloatArray, p0: FloatArray, d: FloatArra
     . R_j^T m_k <= 0 with the point's z = 0, are (q - xy_j) . F_k <= z_j F_2k (F = R_j^T M^T, F_k its
     first two rows' column k), so along a line each is t (d . F_k) <= z_j F_2k - (p0 - xy_j) . F_k: a
     bound on t on the side of d . F_k's sign, or the whole line or none of it where d . F_k = 0."""
-    F = np.moveaxis(frames, 2, 0)  # (4, n, 3): the faces first, so the bounds reduce over the first axis
+    F = frames.transpose(2, 0, 1)  # (4, n, 3): the faces first, so the bounds reduce over the first axis
     slope = (F[:, :, 0] * d[0] + F[:, :, 1] * d[1])[:, :, None]  # (4, n, 1)
     rel = p0[None, :, :] - states[:, None, :2]  # (n, L, 2)
     rhs = (states[:, 2] * F[:, :, 2])[:, :, None] - F[:, :, 0, None] * rel[..., 0] - F[:, :, 1, None] * rel[..., 1]
