@@ -123,6 +123,7 @@ def coverage_gradient(
     """
     own = np.asarray(own, float)
     others = np.asarray(others, float).reshape(-1, 3)
+    others = others[np.isfinite(others).all(axis=1)]  # a state with a NaN or infinite part has no FoV
     c, z = own[:2], own[2]
     radius = z * cam.tan_theta
     f_i = float(area_per_pixel(z, cam))
@@ -137,7 +138,7 @@ def coverage_gradient(
         S = interval_sum(arc.along, *_arcs_within(c, radius, others[:, :2], r_j, float(arc.along[0])),
                          np.tile(inv_f_j, 2))
         weight = boundary_weight(S, 1.0 / f_i, cam.w_m2, arc.phi * arc.ds)
-        dH_dc = (arc.points.T @ weight - weight.sum() * c) / radius  # sum of weight (q - c) / r, the outward normal
+        dH_dc = np.array([(arc.points[:, 0] - c[0]) @ weight, (arc.points[:, 1] - c[1]) @ weight]) / radius  # outward
     else:
         weight, dH_dc = np.zeros(0), np.zeros(2)
     dH_dz = weight.sum() * cam.tan_theta

@@ -132,6 +132,7 @@ def coverage_gradient(
     dH/dp_i = (dH/dc_x, dH/dc_y, dH/dz, dH/dpsi)."""
     own = np.asarray(own, float)
     others = np.asarray(others, float).reshape(-1, 4)
+    others = others[np.isfinite(others).all(axis=1)]  # a state with a NaN or infinite part has no FoV
     c, z, psi = own[:2], own[2], own[3]
     f_i = cam.a * (cam.b_m - z) ** 2
     R_T = rotation(psi).T

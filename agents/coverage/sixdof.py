@@ -206,6 +206,7 @@ def coverage_gradient(
     dH/dp_i = (dH/dx, dH/dy, dH/dz, dH/dpsi_r, dH/dpsi_p, dH/dpsi_t)."""
     own = np.asarray(own, float)
     others = np.asarray(others, float).reshape(-1, 6)
+    others = others[np.isfinite(others).all(axis=1)]  # a state with a NaN or infinite part has no FoV (in_fov)
     rho = own[:3]
     states = np.vstack([own, others])
     R_all = rotations(states[:, 3:6])
@@ -235,8 +236,9 @@ def coverage_gradient(
         centre, radius = reach(own[None, :], cam, R_all[:1])
         if np.isfinite(radius[0]):
             win = window(grid.lattice, centre[0] - radius[0], centre[0] + radius[0])
-        else:
-            win = window(grid.lattice, grid.points.min(axis=0), grid.points.max(axis=0))
+        else:  # B_i not bounded: the whole lattice
+            (x0, y0), step, index = grid.lattice
+            win = window(grid.lattice, np.array([x0, y0]), np.array([x0, y0]) + step * np.array(index.shape[::-1]))
         lo, hi = _within(states, frames, np.column_stack([np.zeros(len(win.ys)), win.ys]), np.array([1.0, 0.0]))
         inside = (win.xs[None, :] >= lo[0][:, None]) & (win.xs[None, :] <= hi[0][:, None]) & (win.index >= 0)
         S = _sum_by_rows(win.xs, win.ys, lo, hi, states, cam)[inside]
@@ -306,7 +308,7 @@ def _sum_by_rows(xs: FloatArray, ys: FloatArray, lo: FloatArray, hi: FloatArray,
     cells outside camera 0's rows (lo[0], hi[0]) may hold anything: each camera evaluated only over the
     block of cells its rows share with camera 0's, its slant range from the x and y parts of the block."""
     out = np.zeros((len(ys), len(xs)))
-    if len(xs) == 0:
+    if not out.size:  # the window holds no cell (B_i beyond the lattice's rows or columns)
         return out
     both_lo, both_hi = np.maximum(lo[1:], lo[0]), np.minimum(hi[1:], hi[0])
     live = both_lo <= both_hi  # (n - 1, rows): the rows a camera shares with camera 0

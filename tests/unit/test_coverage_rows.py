@@ -175,3 +175,50 @@ def test_a_segment_through_a_vertex_is_cut_there():
         end = corners[k] + rng.uniform(0.1, 2.0) * (corners[k] - inside)
         s = env.segment_samples(inside, end, 0.01)
         assert s.ds.sum() == pytest.approx(np.linalg.norm(corners[k] - inside), rel=1e-9)
+
+
+@pytest.mark.parametrize("case", ["level", "near the horizon", "team level"])
+def test_pan_tilt_by_rows_is_the_dense_one_level_and_near_the_horizon(case):
+    """A camera at zero yaw, pan and tilt has faces whose ground lines run along the lattice rows (the
+    `_within` slope 0: a whole row or none of it); a pan near its limit gives a trapezoid reaching far
+    beyond Q (its reach disc unbounded past the limit, the whole lattice its window)."""
+    rng = np.random.default_rng(21)
+    pmax, tmax = PANTILT.pan_tilt_limits_rad()
+    own = np.array([1.1, 0.7, 0.9, 0.0, 0.0, 0.0])
+    others = _team("pantilt", rng, own, 8)
+    if case == "near the horizon":
+        own[3:] = [0.4, 0.97 * pmax, 0.2]
+        others[4, 3:] = [-0.3, 0.2, 0.98 * tmax]
+    if case == "team level":
+        others[:, 3:] = 0.0
+    g = sixdof.coverage_gradient(own, others, env=ENV, grid=GRID, cam=PANTILT, edge_spacing_m=0.004)
+    want, n_in = _dense_sixdof(own, others, 0.004)
+    assert g.n_interior == n_in and n_in > 0
+    np.testing.assert_allclose(g.dH_dp, want, rtol=1e-9, atol=1e-12 * np.abs(want).max())
+
+
+@pytest.mark.parametrize("kind", ["circular", "rectangular", "pantilt"])
+def test_a_camera_beyond_q_and_a_teammate_of_nan_add_nothing(kind):
+    """Own FoV wholly north of Q (a window with no lattice row): no term, no error. A teammate whose state
+    has a NaN or an infinite part has no FoV (the dense in_fov tests fail for it): the gradient is the one
+    without it."""
+    mod, cam, dim = {"circular": (circular, CIRC, 3), "rectangular": (rectangular, RECT, 4),
+                     "pantilt": (sixdof, PANTILT, 6)}[kind]
+    spacing = {"circular": "arc_spacing_m"}.get(kind, "edge_spacing_m")
+    far = np.zeros(dim)
+    far[:3] = [1.0, 9.0, 0.3]
+    g = mod.coverage_gradient(far, np.zeros((0, dim)), env=ENV, grid=GRID, cam=cam, **{spacing: 0.01})
+    assert g.n_interior == 0 and g.n_boundary == 0 and np.all(g.dH_dp == 0.0)
+    own = np.zeros(dim)
+    own[:3] = [1.1, 0.7, 0.9]
+    rng = np.random.default_rng(5)
+    others = _team(kind, rng, own, 6)[:, :dim]
+    bad = others[:2].copy()
+    bad[0, -1], bad[1, 0] = np.nan, np.inf
+    if kind == "circular":
+        bad[0, :], bad[1, :] = [np.nan, 0.7, 1.0], [1.1, 0.7, np.inf]
+    with np.errstate(invalid="ignore"):
+        g_bad = mod.coverage_gradient(own, np.vstack([others, bad]), env=ENV, grid=GRID, cam=cam, **{spacing: 0.01})
+    g = mod.coverage_gradient(own, others, env=ENV, grid=GRID, cam=cam, **{spacing: 0.01})
+    np.testing.assert_allclose(g_bad.dH_dp, g.dH_dp, rtol=1e-12, atol=0.0)
+    assert g_bad.local_cost == pytest.approx(g.local_cost, rel=1e-12)
