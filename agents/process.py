@@ -16,6 +16,7 @@ from __future__ import annotations
 import queue
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import zenoh
@@ -73,17 +74,21 @@ class AgentProcess:
         # newest matter), where a stepped robot, which answers each at once, is woken by each.
         self.senses = session.declare_subscriber(keys.sense(robot_id), zenoh.handlers.RingChannel(16)) \
             if not self.stepped else subscribe_into(session, keys.sense(robot_id), self.inbox, self.sense_kind)
-        # Beacons are stamped as they arrive and wait to be taken in at the loop's next turn, which they wake
-        # only while it has no clock to go by (before the first, or held): a beacon a fifth of a second would
-        # otherwise double a large team's turns (issue 16).
+        # Beacons (stamped as they arrive) and the world's roster wait in a queue of their own, in the order
+        # they came, to be taken in at the loop's next turn. They wake it only while it needs them at once: a
+        # beacon while it has no clock to go by (before the first, or held), a roster while the robot holds no
+        # slot (a joiner waiting for one). A beacon a fifth of a second would otherwise double a large team's
+        # turns, and the roster's republication each second woke the whole team at once (issue 16: at 50
+        # robots and 4 Hz the slots of the second's first 50 ms missed 64 % where it fell, 29 % where not).
         self.beacons: queue.SimpleQueue[tuple[str, str, bytes]] = queue.SimpleQueue()
         self.wake_for_beacons = True
         self.subs = [
-            subscribe_stamped(session, keys.clock, _Route(self), "clock"),
+            subscribe_stamped(session, keys.clock, _Route(self, lambda: self.wake_for_beacons), "clock"),
             self.senses,
             self.air,
             subscribe_into(session, keys.ctl, self.inbox, "ctl"),
-            subscribe_into(session, keys.roster, self.inbox, "roster"),
+            subscribe_into(session, keys.roster,
+                           _Route(self, lambda: self.wake_for_beacons or self.robot.node.slot < 0), "roster"),
         ]
         self.token = session.liveliness().declare_token(keys.alive("agent", f"{robot_id}/{joined}"))  # per incarnation
         # Clock messages are sync beacons; between them the loop extrapolates the
@@ -117,7 +122,8 @@ class AgentProcess:
         return {"roster": self.on_roster, "ctl": self.on_ctl}[tag](msg)
 
     def take_beacons(self) -> str | None:
-        """The beacons that arrived since the last turn, in order (their arrival stamped as they came)."""
+        """The beacons and rosters that arrived since the last turn, in order (a beacon's arrival stamped as
+        it came)."""
         return drain(self.beacons, self.guard, self.handle)
 
     def take_in(self) -> None:
@@ -268,13 +274,14 @@ class AgentProcess:
 
 
 class _Route:
-    """A beacon as it arrives: into the beacons' queue (in order), taken in at the loop's next turn; while
-    the loop has no clock to go by, a wake in its inbox too."""
+    """A beacon or a roster as it arrives: into the agent's queue of them (in order), taken in at the loop's
+    next turn; a wake in its inbox too while `wakes()` (the loop needs it at once)."""
 
-    def __init__(self, agent: AgentProcess) -> None:
+    def __init__(self, agent: AgentProcess, wakes: Callable[[], bool]) -> None:
         self.agent = agent
+        self.wakes = wakes
 
     def put(self, item: tuple[str, str, bytes]) -> None:
         self.agent.beacons.put(item)
-        if self.agent.wake_for_beacons:
+        if self.wakes():
             self.agent.inbox.offer(WAKE)

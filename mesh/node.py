@@ -271,14 +271,28 @@ class MeshNode:
 
     # --- run-time link control --------------------------------------------
 
+    def spread_s(self, period_s: float) -> float:
+        """[s] Where in each period of `period_s` this robot's once-a-period work begins: the start of frame
+        (slot mod F) of the F frames a period holds, so a team's work of that period is spread over its
+        frames, each robot's in a frame of its own, not all in the first (issue 16: at 50 robots, 4 Hz
+        frames and 1 Hz waypoints, every robot's control step and report in the second's first frame made
+        its slots miss four to five times as often as the others). 0 where a frame is as long as the period,
+        and in a team of PAIR_MAPS_MAX_ROBOTS slots or fewer, whose work of a period fits a frame (and whose
+        runs, the papers' among them, keep the timing they were checked with)."""
+        if self.schedule.n_slots <= PAIR_MAPS_MAX_ROBOTS:
+            return 0.0
+        frames = max(1, int(round(period_s / self.schedule.frame_s)))
+        return (max(self.slot, 0) % frames) * self.schedule.frame_s
+
     def report_due(self, t_s: float) -> bool:
         """Whether the robot's frame at t_s goes with a report: every frame, or in a team of more than
-        PAIR_MAPS_MAX_ROBOTS slots the first frame of each world second."""
+        PAIR_MAPS_MAX_ROBOTS slots its first frame of each world second, counted from its `spread_s(1)`."""
         if self.schedule.n_slots <= PAIR_MAPS_MAX_ROBOTS:
             return True
-        if math.floor(t_s) == self._report_second:
+        second = math.floor(t_s - self.spread_s(1.0) + 1e-9)
+        if second == self._report_second:
             return False
-        self._report_second = math.floor(t_s)
+        self._report_second = second
         return True
 
     def report(self, t_s: float) -> tuple[dict[str, object], list[str]]:

@@ -120,11 +120,12 @@ class CoverageAgent:
             waypoint = self.control(t_s)
             self.controls += waypoint is not None
             # The team's control steps are spread over the period, each in the middle of its robot's own
-            # TDMA slot (its frame went out at the slot's start, at a turn of its own): all at once, a hundred
-            # robots' steps took both cores for tens of milliseconds every period, and every slot in that
-            # time was missed.
+            # TDMA slot (its frame went out at the slot's start, at a turn of its own) in a frame of its own
+            # (node.spread_s): all at once, a hundred robots' steps took both cores for tens of milliseconds
+            # every period, and every slot in that time was missed.
             period = 1.0 / self.cfg.controller.rate_hz
-            phase = math.fmod((max(self.node.slot, 0) + 0.5) * self.node.schedule.slot_s, period)
+            phase = math.fmod(self.node.spread_s(period) + (max(self.node.slot, 0) + 0.5) * self.node.schedule.slot_s,
+                              period)
             self.next_control_s = (math.floor((t_s - phase) / period + 1e-9) + 1) * period + phase
         telemetry = None
         heard: list[str] = []
