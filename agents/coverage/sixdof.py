@@ -148,6 +148,13 @@ def reach(states: FloatArray, cam: PanTiltCamera, R: FloatArray | None = None) -
     return np.array(states[:, :2], float), radii
 
 
+def _inverse_f_at(dx: FloatArray, dy: FloatArray, z: float, cam: PanTiltCamera) -> FloatArray:
+    """1/f of (27) at ground offsets (dx, dy) from the point below a lens at height z: 1/(a (b - r)^2) with r
+    the slant range."""
+    r = np.sqrt(dx * dx + dy * dy + z * z)
+    return 1.0 / (cam.a * (cam.b_m - r) ** 2)
+
+
 def terms(states: FloatArray, cam: PanTiltCamera) -> tuple[FloatArray, FloatArray, Column]:
     """Each camera's bounding disc (`reach`) and its term 1/f at points (slant range (27)), for footprints'
     sums."""
@@ -161,8 +168,7 @@ def terms(states: FloatArray, cam: PanTiltCamera) -> tuple[FloatArray, FloatArra
         inside = dx * F[0, 0] + dy * F[1, 0] <= -dz * F[2, 0]
         for k in (1, 2, 3):
             inside &= dx * F[0, k] + dy * F[1, k] <= -dz * F[2, k]
-        r = np.sqrt(dx * dx + dy * dy + dz * dz)
-        return np.where(inside, 1.0 / (cam.a * (cam.b_m - r) ** 2), 0.0)
+        return np.where(inside, _inverse_f_at(dx, dy, dz, cam), 0.0)
 
     centres, radii = reach(states, cam, R)
     return centres, radii, column
@@ -223,7 +229,7 @@ def coverage_gradient(
         n_boundary += len(q)
         d = _lift(q) - rho
         br = np.sqrt(np.einsum("ij,ij->i", d, d)) - cam.b_m
-        lo, hi = _within(others, frames[1:], verts[k][None, :], verts[(k + 1) % 4] - verts[k])
+        lo, hi = _within(others, frames[1:], verts[k][None, :], verts[NEXT[k]] - verts[k])
         S = _sum_along(q, edge.along, lo[:, 0], hi[:, 0], others, cam)
         weight = boundary_weight(S, 1.0 / (cam.a * br * br), cam.w_m2, phi * edge.ds)  # i's own f by (27)
         Rm = R.T @ M[k]  # the face normal in the world frame
@@ -232,8 +238,8 @@ def coverage_gradient(
         for a, dRa in enumerate(dR):
             dH[3 + a] -= float(weight @ (d @ (dRa.T @ M[k]))) / scale  # (29): (rho - q)^T dR^T m_k
 
+    centre, radius = reach(own[None, :], cam, R_all[:1])
     if grid.lattice is not None:  # the cells in B_i, each other camera's term over its rows in B_i
-        centre, radius = reach(own[None, :], cam, R_all[:1])
         if np.isfinite(radius[0]):
             win = window(grid.lattice, centre[0] - radius[0], centre[0] + radius[0])
         else:  # B_i not bounded: the whole lattice
@@ -246,7 +252,6 @@ def coverage_gradient(
         dx, dy = win.xs[col] - rho[0], win.ys[row] - rho[1]
         phii = grid.phi[win.index[inside]]
     else:
-        centre, radius = reach(own[None, :], cam)
         rows = grid.near(centre[0] - radius[0], centre[0] + radius[0]) if np.isfinite(radius[0]) else slice(None)
         pts = grid.points[rows]
         keep = in_fov(pts, own[None, :], cam)[:, 0]
@@ -296,9 +301,7 @@ def _sum_along(q: FloatArray, along: FloatArray, lo: FloatArray, hi: FloatArray,
     for j in np.flatnonzero((a < b) & ~np.isnan(lo) & ~np.isnan(hi)):  # searchsorted puts NaN past the end
         x, y, z = others[j, :3]
         part = q[a[j]:b[j]]
-        dx, dy = part[:, 0] - x, part[:, 1] - y
-        br = np.sqrt(dx * dx + dy * dy + z * z) - cam.b_m
-        out[a[j]:b[j]] += 1.0 / (cam.a * br * br)
+        out[a[j]:b[j]] += _inverse_f_at(part[:, 0] - x, part[:, 1] - y, z, cam)
     return out
 
 
